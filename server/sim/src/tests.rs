@@ -1,0 +1,457 @@
+//! Tests of the decision process as a whole: step order, service, end conditions, rewards,
+//! autoreset and bitwise determinism.
+
+use std::sync::Arc;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::energy::propulsion_power;
+use crate::*;
+
+fn world(cfg: ScenarioConfig) -> Arc<World> {
+    Arc::new(World::new(cfg).unwrap())
+}
+
+/// An open field with one node in the middle: always LoS, always covered nearby.
+fn field(nodes: Vec<Point>) -> ScenarioConfig {
+    ScenarioConfig {
+        map: Some(ExplicitMap {
+            buildings: vec![],
+            nodes,
+        }),
+        ..Default::default()
+    }
+}
+
+fn random_actions(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n)
+        .flat_map(|_| [rng.random::<f32>() * 7.0, rng.random::<f32>() * 22.0])
+        .collect()
+}
+
+/// Runs `steps` batched steps and collects every output bit.
+fn trace(cfg: ScenarioConfig, lanes: usize, steps: usize) -> Vec<u64> {
+    let mut env = VecEnv::new(world(cfg), lanes, Autoreset::SameStep);
+    let mut obs = Vec::new();
+    let seeds: Vec<u64> = (0..lanes as u64).map(|s| s * 1000 + 3).collect();
+    env.reset(None, &seeds, &mut obs, None).unwrap();
+    let mut bits: Vec<u64> = obs.iter().map(|v| u64::from(v.to_bits())).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let mut out = StepBatch::default();
+    for _ in 0..steps {
+        let a = random_actions(&mut rng, lanes);
+        env.step(&a, &mut out, true).unwrap();
+        bits.extend(out.obs.iter().map(|v| u64::from(v.to_bits())));
+        bits.extend(out.rewards.iter().map(|v| v.to_bits()));
+        bits.extend(out.terminated.iter().map(|&v| u64::from(v)));
+        bits.extend(out.truncated.iter().map(|&v| u64::from(v)));
+        for f in &out.finished {
+            let m = f.metrics;
+            bits.extend([
+                m.completion_time.to_bits(),
+                m.flight_energy.to_bits(),
+                m.path_length.to_bits(),
+                m.episode_return.to_bits(),
+                m.los_service_ratio.to_bits(),
+                f.next_seed,
+            ]);
+        }
+        for i in &out.infos {
+            bits.extend(i.snr_db.iter().map(|v| u64::from(v.to_bits())));
+            bits.push(i.energy.to_bits());
+        }
+    }
+    bits
+}
+
+#[test]
+fn runs_are_bitwise_identical() {
+    let cfg = ScenarioConfig {
+        num_nodes: Some(30),
+        scenario_seed: 5,
+        ..Default::default()
+    };
+    let a = trace(cfg.clone(), 8, 600);
+    let b = trace(cfg.clone(), 8, 600);
+    assert_eq!(a.len(), b.len());
+    assert!(a == b, "the runs must be bitwise identical");
+    let c = trace(
+        ScenarioConfig {
+            scenario_seed: 6,
+            ..cfg
+        },
+        8,
+        600,
+    );
+    assert_ne!(a, c, "another scenario seed gives another run");
+}
+
+#[test]
+fn a_lane_is_independent_of_its_group() {
+    // Lane 2 of a 4-lane group equals a single env with the same seed and actions.
+    let w = world(ScenarioConfig::default());
+    let mut group = VecEnv::new(w.clone(), 4, Autoreset::Disabled);
+    let mut single = Env::from_world(w);
+    let mut obs = Vec::new();
+    group
+        .reset(None, &[10, 11, 12, 13], &mut obs, None)
+        .unwrap();
+    let first = single.reset(12);
+    assert_eq!(&obs[2 * 53..3 * 53], &first[..]);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut out = StepBatch::default();
+    for _ in 0..50 {
+        let a = random_actions(&mut rng, 4);
+        if group.step(&a, &mut out, false).is_err() {
+            break;
+        }
+        let r = single.step(a[4], a[5]).unwrap();
+        assert_eq!(r.reward.to_bits(), out.rewards[2].to_bits());
+        assert_eq!(&out.obs[2 * 53..3 * 53], &single.obs()[..]);
+    }
+}
+
+#[test]
+fn leaving_the_area_cancels_the_move_and_costs_the_penalty() {
+    let w = world(field(vec![Point { x: 900.0, y: 900.0 }]));
+    let mut lane = Lane::new(&w);
+    lane.reset(&w, 1);
+    let (x, y) = lane.position();
+    // Head straight out of the area through the nearest wall, far enough to leave it.
+    let (theta, dist) = [
+        (std::f32::consts::PI, x),
+        (0.0, 1000.0 - x),
+        (1.5 * std::f32::consts::PI, y),
+        (0.5 * std::f32::consts::PI, 1000.0 - y),
+    ]
+    .into_iter()
+    .min_by(|a, b| a.1.total_cmp(&b.1))
+    .unwrap();
+    // Walk to within one move of the wall, then try to cross it.
+    let mut steps = (dist / 50.0).floor() as u32;
+    while steps > 0 {
+        lane.step(&w, theta, 20.0);
+        steps -= 1;
+    }
+    let before = lane.position();
+    let zeta_before = lane.info().pheromone;
+    lane.step(&w, theta, 20.0);
+    let info = lane.info();
+    assert!(info.boundary_violation);
+    assert_eq!(lane.position(), before);
+    // No node can be newly served 900 m away, so ζ loses κ_dis + P_ob = 1 + 1/K = 2.
+    assert!(
+        (info.pheromone - (zeta_before - 2.0)).abs() < 1e-12,
+        "{}",
+        info.pheromone
+    );
+    // A cancelled move is flown at v = 0: the step costs P(0)·δ_ft.
+    let p0 = propulsion_power(&w.cfg.propulsion, 0.0);
+    assert!((info.step_energy - p0 * 2.5).abs() < 1e-9);
+    assert_eq!(lane.metrics(&w).boundary_violations, 1);
+}
+
+#[test]
+fn service_is_capped_at_k_up_largest_snr_first_and_hover_follows_the_slowest() {
+    // Ten nodes in a 40 m field: every node is covered from everywhere (LoS, ≤ 100 m slant).
+    let nodes: Vec<Point> = (0..10)
+        .map(|i| Point {
+            x: 5.0 + 3.0 * i as f64,
+            y: 35.0 - 2.5 * i as f64,
+        })
+        .collect();
+    let mut cfg = field(nodes);
+    cfg.area_side = 40.0;
+    let w = world(cfg);
+    let mut env = Env::from_world(w.clone());
+    env.reset(3);
+    assert!(!env.step(0.0, 0.0).unwrap().terminated);
+    let first = env.lane().info();
+    assert_eq!(
+        first.served_now.len(),
+        6,
+        "K_up = 6 caps the first service step"
+    );
+    // The six served have the six largest SNRs.
+    let mut snrs: Vec<f32> = first.snr_db.clone();
+    snrs.sort_by(|a, b| b.total_cmp(a));
+    let served_min = first
+        .served_now
+        .iter()
+        .map(|&k| first.snr_db[k as usize])
+        .fold(f32::INFINITY, f32::min);
+    assert_eq!(served_min, snrs[5], "{served_min} vs {snrs:?}");
+    // Hover time = the slowest served node's D_file / R.
+    let slowest = first
+        .served_now
+        .iter()
+        .map(|&k| {
+            let snr = 10f64.powf(f64::from(first.snr_db[k as usize]) / 10.0);
+            10e6 / (10e6 * (1.0 + snr).log2() + 1e-9)
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        (first.hover_time - slowest).abs() / slowest < 1e-5,
+        "{} vs {slowest}",
+        first.hover_time
+    );
+    assert!((first.step_time - (2.5 + first.hover_time)).abs() < 1e-12);
+    // Energy: hovering in place for δ_ft + δ_ht costs P(0) throughout.
+    let p0 = propulsion_power(&w.cfg.propulsion, 0.0);
+    assert!((first.step_energy - p0 * first.step_time).abs() < 1e-9);
+    // ζ = 6·κ_cov − κ_dis.
+    assert_eq!(first.pheromone, 59.0);
+    let r = env.step(0.0, 0.0).unwrap();
+    assert!(r.terminated);
+    assert_eq!(env.lane().info().served_now.len(), 4);
+    let m = env.lane().metrics(&w);
+    assert!(m.completed);
+    assert_eq!(m.steps, 2);
+    assert_eq!(m.los_service_ratio, 1.0, "an open field serves only in LoS");
+}
+
+#[test]
+fn completion_terminates_with_the_remaining_steps_as_bonus() {
+    let w = world(field(vec![Point { x: 500.0, y: 500.0 }]));
+    let mut env = Env::from_world(w.clone());
+    env.reset(0);
+    let mut last = None;
+    for _ in 0..200 {
+        let (x, y) = env.lane().position();
+        let theta = (500.0 - y)
+            .atan2(500.0 - x)
+            .rem_euclid(std::f64::consts::TAU) as f32;
+        let r = env.step(theta, 20.0).unwrap();
+        if r.terminated {
+            last = Some(r);
+            break;
+        }
+        assert!(!r.truncated);
+    }
+    let r = last.expect("the single node is reached");
+    let n = env.lane().steps();
+    let zeta = env.lane().info().pheromone;
+    let dense = 2.0 / (1.0 + (-zeta / 10.0).exp()) - 1.0;
+    assert_eq!(r.reward, dense + f64::from(200 - n));
+    assert!(matches!(
+        env.step(0.0, 1.0),
+        Err(SimError::FailedPrecondition(_))
+    ));
+}
+
+#[test]
+fn sparse_reward_is_zero_until_completion() {
+    let mut cfg = field(vec![Point { x: 500.0, y: 500.0 }]);
+    cfg.reward_shaping = false;
+    let mut env = Env::new(cfg).unwrap();
+    env.reset(0);
+    for _ in 0..200 {
+        let (x, y) = env.lane().position();
+        let theta = (500.0 - y)
+            .atan2(500.0 - x)
+            .rem_euclid(std::f64::consts::TAU) as f32;
+        let r = env.step(theta, 20.0).unwrap();
+        if r.terminated {
+            assert_eq!(r.reward, f64::from(200 - env.lane().steps()));
+            return;
+        }
+        assert_eq!(r.reward, 0.0);
+    }
+    panic!("never completed");
+}
+
+#[test]
+fn truncation_at_n_max_is_not_termination() {
+    let cfg = ScenarioConfig {
+        max_steps: 7,
+        ..Default::default()
+    };
+    let mut env = Env::new(cfg).unwrap();
+    env.reset(4);
+    for n in 1..=7 {
+        let r = env.step(0.0, 0.0).unwrap();
+        assert!(!r.terminated);
+        assert_eq!(r.truncated, n == 7);
+    }
+    let m = env.lane().metrics(env.world());
+    assert!(!m.completed);
+    assert_eq!(m.steps, 7);
+    assert_eq!(m.path_length, 0.0);
+}
+
+#[test]
+fn actions_are_wrapped_and_clipped() {
+    let w = world(field(vec![Point { x: 1.0, y: 1.0 }]));
+    let mut a = Lane::new(&w);
+    let mut b = Lane::new(&w);
+    a.reset(&w, 9);
+    b.reset(&w, 9);
+    a.step(&w, 0.5 + std::f32::consts::TAU, 100.0);
+    b.step(&w, 0.5, 20.0);
+    let (pa, pb) = (a.position(), b.position());
+    assert!(
+        (pa.0 - pb.0).abs() < 1e-4 && (pa.1 - pb.1).abs() < 1e-4,
+        "{pa:?} {pb:?}"
+    );
+    let mut c = Lane::new(&w);
+    c.reset(&w, 9);
+    let start = c.position();
+    c.step(&w, 1.0, -5.0);
+    assert_eq!(c.position(), start);
+}
+
+#[test]
+fn bad_steps_change_nothing() {
+    let w = world(ScenarioConfig::default());
+    let mut env = VecEnv::new(w, 2, Autoreset::SameStep);
+    let mut out = StepBatch::default();
+    let fresh = env
+        .step(&[0.0, 1.0, 0.0, 1.0], &mut out, false)
+        .unwrap_err();
+    assert!(
+        matches!(fresh, SimError::FailedPrecondition(ref m) if m.contains("lane 0")),
+        "{fresh}"
+    );
+    let mut obs = Vec::new();
+    env.reset(None, &[1, 2], &mut obs, None).unwrap();
+    let snapshot = format!("{:?}", env.lanes());
+    for bad in [
+        vec![0.0, 1.0],
+        vec![0.0, 1.0, f32::NAN, 1.0],
+        vec![0.0, f32::INFINITY, 0.0, 1.0],
+    ] {
+        let e = env.step(&bad, &mut out, false).unwrap_err();
+        assert!(matches!(e, SimError::InvalidArgument { .. }), "{e}");
+        assert_eq!(format!("{:?}", env.lanes()), snapshot);
+    }
+    let e = env
+        .step(&[0.0, 1.0, f32::NAN, 1.0], &mut out, false)
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "actions[2]: theta of lane 1 must be finite, got NaN"
+    );
+    for (lanes, seeds, field) in [
+        (Some(&[0u32, 0][..]), &[1u64, 2][..], "lanes[1]"),
+        (Some(&[5u32][..]), &[1u64][..], "lanes[0]"),
+        (None, &[1u64][..], "seeds"),
+    ] {
+        let e = env.reset(lanes, seeds, &mut obs, None).unwrap_err();
+        assert!(
+            matches!(&e, SimError::InvalidArgument { field: f, .. } if f == field),
+            "{e}"
+        );
+        assert_eq!(format!("{:?}", env.lanes()), snapshot);
+    }
+}
+
+#[test]
+fn autoreset_returns_the_final_observation_and_restarts_with_the_next_seed() {
+    let cfg = ScenarioConfig {
+        max_steps: 3,
+        ..Default::default()
+    };
+    let w = world(cfg);
+    let mut env = VecEnv::new(w.clone(), 2, Autoreset::SameStep);
+    let mut obs = Vec::new();
+    env.reset(None, &[7, 8], &mut obs, None).unwrap();
+    let mut out = StepBatch::default();
+    for _ in 0..2 {
+        env.step(&[0.0, 0.0, 0.0, 0.0], &mut out, false).unwrap();
+        assert!(out.finished.is_empty());
+    }
+    env.step(&[0.0, 0.0, 0.0, 0.0], &mut out, true).unwrap();
+    assert_eq!(out.truncated, [true, true]);
+    assert_eq!(out.finished.len(), 2);
+    let f = &out.finished[1];
+    assert_eq!((f.lane, f.seed, f.next_seed), (1, 8, next_episode_seed(8)));
+    assert_eq!(f.metrics.steps, 3);
+    assert_eq!(f.final_info.as_ref().unwrap().steps, 3);
+    // The returned obs is the new episode's first observation, the same as a reset would give.
+    let mut fresh = Env::from_world(w);
+    assert_eq!(&out.obs[53..106], &fresh.reset(next_episode_seed(8))[..]);
+    assert_eq!(out.infos[1].steps, 0);
+    assert_eq!(env.lanes()[1].steps(), 0);
+    // The final observation still shows the end state: steps taken with v = 0 keep the start.
+    assert_ne!(f.final_obs, out.obs[53..106].to_vec());
+}
+
+#[test]
+fn disabled_autoreset_keeps_the_lane_done() {
+    let cfg = ScenarioConfig {
+        max_steps: 1,
+        ..Default::default()
+    };
+    let mut env = VecEnv::new(world(cfg), 1, Autoreset::Disabled);
+    let mut obs = Vec::new();
+    env.reset(None, &[7], &mut obs, None).unwrap();
+    let mut out = StepBatch::default();
+    env.step(&[0.0, 5.0], &mut out, false).unwrap();
+    assert_eq!(out.finished[0].next_seed, 7);
+    assert_eq!(out.finished[0].final_obs, out.obs);
+    assert!(matches!(
+        env.step(&[0.0, 5.0], &mut out, false),
+        Err(SimError::FailedPrecondition(_))
+    ));
+    env.reset(Some(&[0]), &[9], &mut obs, None).unwrap();
+    env.step(&[0.0, 5.0], &mut out, false).unwrap();
+}
+
+#[test]
+fn observation_layout_matches_the_spec() {
+    let w = world(ScenarioConfig::default());
+    let layout = w.observation_layout();
+    assert_eq!(layout.len(), 53);
+    assert_eq!(layout[0].0, "b_1");
+    assert_eq!(layout[25].0, "c_1");
+    assert_eq!(layout[50].0, "x/D");
+    assert_eq!(layout[52].0, "zeta/(K*kappa_cov)");
+    let mut env = Env::from_world(w.clone());
+    let obs = env.reset(3);
+    let (x, y) = env.lane().position();
+    assert_eq!(obs[50], (x / 1000.0) as f32);
+    assert_eq!(obs[51], (y / 1000.0) as f32);
+    assert_eq!(obs[52], 0.0);
+    assert!(obs[25..50].iter().all(|&c| c == 0.0));
+    let (lo, hi) = (layout[52].1, layout[52].2);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for _ in 0..200 {
+        if env
+            .step(rng.random::<f32>() * 7.0, 20.0)
+            .map(|r| r.terminated || r.truncated)
+            .unwrap_or(true)
+        {
+            break;
+        }
+        let z = env.obs()[52];
+        assert!(z >= lo && z <= hi, "{z} not in [{lo}, {hi}]");
+    }
+}
+
+#[test]
+fn nlos_links_practically_never_close() {
+    // Every covered node in a long random run on the default city is in LoS.
+    let w = world(ScenarioConfig::default());
+    let mut env = VecEnv::new(w, 16, Autoreset::SameStep);
+    let mut obs = Vec::new();
+    env.reset(None, &(0..16).collect::<Vec<u64>>(), &mut obs, None)
+        .unwrap();
+    let mut out = StepBatch::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut covered, mut nlos_cover) = (0, 0);
+    for _ in 0..300 {
+        env.step(&random_actions(&mut rng, 16), &mut out, true)
+            .unwrap();
+        for info in &out.infos {
+            for (s, &l) in info.snr_db.iter().zip(&info.los) {
+                if *s >= 0.0 {
+                    covered += 1;
+                    nlos_cover += usize::from(!l);
+                }
+            }
+        }
+    }
+    assert!(covered > 1000, "{covered}");
+    assert_eq!(nlos_cover, 0);
+}

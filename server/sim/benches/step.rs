@@ -17,7 +17,12 @@ use uavdc_sim::{Autoreset, Lane, ScenarioConfig, StepBatch, VecEnv, World};
 fn actions(n: usize) -> Vec<(f32, f32)> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     (0..n)
-        .map(|_| (rng.random::<f32>() * 6.283, rng.random::<f32>() * 20.0))
+        .map(|_| {
+            (
+                rng.random::<f32>() * std::f32::consts::TAU,
+                rng.random::<f32>() * 20.0,
+            )
+        })
         .collect()
 }
 

@@ -1,0 +1,1 @@
+"""Generated gRPC stubs of proto/uavdc (see scripts/gen_proto.sh)."""

@@ -1,0 +1,198 @@
+//! Server configuration: the flags of `env-server` (each also read from an environment variable),
+//! validated as a whole before the server starts.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use clap::{Parser, ValueEnum};
+
+/// Bounds on what clients may ask of one server. Exceeding one is `RESOURCE_EXHAUSTED`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Limits {
+    /// Live groups at once.
+    pub max_groups: usize,
+    /// Lanes in one group.
+    pub max_lanes: usize,
+    /// Lanes over all groups.
+    pub max_total_lanes: usize,
+    /// K of one scenario.
+    pub max_nodes: usize,
+    /// Buildings of one scenario.
+    pub max_buildings: usize,
+    /// N_max of one scenario.
+    pub max_steps: u32,
+    /// Area side of one scenario, m.
+    pub max_area_side: f64,
+    /// Largest gRPC message, either direction, bytes.
+    pub max_message_bytes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_groups: 1024,
+            max_lanes: 4096,
+            max_total_lanes: 65_536,
+            max_nodes: 1000,
+            max_buildings: 250_000,
+            max_steps: 100_000,
+            max_area_side: 50_000.0,
+            max_message_bytes: 64 << 20,
+        }
+    }
+}
+
+/// Everything a running server needs besides its listener.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ServerConfig {
+    /// The limits.
+    pub limits: Limits,
+    /// A group untouched for this long is closed.
+    pub idle_timeout: Duration,
+    /// After a shutdown signal, how long open calls may take to finish.
+    pub grace_period: Duration,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            limits: Limits::default(),
+            idle_timeout: Duration::from_secs(600),
+            grace_period: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Log output format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line.
+    Json,
+}
+
+/// `env-server`: the uavdc environment server.
+#[derive(Clone, Debug, Parser)]
+#[command(
+    name = "env-server",
+    version,
+    about = "The uavdc environment server (gRPC)."
+)]
+pub struct ServerArgs {
+    /// Address to listen on; port 0 picks a free port (printed on stdout).
+    #[arg(long, env = "UAVDC_ADDR", default_value = "127.0.0.1:50051")]
+    pub addr: SocketAddr,
+    /// Most live groups.
+    #[arg(long, env = "UAVDC_MAX_GROUPS", default_value_t = Limits::default().max_groups)]
+    pub max_groups: usize,
+    /// Most lanes per group.
+    #[arg(long, env = "UAVDC_MAX_LANES", default_value_t = Limits::default().max_lanes)]
+    pub max_lanes: usize,
+    /// Most lanes over all groups.
+    #[arg(long, env = "UAVDC_MAX_TOTAL_LANES", default_value_t = Limits::default().max_total_lanes)]
+    pub max_total_lanes: usize,
+    /// Most nodes (K) per scenario.
+    #[arg(long, env = "UAVDC_MAX_NODES", default_value_t = Limits::default().max_nodes)]
+    pub max_nodes: usize,
+    /// Most buildings per scenario.
+    #[arg(long, env = "UAVDC_MAX_BUILDINGS", default_value_t = Limits::default().max_buildings)]
+    pub max_buildings: usize,
+    /// Most steps per episode (N_max).
+    #[arg(long, env = "UAVDC_MAX_STEPS", default_value_t = Limits::default().max_steps)]
+    pub max_steps: u32,
+    /// Largest area side, m.
+    #[arg(long, env = "UAVDC_MAX_AREA_SIDE", default_value_t = Limits::default().max_area_side)]
+    pub max_area_side: f64,
+    /// Largest gRPC message, bytes.
+    #[arg(long, env = "UAVDC_MAX_MESSAGE_BYTES", default_value_t = Limits::default().max_message_bytes)]
+    pub max_message_bytes: usize,
+    /// Seconds after which an untouched group is closed.
+    #[arg(long, env = "UAVDC_IDLE_TIMEOUT", default_value_t = 600.0)]
+    pub idle_timeout: f64,
+    /// Seconds open calls get to finish after SIGINT/SIGTERM.
+    #[arg(long, env = "UAVDC_GRACE_PERIOD", default_value_t = 5.0)]
+    pub grace_period: f64,
+    /// Log format.
+    #[arg(long, env = "UAVDC_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+    /// Log filter (tracing-subscriber syntax, e.g. `info,uavdc_server=debug`); RUST_LOG wins if set.
+    #[arg(long, env = "UAVDC_LOG", default_value = "info")]
+    pub log: String,
+}
+
+impl ServerArgs {
+    /// Checks every value and builds the configuration; all problems are reported together.
+    pub fn to_config(&self) -> Result<ServerConfig, String> {
+        let mut errs = Vec::new();
+        for (flag, v) in [
+            ("--max-groups", self.max_groups),
+            ("--max-lanes", self.max_lanes),
+            ("--max-total-lanes", self.max_total_lanes),
+            ("--max-nodes", self.max_nodes),
+            ("--max-buildings", self.max_buildings),
+            ("--max-steps", self.max_steps as usize),
+        ] {
+            if v == 0 {
+                errs.push(format!("{flag} must be >= 1"));
+            }
+        }
+        if self.max_message_bytes < 1024 {
+            errs.push(format!(
+                "--max-message-bytes must be >= 1024, got {}",
+                self.max_message_bytes
+            ));
+        }
+        if !(self.max_area_side.is_finite() && self.max_area_side > 0.0) {
+            errs.push(format!(
+                "--max-area-side must be a finite number > 0, got {}",
+                self.max_area_side
+            ));
+        }
+        let secs = |flag: &str, v: f64, errs: &mut Vec<String>| {
+            if v.is_finite() && v > 0.0 && v < 1e9 {
+                Duration::from_secs_f64(v)
+            } else {
+                errs.push(format!("{flag} must be a number of seconds > 0, got {v}"));
+                Duration::ZERO
+            }
+        };
+        let idle_timeout = secs("--idle-timeout", self.idle_timeout, &mut errs);
+        let grace_period = secs("--grace-period", self.grace_period, &mut errs);
+        if !errs.is_empty() {
+            return Err(errs.join("; "));
+        }
+        Ok(ServerConfig {
+            limits: Limits {
+                max_groups: self.max_groups,
+                max_lanes: self.max_lanes,
+                max_total_lanes: self.max_total_lanes,
+                max_nodes: self.max_nodes,
+                max_buildings: self.max_buildings,
+                max_steps: self.max_steps,
+                max_area_side: self.max_area_side,
+                max_message_bytes: self.max_message_bytes,
+            },
+            idle_timeout,
+            grace_period,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_parse_and_bad_values_are_all_reported() {
+        let a = ServerArgs::try_parse_from(["env-server"]).unwrap();
+        assert_eq!(a.to_config().unwrap(), ServerConfig::default());
+        let a = ServerArgs::try_parse_from(["env-server", "--max-lanes", "0", "--idle-timeout=-1"])
+            .unwrap();
+        let e = a.to_config().unwrap_err();
+        assert!(
+            e.contains("--max-lanes") && e.contains("--idle-timeout"),
+            "{e}"
+        );
+    }
+}

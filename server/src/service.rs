@@ -1,0 +1,287 @@
+//! The `uavdc.v1.Env` service: unary calls for notebooks and the `Session` stream for
+//! low-latency stepping, both served by the same handlers over the [`Registry`].
+
+use std::collections::HashSet;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::pin::Pin;
+use std::sync::Arc;
+
+use futures::Stream;
+use tokio_util::sync::CancellationToken;
+use tonic::{Request, Response, Status, Streaming};
+use tracing::{debug, info};
+use uavdc_proto::v1 as pb;
+use uavdc_proto::v1::env_server::Env;
+
+use crate::convert;
+use crate::error::ServiceError;
+use crate::registry::{Group, Registry, step_reply_bytes};
+
+/// State shared by every call and stream.
+#[derive(Debug)]
+pub struct Shared {
+    /// The groups.
+    pub registry: Registry,
+    /// Cancelled when the server begins shutting down; ends open streams.
+    pub shutdown: CancellationToken,
+}
+
+/// The tonic service.
+#[derive(Clone, Debug)]
+pub struct EnvService {
+    shared: Arc<Shared>,
+}
+
+/// Runs simulation code, turning a panic (a bug) into `INTERNAL` instead of a dead connection.
+fn guarded<T>(what: &str, f: impl FnOnce() -> Result<T, ServiceError>) -> Result<T, ServiceError> {
+    catch_unwind(AssertUnwindSafe(f))
+        .unwrap_or_else(|_| Err(ServiceError::Internal(format!("{what} panicked"))))
+}
+
+impl EnvService {
+    /// A service over `shared`.
+    pub fn new(shared: Arc<Shared>) -> Self {
+        Self { shared }
+    }
+
+    async fn create(
+        &self,
+        req: pb::CreateGroupRequest,
+    ) -> Result<pb::CreateGroupResponse, ServiceError> {
+        let cfg = convert::scenario_from_proto(req.scenario.as_ref());
+        let mode = pb::AutoresetMode::try_from(req.autoreset).map_err(|_| {
+            ServiceError::invalid("autoreset", format!("unknown mode {}", req.autoreset))
+        })?;
+        let shared = self.shared.clone();
+        let lanes = req.num_lanes;
+        // Building a large map takes a while: keep it off the async workers.
+        let (id, slot) = tokio::task::spawn_blocking(move || {
+            guarded("create", || {
+                shared
+                    .registry
+                    .create(cfg, lanes, convert::autoreset_from_proto(mode))
+            })
+        })
+        .await
+        .map_err(|e| ServiceError::Internal(format!("create task: {e}")))??;
+        let spec = convert::spec(&slot.group.lock().env);
+        info!(group = id, lanes, k = spec.num_nodes, "group created");
+        Ok(pb::CreateGroupResponse {
+            group_id: id,
+            spec: Some(spec),
+        })
+    }
+
+    fn reset(&self, req: &pb::ResetRequest) -> Result<pb::ResetResponse, ServiceError> {
+        let slot = self.shared.registry.get(req.group_id)?;
+        let mut g = slot.group.lock();
+        let Group { env, obs, .. } = &mut *g;
+        let lanes = (!req.lanes.is_empty()).then_some(req.lanes.as_slice());
+        let mut infos = Vec::new();
+        guarded("reset", || {
+            env.reset(lanes, &req.seeds, obs, req.want_info.then_some(&mut infos))
+                .map_err(ServiceError::from)
+        })?;
+        Ok(pb::ResetResponse {
+            obs: convert::pack_f32(obs),
+            infos: infos.iter().map(convert::info_to_proto).collect(),
+        })
+    }
+
+    fn step(&self, req: &pb::StepRequest) -> Result<pb::StepResponse, ServiceError> {
+        let slot = self.shared.registry.get(req.group_id)?;
+        let mut g = slot.group.lock();
+        let Group { env, batch, .. } = &mut *g;
+        let limit = self.shared.registry.limits().max_message_bytes;
+        if req.want_info && step_reply_bytes(env.num_lanes(), env.world().num_nodes(), true) > limit
+        {
+            return Err(ServiceError::exhausted(
+                "want_info",
+                format!(
+                    "a step reply with infos for {} lanes at K = {} could exceed {limit} bytes; step without infos",
+                    env.num_lanes(),
+                    env.world().num_nodes()
+                ),
+                "--max-message-bytes",
+            ));
+        }
+        guarded("step", || {
+            env.step(&req.actions, batch, req.want_info)
+                .map_err(ServiceError::from)
+        })?;
+        Ok(convert::step_response(batch))
+    }
+
+    fn describe(&self, req: &pb::DescribeRequest) -> Result<pb::DescribeResponse, ServiceError> {
+        let slot = self.shared.registry.get(req.group_id)?;
+        let g = slot.group.lock();
+        Ok(convert::describe(&g.env))
+    }
+
+    fn close(&self, req: &pb::CloseRequest) -> Result<pb::CloseResponse, ServiceError> {
+        self.shared.registry.close(req.group_id)?;
+        info!(group = req.group_id, "group closed");
+        Ok(pb::CloseResponse {})
+    }
+}
+
+/// Logs a refused request at debug level and converts it for the wire.
+fn reply<T>(call: &str, r: Result<T, ServiceError>) -> Result<Response<T>, Status> {
+    match r {
+        Ok(v) => Ok(Response::new(v)),
+        Err(e) => {
+            debug!(call, code = ?e.code(), error = %e, "request refused");
+            Err(e.into())
+        }
+    }
+}
+
+type SessionStream = Pin<Box<dyn Stream<Item = Result<pb::SessionResponse, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl Env for EnvService {
+    async fn create_group(
+        &self,
+        request: Request<pb::CreateGroupRequest>,
+    ) -> Result<Response<pb::CreateGroupResponse>, Status> {
+        reply("CreateGroup", self.create(request.into_inner()).await)
+    }
+
+    async fn reset(
+        &self,
+        request: Request<pb::ResetRequest>,
+    ) -> Result<Response<pb::ResetResponse>, Status> {
+        reply("Reset", EnvService::reset(self, request.get_ref()))
+    }
+
+    async fn step(
+        &self,
+        request: Request<pb::StepRequest>,
+    ) -> Result<Response<pb::StepResponse>, Status> {
+        reply("Step", EnvService::step(self, request.get_ref()))
+    }
+
+    async fn describe(
+        &self,
+        request: Request<pb::DescribeRequest>,
+    ) -> Result<Response<pb::DescribeResponse>, Status> {
+        reply("Describe", EnvService::describe(self, request.get_ref()))
+    }
+
+    async fn close(
+        &self,
+        request: Request<pb::CloseRequest>,
+    ) -> Result<Response<pb::CloseResponse>, Status> {
+        reply("Close", EnvService::close(self, request.get_ref()))
+    }
+
+    type SessionStream = SessionStream;
+
+    async fn session(
+        &self,
+        request: Request<Streaming<pb::SessionRequest>>,
+    ) -> Result<Response<Self::SessionStream>, Status> {
+        let peer = request.remote_addr();
+        let inbound = request.into_inner();
+        let session = Session {
+            svc: self.clone(),
+            owned: HashSet::new(),
+        };
+        debug!(?peer, "session opened");
+        let shutdown = self.shared.shutdown.clone();
+        // Requests are handled in order, one at a time, inside the response stream itself: no task
+        // hop per message. Dropping the stream (client gone) drops the session, which closes the
+        // groups it created.
+        let stream = futures::stream::unfold(Some((inbound, session)), move |state| {
+            let shutdown = shutdown.clone();
+            async move {
+                let (mut inbound, mut session) = state?;
+                let next = tokio::select! {
+                    biased;
+                    m = inbound.message() => m,
+                    () = shutdown.cancelled() => {
+                        return Some((Err(ServiceError::ShuttingDown.into()), None));
+                    }
+                };
+                match next {
+                    Ok(Some(req)) => {
+                        let resp = session.handle(req).await;
+                        Some((Ok(resp), Some((inbound, session))))
+                    }
+                    Ok(None) => None,
+                    Err(status) => {
+                        debug!(%status, "session stream failed");
+                        Some((Err(oversized(status)), None))
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(stream)))
+    }
+}
+
+/// A stream message over the size limit arrives as tonic's `OUT_OF_RANGE`; report it as the limit
+/// it is.
+fn oversized(status: Status) -> Status {
+    if status.code() == tonic::Code::OutOfRange
+        && status.message().contains("message length too large")
+    {
+        Status::resource_exhausted(format!(
+            "request: {} (server limit --max-message-bytes)",
+            status.message().trim_start_matches("Error, ")
+        ))
+    } else {
+        status
+    }
+}
+
+/// One client's stream: the groups it created are closed when it ends.
+#[derive(Debug)]
+struct Session {
+    svc: EnvService,
+    /// Groups created on this stream and not yet closed.
+    owned: HashSet<u64>,
+}
+
+impl Session {
+    async fn handle(&mut self, req: pb::SessionRequest) -> pb::SessionResponse {
+        use pb::session_request::Kind as Rq;
+        use pb::session_response::Kind as Rs;
+        let result = match req.kind {
+            Some(Rq::CreateGroup(r)) => self.svc.create(r).await.map(|v| {
+                self.owned.insert(v.group_id);
+                Rs::CreateGroup(v)
+            }),
+            Some(Rq::Reset(r)) => self.svc.reset(&r).map(Rs::Reset),
+            Some(Rq::Step(r)) => self.svc.step(&r).map(Rs::Step),
+            Some(Rq::Describe(r)) => self.svc.describe(&r).map(Rs::Describe),
+            Some(Rq::Close(r)) => self.svc.close(&r).map(|v| {
+                self.owned.remove(&r.group_id);
+                Rs::Close(v)
+            }),
+            Some(Rq::Ping(p)) => Ok(Rs::Pong(pb::Pong { payload: p.payload })),
+            None => Err(ServiceError::invalid("kind", "the request carries no call")),
+        };
+        let kind = result.unwrap_or_else(|e| {
+            debug!(id = req.id, code = ?e.code(), error = %e, "session request refused");
+            Rs::Error(pb::Error {
+                code: e.code() as i32,
+                message: e.to_string(),
+            })
+        });
+        pb::SessionResponse {
+            id: req.id,
+            kind: Some(kind),
+        }
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        for id in self.owned.drain() {
+            if self.svc.shared.registry.close(id).is_ok() {
+                info!(group = id, "session ended: closed the group it held");
+            }
+        }
+    }
+}

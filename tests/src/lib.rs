@@ -1,0 +1,75 @@
+//! Helpers shared by the end-to-end tests: start a real server on `127.0.0.1:0`, connect a real
+//! gRPC client, and decode replies.
+//!
+//! Layout: [`TestServer`] (server + client), [`obs`] (unpack observations), [`scenario`].
+
+use tonic::transport::Channel;
+use uavdc_proto::v1 as pb;
+use uavdc_proto::v1::env_client::EnvClient;
+use uavdc_server::{RunningServer, ServerConfig};
+
+/// A server running in this process, reached over TCP like any other.
+#[derive(Debug)]
+pub struct TestServer {
+    /// The server.
+    pub server: RunningServer,
+    /// A connected client.
+    pub client: EnvClient<Channel>,
+}
+
+impl TestServer {
+    /// Starts a server with `config` on `127.0.0.1:0` and connects to it.
+    pub async fn start(config: ServerConfig) -> Self {
+        let server = uavdc_server::start("127.0.0.1:0".parse().expect("addr"), config)
+            .await
+            .expect("server starts");
+        let client = Self::connect_to(&server.url()).await;
+        Self { server, client }
+    }
+
+    /// Starts a server with the default configuration.
+    pub async fn default_config() -> Self {
+        Self::start(ServerConfig::default()).await
+    }
+
+    /// A fresh client (its own connection) to this server.
+    pub async fn connect(&self) -> EnvClient<Channel> {
+        Self::connect_to(&self.server.url()).await
+    }
+
+    async fn connect_to(url: &str) -> EnvClient<Channel> {
+        EnvClient::connect(url.to_owned())
+            .await
+            .expect("client connects")
+            .max_decoding_message_size(256 << 20)
+            .max_encoding_message_size(256 << 20)
+    }
+
+    /// Creates a group and returns its id and spec.
+    pub async fn create(&mut self, scenario: pb::Scenario, lanes: u32) -> (u64, pb::EnvSpec) {
+        let r = self
+            .client
+            .create_group(pb::CreateGroupRequest {
+                scenario: Some(scenario),
+                num_lanes: lanes,
+                autoreset: pb::AutoresetMode::AutoresetSameStep as i32,
+            })
+            .await
+            .expect("create_group")
+            .into_inner();
+        (r.group_id, r.spec.expect("spec"))
+    }
+}
+
+/// Unpacks a little-endian float32 observation buffer.
+pub fn obs(bytes: &[u8]) -> Vec<f32> {
+    uavdc_server::convert::unpack_f32(bytes)
+}
+
+/// A scenario with K nodes and every other field at its SPEC default.
+pub fn scenario(k: u32) -> pb::Scenario {
+    pb::Scenario {
+        num_nodes: Some(k),
+        ..Default::default()
+    }
+}

@@ -239,7 +239,7 @@ async fn bench(args: &Args, url: String) -> anyhow::Result<()> {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    if args.iters < 10 || !(args.seconds > 0.0) || args.lanes == 0 {
+    if args.iters < 10 || args.seconds.is_nan() || args.seconds <= 0.0 || args.lanes == 0 {
         bail!("--iters must be >= 10, --seconds > 0, --lanes >= 1");
     }
     let (child, url) = match &args.addr {

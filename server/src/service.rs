@@ -93,20 +93,21 @@ impl EnvService {
         let mut g = slot.group.lock();
         let Group { env, batch, .. } = &mut *g;
         let limit = self.shared.registry.limits().max_message_bytes;
-        if req.want_info && step_reply_bytes(env.num_lanes(), env.world().num_nodes(), true) > limit
-        {
+        let lanes = (!req.lanes.is_empty()).then_some(req.lanes.as_slice());
+        let stepped = lanes.map_or(env.num_lanes(), <[u32]>::len);
+        if req.want_info && step_reply_bytes(stepped, env.world().num_nodes(), true) > limit {
             return Err(ServiceError::exhausted(
                 "want_info",
                 format!(
                     "a step reply with infos for {} lanes at K = {} could exceed {limit} bytes; step without infos",
-                    env.num_lanes(),
+                    stepped,
                     env.world().num_nodes()
                 ),
                 "--max-message-bytes",
             ));
         }
         guarded("step", || {
-            env.step(&req.actions, batch, req.want_info)
+            env.step_lanes(lanes, &req.actions, batch, req.want_info)
                 .map_err(ServiceError::from)
         })?;
         Ok(convert::step_response(batch))

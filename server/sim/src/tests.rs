@@ -455,3 +455,50 @@ fn nlos_links_practically_never_close() {
     assert!(covered > 1000, "{covered}");
     assert_eq!(nlos_cover, 0);
 }
+
+#[test]
+fn stepping_a_subset_leaves_the_other_lanes_untouched() {
+    let w = world(ScenarioConfig::default());
+    let mut all = VecEnv::new(w.clone(), 3, Autoreset::SameStep);
+    let mut some = VecEnv::new(w, 3, Autoreset::SameStep);
+    let mut obs = Vec::new();
+    all.reset(None, &[1, 2, 3], &mut obs, None).unwrap();
+    some.reset(None, &[1, 2, 3], &mut obs, None).unwrap();
+    let mut a = StepBatch::default();
+    let mut b = StepBatch::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for _ in 0..30 {
+        let act = random_actions(&mut rng, 3);
+        all.step(&act, &mut a, false).unwrap();
+        // Lane 2 then lane 0, in two calls; lane 1 once.
+        some.step_lanes(
+            Some(&[2, 0]),
+            &[act[4], act[5], act[0], act[1]],
+            &mut b,
+            false,
+        )
+        .unwrap();
+        assert_eq!(&b.obs[..53], &a.obs[2 * 53..]);
+        assert_eq!(&b.obs[53..], &a.obs[..53]);
+        assert_eq!(b.rewards, [a.rewards[2], a.rewards[0]]);
+        some.step_lanes(Some(&[1]), &act[2..4], &mut b, false)
+            .unwrap();
+        assert_eq!(&b.obs[..], &a.obs[53..106]);
+    }
+    let steps: Vec<u32> = some.lanes().iter().map(Lane::steps).collect();
+    assert_eq!(
+        steps,
+        all.lanes().iter().map(Lane::steps).collect::<Vec<_>>()
+    );
+    let e = some
+        .step_lanes(Some(&[0, 3]), &[0.0; 4], &mut b, false)
+        .unwrap_err();
+    assert!(
+        matches!(&e, SimError::InvalidArgument { field, .. } if field == "lanes[1]"),
+        "{e}"
+    );
+    let e = some
+        .step_lanes(Some(&[1]), &[0.0; 4], &mut b, false)
+        .unwrap_err();
+    assert!(e.to_string().contains("per stepped lane"), "{e}");
+}

@@ -105,6 +105,35 @@ impl VecEnv {
         self.autoreset
     }
 
+    /// The lanes a request names (all lanes, in order, when `None`), checked: in range, no
+    /// duplicates.
+    fn resolve_lanes(&self, lanes: Option<&[u32]>) -> Result<Vec<usize>, SimError> {
+        let n = self.lanes.len();
+        let Some(list) = lanes else {
+            return Ok((0..n).collect());
+        };
+        let mut seen = vec![false; n];
+        list.iter()
+            .enumerate()
+            .map(|(i, &lane)| {
+                let li = lane as usize;
+                if li >= n {
+                    return Err(SimError::invalid(
+                        format!("lanes[{i}]"),
+                        format!("lane {lane} does not exist (the group has {n} lanes)"),
+                    ));
+                }
+                if std::mem::replace(&mut seen[li], true) {
+                    return Err(SimError::invalid(
+                        format!("lanes[{i}]"),
+                        format!("lane {lane} is listed twice"),
+                    ));
+                }
+                Ok(li)
+            })
+            .collect()
+    }
+
     /// Resets `lanes` (all lanes when `None`) with one seed each, writing their observations in
     /// request order into `obs`. Validates everything first: on error nothing changes.
     pub fn reset(
@@ -112,35 +141,9 @@ impl VecEnv {
         lanes: Option<&[u32]>,
         seeds: &[u64],
         obs: &mut Vec<f32>,
-        infos: Option<&mut Vec<StepInfo>>,
+        mut infos: Option<&mut Vec<StepInfo>>,
     ) -> Result<(), SimError> {
-        let n = self.lanes.len();
-        let all: Vec<u32>;
-        let chosen = match lanes {
-            Some(l) => {
-                let mut seen = vec![false; n];
-                for (i, &lane) in l.iter().enumerate() {
-                    let li = lane as usize;
-                    if li >= n {
-                        return Err(SimError::invalid(
-                            format!("lanes[{i}]"),
-                            format!("lane {lane} does not exist (the group has {n} lanes)"),
-                        ));
-                    }
-                    if std::mem::replace(&mut seen[li], true) {
-                        return Err(SimError::invalid(
-                            format!("lanes[{i}]"),
-                            format!("lane {lane} is listed twice"),
-                        ));
-                    }
-                }
-                l
-            }
-            None => {
-                all = (0..n as u32).collect();
-                &all
-            }
-        };
+        let chosen = self.resolve_lanes(lanes)?;
         if seeds.len() != chosen.len() {
             return Err(SimError::invalid(
                 "seeds",
@@ -154,12 +157,11 @@ impl VecEnv {
         let dim = self.world.obs_dim();
         obs.clear();
         obs.resize(chosen.len() * dim, 0.0);
-        let mut infos = infos;
         if let Some(i) = infos.as_deref_mut() {
             i.clear();
         }
         for (j, (&lane, &seed)) in chosen.iter().zip(seeds).enumerate() {
-            let l = &mut self.lanes[lane as usize];
+            let l = &mut self.lanes[lane];
             l.reset(&self.world, seed);
             l.write_obs(&self.world, &mut obs[j * dim..(j + 1) * dim]);
             if let Some(i) = infos.as_deref_mut() {
@@ -169,40 +171,54 @@ impl VecEnv {
         Ok(())
     }
 
-    /// Steps every lane with `actions` (`[theta, v]` per lane, row-major). Validates everything
-    /// first (count, finiteness, every lane running): on error nothing changes.
+    /// Steps every lane with `actions` (`[theta, v]` per lane, row-major).
     pub fn step(
         &mut self,
         actions: &[f32],
         out: &mut StepBatch,
         want_info: bool,
     ) -> Result<(), SimError> {
-        let n = self.lanes.len();
+        self.step_lanes(None, actions, out, want_info)
+    }
+
+    /// Steps `lanes` (all lanes when `None`) with `actions` (`[theta, v]` per listed lane,
+    /// row-major); the other lanes are untouched and `out` follows the listed order. Validates
+    /// everything first (lanes, count, finiteness, every stepped lane running): on error nothing
+    /// changes.
+    pub fn step_lanes(
+        &mut self,
+        lanes: Option<&[u32]>,
+        actions: &[f32],
+        out: &mut StepBatch,
+        want_info: bool,
+    ) -> Result<(), SimError> {
+        let chosen = self.resolve_lanes(lanes)?;
+        let n = chosen.len();
         if actions.len() != 2 * n {
             return Err(SimError::invalid(
                 "actions",
                 format!(
-                    "expected 2 values ([theta, v]) per lane, {} for {n} lanes, got {}",
+                    "expected 2 values ([theta, v]) per stepped lane, {} for {n} lanes, got {}",
                     2 * n,
                     actions.len()
                 ),
             ));
         }
-        for (i, a) in actions.chunks_exact(2).enumerate() {
+        for (j, (a, &lane)) in actions.chunks_exact(2).zip(&chosen).enumerate() {
             if let Err(which) = Lane::check_action(a[0], a[1]) {
                 let (idx, val) = if which == "theta" {
-                    (2 * i, a[0])
+                    (2 * j, a[0])
                 } else {
-                    (2 * i + 1, a[1])
+                    (2 * j + 1, a[1])
                 };
                 return Err(SimError::invalid(
                     format!("actions[{idx}]"),
-                    format!("{which} of lane {i} must be finite, got {val}"),
+                    format!("{which} of lane {lane} must be finite, got {val}"),
                 ));
             }
         }
-        for (i, l) in self.lanes.iter().enumerate() {
-            match l.status() {
+        for &i in &chosen {
+            match self.lanes[i].status() {
                 LaneStatus::Running => {}
                 LaneStatus::Fresh => {
                     return Err(SimError::FailedPrecondition(format!(
@@ -224,17 +240,13 @@ impl VecEnv {
         out.finished.clear();
         out.infos.clear();
         let w = &*self.world;
-        for (i, (l, a)) in self
-            .lanes
-            .iter_mut()
-            .zip(actions.chunks_exact(2))
-            .enumerate()
-        {
+        for (j, (&i, a)) in chosen.iter().zip(actions.chunks_exact(2)).enumerate() {
+            let l = &mut self.lanes[i];
             let r = l.step(w, a[0], a[1]);
             out.rewards.push(r.reward);
             out.terminated.push(r.terminated);
             out.truncated.push(r.truncated);
-            let slot = &mut out.obs[i * dim..(i + 1) * dim];
+            let slot = &mut out.obs[j * dim..(j + 1) * dim];
             l.write_obs(w, slot);
             if r.terminated || r.truncated {
                 let seed = l.seed();

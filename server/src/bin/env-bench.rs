@@ -127,6 +127,7 @@ async fn create(st: &mut Stream, k: u32, lanes: u32) -> anyhow::Result<u64> {
 
 fn step(id: u64, lanes: u32, t: usize) -> Rq {
     Rq::Step(pb::StepRequest {
+        lanes: vec![],
         group_id: id,
         actions: actions(lanes, t),
         want_info: false,
@@ -189,6 +190,7 @@ async fn bench(args: &Args, url: String) -> anyhow::Result<()> {
         let a = Instant::now();
         client
             .step(pb::StepRequest {
+                lanes: vec![],
                 group_id: single,
                 actions: actions(1, t),
                 want_info: false,

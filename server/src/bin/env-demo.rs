@@ -149,6 +149,7 @@ async fn demo(args: Args) -> anyhow::Result<()> {
             .collect();
         let s = c
             .step(pb::StepRequest {
+                lanes: vec![],
                 group_id: id,
                 actions,
                 want_info: false,

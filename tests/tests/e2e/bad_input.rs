@@ -36,6 +36,7 @@ fn create(sc: pb::Scenario, lanes: u32) -> pb::CreateGroupRequest {
 
 fn step(id: u64, actions: Vec<f32>) -> pb::StepRequest {
     pb::StepRequest {
+        lanes: vec![],
         group_id: id,
         actions,
         want_info: false,

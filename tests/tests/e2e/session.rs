@@ -86,6 +86,7 @@ async fn stream_and_unary_give_the_same_bits() {
         let a = actions(t, 2);
         let Rs::Step(x) = st
             .call(Rq::Step(pb::StepRequest {
+                lanes: vec![],
                 group_id: c.group_id,
                 actions: a.clone(),
                 want_info: false,
@@ -97,6 +98,7 @@ async fn stream_and_unary_give_the_same_bits() {
         let y = s
             .client
             .step(pb::StepRequest {
+                lanes: vec![],
                 group_id: uid,
                 actions: a,
                 want_info: false,
@@ -123,6 +125,7 @@ async fn errors_are_in_band_and_the_stream_stays_open() {
     let mut st = Stream::open(&s).await;
     let Rs::Error(e) = st
         .call(Rq::Step(pb::StepRequest {
+            lanes: vec![],
             group_id: 999,
             actions: vec![0.0, 1.0],
             want_info: false,

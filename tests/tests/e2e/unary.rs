@@ -75,6 +75,7 @@ async fn the_wire_equals_the_library_bit_for_bit() {
         let got = s
             .client
             .step(pb::StepRequest {
+                lanes: vec![],
                 group_id: id,
                 actions: a.clone(),
                 want_info: t % 50 == 0,

@@ -341,6 +341,25 @@ async fn malformed_requests_are_refused_precisely_and_change_nothing() {
         Code::NotFound,
         "group 777",
     );
+    let subset = |lanes: Vec<u32>, actions: Vec<f32>| pb::StepRequest {
+        lanes,
+        ..step(gid, actions)
+    };
+    refused(
+        c.step(subset(vec![2], vec![0.0, 1.0])).await,
+        Code::InvalidArgument,
+        "lanes[0]",
+    );
+    refused(
+        c.step(subset(vec![0, 0], vec![0.0; 4])).await,
+        Code::InvalidArgument,
+        "lanes[1]",
+    );
+    refused(
+        c.step(subset(vec![1], vec![0.0; 4])).await,
+        Code::InvalidArgument,
+        "per stepped lane",
+    );
     // Describe / Close
     refused(
         c.describe(pb::DescribeRequest { group_id: 0 }).await,

@@ -54,7 +54,12 @@ class EnvError(Exception):
         self.message = message
         self.call = call
         where = f"{call}: " if call else ""
-        super().__init__(f"{where}{code.name}: {message}")
+        self._text = f"{where}{code.name}: {message}"
+        super().__init__(self._text)
+        self.args = (self._text,)  # OSError-based subclasses set args in __new__, not __init__
+
+    def __str__(self) -> str:
+        return self._text
 
     def __reduce__(self):
         return (EnvError, (self.code, self.message, self.call))

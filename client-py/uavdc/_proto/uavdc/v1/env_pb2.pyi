@@ -199,14 +199,16 @@ class ResetResponse(_message.Message):
     def __init__(self, obs: _Optional[bytes] = ..., infos: _Optional[_Iterable[_Union[StepInfo, _Mapping]]] = ...) -> None: ...
 
 class StepRequest(_message.Message):
-    __slots__ = ("group_id", "actions", "want_info")
+    __slots__ = ("group_id", "actions", "want_info", "lanes")
     GROUP_ID_FIELD_NUMBER: _ClassVar[int]
     ACTIONS_FIELD_NUMBER: _ClassVar[int]
     WANT_INFO_FIELD_NUMBER: _ClassVar[int]
+    LANES_FIELD_NUMBER: _ClassVar[int]
     group_id: int
     actions: _containers.RepeatedScalarFieldContainer[float]
     want_info: bool
-    def __init__(self, group_id: _Optional[int] = ..., actions: _Optional[_Iterable[float]] = ..., want_info: _Optional[bool] = ...) -> None: ...
+    lanes: _containers.RepeatedScalarFieldContainer[int]
+    def __init__(self, group_id: _Optional[int] = ..., actions: _Optional[_Iterable[float]] = ..., want_info: _Optional[bool] = ..., lanes: _Optional[_Iterable[int]] = ...) -> None: ...
 
 class EpisodeEnd(_message.Message):
     __slots__ = ("lane", "final_obs", "metrics", "seed", "next_seed", "final_info")

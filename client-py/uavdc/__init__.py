@@ -1,0 +1,71 @@
+"""uavdc: the Python client of the uavdc environment server.
+
+- :class:`Client` / :class:`Group`: the gRPC API (groups of lanes, batched reset/step/describe).
+- :class:`UavdcEnv`: a ``gymnasium.Env`` for one lane; :class:`UavdcVectorEnv`: a
+  ``gymnasium.vector.VectorEnv`` over one group (``SAME_STEP`` autoreset).
+- ``gymnasium.make("uavdc/Uavdc-v0", address=..., num_nodes=...)`` and
+  ``gymnasium.make_vec("uavdc/Uavdc-v0", num_envs=N, address=...)`` once ``uavdc`` is imported.
+- :func:`evaluate`, :func:`rollout`, :func:`plot_map`, :class:`GreedyNearestPolicy`,
+  :class:`RandomPolicy`: notebook helpers.
+- :class:`LocalServer`: start an ``env-server`` binary as a child process.
+"""
+
+from ._registration import ENV_ID, register_envs
+from .client import (
+    PROPULSION_FIELDS,
+    SCENARIO_FIELDS,
+    Client,
+    Description,
+    EpisodeEnd,
+    Group,
+    GroupSpec,
+    StepResult,
+    next_episode_seed,
+)
+from .env import UavdcEnv
+from .errors import (
+    DeadlineExceededError,
+    EnvError,
+    FailedPreconditionError,
+    InvalidArgumentError,
+    NotFoundError,
+    ResourceExhaustedError,
+    UnavailableError,
+)
+from .helpers import GreedyNearestPolicy, RandomPolicy, evaluate, plot_map, rollout
+from .server import LocalServer, find_server_binary
+from .vector import UavdcVectorEnv
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ENV_ID",
+    "PROPULSION_FIELDS",
+    "SCENARIO_FIELDS",
+    "Client",
+    "DeadlineExceededError",
+    "Description",
+    "EnvError",
+    "EpisodeEnd",
+    "FailedPreconditionError",
+    "GreedyNearestPolicy",
+    "Group",
+    "GroupSpec",
+    "InvalidArgumentError",
+    "LocalServer",
+    "NotFoundError",
+    "RandomPolicy",
+    "ResourceExhaustedError",
+    "StepResult",
+    "UavdcEnv",
+    "UavdcVectorEnv",
+    "UnavailableError",
+    "evaluate",
+    "find_server_binary",
+    "next_episode_seed",
+    "plot_map",
+    "register_envs",
+    "rollout",
+]
+
+register_envs()

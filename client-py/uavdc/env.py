@@ -1,0 +1,114 @@
+"""``gymnasium.Env`` for one lane of a server-side group (``AUTORESET_DISABLED``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .client import Client, Group, GroupSpec
+
+__all__ = ["UavdcEnv", "observation_space", "action_space"]
+
+_SEED_HIGH = np.iinfo(np.int64).max  # seeds drawn from np_random lie in [0, 2^63)
+
+
+def observation_space(spec: GroupSpec) -> spaces.Box:
+    """The Box of one lane's observation: the spec's per-field bounds, float32."""
+    return spaces.Box(low=spec.observation_low, high=spec.observation_high, dtype=np.float32)
+
+
+def action_space(spec: GroupSpec) -> spaces.Box:
+    """The Box of one lane's action ``[theta, v]``: ``[0, 2pi] x [0, v_max]``, float32."""
+    return spaces.Box(low=spec.action_low, high=spec.action_high, dtype=np.float32)
+
+
+class UavdcEnv(gym.Env):
+    """One UAV data-collection environment, simulated by an ``env-server``.
+
+    Args:
+        address: ``host:port`` of the server (ignored when ``client`` is given).
+        client: an existing :class:`uavdc.Client` to use (not closed by :meth:`close`).
+        timeout, credentials, use_session: passed to :class:`uavdc.Client`.
+        **scenario: ``Scenario`` fields (``num_nodes=25``, ``max_steps=200``, ...).
+
+    ``reset(seed=s)`` runs the episode with seed ``s`` and reseeds ``np_random``; ``reset()``
+    draws the episode seed from ``np_random``. ``step`` returns the per-step details in ``info``
+    (``x, y, pheromone, snr_db, los, served_now, hover_time, step_time, step_energy,
+    boundary_violation, elapsed_time, energy, steps, served_total``) and, on the step that ends the
+    episode, ``info["metrics"]`` (the server's episode metrics) and ``info["episode_seed"]``.
+    Stepping after the end without a reset raises :class:`uavdc.errors.FailedPreconditionError`.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        address: str = "127.0.0.1:50051",
+        *,
+        client: Client | None = None,
+        timeout: float | None = 30.0,
+        credentials=None,
+        use_session: bool = True,
+        render_mode: str | None = None,
+        **scenario: Any,
+    ):
+        if render_mode is not None:
+            raise ValueError(f"UavdcEnv has no render modes, got render_mode={render_mode!r}; use uavdc.plot_map")
+        self._own_client = client is None
+        self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session)
+        try:
+            self.group: Group = self.client.create_group(num_lanes=1, autoreset=False, **scenario)
+        except BaseException:
+            if self._own_client:
+                self.client.close()
+            raise
+        self.spec_ = self.group.spec
+        self.observation_space = observation_space(self.spec_)
+        self.action_space = action_space(self.spec_)
+        self.episode_seed: int | None = None
+
+    # gymnasium reserves `spec` for its EnvSpec; the server's is `server_spec`.
+    @property
+    def server_spec(self) -> GroupSpec:
+        return self.spec_
+
+    def describe(self):
+        """The group's :class:`uavdc.Description` (map, nodes, coverage radius, lane state)."""
+        return self.group.describe()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            if seed < 0:
+                raise ValueError(f"seed must be >= 0, got {seed}")
+            episode_seed = int(seed)
+        else:
+            episode_seed = int(self.np_random.integers(0, _SEED_HIGH))
+        obs, infos = self.group.reset([episode_seed], want_info=True)
+        self.episode_seed = episode_seed
+        info = infos[0]
+        info["episode_seed"] = episode_seed
+        return obs[0], info
+
+    def step(self, action):
+        r = self.group.step(np.asarray(action, dtype=np.float32).reshape(1, 2), want_info=True)
+        info = r.infos[0]
+        if r.finished:
+            end = r.finished[0]
+            info["metrics"] = end.metrics
+            info["episode_seed"] = end.seed
+        return r.obs[0], float(r.rewards[0]), bool(r.terminated[0]), bool(r.truncated[0]), info
+
+    def close(self):
+        group = getattr(self, "group", None)
+        if group is not None and not group.closed and not self.client._closed:
+            try:
+                group.close()
+            except Exception:  # noqa: BLE001 - the server may already have dropped it
+                pass
+        if getattr(self, "_own_client", False):
+            self.client.close()
+        super().close()

@@ -1,0 +1,213 @@
+"""Notebook helpers: simple policies, rollouts, evaluation and a map plot."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .client import Description, Group, next_episode_seed
+from .vector import UavdcVectorEnv
+
+__all__ = ["GreedyNearestPolicy", "RandomPolicy", "rollout", "evaluate", "plot_map"]
+
+Policy = Callable[[np.ndarray], Any]
+
+
+class RandomPolicy:
+    """Uniform random actions ``[theta, v]`` in ``[0, 2pi) x [0, v_max]``; works on one
+    observation ``(obs_dim,)`` or a batch ``(n, obs_dim)``."""
+
+    def __init__(self, v_max: float = 20.0, seed: int | None = None):
+        self.v_max = float(v_max)
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        shape = obs.shape[:-1] + (2,)
+        a = self.rng.random(shape, dtype=np.float32)
+        a[..., 0] *= np.float32(2 * math.pi)
+        a[..., 1] *= np.float32(self.v_max)
+        return a
+
+
+class GreedyNearestPolicy:
+    """Flies at up to ``v_max`` towards the nearest node not yet served (``c_k = 0`` in the
+    observation), slowing down to stop on it; hovers when every node is served.
+
+    Built from a :class:`uavdc.Description` (``group.describe()`` / ``env.describe()``), since the
+    observation carries the UAV position (``x/D, y/D``) and the served flags but not the node
+    positions. Works on one observation or a batch.
+    """
+
+    def __init__(self, description: Description):
+        self.nodes = np.asarray(description.nodes, dtype=np.float64)
+        self.k = len(self.nodes)
+        self.area_side = description.area_side
+        self.v_max = float(description.scenario["max_speed"])
+        self.flight_time = float(description.scenario["flight_time"])
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        single = obs.ndim == 1
+        o = obs.reshape(-1, obs.shape[-1])
+        k = self.k
+        served = o[:, k : 2 * k] > 0.5
+        pos = o[:, 2 * k : 2 * k + 2] * self.area_side
+        delta = self.nodes[None, :, :] - pos[:, None, :]  # (n, K, 2)
+        dist = np.hypot(delta[..., 0], delta[..., 1])
+        dist = np.where(served, np.inf, dist)
+        target = np.argmin(dist, axis=1)
+        rows = np.arange(len(o))
+        d = delta[rows, target]
+        left = dist[rows, target]
+        theta = np.mod(np.arctan2(d[:, 1], d[:, 0]), 2 * math.pi)
+        # Every node served: no target (infinite distance), hover.
+        v = np.minimum(self.v_max, np.where(np.isfinite(left), left, 0.0) / self.flight_time)
+        a = np.stack([theta, v], axis=1).astype(np.float32)
+        return a[0] if single else a
+
+
+def _base(env):
+    return getattr(env, "unwrapped", env)
+
+
+def rollout(env, policy: Policy, seed: int | None = None) -> dict[str, Any]:
+    """Runs one episode of a :class:`uavdc.UavdcEnv` (possibly wrapped) with ``policy``.
+
+    Returns ``trajectory`` ((steps+1, 2) positions in m, start first), ``rewards``, ``served``
+    (bool per node at the end), ``metrics`` (the server's episode metrics), ``seed`` and
+    ``infos`` (the per-step info dicts).
+    """
+    base = _base(env)
+    k = base.server_spec.num_nodes
+    obs, info = env.reset(seed=seed)
+    traj = [(info["x"], info["y"])]
+    rewards, infos = [], []
+    while True:
+        obs, r, terminated, truncated, info = env.step(policy(obs))
+        traj.append((info["x"], info["y"]))
+        rewards.append(r)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return {
+        "trajectory": np.array(traj, dtype=np.float64),
+        "rewards": np.array(rewards, dtype=np.float64),
+        "served": np.asarray(obs[k : 2 * k]) > 0.5,
+        "metrics": info.get("metrics", {}),
+        "seed": info.get("episode_seed", seed),
+        "infos": infos,
+    }
+
+
+def evaluate(env_or_group, policy: Policy, episodes: int = 10, seed: int = 0, vectorized: bool = False) -> list[dict[str, Any]]:
+    """Runs ``episodes`` episodes and returns one metrics dict per episode (the server's
+    ``EpisodeMetrics`` fields plus ``seed``, and ``lane`` for a group).
+
+    ``env_or_group`` is a :class:`uavdc.UavdcEnv` (or a gymnasium wrapper of one): episode ``e``
+    has seed ``seed + e``. Or a :class:`uavdc.Group` / :class:`uavdc.UavdcVectorEnv`: lane ``i``
+    starts with seed ``seed + i`` and runs ``episodes // n`` (+1 for the first ``episodes % n``
+    lanes) episodes, each next seed being :func:`uavdc.next_episode_seed` of the previous;
+    results are ordered by lane, then episode. ``policy`` maps one observation to one action, or
+    with ``vectorized=True`` a batch ``(n, obs_dim)`` to ``(n, 2)`` actions (groups only).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if isinstance(env_or_group, Group):
+        return _evaluate_group(env_or_group, policy, episodes, seed, vectorized)
+    if isinstance(_base(env_or_group), UavdcVectorEnv):
+        return _evaluate_group(_base(env_or_group).group, policy, episodes, seed, vectorized)
+    if vectorized:
+        raise ValueError("vectorized=True needs a Group or a UavdcVectorEnv")
+    out = []
+    for e in range(episodes):
+        res = rollout(env_or_group, policy, seed=seed + e)
+        m = dict(res["metrics"])
+        m["seed"] = seed + e
+        out.append(m)
+    return out
+
+
+def _evaluate_group(group: Group, policy: Policy, episodes: int, seed: int, vectorized: bool) -> list[dict[str, Any]]:
+    n = group.num_lanes
+    quota = [episodes // n + (1 if i < episodes % n else 0) for i in range(n)]
+    results: list[list[dict[str, Any]]] = [[] for _ in range(n)]
+    obs = group.reset([seed + i for i in range(n)])
+    while any(len(results[i]) < quota[i] for i in range(n)):
+        actions = policy(obs) if vectorized else np.stack([np.asarray(policy(o), dtype=np.float32) for o in obs])
+        r = group.step(actions)
+        obs = r.obs
+        again_lanes, again_seeds = [], []
+        for end in r.finished:
+            if len(results[end.lane]) < quota[end.lane]:
+                m = dict(end.metrics)
+                m["seed"] = end.seed
+                m["lane"] = end.lane
+                results[end.lane].append(m)
+            if not group.autoreset:
+                again_lanes.append(end.lane)
+                again_seeds.append(next_episode_seed(end.seed))
+        if again_lanes:
+            obs[again_lanes] = group.reset(again_seeds, lanes=again_lanes)
+    return [m for lane in results for m in lane]
+
+
+def plot_map(
+    description: Description,
+    trajectory: np.ndarray | None = None,
+    ax=None,
+    served: np.ndarray | None = None,
+    show_coverage: bool = False,
+    colorbar: bool = True,
+    cmap: str = "Greys",
+    title: str | None = None,
+):
+    """Draws the map of ``description`` (from ``describe()``): buildings shaded by height, nodes
+    (green served / red unserved when ``served`` is given, else blue), the UAV path
+    ``trajectory`` ((n, 2) metres) with its start (triangle) and end (square). Returns the axes."""
+    try:
+        import matplotlib.pyplot as plt
+        from matplotlib.collections import PatchCollection
+        from matplotlib.patches import Circle, Rectangle
+    except ImportError as e:  # pragma: no cover - depends on the install
+        raise ImportError("uavdc.plot_map needs matplotlib: pip install 'uavdc[plot]'") from e
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 6))
+    side = description.area_side
+    b = np.asarray(description.buildings).reshape(-1, 5)
+    if len(b):
+        rects = [Rectangle((x0, y0), x1 - x0, y1 - y0) for x0, y0, x1, y1, _ in b]
+        pc = PatchCollection(rects, cmap=cmap, edgecolor="none", alpha=0.85)
+        pc.set_array(b[:, 4])
+        pc.set_clim(0.0, max(float(b[:, 4].max()), 1.0))
+        ax.add_collection(pc)
+        if colorbar:
+            ax.figure.colorbar(pc, ax=ax, label="building height (m)", fraction=0.046, pad=0.04)
+    nodes = np.asarray(description.nodes).reshape(-1, 2)
+    if served is None:
+        ax.scatter(nodes[:, 0], nodes[:, 1], c="tab:blue", s=28, zorder=3, label="node")
+    else:
+        s = np.asarray(served, dtype=bool)
+        ax.scatter(nodes[s, 0], nodes[s, 1], c="tab:green", s=28, zorder=3, label=f"served ({s.sum()})")
+        ax.scatter(nodes[~s, 0], nodes[~s, 1], c="tab:red", marker="x", s=36, zorder=3, label=f"unserved ({(~s).sum()})")
+    if show_coverage:
+        for x, y in nodes:
+            ax.add_patch(Circle((x, y), description.coverage_radius, fill=False, lw=0.5, ls=":", color="tab:blue"))
+    if trajectory is not None:
+        t = np.asarray(trajectory, dtype=np.float64).reshape(-1, 2)
+        ax.plot(t[:, 0], t[:, 1], "-", color="tab:orange", lw=1.6, zorder=4, label="UAV path")
+        ax.plot(t[0, 0], t[0, 1], "^", color="tab:orange", mec="k", ms=10, zorder=5, label="start")
+        ax.plot(t[-1, 0], t[-1, 1], "s", color="tab:orange", mec="k", ms=7, zorder=5, label="end")
+    ax.set_xlim(0, side)
+    ax.set_ylim(0, side)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    if title:
+        ax.set_title(title)
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    return ax

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The whole test suite, from a fresh machine: installs what it needs, then lints, Rust tests
+# (unit, property, determinism, end-to-end over real gRPC) and the Python client's tests against a
+# real env-server binary.
+set -euo pipefail
+cd "$(dirname "$0")"
+scripts/setup.sh --python
+
+echo "== cargo fmt --check"
+cargo fmt --all -- --check
+echo "== cargo clippy"
+cargo clippy --locked --workspace --all-targets -- -D warnings
+echo "== cargo build -p uavdc-server (no libtorch needed)"
+cargo build --locked --release -p uavdc-server --bins
+echo "== cargo test"
+cargo test --locked --workspace
+echo "== pytest client-py"
+(cd client-py && UAVDC_ENV_SERVER="$PWD/../target/release/env-server" ../.venv/bin/python -m pytest -q)

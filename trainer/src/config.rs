@@ -1,0 +1,243 @@
+//! The training configuration: every SPEC §5 hyper-parameter, the scenario, the four trick
+//! switches, seeds and the run directory; TOML, validated as a whole before anything runs.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+use uavdc_sim::ScenarioConfig;
+
+/// TD3 hyper-parameters (SPEC §5 defaults).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Td3Config {
+    /// Units in each of the two hidden layers of the actor and the critics.
+    pub hidden: i64,
+    /// Actor learning rate.
+    pub actor_lr: f64,
+    /// Critic learning rate.
+    pub critic_lr: f64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Replay capacity, transitions.
+    pub replay_capacity: usize,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Polyak rate τ.
+    pub tau: f64,
+    /// Updates start once the buffer holds more than this many transitions.
+    pub learning_starts: usize,
+    /// Exploration noise std at the first episode (in the actor's [-1, 1] output space).
+    pub sigma_start: f64,
+    /// Factor applied to σ after every episode.
+    pub sigma_decay: f64,
+    /// Target-policy smoothing noise std.
+    pub target_noise: f64,
+    /// Clip of the target-policy noise.
+    pub target_noise_clip: f64,
+    /// Critic updates per actor (and target) update.
+    pub policy_delay: u64,
+}
+
+impl Default for Td3Config {
+    fn default() -> Self {
+        Self {
+            hidden: 400,
+            actor_lr: 1e-4,
+            critic_lr: 1e-4,
+            batch_size: 256,
+            replay_capacity: 100_000,
+            gamma: 0.99,
+            tau: 0.005,
+            learning_starts: 2000,
+            sigma_start: 0.6,
+            sigma_decay: 0.999,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            policy_delay: 2,
+        }
+    }
+}
+
+/// The four tricks of TD3-TDCTM (SPEC §5), each a switch for the ablation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Tricks {
+    /// 1. ζ is part of the state.
+    pub information_enhancement: bool,
+    /// 2. The dense reward (off: only N_re at completion).
+    pub reward_shaping: bool,
+    /// 3. `[x/D, y/D, ζ']` passes a dense ReLU layer of 2K units before the networks.
+    pub dimension_spread: bool,
+    /// 4. The target masks terminated only (off: truncation too).
+    pub done_or_terminated: bool,
+}
+
+impl Default for Tricks {
+    fn default() -> Self {
+        Self {
+            information_enhancement: true,
+            reward_shaping: true,
+            dimension_spread: true,
+            done_or_terminated: true,
+        }
+    }
+}
+
+/// Evaluation protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Episodes (the paper's protocol: 25).
+    pub episodes: u32,
+    /// Seed of the first evaluation episode; episode i uses `seed + i`.
+    pub seed: u64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            episodes: 25,
+            seed: 1_000_000,
+        }
+    }
+}
+
+/// Everything one training run needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Where the config, checkpoints and metrics go.
+    pub run_dir: PathBuf,
+    /// Episodes to train, M.
+    pub episodes: u64,
+    /// Environments stepped in parallel (one update per environment step either way).
+    pub lanes: u32,
+    /// Seed of initialisation, exploration noise and replay sampling.
+    pub seed: u64,
+    /// Seed of lane 0's first episode; lane i starts with `episode_seed + i`.
+    pub episode_seed: u64,
+    /// Checkpoint every this many episodes (0: only at the end and on a signal).
+    pub checkpoint_every: u64,
+    /// libtorch intra-op threads (0: all cores).
+    pub threads: i32,
+    /// Environment servers; empty: an embedded server on 127.0.0.1:0.
+    pub envs: Vec<String>,
+    /// The scenario (SPEC §1–4).
+    pub scenario: ScenarioConfig,
+    /// TD3 hyper-parameters.
+    pub td3: Td3Config,
+    /// Trick switches.
+    pub tricks: Tricks,
+    /// Evaluation protocol.
+    pub eval: EvalConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            run_dir: PathBuf::from("runs/default"),
+            episodes: 8000,
+            lanes: 1,
+            seed: 0,
+            episode_seed: 1,
+            checkpoint_every: 100,
+            threads: 0,
+            envs: Vec::new(),
+            scenario: ScenarioConfig::default(),
+            td3: Td3Config::default(),
+            tricks: Tricks::default(),
+            eval: EvalConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a TOML config.
+    pub fn from_path(path: &std::path::Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    }
+
+    /// The scenario the servers run: the configured one with reward shaping set by trick 2.
+    pub fn env_scenario(&self) -> ScenarioConfig {
+        ScenarioConfig {
+            reward_shaping: self.tricks.reward_shaping,
+            ..self.scenario.clone()
+        }
+    }
+
+    /// Checks every field; all problems are reported together, each naming its field.
+    pub fn validate(&self) -> Result<(), String> {
+        let mut errs: Vec<String> = Vec::new();
+        let mut need = |ok: bool, field: &str, what: &str| {
+            if !ok {
+                errs.push(format!("{field}: {what}"));
+            }
+        };
+        let t = &self.td3;
+        need(self.episodes >= 1, "episodes", "must be >= 1");
+        need((1..=4096).contains(&self.lanes), "lanes", "must be in 1..=4096");
+        need(self.threads >= 0, "threads", "must be >= 0");
+        need(!self.run_dir.as_os_str().is_empty(), "run_dir", "must not be empty");
+        for (i, e) in self.envs.iter().enumerate() {
+            need(
+                e.starts_with("http://") || e.starts_with("https://"),
+                &format!("envs[{i}]"),
+                &format!("{e:?} must be an http:// or https:// URL"),
+            );
+        }
+        need((1..=1 << 16).contains(&t.hidden), "td3.hidden", "must be in 1..=65536");
+        for (f, v) in [("td3.actor_lr", t.actor_lr), ("td3.critic_lr", t.critic_lr)] {
+            need(v.is_finite() && v > 0.0, f, "must be a finite number > 0");
+        }
+        need(t.batch_size >= 1, "td3.batch_size", "must be >= 1");
+        need(t.replay_capacity >= t.batch_size, "td3.replay_capacity", "must be >= td3.batch_size");
+        need(t.replay_capacity <= 50_000_000, "td3.replay_capacity", "must be <= 50000000");
+        need((0.0..=1.0).contains(&t.gamma), "td3.gamma", "must be in [0, 1]");
+        need(t.tau > 0.0 && t.tau <= 1.0, "td3.tau", "must be in (0, 1]");
+        need(t.sigma_start.is_finite() && t.sigma_start >= 0.0, "td3.sigma_start", "must be >= 0");
+        need(t.sigma_decay > 0.0 && t.sigma_decay <= 1.0, "td3.sigma_decay", "must be in (0, 1]");
+        need(t.target_noise.is_finite() && t.target_noise >= 0.0, "td3.target_noise", "must be >= 0");
+        need(
+            t.target_noise_clip.is_finite() && t.target_noise_clip >= 0.0,
+            "td3.target_noise_clip",
+            "must be >= 0",
+        );
+        need(t.policy_delay >= 1, "td3.policy_delay", "must be >= 1");
+        need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
+        if let Err(e) = self.scenario.validate() {
+            errs.push(e.to_string().replace("invalid scenario: ", "").split("; ").map(|f| format!("scenario.{f}")).collect::<Vec<_>>().join("; "));
+        }
+        if errs.is_empty() { Ok(()) } else { Err(errs.join("; ")) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_paper_and_validate() {
+        let c = TrainConfig::default();
+        c.validate().unwrap();
+        assert_eq!((c.td3.hidden, c.td3.batch_size, c.td3.replay_capacity), (400, 256, 100_000));
+        assert_eq!((c.td3.gamma, c.td3.tau, c.td3.learning_starts), (0.99, 0.005, 2000));
+        assert_eq!((c.td3.sigma_start, c.td3.sigma_decay, c.episodes), (0.6, 0.999, 8000));
+        let back: TrainConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn every_bad_field_is_named() {
+        let mut c = TrainConfig::default();
+        c.td3.gamma = 2.0;
+        c.lanes = 0;
+        c.scenario.altitude = -1.0;
+        c.envs = vec!["localhost:1".into()];
+        let e = c.validate().unwrap_err();
+        for f in ["td3.gamma", "lanes", "scenario.altitude", "envs[0]"] {
+            assert!(e.contains(f), "{e}");
+        }
+        assert!(toml::from_str::<TrainConfig>("[td3]\nhiden = 3").is_err());
+    }
+}

@@ -1,0 +1,404 @@
+//! The actor and the twin critics of TD3-TDCTM (SPEC §5), with the dimension-spread input layer.
+//!
+//! Every network keeps all its parameters in one flat leaf tensor, and each weight is a view into
+//! it: the optimiser, the Polyak update and gradient zeroing are then a handful of whole-tensor ops
+//! instead of a dozen per layer. The twin critics are fused: each layer of both critics is one
+//! batched matmul (`baddbmm`) over a leading dimension of 2.
+//!
+//! Initialisation matches PyTorch's `nn.Linear`: weights and biases uniform in
+//! `[-1/sqrt(fan_in), 1/sqrt(fan_in)]`, drawn from the trainer's seeded generator.
+
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use tch::{Kind, Tensor};
+
+/// Shape of the network inputs implied by K and the trick switches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InputLayout {
+    /// K.
+    pub k: usize,
+    /// Trick 1: ζ is part of the state.
+    pub information_enhancement: bool,
+    /// Trick 3: the low-dimensional part passes a dense ReLU layer of 2K units first.
+    pub dimension_spread: bool,
+}
+
+impl InputLayout {
+    /// Length of the state the networks see: 2K + 3, or 2K + 2 without ζ.
+    pub fn state_dim(&self) -> usize {
+        2 * self.k + self.low_dim()
+    }
+
+    /// Length of the low-dimensional part `[x/D, y/D(, ζ')]`.
+    pub fn low_dim(&self) -> usize {
+        if self.information_enhancement { 3 } else { 2 }
+    }
+
+    /// Width of the first hidden layer's input: `[b, c]` plus the spread (2K) or the raw low part.
+    pub fn feature_dim(&self) -> usize {
+        if self.dimension_spread {
+            4 * self.k
+        } else {
+            self.state_dim()
+        }
+    }
+
+    /// Splits a batch of states `[B, state_dim]` into `[b, c]` and the low part.
+    pub fn split(&self, s: &Tensor) -> (Tensor, Tensor) {
+        let bc = s.narrow(1, 0, 2 * self.k as i64);
+        let low = s.narrow(1, 2 * self.k as i64, self.low_dim() as i64);
+        (bc, low)
+    }
+}
+
+/// One named parameter: shape and PyTorch `nn.Linear` fan-in.
+#[derive(Clone, Debug)]
+struct ParamSpec {
+    name: String,
+    shape: Vec<i64>,
+    fan_in: i64,
+}
+
+/// All parameters of one network in one flat leaf tensor, with a view per parameter.
+#[derive(Debug)]
+pub struct ParamSet {
+    /// The leaf that owns the storage and accumulates the gradient.
+    flat: Tensor,
+    /// Views into `flat`, in spec order.
+    views: Vec<Tensor>,
+    /// Names, in spec order (checkpoint keys).
+    names: Vec<String>,
+}
+
+impl ParamSet {
+    fn new(specs: &[ParamSpec], rng: &mut ChaCha8Rng) -> Self {
+        let mut values: Vec<f32> = Vec::new();
+        for s in specs {
+            let n: i64 = s.shape.iter().product();
+            let bound = 1.0 / (s.fan_in as f64).sqrt();
+            values.extend((0..n).map(|_| ((rng.random::<f64>() * 2.0 - 1.0) * bound) as f32));
+        }
+        Self::from_values(specs, &values)
+    }
+
+    fn from_values(specs: &[ParamSpec], values: &[f32]) -> Self {
+        let flat = Tensor::from_slice(values).set_requires_grad(true);
+        let mut views = Vec::with_capacity(specs.len());
+        let mut off = 0i64;
+        for s in specs {
+            let n: i64 = s.shape.iter().product();
+            views.push(flat.narrow(0, off, n).view(s.shape.as_slice()));
+            off += n;
+        }
+        Self {
+            flat,
+            views,
+            names: specs.iter().map(|s| s.name.clone()).collect(),
+        }
+    }
+
+    /// The flat leaf (for the optimiser, Polyak updates and checkpoints).
+    pub fn flat(&self) -> &Tensor {
+        &self.flat
+    }
+
+    /// Parameter count.
+    pub fn numel(&self) -> i64 {
+        self.flat.size()[0]
+    }
+
+    /// The parameter names, in storage order.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// A deep copy with its own storage (targets start as copies of their online networks).
+    fn deep_clone(&self, specs: &[ParamSpec]) -> Self {
+        Self::from_values(specs, &to_vec(&self.flat))
+    }
+
+    /// Overwrites the values (a checkpoint load); the shape must match.
+    pub fn load(&mut self, values: &[f32]) -> Result<(), String> {
+        if values.len() as i64 != self.numel() {
+            return Err(format!("expected {} values, got {}", self.numel(), values.len()));
+        }
+        tch::no_grad(|| self.flat.copy_(&Tensor::from_slice(values)));
+        Ok(())
+    }
+
+    /// Clears the accumulated gradient.
+    pub fn zero_grad(&mut self) {
+        self.flat.zero_grad();
+    }
+
+    /// Turns gradient tracking on or off (off while only the inputs need gradients).
+    pub fn set_trainable(&mut self, on: bool) {
+        let _ = self.flat.requires_grad_(on);
+    }
+}
+
+/// A tensor's values as a `Vec<f32>`.
+pub fn to_vec(t: &Tensor) -> Vec<f32> {
+    let t = t.detach().to_kind(Kind::Float).contiguous().view(-1);
+    let n = t.size()[0] as usize;
+    let mut out = vec![0.0f32; n];
+    t.copy_data(&mut out, n);
+    out
+}
+
+fn spec(name: &str, shape: &[i64], fan_in: i64) -> ParamSpec {
+    ParamSpec {
+        name: name.to_owned(),
+        shape: shape.to_vec(),
+        fan_in,
+    }
+}
+
+/// `relu(low·Ws + bs)` concatenated after `[b, c]` (trick 3), or the raw state.
+fn features(layout: &InputLayout, s: &Tensor, spread: Option<(&Tensor, &Tensor)>) -> Tensor {
+    match spread {
+        Some((w, b)) => {
+            let (bc, low) = layout.split(s);
+            Tensor::cat(&[bc, b.addmm(&low, w).relu()], 1)
+        }
+        None => s.shallow_clone(),
+    }
+}
+
+/// The deterministic policy π(s): two ReLU hidden layers and a tanh output of 2 values.
+#[derive(Debug)]
+pub struct Actor {
+    /// Input layout.
+    pub layout: InputLayout,
+    /// Parameters: [spread.w, spread.b,] l1.w, l1.b, l2.w, l2.b, out.w, out.b; weights `[in, out]`.
+    pub params: ParamSet,
+    specs: Vec<ParamSpec>,
+}
+
+impl Actor {
+    /// A freshly initialised actor with `hidden` units per hidden layer.
+    pub fn new(layout: InputLayout, hidden: i64, rng: &mut ChaCha8Rng) -> Self {
+        let specs = Self::specs(&layout, hidden);
+        let params = ParamSet::new(&specs, rng);
+        Self { layout, params, specs }
+    }
+
+    fn specs(layout: &InputLayout, hidden: i64) -> Vec<ParamSpec> {
+        let mut v = Vec::new();
+        let f = layout.feature_dim() as i64;
+        if layout.dimension_spread {
+            let (lo, k2) = (layout.low_dim() as i64, 2 * layout.k as i64);
+            v.push(spec("spread.w", &[lo, k2], lo));
+            v.push(spec("spread.b", &[k2], lo));
+        }
+        v.push(spec("l1.w", &[f, hidden], f));
+        v.push(spec("l1.b", &[hidden], f));
+        v.push(spec("l2.w", &[hidden, hidden], hidden));
+        v.push(spec("l2.b", &[hidden], hidden));
+        v.push(spec("out.w", &[hidden, 2], hidden));
+        v.push(spec("out.b", &[2], hidden));
+        v
+    }
+
+    /// A copy with its own storage.
+    pub fn deep_clone(&self) -> Self {
+        Self {
+            layout: self.layout,
+            params: self.params.deep_clone(&self.specs),
+            specs: self.specs.clone(),
+        }
+    }
+
+    /// π(s) in `[-1, 1]²` for states `[B, state_dim]`.
+    pub fn forward(&self, s: &Tensor) -> Tensor {
+        let p = &self.params.views;
+        let (spread, rest) = if self.layout.dimension_spread {
+            (Some((&p[0], &p[1])), &p[2..])
+        } else {
+            (None, &p[..])
+        };
+        let x = features(&self.layout, s, spread);
+        let h = rest[1].addmm(&x, &rest[0]).relu();
+        let h = rest[3].addmm(&h, &rest[2]).relu();
+        rest[5].addmm(&h, &rest[4]).tanh()
+    }
+}
+
+/// Both critics Q1, Q2 fused: every layer is one batched matmul over a leading dimension of 2.
+#[derive(Debug)]
+pub struct TwinCritic {
+    /// Input layout.
+    pub layout: InputLayout,
+    /// Parameters: [spread.w [2,lo,2K], spread.b [2,1,2K],] l1.w [2,F+2,H], l1.b [2,1,H],
+    /// l2.w [2,H,H], l2.b [2,1,H], out.w [2,H,1], out.b [2,1,1].
+    pub params: ParamSet,
+    specs: Vec<ParamSpec>,
+}
+
+impl TwinCritic {
+    /// Two freshly initialised critics (Q1 drawn first, then Q2, layer by layer).
+    pub fn new(layout: InputLayout, hidden: i64, rng: &mut ChaCha8Rng) -> Self {
+        let specs = Self::specs(&layout, hidden);
+        let params = ParamSet::new(&specs, rng);
+        Self { layout, params, specs }
+    }
+
+    fn specs(layout: &InputLayout, hidden: i64) -> Vec<ParamSpec> {
+        let mut v = Vec::new();
+        let f = layout.feature_dim() as i64 + 2;
+        if layout.dimension_spread {
+            let (lo, k2) = (layout.low_dim() as i64, 2 * layout.k as i64);
+            v.push(spec("spread.w", &[2, lo, k2], lo));
+            v.push(spec("spread.b", &[2, 1, k2], lo));
+        }
+        v.push(spec("l1.w", &[2, f, hidden], f));
+        v.push(spec("l1.b", &[2, 1, hidden], f));
+        v.push(spec("l2.w", &[2, hidden, hidden], hidden));
+        v.push(spec("l2.b", &[2, 1, hidden], hidden));
+        v.push(spec("out.w", &[2, hidden, 1], hidden));
+        v.push(spec("out.b", &[2, 1, 1], hidden));
+        v
+    }
+
+    /// A copy with its own storage.
+    pub fn deep_clone(&self) -> Self {
+        Self {
+            layout: self.layout,
+            params: self.params.deep_clone(&self.specs),
+            specs: self.specs.clone(),
+        }
+    }
+
+    fn split(&self) -> (Option<(&Tensor, &Tensor)>, &[Tensor]) {
+        let p = &self.params.views;
+        if self.layout.dimension_spread {
+            (Some((&p[0], &p[1])), &p[2..])
+        } else {
+            (None, &p[..])
+        }
+    }
+
+    /// `[Q1, Q2]` as `[2, B, 1]` for states `[B, state_dim]` and actions `[B, 2]`.
+    pub fn forward(&self, s: &Tensor, a: &Tensor) -> Tensor {
+        let (spread, p) = self.split();
+        let b = s.size()[0];
+        let x = match spread {
+            Some((w, bias)) => {
+                let (bc, low) = self.layout.split(s);
+                let lo = low.unsqueeze(0).expand([2, b, self.layout.low_dim() as i64], false);
+                let sp = bias.baddbmm(&lo, w, 1.0, 1.0).relu();
+                let fixed = Tensor::cat(&[bc, a.shallow_clone()], 1).unsqueeze(0);
+                let fixed = fixed.expand([2, b, 2 * self.layout.k as i64 + 2], false);
+                // [b, c, spread, a]: the same order as the actor's features plus the action.
+                let (bc2, a2) = (fixed.narrow(2, 0, 2 * self.layout.k as i64), fixed.narrow(2, 2 * self.layout.k as i64, 2));
+                Tensor::cat(&[bc2, sp, a2], 2)
+            }
+            None => {
+                let x = Tensor::cat(&[s.shallow_clone(), a.shallow_clone()], 1).unsqueeze(0);
+                x.expand([2, b, self.layout.state_dim() as i64 + 2], false)
+            }
+        };
+        let h = p[1].baddbmm(&x, &p[0], 1.0, 1.0).relu();
+        let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
+        p[5].baddbmm(&h, &p[4], 1.0, 1.0)
+    }
+
+    /// Q1 alone, `[B, 1]` (the actor's objective needs only the first critic).
+    pub fn q1(&self, s: &Tensor, a: &Tensor) -> Tensor {
+        let (spread, p) = self.split();
+        let x = match spread {
+            Some((w, bias)) => {
+                let (bc, low) = self.layout.split(s);
+                let sp = bias.get(0).addmm(&low, &w.get(0)).relu();
+                Tensor::cat(&[bc, sp, a.shallow_clone()], 1)
+            }
+            None => Tensor::cat(&[s.shallow_clone(), a.shallow_clone()], 1),
+        };
+        let h = p[1].get(0).addmm(&x, &p[0].get(0)).relu();
+        let h = p[3].get(0).addmm(&h, &p[2].get(0)).relu();
+        p[5].get(0).addmm(&h, &p[4].get(0))
+    }
+}
+
+/// Multiply-adds of one forward pass of the actor and of one critic at batch `b` (for GFLOP/s).
+pub fn forward_macs(layout: &InputLayout, hidden: i64, b: i64) -> (i64, i64) {
+    let f = layout.feature_dim() as i64;
+    let spread = if layout.dimension_spread {
+        layout.low_dim() as i64 * 2 * layout.k as i64
+    } else {
+        0
+    };
+    let actor = b * (spread + f * hidden + hidden * hidden + hidden * 2);
+    let critic = b * (spread + (f + 2) * hidden + hidden * hidden + hidden);
+    (actor, critic)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn layout() -> InputLayout {
+        InputLayout {
+            k: 4,
+            information_enhancement: true,
+            dimension_spread: true,
+        }
+    }
+
+    #[test]
+    fn init_is_bounded_like_pytorch_linear() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let a = Actor::new(layout(), 32, &mut rng);
+        let w = to_vec(&a.params.views[2]); // l1.w, fan_in = 4K = 16
+        let bound = 1.0 / 16f32.sqrt();
+        assert!(w.iter().all(|v| v.abs() <= bound));
+        let max = w.iter().fold(0f32, |m, v| m.max(v.abs()));
+        assert!(max > 0.9 * bound, "{max}");
+    }
+
+    #[test]
+    fn fused_critics_equal_their_halves_and_q1() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let c = TwinCritic::new(layout(), 16, &mut rng);
+        let s = Tensor::rand([5, 11], (Kind::Float, tch::Device::Cpu));
+        let a = Tensor::rand([5, 2], (Kind::Float, tch::Device::Cpu));
+        let q = c.forward(&s, &a);
+        assert_eq!(q.size(), [2, 5, 1]);
+        let q1 = c.q1(&s, &a);
+        let diff = (q.get(0) - &q1).abs().max().double_value(&[]);
+        assert!(diff < 1e-6, "{diff}");
+        assert!((q.get(0) - q.get(1)).abs().max().double_value(&[]) > 1e-4);
+    }
+
+    #[test]
+    fn gradients_reach_the_flat_leaf() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut actor = Actor::new(layout(), 8, &mut rng);
+        let s = Tensor::rand([3, 11], (Kind::Float, tch::Device::Cpu));
+        let mut grads = Vec::new();
+        for _ in 0..2 {
+            actor.params.zero_grad();
+            let out = actor.forward(&s);
+            out.sum(Kind::Float).backward();
+            let g = to_vec(&actor.params.flat().grad());
+            assert_eq!(g.len() as i64, actor.params.numel());
+            // d Σout / d out.b[j] = Σ_batch (1 − tanh²), the last two entries of the leaf.
+            let o = to_vec(&out);
+            for j in 0..2 {
+                let want: f32 = o.chunks(2).map(|r| 1.0 - r[j] * r[j]).sum();
+                let got = g[g.len() - 2 + j];
+                assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+            }
+            grads.push(g);
+        }
+        // zero_grad clears: the second backward gives the same gradient, not twice it.
+        assert_eq!(grads[0], grads[1]);
+        // A changed leaf changes the output: the views share its storage.
+        let before = to_vec(&actor.forward(&s));
+        tch::no_grad(|| {
+            let _ = actor.params.flat().shallow_clone().g_add_scalar_(0.1);
+        });
+        assert_ne!(before, to_vec(&actor.forward(&s)));
+    }
+}

@@ -1,9 +1,18 @@
 #!/usr/bin/env bash
-# The main job on the embedded default: builds everything it needs, starts an env-server for you
-# and runs a scripted session on SPEC's default scenario, printing episode metrics.
-# Extra arguments go to env-demo (see `./run.sh --help`).
+# The main job on the embedded default: installs what it needs, then a short TD3-TDCTM training
+# run (configs/quickstart.toml) against an env-server the trainer starts for you, the paper's
+# 25-episode evaluation of the trained policy, and the plots (learning curves, a trajectory).
+# Usage: ./run.sh [RUN_DIR]   (default: runs/quickstart-<date>-<time>)
 set -euo pipefail
 cd "$(dirname "$0")"
 scripts/setup.sh
-cargo build --release --locked -p uavdc-server --bins
-exec target/release/env-demo "$@"
+cargo build --release --locked -p uavdc-trainer -p uavdc-server --bins
+run_dir=${1:-runs/quickstart-$(date +%Y%m%d-%H%M%S)}
+trainer=target/release/trainer
+echo "== training (configs/quickstart.toml) into $run_dir"
+"$trainer" train --config configs/quickstart.toml --run-dir "$run_dir"
+echo "== evaluation: 25 episodes, deterministic policy"
+"$trainer" eval --checkpoint "$run_dir"
+echo "== plots"
+"$trainer" plot --run-dir "$run_dir"
+echo "done: $run_dir holds config.toml, checkpoint.safetensors, metrics.{jsonl,csv}, eval.json and the PNGs"

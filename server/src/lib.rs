@@ -100,6 +100,10 @@ pub async fn run(
             shutdown.await;
             info!("shutdown requested: draining");
             health.set_not_serving::<EnvServer<EnvService>>().await;
+            // The whole server ("") drains too: probes of either name see it go.
+            health
+                .set_service_status("", tonic_health::ServingStatus::NotServing)
+                .await;
             token.cancel();
         }
     };

@@ -154,7 +154,8 @@ impl Default for TrainConfig {
 impl TrainConfig {
     /// Reads a TOML config.
     pub fn from_path(path: &std::path::Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
     }
 
@@ -176,9 +177,17 @@ impl TrainConfig {
         };
         let t = &self.td3;
         need(self.episodes >= 1, "episodes", "must be >= 1");
-        need((1..=4096).contains(&self.lanes), "lanes", "must be in 1..=4096");
+        need(
+            (1..=4096).contains(&self.lanes),
+            "lanes",
+            "must be in 1..=4096",
+        );
         need(self.threads >= 0, "threads", "must be >= 0");
-        need(!self.run_dir.as_os_str().is_empty(), "run_dir", "must not be empty");
+        need(
+            !self.run_dir.as_os_str().is_empty(),
+            "run_dir",
+            "must not be empty",
+        );
         for (i, e) in self.envs.iter().enumerate() {
             need(
                 e.starts_with("http://") || e.starts_with("https://"),
@@ -186,18 +195,46 @@ impl TrainConfig {
                 &format!("{e:?} must be an http:// or https:// URL"),
             );
         }
-        need((1..=1 << 16).contains(&t.hidden), "td3.hidden", "must be in 1..=65536");
+        need(
+            (1..=1 << 16).contains(&t.hidden),
+            "td3.hidden",
+            "must be in 1..=65536",
+        );
         for (f, v) in [("td3.actor_lr", t.actor_lr), ("td3.critic_lr", t.critic_lr)] {
             need(v.is_finite() && v > 0.0, f, "must be a finite number > 0");
         }
         need(t.batch_size >= 1, "td3.batch_size", "must be >= 1");
-        need(t.replay_capacity >= t.batch_size, "td3.replay_capacity", "must be >= td3.batch_size");
-        need(t.replay_capacity <= 50_000_000, "td3.replay_capacity", "must be <= 50000000");
-        need((0.0..=1.0).contains(&t.gamma), "td3.gamma", "must be in [0, 1]");
+        need(
+            t.replay_capacity >= t.batch_size,
+            "td3.replay_capacity",
+            "must be >= td3.batch_size",
+        );
+        need(
+            t.replay_capacity <= 50_000_000,
+            "td3.replay_capacity",
+            "must be <= 50000000",
+        );
+        need(
+            (0.0..=1.0).contains(&t.gamma),
+            "td3.gamma",
+            "must be in [0, 1]",
+        );
         need(t.tau > 0.0 && t.tau <= 1.0, "td3.tau", "must be in (0, 1]");
-        need(t.sigma_start.is_finite() && t.sigma_start >= 0.0, "td3.sigma_start", "must be >= 0");
-        need(t.sigma_decay > 0.0 && t.sigma_decay <= 1.0, "td3.sigma_decay", "must be in (0, 1]");
-        need(t.target_noise.is_finite() && t.target_noise >= 0.0, "td3.target_noise", "must be >= 0");
+        need(
+            t.sigma_start.is_finite() && t.sigma_start >= 0.0,
+            "td3.sigma_start",
+            "must be >= 0",
+        );
+        need(
+            t.sigma_decay > 0.0 && t.sigma_decay <= 1.0,
+            "td3.sigma_decay",
+            "must be in (0, 1]",
+        );
+        need(
+            t.target_noise.is_finite() && t.target_noise >= 0.0,
+            "td3.target_noise",
+            "must be >= 0",
+        );
         need(
             t.target_noise_clip.is_finite() && t.target_noise_clip >= 0.0,
             "td3.target_noise_clip",
@@ -206,9 +243,20 @@ impl TrainConfig {
         need(t.policy_delay >= 1, "td3.policy_delay", "must be >= 1");
         need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
         if let Err(e) = self.scenario.validate() {
-            errs.push(e.to_string().replace("invalid scenario: ", "").split("; ").map(|f| format!("scenario.{f}")).collect::<Vec<_>>().join("; "));
+            errs.push(
+                e.to_string()
+                    .replace("invalid scenario: ", "")
+                    .split("; ")
+                    .map(|f| format!("scenario.{f}"))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            );
         }
-        if errs.is_empty() { Ok(()) } else { Err(errs.join("; ")) }
+        if errs.is_empty() {
+            Ok(())
+        } else {
+            Err(errs.join("; "))
+        }
     }
 }
 
@@ -220,9 +268,18 @@ mod tests {
     fn defaults_are_the_paper_and_validate() {
         let c = TrainConfig::default();
         c.validate().unwrap();
-        assert_eq!((c.td3.hidden, c.td3.batch_size, c.td3.replay_capacity), (400, 256, 100_000));
-        assert_eq!((c.td3.gamma, c.td3.tau, c.td3.learning_starts), (0.99, 0.005, 2000));
-        assert_eq!((c.td3.sigma_start, c.td3.sigma_decay, c.episodes), (0.6, 0.999, 8000));
+        assert_eq!(
+            (c.td3.hidden, c.td3.batch_size, c.td3.replay_capacity),
+            (400, 256, 100_000)
+        );
+        assert_eq!(
+            (c.td3.gamma, c.td3.tau, c.td3.learning_starts),
+            (0.99, 0.005, 2000)
+        );
+        assert_eq!(
+            (c.td3.sigma_start, c.td3.sigma_decay, c.episodes),
+            (0.6, 0.999, 8000)
+        );
         let back: TrainConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);
     }

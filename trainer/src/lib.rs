@@ -7,10 +7,24 @@
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
 //! - [`replay`]: the replay ring, terminated and truncated kept apart.
 //! - [`td3`]: the agent: target, update, policy delay, Polyak.
+//! - [`envs`]: lanes over one or many env-servers, with exact failover and restore.
+//! - [`train`]: the training loop, checkpoints, resume.
+//! - [`checkpoint`]: atomic safetensors checkpoints with JSON state.
+//! - [`metrics`]: per-episode JSONL/CSV.
+//! - [`eval`]: the 25-episode evaluation protocol and the [`eval::Policy`] trait.
+//! - [`plot`]: learning curves and trajectories as PNG.
+//! - [`bench`]: update throughput against PyTorch eager and a matmul.
 pub mod adam;
+pub mod bench;
+pub mod checkpoint;
 pub mod config;
+pub mod envs;
+pub mod eval;
+pub mod metrics;
 pub mod nets;
+pub mod plot;
 pub mod replay;
 pub mod td3;
+pub mod train;
 
 pub use config::TrainConfig;

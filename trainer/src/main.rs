@@ -1,1 +1,249 @@
-fn main() {}
+//! `trainer`: TD3-TDCTM training, evaluation and benchmarks against uavdc env-servers.
+//! Thin: parse and validate, set up logging, run, map errors to exit codes (64 bad usage,
+//! 1 failure, 130 interrupted).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use uavdc_trainer::eval::{Td3Policy, evaluate};
+use uavdc_trainer::train::{Envs, checkpoint_config, checkpoint_path, load_actor, train};
+use uavdc_trainer::{TrainConfig, bench, plot};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "trainer",
+    version,
+    about = "TD3-TDCTM for UAV data collection, against uavdc env-servers"
+)]
+struct Cli {
+    /// Log filter (tracing-subscriber syntax); RUST_LOG wins if set.
+    #[arg(long, global = true, default_value = "info")]
+    log: String,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Train a policy (a new run, or --resume one).
+    Train(TrainArgs),
+    /// Evaluate a checkpoint's deterministic policy (the paper's 25-episode protocol).
+    Eval(EvalArgs),
+    /// Plot a run's learning curves (and an evaluation's trajectories) as PNG.
+    Plot(PlotArgs),
+    /// Benchmark TD3 updates against PyTorch eager and a large matmul.
+    Bench(bench::BenchArgs),
+}
+
+#[derive(Debug, Args)]
+struct TrainArgs {
+    /// TOML config; flags below override it. Default: SPEC's defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run directory (config, checkpoint, metrics).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Episodes to train in total.
+    #[arg(long)]
+    episodes: Option<u64>,
+    /// Lanes stepped in parallel.
+    #[arg(long)]
+    lanes: Option<u32>,
+    /// Environment server URL (repeatable); none: an embedded server.
+    #[arg(long = "env")]
+    envs: Vec<String>,
+    /// Trainer seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// libtorch threads (0: all cores).
+    #[arg(long)]
+    threads: Option<i32>,
+    /// Checkpoint every N episodes.
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
+    /// Continue the run in --run-dir from its checkpoint (its config is used; --episodes,
+    /// --env, --threads and --checkpoint-every may change).
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+#[derive(Debug, Args)]
+struct EvalArgs {
+    /// A checkpoint file, or a run directory holding checkpoint.safetensors.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Environment server URL (repeatable); none: an embedded server.
+    #[arg(long = "env")]
+    envs: Vec<String>,
+    /// Episodes (default: the run's eval.episodes, 25).
+    #[arg(long)]
+    episodes: Option<u32>,
+    /// Seed of the first episode (default: the run's eval.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Where to write the JSON report (default: eval.json beside the checkpoint).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct PlotArgs {
+    /// The run directory.
+    #[arg(long)]
+    run_dir: PathBuf,
+}
+
+fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
+    let mut cfg = if a.resume {
+        let dir = a.run_dir.as_ref().context("--resume needs --run-dir")?;
+        checkpoint_config(dir)?
+    } else {
+        match &a.config {
+            Some(p) => TrainConfig::from_path(p)?,
+            None => TrainConfig::default(),
+        }
+    };
+    if a.resume && (a.config.is_some() || a.lanes.is_some() || a.seed.is_some()) {
+        anyhow::bail!(
+            "--resume continues the run as configured: --config, --lanes and --seed cannot change"
+        );
+    }
+    if let Some(v) = &a.run_dir {
+        cfg.run_dir = v.clone();
+    }
+    if let Some(v) = a.episodes {
+        cfg.episodes = v;
+    }
+    if let Some(v) = a.lanes {
+        cfg.lanes = v;
+    }
+    if !a.envs.is_empty() {
+        cfg.envs = a.envs.clone();
+    }
+    if let Some(v) = a.seed {
+        cfg.seed = v;
+    }
+    if let Some(v) = a.threads {
+        cfg.threads = v;
+    }
+    if let Some(v) = a.checkpoint_every {
+        cfg.checkpoint_every = v;
+    }
+    Ok(cfg)
+}
+
+fn resolve_checkpoint(p: &Path) -> PathBuf {
+    if p.is_dir() {
+        checkpoint_path(p)
+    } else {
+        p.to_path_buf()
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.cmd {
+        Cmd::Train(a) => {
+            let cfg = train_config(&a)?;
+            if let Err(e) = cfg.validate() {
+                eprintln!("trainer: invalid config: {e}");
+                return Ok(ExitCode::from(64));
+            }
+            let s = train(cfg.clone(), a.resume, !a.no_progress)?;
+            println!(
+                "trained {} episodes ({} env steps, {} updates) in {:.1} s, {:.1}% of it in updates; completion over the last {} episodes: {:.0}%",
+                s.episodes,
+                s.env_steps,
+                s.updates,
+                s.wall_s,
+                100.0 * s.update_s / s.wall_s.max(1e-9),
+                s.episodes.min(100),
+                100.0 * s.recent_completion
+            );
+            println!("checkpoint: {}", checkpoint_path(&cfg.run_dir).display());
+            if s.interrupted {
+                println!(
+                    "interrupted: continue with `trainer train --resume --run-dir {}`",
+                    cfg.run_dir.display()
+                );
+                return Ok(ExitCode::from(130));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Eval(a) => {
+            let ckpt = resolve_checkpoint(&a.checkpoint);
+            let (agent, cfg) = load_actor(&ckpt)?;
+            let episodes = a.episodes.unwrap_or(cfg.eval.episodes);
+            if episodes == 0 {
+                eprintln!("trainer: --episodes must be >= 1");
+                return Ok(ExitCode::from(64));
+            }
+            let envs = Envs::start(&a.envs)?;
+            let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+            let mut policy = Td3Policy {
+                agent,
+                v_max: cfg.scenario.max_speed as f32,
+            };
+            let report = evaluate(
+                &envs,
+                scenario,
+                &mut policy,
+                episodes,
+                a.seed.unwrap_or(cfg.eval.seed),
+                true,
+            )?;
+            envs.stop();
+            print!("{}", report.table());
+            let out = a.out.unwrap_or_else(|| ckpt.with_file_name("eval.json"));
+            uavdc_trainer::checkpoint::write_atomic(
+                &out,
+                serde_json::to_string_pretty(&report)?.as_bytes(),
+            )?;
+            println!("report: {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Plot(a) => {
+            for p in plot::run_plots(&a.run_dir)? {
+                println!("wrote {}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Bench(a) => {
+            bench::run(&a)?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(64);
+        }
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .or_else(|_| tracing_subscriber::EnvFilter::try_new(&cli.log))
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("trainer: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -120,7 +120,11 @@ impl ParamSet {
     /// Overwrites the values (a checkpoint load); the shape must match.
     pub fn load(&mut self, values: &[f32]) -> Result<(), String> {
         if values.len() as i64 != self.numel() {
-            return Err(format!("expected {} values, got {}", self.numel(), values.len()));
+            return Err(format!(
+                "expected {} values, got {}",
+                self.numel(),
+                values.len()
+            ));
         }
         tch::no_grad(|| self.flat.copy_(&Tensor::from_slice(values)));
         Ok(())
@@ -129,11 +133,6 @@ impl ParamSet {
     /// Clears the accumulated gradient.
     pub fn zero_grad(&mut self) {
         self.flat.zero_grad();
-    }
-
-    /// Turns gradient tracking on or off (off while only the inputs need gradients).
-    pub fn set_trainable(&mut self, on: bool) {
-        let _ = self.flat.requires_grad_(on);
     }
 }
 
@@ -180,7 +179,11 @@ impl Actor {
     pub fn new(layout: InputLayout, hidden: i64, rng: &mut ChaCha8Rng) -> Self {
         let specs = Self::specs(&layout, hidden);
         let params = ParamSet::new(&specs, rng);
-        Self { layout, params, specs }
+        Self {
+            layout,
+            params,
+            specs,
+        }
     }
 
     fn specs(layout: &InputLayout, hidden: i64) -> Vec<ParamSpec> {
@@ -240,7 +243,11 @@ impl TwinCritic {
     pub fn new(layout: InputLayout, hidden: i64, rng: &mut ChaCha8Rng) -> Self {
         let specs = Self::specs(&layout, hidden);
         let params = ParamSet::new(&specs, rng);
-        Self { layout, params, specs }
+        Self {
+            layout,
+            params,
+            specs,
+        }
     }
 
     fn specs(layout: &InputLayout, hidden: i64) -> Vec<ParamSpec> {
@@ -285,12 +292,17 @@ impl TwinCritic {
         let x = match spread {
             Some((w, bias)) => {
                 let (bc, low) = self.layout.split(s);
-                let lo = low.unsqueeze(0).expand([2, b, self.layout.low_dim() as i64], false);
+                let lo = low
+                    .unsqueeze(0)
+                    .expand([2, b, self.layout.low_dim() as i64], false);
                 let sp = bias.baddbmm(&lo, w, 1.0, 1.0).relu();
                 let fixed = Tensor::cat(&[bc, a.shallow_clone()], 1).unsqueeze(0);
                 let fixed = fixed.expand([2, b, 2 * self.layout.k as i64 + 2], false);
                 // [b, c, spread, a]: the same order as the actor's features plus the action.
-                let (bc2, a2) = (fixed.narrow(2, 0, 2 * self.layout.k as i64), fixed.narrow(2, 2 * self.layout.k as i64, 2));
+                let (bc2, a2) = (
+                    fixed.narrow(2, 0, 2 * self.layout.k as i64),
+                    fixed.narrow(2, 2 * self.layout.k as i64, 2),
+                );
                 Tensor::cat(&[bc2, sp, a2], 2)
             }
             None => {
@@ -303,20 +315,23 @@ impl TwinCritic {
         p[5].baddbmm(&h, &p[4], 1.0, 1.0)
     }
 
-    /// Q1 alone, `[B, 1]` (the actor's objective needs only the first critic).
-    pub fn q1(&self, s: &Tensor, a: &Tensor) -> Tensor {
+    /// Q1 alone, `[B, 1]` (the actor's objective needs only the first critic). The critic's
+    /// weights enter detached: gradients reach the action (and so the actor) but not the critic,
+    /// whose weights the actor update must not train.
+    pub fn q1_frozen(&self, s: &Tensor, a: &Tensor) -> Tensor {
         let (spread, p) = self.split();
+        let w = |t: &Tensor| t.get(0).detach();
         let x = match spread {
-            Some((w, bias)) => {
+            Some((ws, bs)) => {
                 let (bc, low) = self.layout.split(s);
-                let sp = bias.get(0).addmm(&low, &w.get(0)).relu();
+                let sp = w(bs).addmm(&low, &w(ws)).relu();
                 Tensor::cat(&[bc, sp, a.shallow_clone()], 1)
             }
             None => Tensor::cat(&[s.shallow_clone(), a.shallow_clone()], 1),
         };
-        let h = p[1].get(0).addmm(&x, &p[0].get(0)).relu();
-        let h = p[3].get(0).addmm(&h, &p[2].get(0)).relu();
-        p[5].get(0).addmm(&h, &p[4].get(0))
+        let h = w(&p[1]).addmm(&x, &w(&p[0])).relu();
+        let h = w(&p[3]).addmm(&h, &w(&p[2])).relu();
+        w(&p[5]).addmm(&h, &w(&p[4]))
     }
 }
 
@@ -365,7 +380,7 @@ mod tests {
         let a = Tensor::rand([5, 2], (Kind::Float, tch::Device::Cpu));
         let q = c.forward(&s, &a);
         assert_eq!(q.size(), [2, 5, 1]);
-        let q1 = c.q1(&s, &a);
+        let q1 = c.q1_frozen(&s, &a);
         let diff = (q.get(0) - &q1).abs().max().double_value(&[]);
         assert!(diff < 1e-6, "{diff}");
         assert!((q.get(0) - q.get(1)).abs().max().double_value(&[]) > 1e-4);

@@ -65,7 +65,15 @@ impl Replay {
     }
 
     /// Stores one transition, overwriting the oldest when full.
-    pub fn push(&mut self, obs: &[f32], act: [f32; 2], rew: f32, next_obs: &[f32], terminated: bool, truncated: bool) {
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        act: [f32; 2],
+        rew: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+    ) {
         let (i, d) = (self.pos, self.dim);
         self.obs[i * d..(i + 1) * d].copy_from_slice(obs);
         self.next_obs[i * d..(i + 1) * d].copy_from_slice(next_obs);

@@ -21,7 +21,10 @@ pub struct UpdateStats {
 
 /// Maps the actor's `[-1, 1]²` output to `[θ, v]`: `θ = π(a₀+1)`, `v = v_max(a₁+1)/2` (SPEC §5).
 pub fn to_env_action(a: [f32; 2], v_max: f32) -> [f32; 2] {
-    [std::f32::consts::PI * (a[0] + 1.0), v_max * (a[1] + 1.0) / 2.0]
+    [
+        std::f32::consts::PI * (a[0] + 1.0),
+        v_max * (a[1] + 1.0) / 2.0,
+    ]
 }
 
 /// Actor, critics, targets and optimisers.
@@ -125,12 +128,13 @@ impl Agent {
             actor_loss: None,
         };
         if self.updates.is_multiple_of(self.cfg.policy_delay) {
-            // Only the actor needs gradients here: freeze the critic so backward skips its weights.
-            self.critic.params.set_trainable(false);
-            let actor_loss = -self.critic.q1(&s, &self.actor.forward(&s)).mean(Kind::Float);
+            // Only the actor needs gradients here: Q1's weights enter detached.
+            let actor_loss = -self
+                .critic
+                .q1_frozen(&s, &self.actor.forward(&s))
+                .mean(Kind::Float);
             self.actor.params.zero_grad();
             actor_loss.backward();
-            self.critic.params.set_trainable(true);
             self.actor_opt.update(self.actor.params.flat());
             stats.actor_loss = Some(actor_loss.double_value(&[]));
             self.polyak(self.cfg.tau);
@@ -141,8 +145,18 @@ impl Agent {
     /// `θ' ← (1 − τ)θ' + τθ` for both targets (`lerp`, exact at τ = 1).
     pub fn polyak(&mut self, tau: f64) {
         tch::no_grad(|| {
-            let _ = self.actor_target.params.flat().shallow_clone().lerp_(self.actor.params.flat(), tau);
-            let _ = self.critic_target.params.flat().shallow_clone().lerp_(self.critic.params.flat(), tau);
+            let _ = self
+                .actor_target
+                .params
+                .flat()
+                .shallow_clone()
+                .lerp_(self.actor.params.flat(), tau);
+            let _ = self
+                .critic_target
+                .params
+                .flat()
+                .shallow_clone()
+                .lerp_(self.critic.params.flat(), tau);
         });
     }
 }
@@ -215,30 +229,64 @@ mod tests {
         let huge = Tensor::full([8, 2], 1e6, (Kind::Float, tch::Device::Cpu));
         assert_eq!(to_vec(&a.target(&b, &clip)), to_vec(&a.target(&b, &huge)));
         let small_noise = Tensor::full([8, 2], 0.1, (Kind::Float, tch::Device::Cpu));
-        assert_ne!(to_vec(&a.target(&b, &small_noise)), to_vec(&a.target(&b, &huge)));
+        assert_ne!(
+            to_vec(&a.target(&b, &small_noise)),
+            to_vec(&a.target(&b, &huge))
+        );
     }
 
     #[test]
     fn polyak_with_tau_one_copies_exactly_and_updates_move_the_nets() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut a = Agent::new(3, &small(), Tricks::default(), &mut rng);
-        assert_eq!(to_vec(a.actor.params.flat()), to_vec(a.actor_target.params.flat()));
+        assert_eq!(
+            to_vec(a.actor.params.flat()),
+            to_vec(a.actor_target.params.flat())
+        );
         let before = to_vec(a.critic.params.flat());
         for _ in 0..4 {
             a.update(&batch(3, 0.0, 0.0), &zero_noise());
         }
         assert_ne!(before, to_vec(a.critic.params.flat()));
-        assert_ne!(to_vec(a.critic.params.flat()), to_vec(a.critic_target.params.flat()));
+        assert_ne!(
+            to_vec(a.critic.params.flat()),
+            to_vec(a.critic_target.params.flat())
+        );
         a.polyak(1.0);
-        assert_eq!(to_vec(a.critic.params.flat()), to_vec(a.critic_target.params.flat()));
-        assert_eq!(to_vec(a.actor.params.flat()), to_vec(a.actor_target.params.flat()));
+        assert_eq!(
+            to_vec(a.critic.params.flat()),
+            to_vec(a.critic_target.params.flat())
+        );
+        assert_eq!(
+            to_vec(a.actor.params.flat()),
+            to_vec(a.actor_target.params.flat())
+        );
+    }
+
+    /// Regression: toggling `requires_grad` on the critic's leaf during the actor update left its
+    /// views unable to pass gradients, so the critic silently stopped training after the first
+    /// actor update.
+    #[test]
+    fn the_critic_keeps_training_after_an_actor_update() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let mut a = Agent::new(3, &small(), Tricks::default(), &mut rng);
+        for _ in 0..2 {
+            a.update(&batch(3, 0.0, 0.0), &zero_noise());
+        }
+        for _ in 0..3 {
+            let before = to_vec(a.critic.params.flat());
+            a.update(&batch(3, 0.0, 0.0), &zero_noise());
+            assert_ne!(before, to_vec(a.critic.params.flat()));
+        }
     }
 
     #[test]
     fn the_actor_updates_every_policy_delay_updates() {
         let mut rng = ChaCha8Rng::seed_from_u64(6);
         let mut a = Agent::new(3, &small(), Tricks::default(), &mut rng);
-        let stats: Vec<_> = (0..4).map(|_| a.update(&batch(3, 0.0, 0.0), &zero_noise())).collect();
+        let stats: Vec<_> = (0..4)
+            .map(|_| a.update(&batch(3, 0.0, 0.0), &zero_noise()))
+            .collect();
         assert!(stats[0].actor_loss.is_none() && stats[1].actor_loss.is_some());
         assert!(stats[2].actor_loss.is_none() && stats[3].actor_loss.is_some());
         assert_eq!((a.critic_opt.step, a.actor_opt.step), (4, 2));
@@ -267,14 +315,23 @@ mod tests {
         assert_eq!(no_spread.actor.params.names()[0], "l1.w");
         assert_eq!(no_spread.layout.feature_dim(), 13);
         assert_eq!(no_info.layout.low_dim(), 2);
-        assert_eq!(to_vec(&no_info.actor.forward(&no_info.state(&obs))).len(), 8);
+        assert_eq!(
+            to_vec(&no_info.actor.forward(&no_info.state(&obs))).len(),
+            8
+        );
         assert_eq!(to_vec(&no_spread.actor.forward(&obs)).len(), 8);
     }
 
     #[test]
     fn action_mapping_covers_the_action_box() {
         assert_eq!(to_env_action([-1.0, -1.0], 20.0), [0.0, 0.0]);
-        assert_eq!(to_env_action([1.0, 1.0], 20.0), [std::f32::consts::TAU, 20.0]);
-        assert_eq!(to_env_action([0.0, 0.0], 20.0), [std::f32::consts::PI, 10.0]);
+        assert_eq!(
+            to_env_action([1.0, 1.0], 20.0),
+            [std::f32::consts::TAU, 20.0]
+        );
+        assert_eq!(
+            to_env_action([0.0, 0.0], 20.0),
+            [std::f32::consts::PI, 10.0]
+        );
     }
 }

@@ -1,0 +1,103 @@
+#!/usr/bin/env bash
+# Builds the uavdc env-server image (default tag uavdc/env-server:latest) from the source tree.
+#
+#   docker/build.sh              binaries built on the host with cargo (--release --locked; a no-op
+#                                when test.sh already built them), then the runtime image. The
+#                                host must be glibc-compatible with the base (Debian bookworm,
+#                                glibc 2.36, or older); this is what CI uses.
+#   docker/build.sh --in-docker  binaries compiled inside the Rust builder image
+#                                (docker/builder.Dockerfile) from vendored crates, offline; works
+#                                on any host with Docker. Slower (a full release build).
+#
+# Either way it first runs docker/base-image.sh, which makes the base image tags locally when
+# they are missing (no registry needed). Other options:
+#   --tag TAG      image tag (default uavdc/env-server:latest; env UAVDC_IMAGE)
+#   --no-base      do not run docker/base-image.sh
+# Environment: UAVDC_SRC (source tree to build, default this repository), CARGO (default cargo).
+# Staging happens under target/docker/ (ignored by git).
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+repo=$(cd "$here/.." && pwd)
+src=$(cd "${UAVDC_SRC:-$repo}" && pwd)
+tag=${UAVDC_IMAGE:-uavdc/env-server:latest}
+cargo=${CARGO:-cargo}
+mode=host base=1
+
+while [[ $# -gt 0 ]]; do
+  case $1 in
+    --in-docker) mode=docker ;;
+    --tag) tag=$2; shift ;;
+    --no-base) base=0 ;;
+    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    *) echo "build: unknown argument $1" >&2; exit 2 ;;
+  esac
+  shift
+done
+
+log() { echo "build: $*" >&2; }
+t0=$SECONDS
+
+if [[ $base == 1 ]]; then
+  if [[ $mode == docker ]]; then "$here/base-image.sh" --builder; else "$here/base-image.sh"; fi
+fi
+
+stage=$src/target/docker
+ctx=$stage/context
+rm -rf "$ctx"
+mkdir -p "$ctx/bin"
+
+# Copies a binary into the context without debug info (keeps symbol names for backtraces).
+put() {
+  if command -v objcopy >/dev/null 2>&1; then
+    objcopy --strip-debug "$1" "$ctx/bin/$2"
+  else
+    cp "$1" "$ctx/bin/$2"
+  fi
+  chmod 0755 "$ctx/bin/$2"
+}
+
+if [[ $mode == host ]]; then
+  log "cargo build (host) in $src"
+  (cd "$src" && "$cargo" build --release --locked -p uavdc-server --bin env-server)
+  "$cargo" build --release --locked --manifest-path "$here/health-probe/Cargo.toml" \
+    --target-dir "$src/target/docker-health-probe"
+  put "$src/target/release/env-server" env-server
+  put "$src/target/docker-health-probe/release/health-probe" health-probe
+else
+  bctx=$stage/builder-context
+  log "staging sources and vendored crates in $bctx"
+  rm -rf "$bctx/src"
+  mkdir -p "$bctx/src"
+  tar -C "$src" -c --exclude=./target --exclude=./.venv --exclude=./.git --exclude=./runs \
+    --exclude=./results --exclude=./client-py --exclude='*/target' --exclude='./docker/tests' \
+    --exclude='__pycache__' . | tar -C "$bctx/src" -x
+  # The probe is built from this checkout's docker/ even when UAVDC_SRC points elsewhere.
+  rm -rf "$bctx/src/docker/health-probe"
+  mkdir -p "$bctx/src/docker"
+  tar -C "$here" -c --exclude=./health-probe/target ./health-probe | tar -C "$bctx/src/docker" -x
+  # Re-vendor only when a lock file changed (the vendor/ layer is then cached by Docker too).
+  sum=$(cat "$bctx/src/Cargo.lock" "$bctx/src/docker/health-probe/Cargo.lock" | sha256sum | cut -c1-64)
+  if [[ ! -f $bctx/vendor.sum || $(cat "$bctx/vendor.sum") != "$sum" ]]; then
+    rm -rf "$bctx/vendor"
+    (cd "$bctx/src" && "$cargo" vendor -q --locked --versioned-dirs \
+      --sync docker/health-probe/Cargo.toml "$bctx/vendor" >/dev/null)
+    echo "$sum" >"$bctx/vendor.sum"
+  fi
+  builder_tag=uavdc/env-server-builder:latest
+  log "docker build (builder) -> $builder_tag"
+  docker build -q -f "$here/builder.Dockerfile" -t "$builder_tag" "$bctx" >/dev/null
+  cid=$(docker create "$builder_tag")
+  trap 'docker rm -f "$cid" >/dev/null 2>&1 || true' EXIT
+  docker cp "$cid:/out/env-server" "$ctx/bin/env-server"
+  docker cp "$cid:/out/health-probe" "$ctx/bin/health-probe"
+  docker rm -f "$cid" >/dev/null
+  trap - EXIT
+  chmod 0755 "$ctx/bin/"*
+fi
+
+version=$("$ctx/bin/env-server" --version 2>/dev/null | awk '{print $2}' || true)
+log "docker build (runtime) -> $tag${version:+ (env-server $version)}"
+docker build -q -f "$here/env-server.Dockerfile" --build-arg "UAVDC_VERSION=${version:-0.0.0}" \
+  -t "$tag" "$ctx" >/dev/null
+log "$tag built in $((SECONDS - t0)) s; $(docker image inspect -f '{{.Size}}' "$tag" |
+  awk '{printf "%.1f MB", $1 / 1e6}')"

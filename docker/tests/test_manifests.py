@@ -1,0 +1,191 @@
+"""Static checks of the deployment files: the Kubernetes manifests against the Kubernetes JSON
+schemas bundled in the `kubernetes-validate` package (no network), their cross-references, and
+the compose file. No Docker or cluster needed.
+
+Run: .venv/bin/python -m pytest -q docker/tests/test_manifests.py
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+from pathlib import Path
+
+import kubernetes_validate
+import pytest
+import yaml
+
+DOCKER = Path(__file__).resolve().parents[1]
+K8S = DOCKER / "k8s"
+MANIFESTS = sorted(p for p in K8S.glob("*.yaml") if p.name != "kustomization.yaml")
+# Oldest Kubernetes with GA gRPC probes (1.27; beta from 1.24) and the newest the package ships.
+K8S_VERSIONS = ["1.27.0", kubernetes_validate.latest_version()]
+
+
+def load_all(path: Path) -> list[dict]:
+    with path.open() as f:
+        return [d for d in yaml.safe_load_all(f) if d]
+
+
+def resources() -> dict[tuple[str, str], dict]:
+    out = {}
+    for path in MANIFESTS:
+        for doc in load_all(path):
+            out[(doc["kind"], doc["metadata"]["name"])] = doc
+    return out
+
+
+def dockerfile_user() -> str:
+    text = (DOCKER / "env-server.Dockerfile").read_text()
+    users = re.findall(r"^USER\s+(\S+)", text, re.M)
+    assert users, "env-server.Dockerfile has no USER"
+    return users[-1]
+
+
+@pytest.mark.parametrize("version", K8S_VERSIONS)
+@pytest.mark.parametrize("path", MANIFESTS, ids=lambda p: p.name)
+def test_manifest_matches_kubernetes_schema(path: Path, version: str) -> None:
+    docs = load_all(path)
+    assert docs, f"{path} is empty"
+    for doc in docs:
+        # strict: unknown fields (typos) fail too.
+        kubernetes_validate.validate(doc, version, strict=True)
+
+
+def test_schema_validation_catches_mistakes() -> None:
+    """The validator is not a no-op: a misspelt field and a wrong type both fail."""
+    sts = resources()[("StatefulSet", "env-server")]
+    typo = copy.deepcopy(sts)
+    typo["spec"]["replica"] = typo["spec"].pop("replicas")
+    wrong_type = copy.deepcopy(sts)
+    wrong_type["spec"]["template"]["spec"]["containers"][0]["ports"][0]["containerPort"] = "grpc"
+    for bad in (typo, wrong_type):
+        with pytest.raises(kubernetes_validate.ValidationError):
+            kubernetes_validate.validate(bad, K8S_VERSIONS[-1], strict=True)
+
+
+def test_kustomization_lists_every_manifest() -> None:
+    kust = yaml.safe_load((K8S / "kustomization.yaml").read_text())
+    assert kust["kind"] == "Kustomization"
+    assert sorted(kust["resources"]) == sorted(p.name for p in MANIFESTS)
+
+
+def test_env_server_service_is_headless_grpc() -> None:
+    svc = resources()[("Service", "env-server")]
+    assert svc["spec"]["clusterIP"] == "None"
+    (port,) = svc["spec"]["ports"]
+    assert (port["name"], port["port"], port["targetPort"]) == ("grpc", 50051, "grpc")
+    sts = resources()[("StatefulSet", "env-server")]
+    labels = sts["spec"]["template"]["metadata"]["labels"]
+    assert svc["spec"]["selector"].items() <= labels.items()
+
+
+def test_env_server_statefulset() -> None:
+    sts = resources()[("StatefulSet", "env-server")]
+    spec = sts["spec"]
+    assert spec["replicas"] == 3
+    assert spec["serviceName"] == "env-server"
+    assert spec["selector"]["matchLabels"].items() <= spec["template"]["metadata"]["labels"].items()
+    pod = spec["template"]["spec"]
+    (c,) = pod["containers"]
+    env = {e["name"]: e["value"] for e in c["env"]}
+    assert env["UAVDC_ADDR"] == "0.0.0.0:50051"
+    assert c["ports"][0] == {"name": "grpc", "containerPort": 50051, "protocol": "TCP"}
+    for probe in ("readinessProbe", "livenessProbe"):
+        assert c[probe]["grpc"]["port"] == 50051, probe
+    for kind in ("requests", "limits"):
+        assert {"cpu", "memory"} <= c["resources"][kind].keys(), kind
+    # Non-root, with the image's own uid (Kubernetes needs a numeric one for runAsNonRoot).
+    assert pod["securityContext"]["runAsNonRoot"] is True
+    uid, gid = dockerfile_user().split(":")
+    assert str(pod["securityContext"]["runAsUser"]) == uid
+    assert str(pod["securityContext"]["runAsGroup"]) == gid
+    assert c["securityContext"]["allowPrivilegeEscalation"] is False
+    assert c["securityContext"]["readOnlyRootFilesystem"] is True
+    # The kubelet must wait longer than the server drains.
+    assert pod["terminationGracePeriodSeconds"] > int(env["UAVDC_GRACE_PERIOD"])
+
+
+def test_trainer_job_reaches_every_env_server_pod() -> None:
+    res = resources()
+    sts = res[("StatefulSet", "env-server")]
+    svc = sts["spec"]["serviceName"]
+    want = [f"http://{sts['metadata']['name']}-{i}.{svc}:50051" for i in range(sts["spec"]["replicas"])]
+    job = res[("Job", "trainer")]
+    pod = job["spec"]["template"]["spec"]
+    (trainer,) = pod["containers"]
+    args = trainer["args"]
+    envs = [args[i + 1] for i, a in enumerate(args) if a == "--env"]
+    assert envs == want
+    assert args[:2] == ["trainer", "train"] and "--run-dir" in args
+    # The wait loop covers the same hosts.
+    script = pod["initContainers"][0]["command"][-1]
+    for url in want:
+        assert url.removeprefix("http://").removesuffix(":50051") in script
+    claim = pod["volumes"][0]["persistentVolumeClaim"]["claimName"]
+    assert ("PersistentVolumeClaim", claim) in res
+    assert pod["securityContext"]["runAsNonRoot"] is True
+
+
+def test_compose_file() -> None:
+    compose = yaml.safe_load((DOCKER / "compose.yaml").read_text())
+    services = compose["services"]
+    servers = sorted(s for s in services if s.startswith("env-server-"))
+    assert servers == ["env-server-1", "env-server-2", "env-server-3"]
+    host_ports = []
+    for name in servers:
+        s = services[name]
+        assert "healthcheck" in s and s["healthcheck"]["test"][1] == "/usr/local/bin/health-probe"
+        (port,) = s["ports"]
+        host, _, container = port.rpartition(":")
+        assert container == "50051" and host.startswith("127.0.0.1:"), port
+        host_ports.append(host)
+    assert len(set(host_ports)) == 3
+    trainer = services["trainer"]
+    assert trainer["profiles"] == ["trainer"]
+    assert trainer["image"].endswith("uavdc/trainer:latest}")
+    cmd = trainer["command"]
+    envs = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--env"]
+    assert envs == [f"http://{s}:50051" for s in servers]
+    assert cmd[cmd.index("--run-dir") + 1] == "/runs/compose"
+    assert trainer["volumes"]
+    for s in servers:
+        assert trainer["depends_on"][s]["condition"] == "service_healthy"
+
+
+def test_dockerfile_runtime_contract() -> None:
+    text = (DOCKER / "env-server.Dockerfile").read_text()
+    assert re.search(r"^EXPOSE 50051", text, re.M)
+    assert re.search(r'^ENTRYPOINT \["/usr/local/bin/env-server"\]', text, re.M)
+    assert re.search(r"^STOPSIGNAL SIGTERM", text, re.M)
+    assert re.search(r"^HEALTHCHECK .*\n\s+CMD \[\"/usr/local/bin/health-probe\"", text, re.M)
+    assert "UAVDC_ADDR=0.0.0.0:50051" in text and "UAVDC_LOG_FORMAT=json" in text
+    assert dockerfile_user().split(":")[0] != "0"
+
+
+def test_compose_tool_accepts_file() -> None:
+    """`config` parses and interpolates the file with the real compose tool (no engine needed)."""
+    import os
+    import shutil
+    import subprocess
+
+    if shutil.which("docker") and subprocess.run(
+        ["docker", "compose", "version"], capture_output=True
+    ).returncode == 0:
+        tool = ["docker", "compose"]
+    elif shutil.which("docker-compose"):
+        tool = ["docker-compose"]
+    elif os.environ.get("CI") == "true":
+        pytest.fail("no compose tool (docker compose or docker-compose)")
+    else:
+        pytest.skip("no compose tool (docker compose or docker-compose)")
+    for extra in ([], ["--profile", "trainer"]):
+        r = subprocess.run(
+            [*tool, "-f", str(DOCKER / "compose.yaml"), "-p", "uavdc-config-check", *extra,
+             "config", "--services"],
+            capture_output=True, text=True, timeout=60,
+        )
+        assert r.returncode == 0, r.stderr
+        # (docker-compose 1.x lists profiled services here too; v2 only with --profile.)
+        want = {"env-server-1", "env-server-2", "env-server-3"} | ({"trainer"} if extra else set())
+        assert want <= set(r.stdout.split()), r.stdout

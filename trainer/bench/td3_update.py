@@ -1,0 +1,109 @@
+"""PyTorch eager reference of the trainer's TD3-TDCTM update (used by `trainer bench`).
+
+The same computation as `trainer/src/td3.rs`, written the straightforward eager way: nn.Linear
+layers, two separate critics, torch.optim.Adam. Spread layer (trick 3) on, SPEC sizes: hidden 400,
+batch 256, K nodes, policy delay 2. Prints one JSON line: {"updates_per_s": ...}.
+"""
+
+import argparse
+import json
+import time
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+class Spread(nn.Module):
+    def __init__(self, k):
+        super().__init__()
+        self.k = k
+        self.low = nn.Linear(3, 2 * k)
+
+    def forward(self, s):
+        bc, low = s[:, : 2 * self.k], s[:, 2 * self.k :]
+        return torch.cat([bc, F.relu(self.low(low))], 1)
+
+
+class Actor(nn.Module):
+    def __init__(self, k, h):
+        super().__init__()
+        self.spread = Spread(k)
+        self.l1, self.l2, self.out = nn.Linear(4 * k, h), nn.Linear(h, h), nn.Linear(h, 2)
+
+    def forward(self, s):
+        x = self.spread(s)
+        return torch.tanh(self.out(F.relu(self.l2(F.relu(self.l1(x))))))
+
+
+class Critic(nn.Module):
+    def __init__(self, k, h):
+        super().__init__()
+        self.spread = Spread(k)
+        self.l1, self.l2, self.out = nn.Linear(4 * k + 2, h), nn.Linear(h, h), nn.Linear(h, 1)
+
+    def forward(self, s, a):
+        x = torch.cat([self.spread(s), a], 1)
+        return self.out(F.relu(self.l2(F.relu(self.l1(x)))))
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--k", type=int, default=25)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--hidden", type=int, default=400)
+    p.add_argument("--batch", type=int, default=256)
+    a = p.parse_args()
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(0)
+    k, h, b = a.k, a.hidden, a.batch
+    actor, q1, q2 = Actor(k, h), Critic(k, h), Critic(k, h)
+    actor_t, q1_t, q2_t = Actor(k, h), Critic(k, h), Critic(k, h)
+    for t, s in [(actor_t, actor), (q1_t, q1), (q2_t, q2)]:
+        t.load_state_dict(s.state_dict())
+    opt_a = torch.optim.Adam(actor.parameters(), lr=1e-4)
+    opt_c = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=1e-4)
+    n = 4096
+    dim = 2 * k + 3
+    obs, nxt = torch.rand(n, dim), torch.rand(n, dim)
+    act, rew = torch.rand(n, 2) * 2 - 1, torch.rand(n, 1)
+    term, trunc = torch.zeros(n, 1), torch.zeros(n, 1)
+    gamma, tau = 0.99, 0.005
+    it = 0
+
+    def update():
+        nonlocal it
+        idx = torch.randint(0, n, (b,))
+        s, a_, r, s2, d = obs[idx], act[idx], rew[idx], nxt[idx], term[idx]
+        with torch.no_grad():
+            noise = (torch.randn(b, 2) * 0.2).clamp(-0.5, 0.5)
+            a2 = (actor_t(s2) + noise).clamp(-1, 1)
+            y = r + (1 - d) * gamma * torch.min(q1_t(s2, a2), q2_t(s2, a2))
+        loss = F.mse_loss(q1(s, a_), y) + F.mse_loss(q2(s, a_), y)
+        opt_c.zero_grad()
+        loss.backward()
+        opt_c.step()
+        it += 1
+        if it % 2 == 0:
+            al = -q1(s, actor(s)).mean()
+            opt_a.zero_grad()
+            al.backward()
+            opt_a.step()
+            with torch.no_grad():
+                for t, s_ in [(actor_t, actor), (q1_t, q1), (q2_t, q2)]:
+                    for pt, ps in zip(t.parameters(), s_.parameters()):
+                        pt.lerp_(ps, tau)
+
+    for _ in range(20):
+        update()
+    start = time.perf_counter()
+    count = 0
+    while time.perf_counter() - start < a.seconds:
+        update()
+        count += 1
+    print(json.dumps({"updates_per_s": count / (time.perf_counter() - start)}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,204 @@
+//! `trainer bench`: TD3 updates per second of the SPEC networks (hidden 400, batch 256) at the
+//! given K, next to a PyTorch eager implementation of the identical update run in the same
+//! invocation (`trainer/bench/td3_update.py` with the venv's torch), the achieved GFLOP/s next to
+//! a large single-precision matmul on the same threads, and the share of a short real training
+//! run's wall-clock spent outside updates.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Kind, Tensor};
+
+use crate::config::{Td3Config, TrainConfig, Tricks};
+use crate::nets::forward_macs;
+use crate::replay::Replay;
+use crate::td3::Agent;
+
+/// Flags of `trainer bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// K values to measure.
+    #[arg(long, value_delimiter = ',', default_value = "25,40")]
+    pub k: Vec<usize>,
+    /// Threads for libtorch (and PyTorch).
+    #[arg(long, default_value_t = 2)]
+    pub threads: i32,
+    /// Seconds per update measurement.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Python with torch for the eager reference (default: .venv/bin/python).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// Skip the PyTorch reference.
+    #[arg(long)]
+    pub no_pytorch: bool,
+    /// Episodes of the short training run that measures time outside updates (0: skip).
+    #[arg(long, default_value_t = 12)]
+    pub train_episodes: u64,
+}
+
+/// FLOPs of one TD3 update, averaged over the policy delay: target (π' + 2 critics), critic
+/// training (forward + backward ≈ 3× forward, both critics), and every `delay` updates the actor
+/// (π forward + backward ≈ 3×, Q1 forward + input-only backward ≈ 2×).
+pub fn update_flops(k: usize, hidden: i64, batch: i64, delay: u64) -> f64 {
+    let layout = crate::nets::InputLayout {
+        k,
+        information_enhancement: true,
+        dimension_spread: true,
+    };
+    let (a, c) = forward_macs(&layout, hidden, batch);
+    let (a, c) = (a as f64, c as f64);
+    let per = a + 2.0 * c + 6.0 * c + (3.0 * a + 2.0 * c) / delay as f64;
+    2.0 * per
+}
+
+fn filled_replay(k: usize, n: usize, rng: &mut ChaCha8Rng) -> Replay {
+    let dim = 2 * k + 3;
+    let mut r = Replay::new(n, dim);
+    for _ in 0..n {
+        let o: Vec<f32> = (0..dim).map(|_| rng.random::<f32>()).collect();
+        let o2: Vec<f32> = (0..dim).map(|_| rng.random::<f32>()).collect();
+        r.push(
+            &o,
+            [
+                rng.random::<f32>() * 2.0 - 1.0,
+                rng.random::<f32>() * 2.0 - 1.0,
+            ],
+            rng.random::<f32>(),
+            &o2,
+            false,
+            false,
+        );
+    }
+    r
+}
+
+/// Updates per second of our update at K.
+fn ours(k: usize, seconds: f64) -> f64 {
+    let cfg = Td3Config::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut agent = Agent::new(k, &cfg, Tricks::default(), &mut rng);
+    let replay = filled_replay(k, 4096, &mut rng);
+    let noise = Tensor::zeros([cfg.batch_size as i64, 2], (Kind::Float, tch::Device::Cpu));
+    let step = |agent: &mut Agent, rng: &mut ChaCha8Rng| {
+        let b = replay.sample(cfg.batch_size, rng);
+        agent.update(&b, &noise);
+    };
+    for _ in 0..20 {
+        step(&mut agent, &mut rng);
+    }
+    let start = Instant::now();
+    let mut n = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        step(&mut agent, &mut rng);
+        n += 1;
+    }
+    n as f64 / start.elapsed().as_secs_f64()
+}
+
+/// GFLOP/s of a 2048² single-precision matmul.
+fn matmul_gflops(seconds: f64) -> f64 {
+    let n = 2048i64;
+    let a = Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu));
+    let b = Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu));
+    let _ = a.mm(&b);
+    let start = Instant::now();
+    let mut reps = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        let _ = a.mm(&b);
+        reps += 1;
+    }
+    2.0 * (n as f64).powi(3) * reps as f64 / start.elapsed().as_secs_f64() / 1e9
+}
+
+fn pytorch(python: &PathBuf, k: usize, threads: i32, seconds: f64) -> anyhow::Result<f64> {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench/td3_update.py");
+    let out = Command::new(python)
+        .arg(&script)
+        .args([
+            "--k",
+            &k.to_string(),
+            "--threads",
+            &threads.to_string(),
+            "--seconds",
+            &seconds.to_string(),
+        ])
+        .output()
+        .with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
+    if !out.status.success() {
+        bail!(
+            "{} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value =
+        serde_json::from_str(text.trim()).with_context(|| format!("unexpected output: {text}"))?;
+    v["updates_per_s"].as_f64().context("updates_per_s")
+}
+
+/// Share of wall-clock outside updates in a short real training run (embedded server, K = 25).
+fn outside_updates(episodes: u64, threads: i32) -> anyhow::Result<(f64, f64, u64)> {
+    let dir = std::env::temp_dir().join(format!("uavdc-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut cfg = TrainConfig {
+        run_dir: dir.clone(),
+        episodes,
+        threads,
+        checkpoint_every: 0,
+        ..TrainConfig::default()
+    };
+    // Warm the buffer quickly so most of the run is spent training.
+    cfg.td3.learning_starts = 256;
+    let s = crate::train::train(cfg, false, false)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok((1.0 - s.update_s / s.wall_s, s.wall_s, s.updates))
+}
+
+/// Runs the benchmark and prints its figures.
+pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
+    if a.threads < 1 || a.seconds.is_nan() || a.seconds <= 0.0 {
+        bail!("--threads must be >= 1 and --seconds > 0");
+    }
+    tch::set_num_threads(a.threads);
+    let python = a
+        .python
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(".venv/bin/python"));
+    let mm = matmul_gflops(a.seconds.min(3.0));
+    println!(
+        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2",
+        a.threads
+    );
+    println!("  matmul 2048x2048 f32: {mm:.1} GFLOP/s");
+    for &k in &a.k {
+        let u = ours(k, a.seconds);
+        let flops = update_flops(k, 400, 256, 2);
+        let g = u * flops / 1e9;
+        print!(
+            "  K = {k:>3}: ours {u:7.1} updates/s, {g:6.1} GFLOP/s ({:4.1}% of matmul)",
+            100.0 * g / mm
+        );
+        if a.no_pytorch {
+            println!();
+        } else {
+            let p = pytorch(&python, k, a.threads, a.seconds)?;
+            println!("; pytorch eager {p:7.1} updates/s; ratio {:.2}x", u / p);
+        }
+    }
+    if a.train_episodes > 0 {
+        let (share, wall, updates) = outside_updates(a.train_episodes, a.threads)?;
+        println!(
+            "  training run (K = 25, 1 lane, embedded server, {} episodes, {updates} updates, {wall:.1} s): {:.1}% of wall-clock outside updates",
+            a.train_episodes,
+            100.0 * share
+        );
+    }
+    Ok(())
+}

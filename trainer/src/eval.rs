@@ -1,0 +1,239 @@
+//! Evaluation by the paper's protocol: a policy flies `n` independent episodes (random starts from
+//! seeds `seed, seed+1, …`), all lanes in parallel with autoreset off; mean ± std of the metrics.
+
+use serde::{Deserialize, Serialize};
+use uavdc_proto::v1 as pb;
+
+use crate::envs::{EnvPool, LaneState, RetryPolicy};
+use crate::td3::{Agent, to_env_action};
+use crate::train::Envs;
+
+/// A policy that drives lanes: given the stepped lanes and their observations `[n][obs_dim]`,
+/// one `[θ, v]` per lane.
+pub trait Policy {
+    /// A short name for reports.
+    fn name(&self) -> String;
+    /// Actions for `lanes` (global lane indices) from their observations.
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]>;
+    /// A lane starts a new episode (map-aware planners reset their plan).
+    fn start_episode(&mut self, _lane: usize, _obs: &[f32]) {}
+}
+
+/// The deterministic TD3 policy: π(s), no noise.
+#[derive(Debug)]
+pub struct Td3Policy {
+    /// The trained agent.
+    pub agent: Agent,
+    /// v_max of the scenario.
+    pub v_max: f32,
+}
+
+impl Policy for Td3Policy {
+    fn name(&self) -> String {
+        "td3".into()
+    }
+
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
+        self.agent
+            .act(obs, lanes.len())
+            .chunks_exact(2)
+            .map(|a| to_env_action([a[0], a[1]], self.v_max))
+            .collect()
+    }
+}
+
+/// Mean and sample standard deviation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Sample standard deviation (0 for one value).
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Of `v` (empty: zeros).
+    pub fn of(v: &[f64]) -> Self {
+        if v.is_empty() {
+            return Self::default();
+        }
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = if v.len() > 1 {
+            v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        Self {
+            mean,
+            std: var.sqrt(),
+        }
+    }
+}
+
+/// One evaluation episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalEpisode {
+    /// Episode seed.
+    pub seed: u64,
+    /// All nodes served.
+    pub completed: bool,
+    /// Steps.
+    pub steps: u32,
+    /// Mission time, s.
+    pub completion_time: f64,
+    /// Flight energy, J.
+    pub energy: f64,
+    /// LoS service ratio.
+    pub los_ratio: f64,
+    /// Nodes served.
+    pub served: u32,
+    /// Return.
+    pub episode_return: f64,
+    /// The UAV's positions (start first), m, when trajectories were requested.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trajectory: Vec<[f64; 2]>,
+}
+
+/// The report of one evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// The policy.
+    pub policy: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Completed / episodes.
+    pub completion_rate: f64,
+    /// Mission time, s (for an incomplete episode: its time at truncation).
+    pub completion_time: MeanStd,
+    /// Flight energy, J.
+    pub energy: MeanStd,
+    /// Steps.
+    pub steps: MeanStd,
+    /// LoS service ratio.
+    pub los_ratio: MeanStd,
+    /// Return.
+    pub episode_return: MeanStd,
+    /// Every episode.
+    pub per_episode: Vec<EvalEpisode>,
+}
+
+impl EvalReport {
+    fn from_episodes(policy: String, eps: Vec<EvalEpisode>) -> Self {
+        let col = |f: fn(&EvalEpisode) -> f64| MeanStd::of(&eps.iter().map(f).collect::<Vec<_>>());
+        Self {
+            policy,
+            episodes: eps.len(),
+            completion_rate: eps.iter().filter(|e| e.completed).count() as f64
+                / eps.len().max(1) as f64,
+            completion_time: col(|e| e.completion_time),
+            energy: col(|e| e.energy),
+            steps: col(|e| f64::from(e.steps)),
+            los_ratio: col(|e| e.los_ratio),
+            episode_return: col(|e| e.episode_return),
+            per_episode: eps,
+        }
+    }
+
+    /// The human-readable table printed by `trainer eval`.
+    pub fn table(&self) -> String {
+        let m = |x: MeanStd| format!("{:.2} ± {:.2}", x.mean, x.std);
+        format!(
+            "policy {} over {} episodes\n  completion rate      {}/{} ({:.0}%)\n  completion time [s]  {}\n  flight energy [kJ]   {}\n  steps                {}\n  LoS service ratio    {}\n  return               {}\n",
+            self.policy,
+            self.episodes,
+            (self.completion_rate * self.episodes as f64).round(),
+            self.episodes,
+            100.0 * self.completion_rate,
+            m(self.completion_time),
+            m(MeanStd {
+                mean: self.energy.mean / 1e3,
+                std: self.energy.std / 1e3
+            }),
+            m(self.steps),
+            m(self.los_ratio),
+            m(self.episode_return),
+        )
+    }
+}
+
+/// Runs `policy` on `episodes` episodes of `scenario` seeded `seed..seed+episodes`.
+pub fn evaluate(
+    envs: &Envs,
+    scenario: pb::Scenario,
+    policy: &mut dyn Policy,
+    episodes: u32,
+    seed: u64,
+    trajectories: bool,
+) -> anyhow::Result<EvalReport> {
+    let lanes: Vec<LaneState> = (0..u64::from(episodes))
+        .map(|i| LaneState {
+            seed: seed + i,
+            history: Vec::new(),
+        })
+        .collect();
+    let (mut pool, obs) = envs.rt.block_on(EnvPool::connect(
+        &envs.urls,
+        scenario,
+        lanes,
+        pb::AutoresetMode::AutoresetDisabled,
+        RetryPolicy::default(),
+    ))?;
+    let dim = pool.obs_dim();
+    let area = envs.rt.block_on(area_side(&pool))?;
+    let n = episodes as usize;
+    let mut current = obs;
+    let mut active: Vec<usize> = (0..n).collect();
+    let mut done: Vec<Option<EvalEpisode>> = vec![None; n];
+    let mut paths: Vec<Vec<[f64; 2]>> = vec![Vec::new(); n];
+    // Positions are read back from the observation's x/D, y/D.
+    let pos = |o: &[f32]| [f64::from(o[dim - 3]) * area, f64::from(o[dim - 2]) * area];
+    for (i, o) in current.chunks_exact(dim).enumerate() {
+        policy.start_episode(i, o);
+        if trajectories {
+            paths[i].push(pos(o));
+        }
+    }
+    while !active.is_empty() {
+        let acts = policy.actions(&active, &current);
+        let out = envs.rt.block_on(pool.step(&active, &acts))?;
+        if trajectories {
+            for (j, &lane) in active.iter().enumerate() {
+                paths[lane].push(pos(&out.obs[j * dim..(j + 1) * dim]));
+            }
+        }
+        for f in &out.finished {
+            let m = &f.metrics;
+            done[f.lane] = Some(EvalEpisode {
+                seed: seed + f.lane as u64,
+                completed: m.completed,
+                steps: m.steps,
+                completion_time: m.completion_time,
+                energy: m.flight_energy,
+                los_ratio: m.los_service_ratio,
+                served: m.served,
+                episode_return: m.episode_return,
+                trajectory: std::mem::take(&mut paths[f.lane]),
+            });
+        }
+        let keep: Vec<usize> = (0..active.len())
+            .filter(|&j| done[active[j]].is_none())
+            .collect();
+        current = keep
+            .iter()
+            .flat_map(|&j| out.obs[j * dim..(j + 1) * dim].to_vec())
+            .collect();
+        active = keep.iter().map(|&j| active[j]).collect();
+    }
+    envs.rt.block_on(pool.close());
+    let eps = done.into_iter().flatten().collect();
+    Ok(EvalReport::from_episodes(policy.name(), eps))
+}
+
+async fn area_side(pool: &EnvPool) -> anyhow::Result<f64> {
+    pool.describe()
+        .await?
+        .scenario
+        .and_then(|s| s.area_side)
+        .ok_or_else(|| anyhow::anyhow!("Describe carried no area side"))
+}

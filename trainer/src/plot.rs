@@ -1,0 +1,255 @@
+//! PNG figures of a run: learning curves from `metrics.jsonl`, and the trajectory of an evaluated
+//! episode on the map (buildings shaded by height, nodes, path, start) from `map.json` and
+//! `eval.json`. Text uses the embedded DejaVu Sans, so no system font is needed.
+
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use anyhow::Context;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use serde::{Deserialize, Serialize};
+
+use crate::eval::EvalReport;
+use crate::metrics::{self, EpisodeRecord};
+
+static FONT: Once = Once::new();
+
+fn font() {
+    FONT.call_once(|| {
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+    });
+}
+
+/// What a map figure needs, written by `trainer train` into the run directory.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MapInfo {
+    /// Side of the area, m.
+    pub area_side: f64,
+    /// `[x0, y0, x1, y1, height]` per building.
+    pub buildings: Vec<[f64; 5]>,
+    /// `[x, y]` per node.
+    pub nodes: Vec<[f64; 2]>,
+    /// Horizontal LoS coverage radius, m.
+    pub coverage_radius: f64,
+}
+
+impl MapInfo {
+    /// From a Describe reply.
+    pub fn from_describe(d: &uavdc_proto::v1::DescribeResponse) -> Self {
+        Self {
+            area_side: d.scenario.as_ref().and_then(|s| s.area_side).unwrap_or(0.0),
+            buildings: d
+                .buildings
+                .iter()
+                .map(|b| [b.x0, b.y0, b.x1, b.y1, b.height])
+                .collect(),
+            nodes: d.nodes.iter().map(|p| [p.x, p.y]).collect(),
+            coverage_radius: d.coverage_radius,
+        }
+    }
+}
+
+/// Trailing moving average over `w` values.
+pub fn moving_average(v: &[f64], w: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(v.len());
+    let mut sum = 0.0;
+    for i in 0..v.len() {
+        sum += v[i];
+        if i >= w {
+            sum -= v[i - w];
+        }
+        out.push(sum / (i + 1).min(w) as f64);
+    }
+    out
+}
+
+type Err = Box<dyn std::error::Error + Send + Sync>;
+
+fn curve(
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    title: &str,
+    xs: &[f64],
+    series: &[(&str, Vec<f64>, RGBColor)],
+) -> Result<(), Err> {
+    let finite = series
+        .iter()
+        .flat_map(|s| s.1.iter().copied())
+        .filter(|v| v.is_finite());
+    let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    let (lo, hi) = if lo.is_finite() {
+        (lo, if hi > lo { hi } else { lo + 1.0 })
+    } else {
+        (0.0, 1.0)
+    };
+    let pad = (hi - lo) * 0.05;
+    let x_hi = xs.last().copied().unwrap_or(1.0).max(1.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..x_hi, (lo - pad)..(hi + pad))?;
+    chart
+        .configure_mesh()
+        .x_desc("episode")
+        .label_style(("sans-serif", 12))
+        .draw()?;
+    for (name, ys, color) in series {
+        let pts: Vec<(f64, f64)> = xs
+            .iter()
+            .copied()
+            .zip(ys.iter().copied())
+            .filter(|p| p.1.is_finite())
+            .collect();
+        let c = *color;
+        chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 12))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
+/// Return, completion rate and critic loss against the episode, as one PNG.
+pub fn learning_curves(records: &[EpisodeRecord], out: &Path) -> anyhow::Result<()> {
+    font();
+    let draw = || -> Result<(), Err> {
+        let root = BitMapBackend::new(out, (900, 900)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((3, 1));
+        let xs: Vec<f64> = records.iter().map(|r| r.episode as f64).collect();
+        let w = (records.len() / 50).clamp(1, 100);
+        let ret: Vec<f64> = records.iter().map(|r| r.episode_return).collect();
+        let comp: Vec<f64> = records
+            .iter()
+            .map(|r| f64::from(u8::from(r.completed)))
+            .collect();
+        let loss: Vec<f64> = records
+            .iter()
+            .map(|r| r.critic_loss.unwrap_or(f64::NAN))
+            .collect();
+        curve(
+            &panels[0],
+            "episode return",
+            &xs,
+            &[
+                ("return", ret.clone(), RGBColor(170, 170, 220)),
+                (&format!("mean of {w}"), moving_average(&ret, w), BLUE),
+            ],
+        )?;
+        curve(
+            &panels[1],
+            "completion rate",
+            &xs,
+            &[(
+                &format!("mean of {w}"),
+                moving_average(&comp, w),
+                RGBColor(0, 140, 0),
+            )],
+        )?;
+        curve(
+            &panels[2],
+            "critic loss (mean per episode)",
+            &xs,
+            &[("critic loss", loss, RED)],
+        )?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
+}
+
+/// One trajectory on the map, top view.
+pub fn trajectory(map: &MapInfo, path: &[[f64; 2]], title: &str, out: &Path) -> anyhow::Result<()> {
+    font();
+    let draw = || -> Result<(), Err> {
+        let root = BitMapBackend::new(out, (800, 800)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let d = map.area_side;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0.0..d, 0.0..d)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .label_style(("sans-serif", 12))
+            .draw()?;
+        let hmax = map.buildings.iter().map(|b| b[4]).fold(1.0, f64::max);
+        chart.draw_series(map.buildings.iter().map(|b| {
+            let g = (230.0 - 170.0 * b[4] / hmax) as u8;
+            Rectangle::new([(b[0], b[1]), (b[2], b[3])], RGBColor(g, g, g).filled())
+        }))?;
+        let pts: Vec<(f64, f64)> = path.iter().map(|p| (p[0], p[1])).collect();
+        chart.draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2)))?;
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, BLUE.filled())))?;
+        if let Some(&s) = pts.first() {
+            chart.draw_series(std::iter::once(TriangleMarker::new(s, 9, GREEN.filled())))?;
+        }
+        chart.draw_series(
+            map.nodes
+                .iter()
+                .map(|n| Cross::new((n[0], n[1]), 6, RED.stroke_width(2))),
+        )?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
+}
+
+/// The figures of a run directory; returns the files written.
+pub fn run_plots(run_dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let records = metrics::read(run_dir)?;
+    if records.is_empty() {
+        anyhow::bail!(
+            "{} has no episodes yet",
+            run_dir.join("metrics.jsonl").display()
+        );
+    }
+    let mut written = Vec::new();
+    let curves = run_dir.join("learning_curves.png");
+    learning_curves(&records, &curves)?;
+    written.push(curves);
+    let (map_p, eval_p) = (run_dir.join("map.json"), run_dir.join("eval.json"));
+    if map_p.exists() && eval_p.exists() {
+        let map: MapInfo =
+            serde_json::from_str(&std::fs::read_to_string(&map_p)?).context("map.json")?;
+        let report: EvalReport =
+            serde_json::from_str(&std::fs::read_to_string(&eval_p)?).context("eval.json")?;
+        if let Some(ep) = report.per_episode.iter().find(|e| !e.trajectory.is_empty()) {
+            let out = run_dir.join("trajectory.png");
+            let title = format!(
+                "{}: seed {}, {} steps, {:.1} s, {}",
+                report.policy,
+                ep.seed,
+                ep.steps,
+                ep.completion_time,
+                if ep.completed {
+                    "all served"
+                } else {
+                    "incomplete"
+                }
+            );
+            trajectory(&map, &ep.trajectory, &title, &out)?;
+            written.push(out);
+        }
+    }
+    Ok(written)
+}

@@ -1,0 +1,736 @@
+//! The training loop (SPEC §5): act with exploration noise, step every lane over gRPC, store the
+//! transitions, one TD3 update per environment step once the buffer is warm, σ decayed per
+//! episode; metrics per episode, checkpoints every N episodes, at the end and on SIGINT/SIGTERM,
+//! and an exact resume.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use tch::Tensor;
+use tracing::{info, warn};
+use uavdc_proto::v1 as pb;
+
+use crate::checkpoint::{self, Tensors};
+use crate::config::TrainConfig;
+use crate::envs::{EnvPool, LaneState, RetryPolicy};
+use crate::metrics::{EpisodeRecord, MetricsWriter};
+use crate::nets::to_vec;
+use crate::replay::Replay;
+use crate::td3::{Agent, to_env_action};
+
+/// The checkpoint file of a run directory.
+pub fn checkpoint_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoint.safetensors")
+}
+
+/// Generator streams of one run, all from `TrainConfig::seed`.
+const STREAM_INIT: u64 = 0;
+const STREAM_EXPLORE: u64 = 1;
+const STREAM_UPDATE: u64 = 2;
+
+fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(stream);
+    r
+}
+
+/// Losses accumulated since the last episode ended.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+struct LossAcc {
+    critic_sum: f64,
+    critic_n: u64,
+    actor_sum: f64,
+    actor_n: u64,
+}
+
+impl LossAcc {
+    fn take(&mut self) -> (Option<f64>, Option<f64>) {
+        let c = (self.critic_n > 0).then(|| self.critic_sum / self.critic_n as f64);
+        let a = (self.actor_n > 0).then(|| self.actor_sum / self.actor_n as f64);
+        *self = Self::default();
+        (c, a)
+    }
+}
+
+/// Everything of a run that is not a tensor, as saved in the checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct State {
+    format: u32,
+    config: TrainConfig,
+    episodes: u64,
+    env_steps: u64,
+    sigma: f64,
+    updates: u64,
+    actor_adam_step: u64,
+    critic_adam_step: u64,
+    /// ChaCha word positions, as decimal strings (u128).
+    explore_pos: String,
+    update_pos: String,
+    replay_len: usize,
+    replay_pos: usize,
+    lanes: Vec<LaneState>,
+    losses: LossAcc,
+    metrics_rows: u64,
+    wall_s: f64,
+    update_s: f64,
+}
+
+/// How a training run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    /// Episodes done in total.
+    pub episodes: u64,
+    /// Environment steps in total.
+    pub env_steps: u64,
+    /// Critic updates in total.
+    pub updates: u64,
+    /// Completion rate over the last min(100, episodes) episodes.
+    pub recent_completion: f64,
+    /// Training seconds in total (resumes included).
+    pub wall_s: f64,
+    /// Seconds spent in TD3 updates.
+    pub update_s: f64,
+    /// Stopped by SIGINT/SIGTERM before the budget.
+    pub interrupted: bool,
+}
+
+/// A tokio runtime for the gRPC client and, when no server is given, an embedded env-server.
+#[derive(Debug)]
+pub struct Envs {
+    /// The runtime (its worker serves the embedded server).
+    pub rt: tokio::runtime::Runtime,
+    /// Server URLs to use.
+    pub urls: Vec<String>,
+    embedded: Option<uavdc_server::RunningServer>,
+}
+
+impl Envs {
+    /// Uses `urls`, or starts an embedded server on 127.0.0.1:0 when empty.
+    pub fn start(urls: &[String]) -> anyhow::Result<Self> {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()?;
+        let (urls, embedded) = if urls.is_empty() {
+            let s = rt.block_on(uavdc_server::start(
+                "127.0.0.1:0".parse()?,
+                Default::default(),
+            ))?;
+            info!(url = %s.url(), "started an embedded env-server");
+            (vec![s.url()], Some(s))
+        } else {
+            (urls.to_vec(), None)
+        };
+        Ok(Self { rt, urls, embedded })
+    }
+
+    /// Stops the embedded server, if any.
+    pub fn stop(mut self) {
+        if let Some(s) = self.embedded.take() {
+            let _ = self.rt.block_on(s.shutdown());
+        }
+    }
+}
+
+/// Sets a flag on SIGINT or SIGTERM (the loop checkpoints and stops at the next step).
+fn install_signal_flag(rt: &tokio::runtime::Runtime) -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    rt.spawn(async move {
+        let ctrl_c = tokio::signal::ctrl_c();
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(t) => t,
+                Err(_) => return,
+            };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+        warn!("signal received: checkpointing and stopping after this step");
+        f.store(true, Ordering::SeqCst);
+    });
+    flag
+}
+
+/// A training run in progress.
+struct Trainer {
+    cfg: TrainConfig,
+    agent: Agent,
+    replay: Replay,
+    explore: ChaCha8Rng,
+    update: ChaCha8Rng,
+    episodes: u64,
+    env_steps: u64,
+    sigma: f64,
+    losses: LossAcc,
+    metrics: MetricsWriter,
+    wall_before: f64,
+    update_before: f64,
+    started: Instant,
+    update_time: Duration,
+    recent: std::collections::VecDeque<bool>,
+}
+
+impl Trainer {
+    fn tensors(&self) -> Tensors {
+        let mut t = agent_tensors(&self.agent);
+        let mut put = |name: &str, v: Vec<f32>, shape: Vec<usize>| {
+            t.insert(name.to_owned(), (v, shape));
+        };
+        let r = &self.replay;
+        let (len, d) = (r.len, r.dim);
+        put("replay.obs", r.obs[..len * d].to_vec(), vec![len, d]);
+        put(
+            "replay.next_obs",
+            r.next_obs[..len * d].to_vec(),
+            vec![len, d],
+        );
+        put("replay.act", r.act[..len * 2].to_vec(), vec![len, 2]);
+        put("replay.rew", r.rew[..len].to_vec(), vec![len]);
+        put("replay.terminated", r.terminated[..len].to_vec(), vec![len]);
+        put("replay.truncated", r.truncated[..len].to_vec(), vec![len]);
+        t
+    }
+
+    fn state(&self, lanes: &[LaneState]) -> State {
+        State {
+            format: 1,
+            config: self.cfg.clone(),
+            episodes: self.episodes,
+            env_steps: self.env_steps,
+            sigma: self.sigma,
+            updates: self.agent.updates,
+            actor_adam_step: self.agent.actor_opt.step,
+            critic_adam_step: self.agent.critic_opt.step,
+            explore_pos: self.explore.get_word_pos().to_string(),
+            update_pos: self.update.get_word_pos().to_string(),
+            replay_len: self.replay.len,
+            replay_pos: self.replay.pos,
+            lanes: lanes.to_vec(),
+            losses: self.losses,
+            metrics_rows: self.metrics.rows,
+            wall_s: self.wall_s(),
+            update_s: self.update_s(),
+        }
+    }
+
+    fn wall_s(&self) -> f64 {
+        self.wall_before + self.started.elapsed().as_secs_f64()
+    }
+
+    fn update_s(&self) -> f64 {
+        self.update_before + self.update_time.as_secs_f64()
+    }
+
+    fn checkpoint(&self, lanes: &[LaneState]) -> anyhow::Result<()> {
+        let state = serde_json::to_string(&self.state(lanes))?;
+        checkpoint::write(&checkpoint_path(&self.cfg.run_dir), &self.tensors(), &state)
+    }
+
+    /// One batched step of every lane, the transitions, and one update per environment step.
+    fn step(
+        &mut self,
+        envs: &Envs,
+        pool: &mut EnvPool,
+        obs: &mut Vec<f32>,
+    ) -> anyhow::Result<Vec<EpisodeRecord>> {
+        let lanes = pool.num_lanes();
+        let dim = pool.obs_dim();
+        let v_max = pool.spec.action_high.get(1).copied().unwrap_or(20.0);
+        let mean = self.agent.act(obs, lanes);
+        let mut norm = Vec::with_capacity(lanes);
+        for m in mean.chunks_exact(2) {
+            let mut a = [0f32; 2];
+            for (j, x) in a.iter_mut().enumerate() {
+                let e: f64 = self.explore.sample(StandardNormal);
+                *x = (f64::from(m[j]) + self.sigma * e).clamp(-1.0, 1.0) as f32;
+            }
+            norm.push(a);
+        }
+        let env_actions: Vec<[f32; 2]> = norm.iter().map(|&a| to_env_action(a, v_max)).collect();
+        let all: Vec<usize> = (0..lanes).collect();
+        let out = envs.rt.block_on(pool.step(&all, &env_actions))?;
+        for i in 0..lanes {
+            let next = match out.finished.iter().find(|f| f.lane == i) {
+                Some(f) => &f.final_obs[..],
+                None => &out.obs[i * dim..(i + 1) * dim],
+            };
+            self.replay.push(
+                &obs[i * dim..(i + 1) * dim],
+                norm[i],
+                out.rewards[i] as f32,
+                next,
+                out.terminated[i],
+                out.truncated[i],
+            );
+        }
+        self.env_steps += lanes as u64;
+        let t = &self.cfg.td3;
+        for _ in 0..lanes {
+            if self.replay.len <= t.learning_starts {
+                break;
+            }
+            let started = Instant::now();
+            let batch = self.replay.sample(t.batch_size, &mut self.update);
+            let noise: Vec<f32> = (0..t.batch_size * 2)
+                .map(|_| (self.update.sample::<f64, _>(StandardNormal) * t.target_noise) as f32)
+                .collect();
+            let noise = Tensor::from_slice(&noise).view([t.batch_size as i64, 2]);
+            let s = self.agent.update(&batch, &noise);
+            self.update_time += started.elapsed();
+            tracing::trace!(
+                update = self.agent.updates,
+                critic_loss = s.critic_loss,
+                replay = self.replay.len,
+                "update"
+            );
+            self.losses.critic_sum += s.critic_loss;
+            self.losses.critic_n += 1;
+            if let Some(a) = s.actor_loss {
+                self.losses.actor_sum += a;
+                self.losses.actor_n += 1;
+            }
+        }
+        *obs = out.obs;
+        let mut records = Vec::new();
+        for f in out.finished {
+            self.episodes += 1;
+            let (critic_loss, actor_loss) = self.losses.take();
+            let m = f.metrics;
+            records.push(EpisodeRecord {
+                episode: self.episodes,
+                lane: f.lane as u32,
+                episode_return: m.episode_return,
+                steps: m.steps,
+                completed: m.completed,
+                completion_time: m.completion_time,
+                energy: m.flight_energy,
+                served: m.served,
+                los_ratio: m.los_service_ratio,
+                path_length: m.path_length,
+                boundary_violations: m.boundary_violations,
+                critic_loss,
+                actor_loss,
+                sigma: self.sigma,
+                env_steps: self.env_steps,
+                updates: self.agent.updates,
+                wall_s: self.wall_s(),
+            });
+            self.sigma *= t.sigma_decay;
+        }
+        Ok(records)
+    }
+}
+
+/// The agent's tensors as checkpoint entries: the four networks and both Adams' moments.
+pub fn agent_tensors(a: &Agent) -> Tensors {
+    let mut t = Tensors::new();
+    for (name, p) in [
+        ("actor", a.actor.params.flat()),
+        ("actor_target", a.actor_target.params.flat()),
+        ("critic", a.critic.params.flat()),
+        ("critic_target", a.critic_target.params.flat()),
+        ("adam.actor.m", &a.actor_opt.m),
+        ("adam.actor.v", &a.actor_opt.v),
+        ("adam.critic.m", &a.critic_opt.m),
+        ("adam.critic.v", &a.critic_opt.v),
+    ] {
+        let v = to_vec(p);
+        let n = v.len();
+        t.insert(name.to_owned(), (v, vec![n]));
+    }
+    t
+}
+
+/// Loads what [`agent_tensors`] saved, plus the counters, into `agent`.
+pub fn load_agent(
+    agent: &mut Agent,
+    t: &Tensors,
+    updates: u64,
+    actor_step: u64,
+    critic_step: u64,
+) -> anyhow::Result<()> {
+    let get = |name: &str| {
+        t.get(name)
+            .map(|(v, _)| v.as_slice())
+            .with_context(|| format!("checkpoint lacks {name}"))
+    };
+    let a = agent;
+    for (name, p) in [
+        ("actor", &mut a.actor.params),
+        ("actor_target", &mut a.actor_target.params),
+        ("critic", &mut a.critic.params),
+        ("critic_target", &mut a.critic_target.params),
+    ] {
+        p.load(get(name)?).map_err(|e| {
+            anyhow::anyhow!("{name}: {e} (was the checkpoint made with another network size?)")
+        })?;
+    }
+    tch::no_grad(|| -> anyhow::Result<()> {
+        for (name, m) in [
+            ("adam.actor.m", &mut a.actor_opt.m),
+            ("adam.actor.v", &mut a.actor_opt.v),
+            ("adam.critic.m", &mut a.critic_opt.m),
+            ("adam.critic.v", &mut a.critic_opt.v),
+        ] {
+            let v = get(name)?;
+            if v.len() as i64 != m.numel() as i64 {
+                anyhow::bail!("{name}: expected {} values, got {}", m.numel(), v.len());
+            }
+            m.copy_(&Tensor::from_slice(v));
+        }
+        Ok(())
+    })?;
+    a.actor_opt.step = actor_step;
+    a.critic_opt.step = critic_step;
+    a.updates = updates;
+    Ok(())
+}
+
+fn restore_agent(agent: &mut Agent, t: &Tensors, s: &State) -> anyhow::Result<()> {
+    load_agent(agent, t, s.updates, s.actor_adam_step, s.critic_adam_step)
+}
+
+fn restore_replay(r: &mut Replay, t: &Tensors, s: &State) -> anyhow::Result<()> {
+    let get = |name: &str| {
+        t.get(name)
+            .map(|(v, _)| v.as_slice())
+            .with_context(|| format!("checkpoint lacks {name}"))
+    };
+    let (len, d) = (s.replay_len, r.dim);
+    if len > r.capacity {
+        bail!(
+            "checkpoint replay holds {len} transitions, over the capacity {}",
+            r.capacity
+        );
+    }
+    r.obs[..len * d].copy_from_slice(get("replay.obs")?);
+    r.next_obs[..len * d].copy_from_slice(get("replay.next_obs")?);
+    r.act[..len * 2].copy_from_slice(get("replay.act")?);
+    r.rew[..len].copy_from_slice(get("replay.rew")?);
+    r.terminated[..len].copy_from_slice(get("replay.terminated")?);
+    r.truncated[..len].copy_from_slice(get("replay.truncated")?);
+    r.len = len;
+    r.pos = s.replay_pos;
+    Ok(())
+}
+
+/// Reads the config saved in a run's checkpoint.
+pub fn checkpoint_config(run_dir: &Path) -> anyhow::Result<TrainConfig> {
+    let (_, state) = checkpoint::read(&checkpoint_path(run_dir))?;
+    let s: State = serde_json::from_str(&state).context("checkpoint state")?;
+    Ok(s.config)
+}
+
+/// Loads the actor of a checkpoint (for evaluation), with its config.
+pub fn load_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig)> {
+    let (t, state) = checkpoint::read(path)?;
+    let s: State = serde_json::from_str(&state).context("checkpoint state")?;
+    let k = s.config.scenario.k() as usize;
+    let mut agent = Agent::new(
+        k,
+        &s.config.td3,
+        s.config.tricks,
+        &mut rng(s.config.seed, STREAM_INIT),
+    );
+    restore_agent(&mut agent, &t, &s)?;
+    Ok((agent, s.config))
+}
+
+/// Trains per `cfg` (or continues the run in `cfg.run_dir` when `resume`).
+pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<Summary> {
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("invalid config: {e}"))?;
+    std::fs::create_dir_all(&cfg.run_dir)
+        .with_context(|| format!("cannot create {}", cfg.run_dir.display()))?;
+    let ckpt = checkpoint_path(&cfg.run_dir);
+    let loaded = if resume {
+        let (t, state) = checkpoint::read(&ckpt).context("--resume needs the run's checkpoint")?;
+        let s: State = serde_json::from_str(&state).context("checkpoint state")?;
+        Some((t, s))
+    } else {
+        if ckpt.exists() {
+            bail!(
+                "{} already holds a run (checkpoint.safetensors); pass --resume to continue it or choose another --run-dir",
+                cfg.run_dir.display()
+            );
+        }
+        None
+    };
+    if let Some((_, s)) = &loaded {
+        // Only what cannot change the computation may differ on resume (threads may change the
+        // floating-point reduction order, so a bitwise-equal resume keeps them too).
+        let norm = |c: &TrainConfig| TrainConfig {
+            episodes: 0,
+            envs: Vec::new(),
+            threads: 0,
+            checkpoint_every: 0,
+            run_dir: PathBuf::new(),
+            ..c.clone()
+        };
+        if norm(&s.config) != norm(&cfg) {
+            bail!(
+                "the config differs from the checkpoint's in more than episodes, envs, threads, checkpoint_every or run_dir"
+            );
+        }
+        if cfg.episodes < s.episodes {
+            bail!(
+                "episodes = {} is below the {} the checkpoint has done already",
+                cfg.episodes,
+                s.episodes
+            );
+        }
+    }
+    let toml = toml::to_string(&cfg)?;
+    checkpoint::write_atomic(&cfg.run_dir.join("config.toml"), toml.as_bytes())?;
+    let threads = if cfg.threads > 0 {
+        cfg.threads
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get() as i32)
+    };
+    tch::set_num_threads(threads);
+    tch::manual_seed(cfg.seed as i64);
+
+    let k = cfg.scenario.k() as usize;
+    let dim = 2 * k + 3;
+    let mut agent = Agent::new(k, &cfg.td3, cfg.tricks, &mut rng(cfg.seed, STREAM_INIT));
+    let mut replay = Replay::new(cfg.td3.replay_capacity, dim);
+    let mut explore = rng(cfg.seed, STREAM_EXPLORE);
+    let mut update = rng(cfg.seed, STREAM_UPDATE);
+    let lanes: Vec<LaneState>;
+    let (mut episodes, mut env_steps, mut sigma, mut losses, mut rows, mut wall, mut upd) =
+        (0, 0, cfg.td3.sigma_start, LossAcc::default(), 0, 0.0, 0.0);
+    if let Some((t, s)) = &loaded {
+        restore_agent(&mut agent, t, s)?;
+        restore_replay(&mut replay, t, s)?;
+        explore.set_word_pos(s.explore_pos.parse().context("explore_pos")?);
+        update.set_word_pos(s.update_pos.parse().context("update_pos")?);
+        lanes = s.lanes.clone();
+        (episodes, env_steps, sigma, losses, rows, wall, upd) = (
+            s.episodes,
+            s.env_steps,
+            s.sigma,
+            s.losses,
+            s.metrics_rows,
+            s.wall_s,
+            s.update_s,
+        );
+        info!(episodes, env_steps, "resuming");
+    } else {
+        lanes = (0..cfg.lanes)
+            .map(|i| LaneState {
+                seed: cfg.episode_seed.wrapping_add(u64::from(i)),
+                history: Vec::new(),
+            })
+            .collect();
+    }
+    let metrics = MetricsWriter::open(&cfg.run_dir, rows)?;
+    let envs = Envs::start(&cfg.envs)?;
+    let stop = install_signal_flag(&envs.rt);
+    let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let (mut pool, mut obs) = envs.rt.block_on(EnvPool::connect(
+        &envs.urls,
+        scenario,
+        lanes,
+        pb::AutoresetMode::AutoresetSameStep,
+        RetryPolicy::default(),
+    ))?;
+    if pool.obs_dim() != dim {
+        bail!(
+            "server reports obs_dim {} but the scenario implies {dim}",
+            pool.obs_dim()
+        );
+    }
+    let map = crate::plot::MapInfo::from_describe(&envs.rt.block_on(pool.describe())?);
+    checkpoint::write_atomic(
+        &cfg.run_dir.join("map.json"),
+        serde_json::to_string(&map)?.as_bytes(),
+    )?;
+    let mut tr = Trainer {
+        cfg: cfg.clone(),
+        agent,
+        replay,
+        explore,
+        update,
+        episodes,
+        env_steps,
+        sigma,
+        losses,
+        metrics,
+        wall_before: wall,
+        update_before: upd,
+        started: Instant::now(),
+        update_time: Duration::ZERO,
+        recent: std::collections::VecDeque::new(),
+    };
+    let bar = if progress {
+        ProgressBar::new(cfg.episodes)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} episodes ({per_sec}, ETA {eta}) {msg}",
+        )?
+        .progress_chars("=> "),
+    );
+    bar.set_position(tr.episodes);
+    let log_every = (cfg.episodes / 20).max(1);
+    let mut interrupted = false;
+    while tr.episodes < cfg.episodes {
+        if stop.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let records = tr.step(&envs, &mut pool, &mut obs)?;
+        for r in &records {
+            tr.metrics.write(r)?;
+            tr.recent.push_back(r.completed);
+            if tr.recent.len() > 100 {
+                tr.recent.pop_front();
+            }
+            let rate = tr.recent.iter().filter(|&&c| c).count() as f64 / tr.recent.len() as f64;
+            bar.set_position(r.episode);
+            bar.set_message(format!(
+                "return {:.1}, completion {:.0}% (last 100), σ {:.3}",
+                r.episode_return,
+                100.0 * rate,
+                r.sigma
+            ));
+            if r.episode % log_every == 0 {
+                info!(
+                    episode = r.episode,
+                    episode_return = r.episode_return,
+                    completed = r.completed,
+                    completion_rate = rate,
+                    critic_loss = r.critic_loss,
+                    sigma = r.sigma,
+                    "progress"
+                );
+            }
+            if cfg.checkpoint_every > 0
+                && r.episode % cfg.checkpoint_every == 0
+                && r.episode < cfg.episodes
+            {
+                tr.checkpoint(&pool.lanes)?;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    tr.checkpoint(&pool.lanes)?;
+    envs.rt.block_on(pool.close());
+    envs.stop();
+    let recent = if tr.recent.is_empty() {
+        0.0
+    } else {
+        tr.recent.iter().filter(|&&c| c).count() as f64 / tr.recent.len() as f64
+    };
+    let summary = Summary {
+        episodes: tr.episodes,
+        env_steps: tr.env_steps,
+        updates: tr.agent.updates,
+        recent_completion: recent,
+        wall_s: tr.wall_s(),
+        update_s: tr.update_s(),
+        interrupted,
+    };
+    info!(?summary, checkpoint = %checkpoint_path(&cfg.run_dir).display(), "training stopped");
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Td3Config, Tricks};
+
+    fn batch(seed: u64) -> (crate::replay::Batch, Tensor) {
+        let mut r = Replay::new(64, 11);
+        let mut g = rng(seed, 9);
+        for _ in 0..64 {
+            let o: Vec<f32> = (0..11).map(|_| g.random::<f32>()).collect();
+            r.push(
+                &o,
+                [g.random::<f32>() - 0.5, 0.3],
+                g.random::<f32>(),
+                &o,
+                false,
+                g.random::<f32>() < 0.1,
+            );
+        }
+        let b = r.sample(16, &mut g);
+        let noise: Vec<f32> = (0..32).map(|_| g.random::<f32>() * 0.4 - 0.2).collect();
+        (b, Tensor::from_slice(&noise).view([16, 2]))
+    }
+
+    #[test]
+    fn save_then_load_gives_identical_outputs_and_updates() {
+        let cfg = Td3Config {
+            hidden: 24,
+            ..Td3Config::default()
+        };
+        let mut a = Agent::new(4, &cfg, Tricks::default(), &mut rng(1, STREAM_INIT));
+        // An even count: the last update before the save also updated the actor and the targets.
+        for i in 0..6 {
+            let (b, n) = batch(i);
+            a.update(&b, &n);
+        }
+        let dir = std::env::temp_dir().join(format!("uavdc-agent-{}", std::process::id()));
+        let path = dir.join("a.safetensors");
+        checkpoint::write(&path, &agent_tensors(&a), "{}").unwrap();
+        let (t, _) = checkpoint::read(&path).unwrap();
+        let mut b = Agent::new(4, &cfg, Tricks::default(), &mut rng(2, STREAM_INIT));
+        load_agent(&mut b, &t, a.updates, a.actor_opt.step, a.critic_opt.step).unwrap();
+        let (probe, _) = batch(99);
+        let bits = |x: &Tensor| to_vec(x).iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&a.actor.forward(&probe.obs)),
+            bits(&b.actor.forward(&probe.obs))
+        );
+        assert_eq!(
+            bits(&a.critic.forward(&probe.obs, &probe.act)),
+            bits(&b.critic.forward(&probe.obs, &probe.act))
+        );
+        // The optimiser state came along: the next updates are identical too.
+        for i in 10..14 {
+            let (bt, n) = batch(i);
+            let (sa, sb) = (a.update(&bt, &n), b.update(&bt, &n));
+            assert_eq!(
+                sa.critic_loss.to_bits(),
+                sb.critic_loss.to_bits(),
+                "update {i}"
+            );
+        }
+        assert_eq!(agent_tensors(&a), agent_tensors(&b));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
+
+#[cfg(test)]
+mod rng_tests {
+    use super::*;
+
+    #[test]
+    fn generator_positions_round_trip() {
+        let mut a = rng(7, STREAM_EXPLORE);
+        for _ in 0..13 {
+            let _: f64 = a.sample(StandardNormal);
+        }
+        let _ = a.random_range(0..1000usize);
+        let mut b = rng(7, STREAM_EXPLORE);
+        b.set_word_pos(a.get_word_pos().to_string().parse().unwrap());
+        for _ in 0..100 {
+            let (x, y): (f64, f64) = (a.sample(StandardNormal), b.sample(StandardNormal));
+            assert_eq!(x.to_bits(), y.to_bits());
+            assert_eq!(a.random_range(0..1000usize), b.random_range(0..1000usize));
+        }
+    }
+}

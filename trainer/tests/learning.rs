@@ -1,0 +1,40 @@
+//! The end-to-end learning test: TD3-TDCTM with small networks on a small scenario (K = 5 nodes
+//! in a 500 m city, 100-step episodes) must learn to complete missions within 300 episodes.
+//!
+//! Measured when written (release build, `configs/quickstart.toml` is the same run): completion 32% over
+//! episodes 1–50 and 92% over episodes 251–300; the deterministic policy completes 20 of 25
+//! evaluation episodes. The bar below leaves a margin for other libtorch CPU kernels.
+
+#![allow(clippy::unwrap_used)]
+
+use uavdc_trainer::TrainConfig;
+use uavdc_trainer::train::train;
+
+#[test]
+fn td3_learns_to_complete_missions_on_a_small_scenario() {
+    let dir = std::env::temp_dir().join(format!("uavdc-learning-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut c = TrainConfig {
+        run_dir: dir.clone(),
+        episodes: 300,
+        threads: 1,
+        checkpoint_every: 0,
+        ..TrainConfig::default()
+    };
+    c.scenario.area_side = 500.0;
+    c.scenario.num_nodes = Some(5);
+    c.scenario.max_steps = 100;
+    c.td3.hidden = 64;
+    c.td3.batch_size = 64;
+    c.td3.learning_starts = 500;
+    c.td3.sigma_decay = 0.99;
+    train(c, false, false).unwrap();
+    let recs = uavdc_trainer::metrics::read(&dir).unwrap();
+    let rate = |r: &[uavdc_trainer::metrics::EpisodeRecord]| {
+        r.iter().filter(|e| e.completed).count() as f64 / r.len() as f64
+    };
+    let (first, last) = (rate(&recs[..50]), rate(&recs[250..]));
+    assert!(last >= 0.6, "completion over the last 50 episodes: {last}");
+    assert!(last >= first + 0.2, "no learning: {first} → {last}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

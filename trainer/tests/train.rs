@@ -1,0 +1,216 @@
+//! End-to-end tests of the trainer against real env-servers over gRPC: exact resume, the reward
+//! switch, and a run that loses one of its two servers mid-run.
+
+#![allow(clippy::unwrap_used)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use uavdc_trainer::TrainConfig;
+use uavdc_trainer::checkpoint;
+use uavdc_trainer::train::{checkpoint_path, train};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("uavdc-trainer-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A configuration small enough for debug builds: K = 4 on 400 m, 25-step episodes, 32 units.
+fn tiny(dir: &Path, episodes: u64) -> TrainConfig {
+    let mut c = TrainConfig {
+        run_dir: dir.to_path_buf(),
+        episodes,
+        lanes: 2,
+        threads: 1,
+        checkpoint_every: 0,
+        ..TrainConfig::default()
+    };
+    c.scenario.area_side = 400.0;
+    c.scenario.num_nodes = Some(4);
+    c.scenario.max_steps = 25;
+    c.td3.hidden = 32;
+    c.td3.batch_size = 32;
+    c.td3.learning_starts = 40;
+    c.td3.replay_capacity = 5000;
+    c
+}
+
+/// Metrics lines without the wall-clock column.
+fn metrics_without_time(dir: &Path) -> Vec<String> {
+    uavdc_trainer::metrics::read(dir)
+        .unwrap()
+        .into_iter()
+        .map(|mut r| {
+            r.wall_s = 0.0;
+            serde_json::to_string(&r).unwrap()
+        })
+        .collect()
+}
+
+fn tensors(dir: &Path) -> checkpoint::Tensors {
+    checkpoint::read(&checkpoint_path(dir)).unwrap().0
+}
+
+#[test]
+fn resume_equals_an_uninterrupted_run() {
+    let (a, b) = (tmp("full"), tmp("split"));
+    train(tiny(&a, 10), false, false).unwrap();
+    train(tiny(&b, 4), false, false).unwrap();
+    // Episodes end mid-step for the other lane: the checkpoint holds its partial episode.
+    let s = train(tiny(&b, 10), true, false).unwrap();
+    assert!(s.episodes >= 10);
+    assert!(s.updates > 0);
+    let (ta, tb) = (tensors(&a), tensors(&b));
+    assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
+    for (k, v) in &ta {
+        assert!(
+            v.0.iter()
+                .zip(&tb[k].0)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "{k} differs after resume"
+        );
+    }
+    assert_eq!(metrics_without_time(&a), metrics_without_time(&b));
+    // A fresh run refuses to overwrite a run directory.
+    let e = train(tiny(&a, 10), false, false).unwrap_err();
+    assert!(e.to_string().contains("--resume"), "{e}");
+    let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
+}
+
+#[test]
+fn without_reward_shaping_only_completion_pays() {
+    let d = tmp("sparse");
+    let mut c = tiny(&d, 4);
+    c.tricks.reward_shaping = false;
+    train(c, false, false).unwrap();
+    let recs = uavdc_trainer::metrics::read(&d).unwrap();
+    assert_eq!(recs.len(), 4);
+    for r in recs {
+        if r.completed {
+            assert_eq!(r.episode_return, f64::from(25 - r.steps));
+        } else {
+            assert_eq!(r.episode_return, 0.0, "{r:?}");
+        }
+    }
+    // With shaping the returns of incomplete episodes are not zero.
+    let d2 = tmp("dense");
+    train(tiny(&d2, 2), false, false).unwrap();
+    assert!(
+        uavdc_trainer::metrics::read(&d2)
+            .unwrap()
+            .iter()
+            .any(|r| !r.completed && r.episode_return != 0.0)
+    );
+    let _ = (std::fs::remove_dir_all(d), std::fs::remove_dir_all(d2));
+}
+
+/// The env-server binary of this build (built by `cargo test --workspace` for the server's tests).
+fn env_server_bin() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().and_then(Path::parent).unwrap().to_path_buf();
+    for dir in [
+        profile_dir.clone(),
+        profile_dir.with_file_name("release"),
+        profile_dir.with_file_name("debug"),
+    ] {
+        let p = dir.join("env-server");
+        if p.exists() {
+            return p;
+        }
+    }
+    panic!("env-server not built: run `cargo build -p uavdc-server --bins` first");
+}
+
+fn spawn_server() -> (Child, String) {
+    let mut child = Command::new(env_server_bin())
+        .args(["--addr", "127.0.0.1:0", "--log", "warn"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("env-server listening on ")
+        .unwrap()
+        .to_owned();
+    (child, format!("http://{addr}"))
+}
+
+#[test]
+fn a_run_over_two_servers_survives_losing_one_and_matches_a_run_without_failure() {
+    let (mut a, url_a) = spawn_server();
+    let (mut b, url_b) = spawn_server();
+    let dir = tmp("failover");
+    let mut cfg = tiny(&dir, 12);
+    cfg.lanes = 4;
+    cfg.envs = vec![url_a.clone(), url_b.clone()];
+    let run = std::thread::spawn({
+        let cfg = cfg.clone();
+        move || train(cfg, false, false)
+    });
+    // Kill server B (SIGKILL: no goodbye) once a few episodes are done.
+    let started = Instant::now();
+    while uavdc_trainer::metrics::read(&dir).map_or(0, |m| m.len()) < 3 {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "training made no progress"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    b.kill().unwrap();
+    b.wait().unwrap();
+    let s = run.join().unwrap().unwrap();
+    assert!(s.episodes >= 12, "{s:?}");
+
+    // The lanes were rebuilt exactly on server A: the same run without a failure gives the same bits.
+    let reference = tmp("failover-ref");
+    let mut rc = cfg.clone();
+    rc.run_dir = reference.clone();
+    rc.envs = vec![url_a.clone()];
+    train(rc, false, false).unwrap();
+    let (t1, t2) = (tensors(&dir), tensors(&reference));
+    for (k, v) in &t1 {
+        assert!(
+            v.0.iter()
+                .zip(&t2[k].0)
+                .all(|(x, y)| x.to_bits() == y.to_bits()),
+            "{k} differs"
+        );
+    }
+    assert_eq!(metrics_without_time(&dir), metrics_without_time(&reference));
+
+    // The final checkpoint evaluates against the surviving server.
+    let trainer = env!("CARGO_BIN_EXE_trainer");
+    let out = Command::new(trainer)
+        .args([
+            "eval",
+            "--checkpoint",
+            dir.to_str().unwrap(),
+            "--env",
+            &url_a,
+            "--episodes",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("over 3 episodes"), "{text}");
+    assert!(dir.join("eval.json").exists());
+    a.kill().unwrap();
+    a.wait().unwrap();
+    let _ = (
+        std::fs::remove_dir_all(dir),
+        std::fs::remove_dir_all(reference),
+    );
+}

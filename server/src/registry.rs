@@ -46,6 +46,8 @@ pub struct Slot {
     last_used_ms: AtomicU64,
     /// Lanes held, for the server-wide lane limit.
     lanes: usize,
+    /// K, readable without the group lock (to size work before taking it).
+    pub num_nodes: usize,
 }
 
 /// All groups of one server.
@@ -153,6 +155,7 @@ impl Registry {
         // Cheap checks against the current population before the (possibly costly) build.
         self.check_population(num_lanes as usize)?;
         let world = Arc::new(World::new(cfg)?);
+        let num_nodes = world.num_nodes();
         let env = VecEnv::new(world, num_lanes as usize, autoreset);
         let slot = Arc::new(Slot {
             group: Mutex::new(Group {
@@ -162,6 +165,7 @@ impl Registry {
             }),
             last_used_ms: AtomicU64::new(self.now_ms()),
             lanes: num_lanes as usize,
+            num_nodes,
         });
         let mut groups = self.groups.lock();
         // Re-check under the lock: another creation may have raced this one.

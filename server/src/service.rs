@@ -32,6 +32,9 @@ pub struct EnvService {
     shared: Arc<Shared>,
 }
 
+/// Node-lanes above which a step or reset leaves the async workers (see `step_async`).
+const BLOCKING_NODE_LANES: usize = 2048;
+
 /// Runs simulation code, turning a panic (a bug) into `INTERNAL` instead of a dead connection.
 fn guarded<T>(what: &str, f: impl FnOnce() -> Result<T, ServiceError>) -> Result<T, ServiceError> {
     catch_unwind(AssertUnwindSafe(f))
@@ -86,6 +89,38 @@ impl EnvService {
             obs: convert::pack_f32(obs),
             infos: infos.iter().map(convert::info_to_proto).collect(),
         })
+    }
+
+    /// A step (or reset) of a large group runs on the blocking pool, so that one client's big
+    /// batch never holds an async worker that health checks and other clients need. Small ones
+    /// run inline: a thread hop would cost more than the step.
+    async fn step_async(&self, req: pb::StepRequest) -> Result<pb::StepResponse, ServiceError> {
+        if self.is_large(req.group_id, req.actions.len() / 2)? {
+            let svc = self.clone();
+            tokio::task::spawn_blocking(move || svc.step(&req))
+                .await
+                .map_err(|e| ServiceError::Internal(format!("step task: {e}")))?
+        } else {
+            self.step(&req)
+        }
+    }
+
+    async fn reset_async(&self, req: pb::ResetRequest) -> Result<pb::ResetResponse, ServiceError> {
+        if self.is_large(req.group_id, req.seeds.len())? {
+            let svc = self.clone();
+            tokio::task::spawn_blocking(move || svc.reset(&req))
+                .await
+                .map_err(|e| ServiceError::Internal(format!("reset task: {e}")))?
+        } else {
+            self.reset(&req)
+        }
+    }
+
+    /// Whether `lanes` lanes of group `id` are enough work for the blocking pool: more than
+    /// [`BLOCKING_NODE_LANES`] node-lanes (about 0.2 ms at 0.1 µs per node and lane).
+    fn is_large(&self, id: u64, lanes: usize) -> Result<bool, ServiceError> {
+        let slot = self.shared.registry.get(id)?;
+        Ok(lanes.saturating_mul(slot.num_nodes) > BLOCKING_NODE_LANES)
     }
 
     fn step(&self, req: &pb::StepRequest) -> Result<pb::StepResponse, ServiceError> {
@@ -152,14 +187,14 @@ impl Env for EnvService {
         &self,
         request: Request<pb::ResetRequest>,
     ) -> Result<Response<pb::ResetResponse>, Status> {
-        reply("Reset", EnvService::reset(self, request.get_ref()))
+        reply("Reset", self.reset_async(request.into_inner()).await)
     }
 
     async fn step(
         &self,
         request: Request<pb::StepRequest>,
     ) -> Result<Response<pb::StepResponse>, Status> {
-        reply("Step", EnvService::step(self, request.get_ref()))
+        reply("Step", self.step_async(request.into_inner()).await)
     }
 
     async fn describe(
@@ -253,8 +288,8 @@ impl Session {
                 self.owned.insert(v.group_id);
                 Rs::CreateGroup(v)
             }),
-            Some(Rq::Reset(r)) => self.svc.reset(&r).map(Rs::Reset),
-            Some(Rq::Step(r)) => self.svc.step(&r).map(Rs::Step),
+            Some(Rq::Reset(r)) => self.svc.reset_async(r).await.map(Rs::Reset),
+            Some(Rq::Step(r)) => self.svc.step_async(r).await.map(Rs::Step),
             Some(Rq::Describe(r)) => self.svc.describe(&r).map(Rs::Describe),
             Some(Rq::Close(r)) => self.svc.close(&r).map(|v| {
                 self.owned.remove(&r.group_id);

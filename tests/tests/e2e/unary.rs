@@ -213,3 +213,43 @@ async fn closed_groups_are_gone() {
         e.message()
     );
 }
+
+#[tokio::test]
+async fn large_groups_step_off_the_async_workers_with_the_same_bits() {
+    // 128 lanes × K = 25 is above the inline threshold: reset and step run on the blocking pool.
+    let mut s = TestServer::default_config().await;
+    let (id, _) = s.create(scenario(25), 128).await;
+    let cfg = uavdc_server::convert::scenario_from_proto(Some(&scenario(25)));
+    let mut local = VecEnv::new(Arc::new(World::new(cfg).unwrap()), 128, Autoreset::SameStep);
+    let seeds: Vec<u64> = (0..128).collect();
+    let r = s
+        .client
+        .reset(pb::ResetRequest {
+            group_id: id,
+            seeds: seeds.clone(),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut want = Vec::new();
+    local.reset(None, &seeds, &mut want, None).unwrap();
+    assert_eq!(obs(&r.obs), want);
+    let mut batch = StepBatch::default();
+    for t in 0..5 {
+        let a = actions(t, 128);
+        let got = s
+            .client
+            .step(pb::StepRequest {
+                lanes: vec![],
+                group_id: id,
+                actions: a.clone(),
+                want_info: false,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        local.step(&a, &mut batch, false).unwrap();
+        assert_eq!(obs(&got.obs), batch.obs);
+    }
+}

@@ -13,10 +13,9 @@ Environment:
     UAVDC_SRC              passed on to docker/build.sh: the source tree to build
 Without a Docker engine the tests skip, except under CI=true, where they fail.
 
-Extending: the `cluster` fixture hands out the running compose project (host URLs, in-network
-URLs, container ids, a `compose()` runner), so a trainer test only needs a new test function
-taking `cluster` that runs `cluster.compose("--profile", "trainer", "run", "--rm", "trainer", ...)`
-once the trainer image exists.
+The trainer test runs the host's `trainer` binary (UAVDC_TRAINER, default target/release/trainer,
+else target/debug/trainer) against the three containers: one is stopped mid-run, training goes on
+on the other two, the final checkpoint evaluates, and the stopped server is restarted and serves.
 """
 
 from __future__ import annotations
@@ -103,6 +102,20 @@ def env_demo() -> Path:
             pytest.fail(msg)
         pytest.skip(msg)
     return path
+
+
+def trainer_bin() -> Path:
+    if os.environ.get("UAVDC_TRAINER"):
+        candidates = [Path(os.environ["UAVDC_TRAINER"])]
+    else:
+        candidates = [REPO / "target/release/trainer", REPO / "target/debug/trainer"]
+    for path in candidates:
+        if path.is_file():
+            return path
+    msg = f"no trainer binary in {', '.join(map(str, candidates))} (cargo build -p uavdc-trainer)"
+    if os.environ.get("CI") == "true":
+        pytest.fail(msg)
+    pytest.skip(msg)
 
 
 def episode(url: str, episodes: int = 1, timeout: float = 120) -> str:
@@ -367,3 +380,65 @@ def test_stop_with_open_session_stream(cluster: Cluster) -> None:
     run("docker", "start", cid)
     wait_healthy([cid])
     episode(cluster.url(name))
+
+
+TINY_TRAINING = """
+episodes = 30
+lanes = 3
+threads = 1
+checkpoint_every = 10
+[scenario]
+area_side = 400.0
+num_nodes = 4
+max_steps = 25
+[td3]
+hidden = 32
+batch_size = 32
+learning_starts = 40
+replay_capacity = 5000
+"""
+
+
+def test_training_across_three_servers_survives_a_stopped_one(cluster: Cluster, tmp_path: Path) -> None:
+    trainer = trainer_bin()
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY_TRAINING)
+    run_dir = tmp_path / "run"
+    urls = [cluster.url(name) for name in SERVERS]
+    cmd = [str(trainer), "train", "--config", str(config), "--run-dir", str(run_dir), "--no-progress"]
+    for url in urls:
+        cmd += ["--env", url]
+    log = tmp_path / "trainer.log"
+    with log.open("w") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            # Stop one server once a few episodes are done: its lanes move to the other two.
+            metrics = run_dir / "metrics.jsonl"
+            deadline = time.monotonic() + 120
+            while not (metrics.exists() and len(metrics.read_text().splitlines()) >= 3):
+                assert proc.poll() is None, log.read_text()[-3000:]
+                assert time.monotonic() < deadline, "training made no progress"
+                time.sleep(0.05)
+            victim = SERVERS[1]
+            run("docker", "stop", "-t", str(STOP_TIMEOUT_S), cluster.cids[victim], timeout=STOP_TIMEOUT_S + 30)
+            assert proc.wait(timeout=300) == 0, log.read_text()[-3000:]
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    text = log.read_text()
+    assert "environment server failed" in text, text[-3000:]
+    assert "lanes placed" in text
+    assert len((run_dir / "metrics.jsonl").read_text().splitlines()) >= 30
+
+    # The final checkpoint evaluates on a surviving server.
+    r = run(str(trainer), "eval", "--checkpoint", str(run_dir), "--env", urls[0], "--episodes", "5",
+            timeout=300)
+    assert "over 5 episodes" in r.stdout, r.stdout + r.stderr
+    assert (run_dir / "eval.json").exists()
+
+    # The stopped server comes back and serves again.
+    cid = cluster.cids[victim]
+    run("docker", "start", cid)
+    wait_serving(cluster.url(victim))
+    wait_healthy([cid])
+    episode(cluster.url(victim))

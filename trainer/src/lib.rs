@@ -12,9 +12,11 @@
 //! - [`checkpoint`]: atomic safetensors checkpoints with JSON state.
 //! - [`metrics`]: per-episode JSONL/CSV.
 //! - [`eval`]: the 25-episode evaluation protocol and the [`eval::Policy`] trait.
+//! - [`baselines`]: Scan, ACO, RRT and the Oracle as policies.
 //! - [`plot`]: learning curves and trajectories as PNG.
 //! - [`bench`]: update throughput against PyTorch eager and a matmul.
 pub mod adam;
+pub mod baselines;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;

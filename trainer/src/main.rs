@@ -7,7 +7,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
-use uavdc_trainer::eval::{Td3Policy, evaluate};
+use uavdc_trainer::baselines::{self, BaselineConfig};
+use uavdc_trainer::eval::{Policy, Td3Policy, evaluate};
 use uavdc_trainer::train::{Envs, checkpoint_config, checkpoint_path, load_actor, train};
 use uavdc_trainer::{TrainConfig, bench, plot};
 
@@ -74,9 +75,15 @@ struct TrainArgs {
 
 #[derive(Debug, Args)]
 struct EvalArgs {
-    /// A checkpoint file, or a run directory holding checkpoint.safetensors.
+    /// A checkpoint file, or a run directory holding checkpoint.safetensors (the TD3 policy).
+    #[arg(long, conflicts_with = "policy")]
+    checkpoint: Option<PathBuf>,
+    /// A baseline instead: scan, aco, rrt or oracle (SPEC §6), on the scenario of --config.
     #[arg(long)]
-    checkpoint: PathBuf,
+    policy: Option<String>,
+    /// TOML config whose [scenario] (and [eval]) a baseline runs on; default: SPEC's defaults.
+    #[arg(long, requires = "policy")]
+    config: Option<PathBuf>,
     /// Environment server URL (repeatable); none: an embedded server.
     #[arg(long = "env")]
     envs: Vec<String>,
@@ -161,7 +168,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 s.updates,
                 s.wall_s,
                 100.0 * s.update_s / s.wall_s.max(1e-9),
-                s.episodes.min(100),
+                s.recent_episodes,
                 100.0 * s.recent_completion
             );
             println!("checkpoint: {}", checkpoint_path(&cfg.run_dir).display());
@@ -175,8 +182,37 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Eval(a) => {
-            let ckpt = resolve_checkpoint(&a.checkpoint);
-            let (agent, cfg) = load_actor(&ckpt)?;
+            let (mut policy, cfg, out_default): (Box<dyn Policy>, TrainConfig, PathBuf) =
+                match (&a.checkpoint, &a.policy) {
+                    (Some(c), _) => {
+                        let ckpt = resolve_checkpoint(c);
+                        let (agent, cfg) = load_actor(&ckpt)?;
+                        let v_max = cfg.scenario.max_speed as f32;
+                        (
+                            Box::new(Td3Policy { agent, v_max }),
+                            cfg,
+                            ckpt.with_file_name("eval.json"),
+                        )
+                    }
+                    (None, Some(name)) => {
+                        let cfg = match &a.config {
+                            Some(p) => TrainConfig::from_path(p)?,
+                            None => TrainConfig::default(),
+                        };
+                        let policy = baselines::by_name(
+                            name,
+                            &cfg.env_scenario(),
+                            &BaselineConfig::default(),
+                        )?;
+                        (policy, cfg, PathBuf::from(format!("eval-{name}.json")))
+                    }
+                    (None, None) => {
+                        eprintln!(
+                            "trainer: eval needs --checkpoint PATH or --policy scan|aco|rrt|oracle"
+                        );
+                        return Ok(ExitCode::from(64));
+                    }
+                };
             let episodes = a.episodes.unwrap_or(cfg.eval.episodes);
             if episodes == 0 {
                 eprintln!("trainer: --episodes must be >= 1");
@@ -184,21 +220,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             let envs = Envs::start(&a.envs)?;
             let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
-            let mut policy = Td3Policy {
-                agent,
-                v_max: cfg.scenario.max_speed as f32,
-            };
             let report = evaluate(
                 &envs,
                 scenario,
-                &mut policy,
+                policy.as_mut(),
                 episodes,
                 a.seed.unwrap_or(cfg.eval.seed),
                 true,
             )?;
             envs.stop();
             print!("{}", report.table());
-            let out = a.out.unwrap_or_else(|| ckpt.with_file_name("eval.json"));
+            let out = a.out.unwrap_or(out_default);
             uavdc_trainer::checkpoint::write_atomic(
                 &out,
                 serde_json::to_string_pretty(&report)?.as_bytes(),

@@ -92,8 +92,10 @@ pub struct Summary {
     pub env_steps: u64,
     /// Critic updates in total.
     pub updates: u64,
-    /// Completion rate over the last min(100, episodes) episodes.
+    /// Completion rate over the last `recent_episodes` episodes of this invocation.
     pub recent_completion: f64,
+    /// Episodes behind `recent_completion` (≤ 100).
+    pub recent_episodes: usize,
     /// Training seconds in total (resumes included).
     pub wall_s: f64,
     /// Seconds spent in TD3 updates.
@@ -639,6 +641,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         env_steps: tr.env_steps,
         updates: tr.agent.updates,
         recent_completion: recent,
+        recent_episodes: tr.recent.len(),
         wall_s: tr.wall_s(),
         update_s: tr.update_s(),
         interrupted,

@@ -1,0 +1,766 @@
+//! The non-learning baselines of SPEC §6 and the Oracle, as [`Policy`]s driving the same gRPC
+//! environment as TD3 and evaluated by the same protocol.
+//!
+//! - [`Scan`]: a lawn-mower track from the lower-left to the upper-left corner covering the area,
+//!   strips spaced by the LoS coverage radius; flown at v_max after flying to its start.
+//! - [`Aco`]: ant-colony optimisation (pheromone matrix, evaporation, elitist deposit, 2-opt on each
+//!   iteration's best ant) of the shortest open tour over the nodes from the UAV's start; the UAV
+//!   flies to every node in that order at v_max, served or not.
+//! - [`Rrt`]: the ACO order, each leg planned by a rapidly-exploring random tree in the flight plane
+//!   (buildings at least as tall as the altitude are obstacles), dropping nodes served meanwhile.
+//! - [`Oracle`]: knows the map, the nodes and the mean channel (|h̃|² = 1): from a grid of
+//!   candidate points it knows which nodes each covers, and greedily flies to the nearest point
+//!   that covers an unserved node, staying while nodes there remain unserved.
+//!
+//! All are seeded and deterministic; every parameter comes from [`BaselineConfig`].
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use uavdc_sim::{ScenarioConfig, World};
+
+use crate::eval::Policy;
+
+/// Parameters of the baselines.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BaselineConfig {
+    /// Seed of ACO and RRT.
+    pub seed: u64,
+    /// ACO: ants per iteration.
+    pub aco_ants: usize,
+    /// ACO: iterations.
+    pub aco_iterations: usize,
+    /// ACO: pheromone exponent α.
+    pub aco_alpha: f64,
+    /// ACO: heuristic (1/distance) exponent β.
+    pub aco_beta: f64,
+    /// ACO: evaporation rate ρ.
+    pub aco_evaporation: f64,
+    /// RRT: probability of sampling the goal.
+    pub rrt_goal_bias: f64,
+    /// RRT: most samples per leg.
+    pub rrt_max_samples: usize,
+    /// Scan: strip spacing as a multiple of the LoS coverage radius (1: every point within r/2
+    /// of the track, so nodes whose LoS is cut at longer range are still passed close by).
+    pub scan_spacing: f64,
+    /// Oracle: spacing of the candidate grid, m.
+    pub oracle_grid: f64,
+    /// Oracle: mean-channel SNR margin over the threshold a candidate point must have, dB.
+    pub oracle_margin_db: f64,
+}
+
+impl Default for BaselineConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            aco_ants: 20,
+            aco_iterations: 100,
+            aco_alpha: 1.0,
+            aco_beta: 3.0,
+            aco_evaporation: 0.1,
+            rrt_goal_bias: 0.1,
+            rrt_max_samples: 5000,
+            scan_spacing: 1.0,
+            oracle_grid: 10.0,
+            oracle_margin_db: 3.0,
+        }
+    }
+}
+
+type P2 = [f64; 2];
+
+fn dist(a: P2, b: P2) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// What a planner knows about the scenario.
+#[derive(Clone, Debug)]
+struct Geometry {
+    side: f64,
+    nodes: Vec<P2>,
+    /// Longest move of one step, v_max·δ_ft.
+    step: f64,
+    v_max: f64,
+    flight_time: f64,
+}
+
+impl Geometry {
+    fn new(cfg: &ScenarioConfig, world: &World) -> Self {
+        Self {
+            side: cfg.area_side,
+            nodes: world.map.nodes.iter().map(|p| [p.x, p.y]).collect(),
+            step: cfg.max_speed * cfg.flight_time,
+            v_max: cfg.max_speed,
+            flight_time: cfg.flight_time,
+        }
+    }
+
+    /// The UAV position and the served flags of a lane's observation.
+    fn read(&self, obs: &[f32]) -> (P2, Vec<bool>) {
+        let k = self.nodes.len();
+        let pos = [
+            f64::from(obs[2 * k]) * self.side,
+            f64::from(obs[2 * k + 1]) * self.side,
+        ];
+        (pos, obs[k..2 * k].iter().map(|&c| c > 0.5).collect())
+    }
+
+    /// `[θ, v]` towards `to`, landing on it when it is within one move.
+    fn towards(&self, from: P2, to: P2) -> [f32; 2] {
+        let d = dist(from, to);
+        if d < 1e-3 {
+            return [0.0, 0.0];
+        }
+        let theta = (to[1] - from[1])
+            .atan2(to[0] - from[0])
+            .rem_euclid(std::f64::consts::TAU);
+        [theta as f32, (d / self.flight_time).min(self.v_max) as f32]
+    }
+}
+
+/// Per-lane waypoint queues, shared by the planners that fly fixed paths.
+#[derive(Clone, Debug, Default)]
+struct Waypoints {
+    lanes: Vec<Vec<P2>>,
+}
+
+impl Waypoints {
+    fn set(&mut self, lane: usize, path: Vec<P2>) {
+        if self.lanes.len() <= lane {
+            self.lanes.resize(lane + 1, Vec::new());
+        }
+        // Stored reversed: the next waypoint is the last element.
+        self.lanes[lane] = path.into_iter().rev().collect();
+    }
+
+    /// The next waypoint after dropping those already reached (within `tol`).
+    fn next(&mut self, lane: usize, pos: P2, tol: f64) -> Option<P2> {
+        let q = self.lanes.get_mut(lane)?;
+        while let Some(&w) = q.last() {
+            if dist(w, pos) <= tol {
+                q.pop();
+            } else {
+                return Some(w);
+            }
+        }
+        None
+    }
+}
+
+/// Arrival tolerance: the observation carries positions as f32 fractions of the side.
+const ARRIVED: f64 = 0.05;
+
+/// How far inside the border the scan track turns, m.
+const EDGE: f64 = 0.5;
+
+/// The lawn-mower scan (SPEC §6).
+#[derive(Debug)]
+pub struct Scan {
+    geo: Geometry,
+    track: Vec<P2>,
+    paths: Waypoints,
+}
+
+impl Scan {
+    /// The track for `cfg`: an even number of horizontal strips at most `scan_spacing · r` apart,
+    /// r the LoS coverage radius at the altitude.
+    pub fn new(cfg: &ScenarioConfig, world: &World, b: &BaselineConfig) -> Self {
+        let geo = Geometry::new(cfg, world);
+        Self {
+            track: scan_track(cfg.area_side, b.scan_spacing * world.coverage_radius()),
+            geo,
+            paths: Waypoints::default(),
+        }
+    }
+
+    /// The track's corner points.
+    pub fn track(&self) -> &[P2] {
+        &self.track
+    }
+}
+
+/// Corners of a boustrophedon over `[0, side]²` with strips at most `spacing` apart (every point
+/// within `spacing / 2` of the track), starting at the lower-left corner and ending at the
+/// upper-left one.
+pub fn scan_track(side: f64, spacing: f64) -> Vec<P2> {
+    let mut n = (side / spacing.max(1e-6)).ceil().max(1.0) as usize;
+    if n % 2 == 1 {
+        n += 1;
+    }
+    // Ends inset by EDGE: a move aimed exactly at the border can overshoot it by rounding, and a
+    // move that leaves the area is cancelled.
+    let (lo, hi) = (EDGE.min(side / 2.0), (side - EDGE).max(side / 2.0));
+    let mut pts = Vec::with_capacity(2 * n);
+    for i in 0..n {
+        let y = (i as f64 + 0.5) * side / n as f64;
+        if i % 2 == 0 {
+            pts.push([lo, y]);
+            pts.push([hi, y]);
+        } else {
+            pts.push([hi, y]);
+            pts.push([lo, y]);
+        }
+    }
+    pts
+}
+
+impl Policy for Scan {
+    fn name(&self) -> String {
+        "scan".into()
+    }
+
+    fn start_episode(&mut self, lane: usize, _obs: &[f32]) {
+        self.paths.set(lane, self.track.clone());
+    }
+
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
+        let dim = obs.len() / lanes.len().max(1);
+        lanes
+            .iter()
+            .zip(obs.chunks_exact(dim))
+            .map(|(&lane, o)| {
+                let (pos, _) = self.geo.read(o);
+                let target = match self.paths.next(lane, pos, ARRIVED) {
+                    Some(w) => w,
+                    None => {
+                        // Track done but nodes left (a fading miss): fly it again, backwards.
+                        let mut back = self.track.clone();
+                        back.reverse();
+                        self.paths.set(lane, back);
+                        self.paths.next(lane, pos, ARRIVED).unwrap_or(pos)
+                    }
+                };
+                self.geo.towards(pos, target)
+            })
+            .collect()
+    }
+}
+
+/// Length of the open tour `start → order[0] → order[1] → …`.
+pub fn tour_length(start: P2, pts: &[P2], order: &[usize]) -> f64 {
+    let mut len = 0.0;
+    let mut at = start;
+    for &i in order {
+        len += dist(at, pts[i]);
+        at = pts[i];
+    }
+    len
+}
+
+/// The nearest-neighbour open tour from `start`.
+pub fn nearest_neighbour_tour(start: P2, pts: &[P2]) -> Vec<usize> {
+    let mut left: Vec<usize> = (0..pts.len()).collect();
+    let mut at = start;
+    let mut order = Vec::with_capacity(pts.len());
+    while !left.is_empty() {
+        let (j, _) = left
+            .iter()
+            .enumerate()
+            .min_by(|a, b| dist(at, pts[*a.1]).total_cmp(&dist(at, pts[*b.1])))
+            .unwrap_or((0, &0));
+        let i = left.swap_remove(j);
+        at = pts[i];
+        order.push(i);
+    }
+    order
+}
+
+/// 2-opt on an open tour with a fixed start: reverses sub-sequences while that shortens it.
+fn two_opt(start: P2, pts: &[P2], order: &mut [usize]) {
+    let n = order.len();
+    let at = |order: &[usize], i: usize| if i == 0 { start } else { pts[order[i - 1]] };
+    let mut improved = true;
+    while improved {
+        improved = false;
+        for i in 0..n {
+            for j in i + 1..n {
+                // Reverse order[i..=j]: edges (i-1, i) and (j, j+1) become (i-1, j) and (i, j+1).
+                let a = at(order, i);
+                let (b, c) = (pts[order[i]], pts[order[j]]);
+                let before = dist(a, b)
+                    + if j + 1 < n {
+                        dist(c, pts[order[j + 1]])
+                    } else {
+                        0.0
+                    };
+                let after = dist(a, c)
+                    + if j + 1 < n {
+                        dist(b, pts[order[j + 1]])
+                    } else {
+                        0.0
+                    };
+                if after + 1e-9 < before {
+                    order[i..=j].reverse();
+                    improved = true;
+                }
+            }
+        }
+    }
+}
+
+/// Ant-colony optimisation of the open tour over `pts` from `start` (Ant System with an elitist
+/// best-so-far deposit and 2-opt on each iteration's best ant). Never longer than the
+/// nearest-neighbour tour, which seeds the best-so-far.
+pub fn aco_tour(start: P2, pts: &[P2], cfg: &BaselineConfig, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    let n = pts.len();
+    if n <= 1 {
+        return (0..n).collect();
+    }
+    // Index n is the start; pheromone on every directed edge (i → j), i ∈ 0..=n, j ∈ 0..n.
+    let p = |i: usize| if i == n { start } else { pts[i] };
+    let mut best = nearest_neighbour_tour(start, pts);
+    two_opt(start, pts, &mut best);
+    let mut best_len = tour_length(start, pts, &best);
+    let tau0 = 1.0 / (n as f64 * best_len.max(1e-9));
+    let mut tau = vec![vec![tau0; n]; n + 1];
+    let eta: Vec<Vec<f64>> = (0..=n)
+        .map(|i| (0..n).map(|j| 1.0 / dist(p(i), pts[j]).max(1e-6)).collect())
+        .collect();
+    let mut weights = vec![0.0; n];
+    for _ in 0..cfg.aco_iterations {
+        let mut iter_best: Option<(f64, Vec<usize>)> = None;
+        for _ in 0..cfg.aco_ants {
+            let mut visited = vec![false; n];
+            let mut order = Vec::with_capacity(n);
+            let mut at = n;
+            for _ in 0..n {
+                let mut total = 0.0;
+                for j in 0..n {
+                    weights[j] = if visited[j] {
+                        0.0
+                    } else {
+                        tau[at][j].powf(cfg.aco_alpha) * eta[at][j].powf(cfg.aco_beta)
+                    };
+                    total += weights[j];
+                }
+                let mut pick = rng.random::<f64>() * total;
+                let mut next = (0..n).find(|&j| !visited[j]).unwrap_or(0);
+                for (j, &w) in weights.iter().enumerate() {
+                    if w > 0.0 {
+                        next = j;
+                        if pick < w {
+                            break;
+                        }
+                        pick -= w;
+                    }
+                }
+                visited[next] = true;
+                order.push(next);
+                at = next;
+            }
+            let len = tour_length(start, pts, &order);
+            if iter_best.as_ref().is_none_or(|b| len < b.0) {
+                iter_best = Some((len, order));
+            }
+        }
+        if let Some((_, mut order)) = iter_best {
+            two_opt(start, pts, &mut order);
+            let len = tour_length(start, pts, &order);
+            if len < best_len {
+                best_len = len;
+                best = order;
+            }
+        }
+        for row in &mut tau {
+            for t in row.iter_mut() {
+                *t *= 1.0 - cfg.aco_evaporation;
+            }
+        }
+        let mut at = n;
+        for &j in &best {
+            tau[at][j] += 1.0 / best_len.max(1e-9);
+            at = j;
+        }
+    }
+    best
+}
+
+/// ACO order, flown node to node (SPEC §6).
+#[derive(Debug)]
+pub struct Aco {
+    geo: Geometry,
+    cfg: BaselineConfig,
+    rng: ChaCha8Rng,
+    paths: Waypoints,
+}
+
+impl Aco {
+    /// The planner for a scenario.
+    pub fn new(cfg: &ScenarioConfig, world: &World, b: &BaselineConfig) -> Self {
+        Self {
+            geo: Geometry::new(cfg, world),
+            cfg: b.clone(),
+            rng: ChaCha8Rng::seed_from_u64(b.seed),
+            paths: Waypoints::default(),
+        }
+    }
+}
+
+impl Policy for Aco {
+    fn name(&self) -> String {
+        "aco".into()
+    }
+
+    fn start_episode(&mut self, lane: usize, obs: &[f32]) {
+        let (pos, _) = self.geo.read(obs);
+        let order = aco_tour(pos, &self.geo.nodes, &self.cfg, &mut self.rng);
+        self.paths
+            .set(lane, order.iter().map(|&i| self.geo.nodes[i]).collect());
+    }
+
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
+        let dim = obs.len() / lanes.len().max(1);
+        lanes
+            .iter()
+            .zip(obs.chunks_exact(dim))
+            .map(|(&lane, o)| {
+                let (pos, _) = self.geo.read(o);
+                let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
+                self.geo.towards(pos, target)
+            })
+            .collect()
+    }
+}
+
+/// An RRT in the flight plane from `from` to `to` inside `[0, side]²`, avoiding the footprints in
+/// `blocked` (buildings reaching the altitude); returns the waypoints after `from`.
+pub fn rrt_path(
+    from: P2,
+    to: P2,
+    side: f64,
+    step: f64,
+    blocked: &[[f64; 4]],
+    cfg: &BaselineConfig,
+    rng: &mut ChaCha8Rng,
+) -> Vec<P2> {
+    let free = |a: P2, b: P2| {
+        !blocked.iter().any(|r| {
+            // Segment vs rectangle by sampling at 1 m: obstacles are building-sized.
+            let n = (dist(a, b).ceil() as usize).max(1);
+            (0..=n).any(|s| {
+                let t = s as f64 / n as f64;
+                let (x, y) = (a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t);
+                x >= r[0] && x <= r[2] && y >= r[1] && y <= r[3]
+            })
+        })
+    };
+    let mut nodes: Vec<(P2, usize)> = vec![(from, 0)];
+    for _ in 0..cfg.rrt_max_samples {
+        let sample = if rng.random::<f64>() < cfg.rrt_goal_bias {
+            to
+        } else {
+            [rng.random::<f64>() * side, rng.random::<f64>() * side]
+        };
+        let (ni, near) = nodes
+            .iter()
+            .enumerate()
+            .min_by(|a, b| dist(a.1.0, sample).total_cmp(&dist(b.1.0, sample)))
+            .map(|(i, n)| (i, n.0))
+            .unwrap_or((0, from));
+        let d = dist(near, sample);
+        let new = if d <= step {
+            sample
+        } else {
+            [
+                near[0] + (sample[0] - near[0]) * step / d,
+                near[1] + (sample[1] - near[1]) * step / d,
+            ]
+        };
+        if !free(near, new) {
+            continue;
+        }
+        nodes.push((new, ni));
+        if dist(new, to) <= step && free(new, to) {
+            let mut path = vec![to];
+            let mut i = nodes.len() - 1;
+            while i != 0 {
+                path.push(nodes[i].0);
+                i = nodes[i].1;
+            }
+            path.reverse();
+            return path;
+        }
+    }
+    // No path found within the budget: head straight for the goal.
+    vec![to]
+}
+
+/// ACO order, each leg planned by an RRT, served nodes dropped (SPEC §6).
+#[derive(Debug)]
+pub struct Rrt {
+    geo: Geometry,
+    cfg: BaselineConfig,
+    rng: ChaCha8Rng,
+    blocked: Vec<[f64; 4]>,
+    /// Per lane: the remaining visiting order (node indices) and the current leg's target.
+    order: Vec<Vec<usize>>,
+    target: Vec<Option<usize>>,
+    paths: Waypoints,
+}
+
+impl Rrt {
+    /// The planner for a scenario.
+    pub fn new(cfg: &ScenarioConfig, world: &World, b: &BaselineConfig) -> Self {
+        Self {
+            geo: Geometry::new(cfg, world),
+            cfg: b.clone(),
+            rng: ChaCha8Rng::seed_from_u64(b.seed),
+            blocked: world
+                .map
+                .buildings
+                .iter()
+                .filter(|bd| bd.height >= cfg.altitude)
+                .map(|bd| [bd.x0, bd.y0, bd.x1, bd.y1])
+                .collect(),
+            order: Vec::new(),
+            target: Vec::new(),
+            paths: Waypoints::default(),
+        }
+    }
+}
+
+impl Policy for Rrt {
+    fn name(&self) -> String {
+        "rrt".into()
+    }
+
+    fn start_episode(&mut self, lane: usize, obs: &[f32]) {
+        let (pos, _) = self.geo.read(obs);
+        if self.order.len() <= lane {
+            self.order.resize(lane + 1, Vec::new());
+            self.target.resize(lane + 1, None);
+        }
+        let mut order = aco_tour(pos, &self.geo.nodes, &self.cfg, &mut self.rng);
+        order.reverse(); // pop from the back
+        self.order[lane] = order;
+        self.target[lane] = None;
+    }
+
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
+        let dim = obs.len() / lanes.len().max(1);
+        let mut out = Vec::with_capacity(lanes.len());
+        for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
+            let (pos, served) = self.geo.read(o);
+            // A target served meanwhile (or reached) ends its leg; served nodes leave the order.
+            if self.target[lane].is_some_and(|t| served[t]) {
+                self.target[lane] = None;
+            }
+            if self.target[lane].is_none() {
+                self.order[lane].retain(|&i| !served[i]);
+                if let Some(next) = self.order[lane].pop() {
+                    let goal = self.geo.nodes[next];
+                    let path = rrt_path(
+                        pos,
+                        goal,
+                        self.geo.side,
+                        self.geo.step,
+                        &self.blocked,
+                        &self.cfg,
+                        &mut self.rng,
+                    );
+                    self.paths.set(lane, path);
+                    self.target[lane] = Some(next);
+                }
+            }
+            let target = match self.paths.next(lane, pos, ARRIVED) {
+                Some(w) => w,
+                None => {
+                    // At the node but not yet served (fading): wait there.
+                    pos
+                }
+            };
+            out.push(self.geo.towards(pos, target));
+        }
+        out
+    }
+}
+
+/// Full-information planner: the ACO order over the nodes, each visited at the nearest point of
+/// its coverage region (exact LoS, mean channel with a margin), nodes served meanwhile dropped.
+#[derive(Debug)]
+pub struct Oracle {
+    geo: Geometry,
+    cfg: BaselineConfig,
+    rng: ChaCha8Rng,
+    /// Per node: the candidate points that cover it with the mean channel.
+    regions: Vec<Vec<P2>>,
+    /// Per lane: the visiting order left, next node last.
+    order: Vec<Vec<usize>>,
+}
+
+impl Oracle {
+    /// Precomputes each node's coverage region on a candidate grid with the scenario's exact LoS.
+    pub fn new(cfg: &ScenarioConfig, world: &World, b: &BaselineConfig) -> Self {
+        let geo = Geometry::new(cfg, world);
+        let g = b.oracle_grid.max(1.0);
+        let n = (cfg.area_side / g).floor() as usize;
+        let h = cfg.altitude;
+        let ch = &world.channel;
+        let need = ch.threshold * 10f64.powf(b.oracle_margin_db / 10.0);
+        let regions = geo
+            .nodes
+            .iter()
+            .map(|q| {
+                let mut pts = Vec::new();
+                for i in 0..=n {
+                    for j in 0..=n {
+                        let p = [i as f64 * g, j as f64 * g];
+                        let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + h * h;
+                        let los = world.grid.los(q[0], q[1], p[0], p[1], h);
+                        if ch.snr(d2, los, 1.0) >= need {
+                            pts.push(p);
+                        }
+                    }
+                }
+                pts
+            })
+            .collect();
+        Self {
+            geo,
+            cfg: b.clone(),
+            rng: ChaCha8Rng::seed_from_u64(b.seed),
+            regions,
+            order: Vec::new(),
+        }
+    }
+}
+
+impl Policy for Oracle {
+    fn name(&self) -> String {
+        "oracle".into()
+    }
+
+    fn start_episode(&mut self, lane: usize, obs: &[f32]) {
+        let (pos, _) = self.geo.read(obs);
+        if self.order.len() <= lane {
+            self.order.resize(lane + 1, Vec::new());
+        }
+        let mut order = aco_tour(pos, &self.geo.nodes, &self.cfg, &mut self.rng);
+        order.reverse();
+        self.order[lane] = order;
+    }
+
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
+        let dim = obs.len() / lanes.len().max(1);
+        let mut out = Vec::with_capacity(lanes.len());
+        for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
+            let (pos, served) = self.geo.read(o);
+            let order = &mut self.order[lane];
+            while order.last().is_some_and(|&k| served[k]) {
+                order.pop();
+            }
+            let goal = match order.last() {
+                // The nearest point of the node's region; the node itself if it has none.
+                Some(&k) => self.regions[k]
+                    .iter()
+                    .copied()
+                    .min_by(|a, b| dist(pos, *a).total_cmp(&dist(pos, *b)))
+                    .unwrap_or(self.geo.nodes[k]),
+                None => pos,
+            };
+            out.push(self.geo.towards(pos, goal));
+        }
+        out
+    }
+}
+
+/// A baseline by name: `scan`, `aco`, `rrt` or `oracle`.
+pub fn by_name(
+    name: &str,
+    cfg: &ScenarioConfig,
+    b: &BaselineConfig,
+) -> anyhow::Result<Box<dyn Policy>> {
+    let world = World::new(cfg.clone()).map_err(|e| anyhow::anyhow!("scenario: {e}"))?;
+    Ok(match name {
+        "scan" => Box::new(Scan::new(cfg, &world, b)),
+        "aco" => Box::new(Aco::new(cfg, &world, b)),
+        "rrt" => Box::new(Rrt::new(cfg, &world, b)),
+        "oracle" => Box::new(Oracle::new(cfg, &world, b)),
+        other => anyhow::bail!(
+            "unknown policy {other:?}: expected scan, aco, rrt, oracle or a checkpoint"
+        ),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn aco_is_never_longer_than_nearest_neighbour() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let cfg = BaselineConfig {
+            aco_iterations: 30,
+            ..BaselineConfig::default()
+        };
+        for _ in 0..20 {
+            let pts: Vec<P2> = (0..15)
+                .map(|_| [rng.random::<f64>() * 1000.0, rng.random::<f64>() * 1000.0])
+                .collect();
+            let start = [rng.random::<f64>() * 1000.0, rng.random::<f64>() * 1000.0];
+            let nn = tour_length(start, &pts, &nearest_neighbour_tour(start, &pts));
+            let tour = aco_tour(start, &pts, &cfg, &mut rng);
+            let mut sorted = tour.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..15).collect::<Vec<_>>(), "a permutation");
+            assert!(tour_length(start, &pts, &tour) <= nn + 1e-9);
+        }
+    }
+
+    #[test]
+    fn scan_track_covers_the_whole_area() {
+        let cfg = ScenarioConfig::default();
+        let world = World::new(cfg.clone()).unwrap();
+        let r = world.coverage_radius();
+        let track = scan_track(cfg.area_side, 2.0 * r);
+        assert_eq!(track.first().unwrap()[0], EDGE, "starts on the left");
+        assert_eq!(track.last().unwrap()[0], EDGE, "ends on the left");
+        assert!(
+            track.first().unwrap()[1] < track.last().unwrap()[1],
+            "from bottom to top"
+        );
+        let seg_dist = |p: P2, a: P2, b: P2| {
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12))
+                .clamp(0.0, 1.0);
+            dist(p, [a[0] + t * dx, a[1] + t * dy])
+        };
+        for i in 0..=100 {
+            for j in 0..=100 {
+                let p = [i as f64 * 10.0, j as f64 * 10.0];
+                let d = track
+                    .windows(2)
+                    .map(|w| seg_dist(p, w[0], w[1]))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(d <= r + 1e-9, "{p:?} is {d} m from the track");
+            }
+        }
+    }
+
+    #[test]
+    fn rrt_avoids_tall_buildings() {
+        let cfg = BaselineConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let wall = [[450.0, 0.0, 550.0, 900.0]];
+        let path = rrt_path(
+            [100.0, 100.0],
+            [900.0, 100.0],
+            1000.0,
+            50.0,
+            &wall,
+            &cfg,
+            &mut rng,
+        );
+        assert_eq!(*path.last().unwrap(), [900.0, 100.0]);
+        let mut at = [100.0, 100.0];
+        for &p in &path {
+            assert!(dist(at, p) <= 50.0 + 1e-9);
+            at = p;
+        }
+        assert!(
+            path.iter().any(|p| p[1] > 900.0),
+            "goes around the wall: {path:?}"
+        );
+    }
+}

@@ -148,6 +148,51 @@ impl Waypoints {
     }
 }
 
+/// Per-lane visiting orders from ACO, shared by the planners that drop served nodes.
+#[derive(Debug)]
+struct VisitOrder {
+    cfg: BaselineConfig,
+    rng: ChaCha8Rng,
+    /// Per lane: the nodes left to visit, next one last.
+    lanes: Vec<Vec<usize>>,
+}
+
+impl VisitOrder {
+    fn new(cfg: &BaselineConfig) -> Self {
+        Self {
+            cfg: cfg.clone(),
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            lanes: Vec::new(),
+        }
+    }
+
+    /// Plans a lane's order: the ACO tour over `nodes` from `pos`.
+    fn plan(&mut self, lane: usize, pos: P2, nodes: &[P2]) -> Vec<usize> {
+        if self.lanes.len() <= lane {
+            self.lanes.resize(lane + 1, Vec::new());
+        }
+        let order = aco_tour(pos, nodes, &self.cfg, &mut self.rng);
+        self.lanes[lane] = order.iter().rev().copied().collect();
+        order
+    }
+
+    /// The next node of a lane's order that is not served yet (served ones are dropped).
+    fn next_unserved(&mut self, lane: usize, served: &[bool]) -> Option<usize> {
+        let order = self.lanes.get_mut(lane)?;
+        while order.last().is_some_and(|&k| served[k]) {
+            order.pop();
+        }
+        order.last().copied()
+    }
+
+    /// Removes and returns that node.
+    fn pop_unserved(&mut self, lane: usize, served: &[bool]) -> Option<usize> {
+        let next = self.next_unserved(lane, served)?;
+        self.lanes[lane].pop();
+        Some(next)
+    }
+}
+
 /// Arrival tolerance: the observation carries positions as f32 fractions of the side.
 const ARRIVED: f64 = 0.05;
 
@@ -380,8 +425,7 @@ pub fn aco_tour(start: P2, pts: &[P2], cfg: &BaselineConfig, rng: &mut ChaCha8Rn
 #[derive(Debug)]
 pub struct Aco {
     geo: Geometry,
-    cfg: BaselineConfig,
-    rng: ChaCha8Rng,
+    order: VisitOrder,
     paths: Waypoints,
 }
 
@@ -390,8 +434,7 @@ impl Aco {
     pub fn new(cfg: &ScenarioConfig, world: &World, b: &BaselineConfig) -> Self {
         Self {
             geo: Geometry::new(cfg, world),
-            cfg: b.clone(),
-            rng: ChaCha8Rng::seed_from_u64(b.seed),
+            order: VisitOrder::new(b),
             paths: Waypoints::default(),
         }
     }
@@ -404,7 +447,7 @@ impl Policy for Aco {
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (pos, _) = self.geo.read(obs);
-        let order = aco_tour(pos, &self.geo.nodes, &self.cfg, &mut self.rng);
+        let order = self.order.plan(lane, pos, &self.geo.nodes);
         self.paths
             .set(lane, order.iter().map(|&i| self.geo.nodes[i]).collect());
     }
@@ -491,10 +534,11 @@ pub fn rrt_path(
 pub struct Rrt {
     geo: Geometry,
     cfg: BaselineConfig,
+    /// Tree sampling.
     rng: ChaCha8Rng,
     blocked: Vec<[f64; 4]>,
-    /// Per lane: the remaining visiting order (node indices) and the current leg's target.
-    order: Vec<Vec<usize>>,
+    order: VisitOrder,
+    /// Per lane: the current leg's target node.
     target: Vec<Option<usize>>,
     paths: Waypoints,
 }
@@ -505,7 +549,7 @@ impl Rrt {
         Self {
             geo: Geometry::new(cfg, world),
             cfg: b.clone(),
-            rng: ChaCha8Rng::seed_from_u64(b.seed),
+            rng: ChaCha8Rng::seed_from_u64(b.seed.wrapping_add(1)),
             blocked: world
                 .map
                 .buildings
@@ -513,7 +557,7 @@ impl Rrt {
                 .filter(|bd| bd.height >= cfg.altitude)
                 .map(|bd| [bd.x0, bd.y0, bd.x1, bd.y1])
                 .collect(),
-            order: Vec::new(),
+            order: VisitOrder::new(b),
             target: Vec::new(),
             paths: Waypoints::default(),
         }
@@ -527,13 +571,10 @@ impl Policy for Rrt {
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (pos, _) = self.geo.read(obs);
-        if self.order.len() <= lane {
-            self.order.resize(lane + 1, Vec::new());
+        if self.target.len() <= lane {
             self.target.resize(lane + 1, None);
         }
-        let mut order = aco_tour(pos, &self.geo.nodes, &self.cfg, &mut self.rng);
-        order.reverse(); // pop from the back
-        self.order[lane] = order;
+        self.order.plan(lane, pos, &self.geo.nodes);
         self.target[lane] = None;
     }
 
@@ -547,8 +588,7 @@ impl Policy for Rrt {
                 self.target[lane] = None;
             }
             if self.target[lane].is_none() {
-                self.order[lane].retain(|&i| !served[i]);
-                if let Some(next) = self.order[lane].pop() {
+                if let Some(next) = self.order.pop_unserved(lane, &served) {
                     let goal = self.geo.nodes[next];
                     let path = rrt_path(
                         pos,
@@ -581,12 +621,9 @@ impl Policy for Rrt {
 #[derive(Debug)]
 pub struct Oracle {
     geo: Geometry,
-    cfg: BaselineConfig,
-    rng: ChaCha8Rng,
     /// Per node: the candidate points that cover it with the mean channel.
     regions: Vec<Vec<P2>>,
-    /// Per lane: the visiting order left, next node last.
-    order: Vec<Vec<usize>>,
+    order: VisitOrder,
 }
 
 impl Oracle {
@@ -618,10 +655,8 @@ impl Oracle {
             .collect();
         Self {
             geo,
-            cfg: b.clone(),
-            rng: ChaCha8Rng::seed_from_u64(b.seed),
             regions,
-            order: Vec::new(),
+            order: VisitOrder::new(b),
         }
     }
 }
@@ -633,12 +668,7 @@ impl Policy for Oracle {
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (pos, _) = self.geo.read(obs);
-        if self.order.len() <= lane {
-            self.order.resize(lane + 1, Vec::new());
-        }
-        let mut order = aco_tour(pos, &self.geo.nodes, &self.cfg, &mut self.rng);
-        order.reverse();
-        self.order[lane] = order;
+        self.order.plan(lane, pos, &self.geo.nodes);
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
@@ -646,13 +676,9 @@ impl Policy for Oracle {
         let mut out = Vec::with_capacity(lanes.len());
         for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
             let (pos, served) = self.geo.read(o);
-            let order = &mut self.order[lane];
-            while order.last().is_some_and(|&k| served[k]) {
-                order.pop();
-            }
-            let goal = match order.last() {
+            let goal = match self.order.next_unserved(lane, &served) {
                 // The nearest point of the node's region; the node itself if it has none.
-                Some(&k) => self.regions[k]
+                Some(k) => self.regions[k]
                     .iter()
                     .copied()
                     .min_by(|a, b| dist(pos, *a).total_cmp(&dist(pos, *b)))

@@ -587,29 +587,25 @@ impl Policy for Rrt {
             if self.target[lane].is_some_and(|t| served[t]) {
                 self.target[lane] = None;
             }
-            if self.target[lane].is_none() {
-                if let Some(next) = self.order.pop_unserved(lane, &served) {
-                    let goal = self.geo.nodes[next];
-                    let path = rrt_path(
-                        pos,
-                        goal,
-                        self.geo.side,
-                        self.geo.step,
-                        &self.blocked,
-                        &self.cfg,
-                        &mut self.rng,
-                    );
-                    self.paths.set(lane, path);
-                    self.target[lane] = Some(next);
-                }
+            if self.target[lane].is_none()
+                && let Some(next) = self.order.pop_unserved(lane, &served)
+            {
+                let goal = self.geo.nodes[next];
+                let (side, step) = (self.geo.side, self.geo.step);
+                let path = rrt_path(
+                    pos,
+                    goal,
+                    side,
+                    step,
+                    &self.blocked,
+                    &self.cfg,
+                    &mut self.rng,
+                );
+                self.paths.set(lane, path);
+                self.target[lane] = Some(next);
             }
-            let target = match self.paths.next(lane, pos, ARRIVED) {
-                Some(w) => w,
-                None => {
-                    // At the node but not yet served (fading): wait there.
-                    pos
-                }
-            };
+            // At the node but not yet served (fading): wait there.
+            let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
             out.push(self.geo.towards(pos, target));
         }
         out

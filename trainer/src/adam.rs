@@ -20,6 +20,8 @@ pub struct Adam {
     pub v: Tensor,
     /// Updates taken.
     pub step: u64,
+    /// Scratch of the parameters' shape (not state): every pass of the update runs in place.
+    buf: Tensor,
 }
 
 impl Adam {
@@ -33,25 +35,36 @@ impl Adam {
             m: params.zeros_like().detach(),
             v: params.zeros_like().detach(),
             step: 0,
+            buf: params.zeros_like().detach(),
         }
     }
 
-    /// One update of `params` from its accumulated gradient:
-    /// `m ← lerp(m, g, 1−β₁)`, `v ← β₂v + (1−β₂)g²`,
-    /// `p ← p − (lr/(1−β₁ᵗ))·m / (sqrt(v)/sqrt(1−β₂ᵗ) + ε)`.
-    pub fn update(&mut self, params: &Tensor) {
+    /// One update of `params` from its gradient `g` (consumed: it is reused as scratch):
+    /// PyTorch's `m ← lerp(m, g, 1−β₁)`, `v ← β₂v + (1−β₂)g²`,
+    /// `p ← p − (lr/(1−β₁ᵗ))·m / (sqrt(v)/sqrt(1−β₂ᵗ) + ε)`, in eight in-place passes that
+    /// allocate nothing. Two rewrites change only the rounding: `v` moves by `lerp(v, g², 1−β₂)`,
+    /// and the bias correction `c₂ = sqrt(1−β₂ᵗ)` is multiplied through,
+    /// `p ← p + m / ((sqrt(v) + εc₂) / (−lr·c₂/(1−β₁ᵗ)))`.
+    pub fn update(&mut self, params: &Tensor, mut g: Tensor) {
         tch::no_grad(|| {
-            let g = params.grad();
             self.step += 1;
             let t = self.step as i32;
-            let _ = self.m.lerp_(&g, 1.0 - self.beta1);
-            let _ = self.v.g_mul_scalar_(self.beta2);
-            let _ = self.v.addcmul_(&(&g * (1.0 - self.beta2)), &g);
             let bc1 = 1.0 - self.beta1.powi(t);
             let bc2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
-            let denom = (self.v.sqrt() / bc2_sqrt).g_add_scalar_(self.eps);
-            let step = &self.m * (-self.lr / bc1) / denom;
-            let _ = params.shallow_clone().g_add_(&step);
+            let _ = self.m.lerp_(&g, 1.0 - self.beta1);
+            let _ = g.square_();
+            let _ = self.v.lerp_(&g, 1.0 - self.beta2);
+            // MKL's sqrt takes a slow path (≈ 10× the pass) for zeros, and ReLU-dead units have
+            // v = 0 exactly. From v clamped to the smallest normal float, sqrt(v) ≤ 1.1e-19 is
+            // below half an ulp of εc₂ (≥ 3e-10 at ε = 1e-8), so it vanishes in `+ εc₂` just as
+            // sqrt(0) does: the clamp changes no bit of the denominator.
+            let _ = self
+                .v
+                .clamp_min_out(&self.buf, f64::from(f32::MIN_POSITIVE));
+            let _ = self.buf.sqrt_();
+            let _ = self.buf.g_add_scalar_(self.eps * bc2_sqrt);
+            let _ = self.buf.g_mul_scalar_(bc1 / (-self.lr * bc2_sqrt));
+            let _ = params.shallow_clone().addcdiv_(&self.m, &self.buf);
         });
     }
 }
@@ -68,10 +81,8 @@ mod tests {
             let p = Tensor::from_slice(p0).set_requires_grad(true);
             let mut opt = Adam::new(&p, lr);
             for _ in 0..steps {
-                let mut q = p.shallow_clone();
-                q.zero_grad();
-                f(&p).backward();
-                opt.update(&p);
+                let g = Tensor::run_backward(&[f(&p)], &[&p], false, false).remove(0);
+                opt.update(&p, g);
             }
             crate::nets::to_vec(&p)
         };

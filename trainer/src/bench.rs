@@ -78,12 +78,16 @@ fn filled_replay(k: usize, n: usize, rng: &mut ChaCha8Rng) -> Replay {
     r
 }
 
-/// Updates per second of our update at K.
+/// Updates per second of our update at K with the SPEC networks.
 fn ours(k: usize, seconds: f64) -> f64 {
-    let cfg = Td3Config::default();
+    updates_per_second(k, &Td3Config::default(), Tricks::default(), seconds)
+}
+
+/// Updates per second of the update of `cfg`'s networks at K, measured for about `seconds`.
+pub fn updates_per_second(k: usize, cfg: &Td3Config, tricks: Tricks, seconds: f64) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent = Agent::new(k, &cfg, Tricks::default(), &mut rng);
-    let replay = filled_replay(k, 4096, &mut rng);
+    let mut agent = Agent::new(k, cfg, tricks, &mut rng);
+    let replay = filled_replay(k, 4096.max(cfg.batch_size), &mut rng);
     let noise = Tensor::zeros([cfg.batch_size as i64, 2], (Kind::Float, tch::Device::Cpu));
     let step = |agent: &mut Agent, rng: &mut ChaCha8Rng| {
         let b = replay.sample(cfg.batch_size, rng);

@@ -13,6 +13,7 @@
 //! - [`metrics`]: per-episode JSONL/CSV.
 //! - [`eval`]: the 25-episode evaluation protocol and the [`eval::Policy`] trait.
 //! - [`baselines`]: Scan, ACO, RRT and the Oracle as policies.
+//! - [`experiments`]: the paper's experiments E1–E8 as resumable job lists.
 //! - [`plot`]: learning curves and trajectories as PNG.
 //! - [`bench`]: update throughput against PyTorch eager and a matmul.
 pub mod adam;
@@ -22,6 +23,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod envs;
 pub mod eval;
+pub mod experiments;
 pub mod metrics;
 pub mod nets;
 pub mod plot;

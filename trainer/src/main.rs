@@ -10,7 +10,7 @@ use clap::{Args, Parser, Subcommand};
 use uavdc_trainer::baselines::{self, BaselineConfig};
 use uavdc_trainer::eval::{Policy, Td3Policy, evaluate};
 use uavdc_trainer::train::{Envs, checkpoint_config, checkpoint_path, load_actor, train};
-use uavdc_trainer::{TrainConfig, bench, plot};
+use uavdc_trainer::{TrainConfig, bench, experiments, plot};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -34,8 +34,25 @@ enum Cmd {
     Eval(EvalArgs),
     /// Plot a run's learning curves (and an evaluation's trajectories) as PNG.
     Plot(PlotArgs),
+    /// Run one of the paper's experiments (E1–E8): train, evaluate, tabulate, plot; resumable.
+    Experiment(ExperimentArgs),
     /// Benchmark TD3 updates against PyTorch eager and a large matmul.
     Bench(bench::BenchArgs),
+}
+
+#[derive(Debug, Args)]
+struct ExperimentArgs {
+    /// e1 … e8 (SPEC §7).
+    id: String,
+    /// Budget: quick (minutes) or paper (the paper's budgets).
+    #[arg(long, value_enum, default_value_t = experiments::Preset::Quick)]
+    preset: experiments::Preset,
+    /// Results folder (default results/<id>-<preset>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Environment server URL (repeatable); none: an embedded server.
+    #[arg(long = "env")]
+    envs: Vec<String>,
 }
 
 #[derive(Debug, Args)]
@@ -242,6 +259,30 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             for p in plot::run_plots(&a.run_dir)? {
                 println!("wrote {}", p.display());
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Experiment(a) => {
+            let id = a.id.to_lowercase();
+            if !experiments::ALL.contains(&id.as_str()) {
+                eprintln!(
+                    "trainer: unknown experiment {:?}; expected one of {}",
+                    a.id,
+                    experiments::ALL.join(", ")
+                );
+                return Ok(ExitCode::from(64));
+            }
+            let preset = format!("{:?}", a.preset).to_lowercase();
+            let out = a
+                .out
+                .unwrap_or_else(|| PathBuf::from(format!("results/{id}-{preset}")));
+            let started = std::time::Instant::now();
+            for p in experiments::run(&id, a.preset, &out, &a.envs)? {
+                println!("wrote {}", p.display());
+            }
+            println!(
+                "{id} ({preset}) finished in {:.1} s",
+                started.elapsed().as_secs_f64()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Bench(a) => {

@@ -1,9 +1,16 @@
 //! The actor and the twin critics of TD3-TDCTM (SPEC §5), with the dimension-spread input layer.
 //!
-//! Every network keeps all its parameters in one flat leaf tensor, and each weight is a view into
-//! it: the optimiser, the Polyak update and gradient zeroing are then a handful of whole-tensor ops
-//! instead of a dozen per layer. The twin critics are fused: each layer of both critics is one
-//! batched matmul (`baddbmm`) over a leading dimension of 2.
+//! Every network keeps all its parameters in one flat tensor, and each weight is a leaf aliasing a
+//! slice of it (a detached view with its own `requires_grad`): the optimiser, the Polyak update
+//! and checkpoints are then a handful of whole-tensor ops instead of a dozen per layer.
+//!
+//! The twin critics are fused: each layer of both critics is one batched matmul (`baddbmm`) over
+//! a leading dimension of 2. Both training gradients, the critics' ([`TwinCritic::loss_and_gradient`])
+//! and the actor's through Q1 ([`Actor::loss_and_gradient`]), are back-propagated by hand under
+//! `no_grad`: the same products autograd would compute, but each weight's gradient is written
+//! straight into its slice of one flat gradient (no per-leaf tensors to concatenate, no `.grad`
+//! to zero), and input gradients are computed only where parameters lie behind them. The tests
+//! check both against autograd on the leaves.
 //!
 //! Initialisation matches PyTorch's `nn.Linear`: weights and biases uniform in
 //! `[-1/sqrt(fan_in), 1/sqrt(fan_in)]`, drawn from the trainer's seeded generator.
@@ -59,12 +66,12 @@ struct ParamSpec {
     fan_in: i64,
 }
 
-/// All parameters of one network in one flat leaf tensor, with a view per parameter.
+/// All parameters of one network in one flat tensor, with a leaf aliasing it per parameter.
 #[derive(Debug)]
 pub struct ParamSet {
-    /// The leaf that owns the storage and accumulates the gradient.
+    /// The storage of all parameters (no autograd: in-place updates go here).
     flat: Tensor,
-    /// Views into `flat`, in spec order.
+    /// Leaves aliasing slices of `flat`, in spec order.
     views: Vec<Tensor>,
     /// Names, in spec order (checkpoint keys).
     names: Vec<String>,
@@ -82,12 +89,13 @@ impl ParamSet {
     }
 
     fn from_values(specs: &[ParamSpec], values: &[f32]) -> Self {
-        let flat = Tensor::from_slice(values).set_requires_grad(true);
+        let flat = Tensor::from_slice(values);
         let mut views = Vec::with_capacity(specs.len());
         let mut off = 0i64;
         for s in specs {
             let n: i64 = s.shape.iter().product();
-            views.push(flat.narrow(0, off, n).view(s.shape.as_slice()));
+            let view = flat.narrow(0, off, n).view(s.shape.as_slice());
+            views.push(view.detach().set_requires_grad(true));
             off += n;
         }
         Self {
@@ -97,7 +105,7 @@ impl ParamSet {
         }
     }
 
-    /// The flat leaf (for the optimiser, Polyak updates and checkpoints).
+    /// The flat storage (for the optimiser, Polyak updates and checkpoints).
     pub fn flat(&self) -> &Tensor {
         &self.flat
     }
@@ -130,9 +138,29 @@ impl ParamSet {
         Ok(())
     }
 
-    /// Clears the accumulated gradient.
-    pub fn zero_grad(&mut self) {
-        self.flat.zero_grad();
+    /// An uninitialised flat gradient and views into it shaped like the parameters (for
+    /// hand-written backward passes that write every entry).
+    fn empty_grad(&self) -> (Tensor, Vec<Tensor>) {
+        let flat = self.flat.empty_like();
+        let mut off = 0i64;
+        let views = self
+            .views
+            .iter()
+            .map(|v| {
+                let n = v.numel() as i64;
+                off += n;
+                flat.narrow(0, off - n, n).view(v.size().as_slice())
+            })
+            .collect();
+        (flat, views)
+    }
+
+    /// `d loss / d params` by autograd, flat in storage order (the tests' reference).
+    #[cfg(test)]
+    pub fn gradient(&self, loss: &Tensor) -> Tensor {
+        let grads = Tensor::run_backward(&[loss], &self.views, false, false);
+        let flat: Vec<Tensor> = grads.iter().map(|g| g.reshape(-1)).collect();
+        Tensor::cat(&flat, 0)
     }
 }
 
@@ -158,7 +186,7 @@ fn features(layout: &InputLayout, s: &Tensor, spread: Option<(&Tensor, &Tensor)>
     match spread {
         Some((w, b)) => {
             let (bc, low) = layout.split(s);
-            Tensor::cat(&[bc, b.addmm(&low, w).relu()], 1)
+            Tensor::cat(&[bc, b.addmm(&low, w).relu_()], 1)
         }
         None => s.shallow_clone(),
     }
@@ -221,9 +249,69 @@ impl Actor {
             (None, &p[..])
         };
         let x = features(&self.layout, s, spread);
-        let h = rest[1].addmm(&x, &rest[0]).relu();
-        let h = rest[3].addmm(&h, &rest[2]).relu();
-        rest[5].addmm(&h, &rest[4]).tanh()
+        let h = rest[1].addmm(&x, &rest[0]).relu_();
+        let h = rest[3].addmm(&h, &rest[2]).relu_();
+        rest[5].addmm(&h, &rest[4]).tanh_()
+    }
+
+    /// The actor loss `−mean Q1(s, π(s))` and its flat gradient, for states `[B, state_dim]`.
+    /// Q1's weights are constants here (the actor update must not train the critic), so the
+    /// backward pass, written out like [`TwinCritic::loss_and_gradient`]'s, carries through Q1
+    /// only the input gradient of the action, which enters Q1's first layer through its own two
+    /// rows of `l1.w`.
+    pub fn loss_and_gradient(&self, critic: &TwinCritic, s: &Tensor) -> (Tensor, Tensor) {
+        tch::no_grad(|| {
+            let layout = &self.layout;
+            let p = &self.params.views;
+            let (grad, gv) = self.params.empty_grad();
+            let k2 = 2 * layout.k as i64;
+            let f = layout.feature_dim() as i64;
+            // π(s), keeping the activations.
+            let (spread, p, g) = if layout.dimension_spread {
+                let (bc, low) = layout.split(s);
+                let sp = p[1].addmm(&low, &p[0]).relu_();
+                let x = Tensor::cat(&[bc, sp.shallow_clone()], 1);
+                (Some((low, sp, x)), &p[2..], &gv[2..])
+            } else {
+                (None, &p[..], &gv[..])
+            };
+            let x = spread.as_ref().map_or(s, |(_, _, x)| x);
+            let h1 = p[1].addmm(x, &p[0]).relu_();
+            let h2 = p[3].addmm(&h1, &p[2]).relu_();
+            let a = p[5].addmm(&h2, &p[4]).tanh_();
+            // Q1(s, a): the state's part of the first layer, then the action's rows.
+            let (c_spread, c) = critic.split();
+            let cx = match c_spread {
+                Some((w, b)) => {
+                    let (bc, low) = layout.split(s);
+                    Tensor::cat(&[bc, b.get(0).addmm(&low, &w.get(0)).relu_()], 1)
+                }
+                None => s.shallow_clone(),
+            };
+            let (cw1, cw2, cw3) = (c[0].get(0), c[2].get(0), c[4].get(0));
+            let cw1_a = cw1.narrow(0, f, 2);
+            let ch1 = c[1]
+                .get(0)
+                .addmm(&cx, &cw1.narrow(0, 0, f))
+                .addmm_(&a, &cw1_a)
+                .relu_();
+            let ch2 = c[3].get(0).addmm(&ch1, &cw2).relu_();
+            let q = c[5].get(0).addmm(&ch2, &cw3);
+            let loss = -q.mean(Kind::Float);
+            // Back through Q1 to the action, then through π.
+            let dq = q.full_like(-1.0 / s.size()[0] as f64);
+            let dch2 = ch2.threshold_backward(&dq.mm(&cw3.tr()), 0.0);
+            let dch1 = ch1.threshold_backward(&dch2.mm(&cw2.tr()), 0.0);
+            let da = Tensor::tanh_backward(&dch1.mm(&cw1_a.tr()), &a);
+            let dh2 = h2.threshold_backward(&dense_backward(&h2, &da, &p[4], (&g[4], &g[5])), 0.0);
+            let dh1 = h1.threshold_backward(&dense_backward(&h1, &dh2, &p[2], (&g[2], &g[3])), 0.0);
+            dense_grad(x, &dh1, (&g[0], &g[1]));
+            if let Some((low, sp, _)) = &spread {
+                let dsp = sp.threshold_backward(&dh1.mm(&p[0].narrow(0, k2, k2).tr()), 0.0);
+                dense_grad(low, &dsp, (&gv[0], &gv[1]));
+            }
+            (loss, grad)
+        })
     }
 }
 
@@ -287,15 +375,20 @@ impl TwinCritic {
 
     /// `[Q1, Q2]` as `[2, B, 1]` for states `[B, state_dim]` and actions `[B, 2]`.
     pub fn forward(&self, s: &Tensor, a: &Tensor) -> Tensor {
+        self.layers(s, a).q
+    }
+
+    /// The forward pass, keeping what the hand-written backward needs.
+    fn layers(&self, s: &Tensor, a: &Tensor) -> Activations {
         let (spread, p) = self.split();
         let b = s.size()[0];
-        let x = match spread {
+        let (spread, x) = match spread {
             Some((w, bias)) => {
                 let (bc, low) = self.layout.split(s);
                 let lo = low
                     .unsqueeze(0)
                     .expand([2, b, self.layout.low_dim() as i64], false);
-                let sp = bias.baddbmm(&lo, w, 1.0, 1.0).relu();
+                let sp = bias.baddbmm(&lo, w, 1.0, 1.0).relu_();
                 let fixed = Tensor::cat(&[bc, a.shallow_clone()], 1).unsqueeze(0);
                 let fixed = fixed.expand([2, b, 2 * self.layout.k as i64 + 2], false);
                 // [b, c, spread, a]: the same order as the actor's features plus the action.
@@ -303,36 +396,104 @@ impl TwinCritic {
                     fixed.narrow(2, 0, 2 * self.layout.k as i64),
                     fixed.narrow(2, 2 * self.layout.k as i64, 2),
                 );
-                Tensor::cat(&[bc2, sp, a2], 2)
+                let x = Tensor::cat(&[bc2, sp.shallow_clone(), a2], 2);
+                (Some((lo, sp)), x)
             }
             None => {
                 let x = Tensor::cat(&[s.shallow_clone(), a.shallow_clone()], 1).unsqueeze(0);
-                x.expand([2, b, self.layout.state_dim() as i64 + 2], false)
+                let x = x.expand([2, b, self.layout.state_dim() as i64 + 2], false);
+                (None, x)
             }
         };
-        let h = p[1].baddbmm(&x, &p[0], 1.0, 1.0).relu();
-        let h = p[3].baddbmm(&h, &p[2], 1.0, 1.0).relu();
-        p[5].baddbmm(&h, &p[4], 1.0, 1.0)
+        let h1 = p[1].baddbmm(&x, &p[0], 1.0, 1.0).relu_();
+        let h2 = p[3].baddbmm(&h1, &p[2], 1.0, 1.0).relu_();
+        let q = p[5].baddbmm(&h2, &p[4], 1.0, 1.0);
+        Activations {
+            spread,
+            x,
+            h1,
+            h2,
+            q,
+        }
     }
 
-    /// Q1 alone, `[B, 1]` (the actor's objective needs only the first critic). The critic's
-    /// weights enter detached: gradients reach the action (and so the actor) but not the critic,
-    /// whose weights the actor update must not train.
-    pub fn q1_frozen(&self, s: &Tensor, a: &Tensor) -> Tensor {
-        let (spread, p) = self.split();
-        let w = |t: &Tensor| t.get(0).detach();
-        let x = match spread {
-            Some((ws, bs)) => {
-                let (bc, low) = self.layout.split(s);
-                let sp = w(bs).addmm(&low, &w(ws)).relu();
-                Tensor::cat(&[bc, sp, a.shallow_clone()], 1)
+    /// The critic loss `2·mean((Q − y)²)` over both critics `Q = [Q1, Q2]` (each critic's mean
+    /// squared TD error, summed) and its flat gradient, for targets `y` `[B, 1]`.
+    ///
+    /// The backward pass is written out rather than taped: it computes the same products autograd
+    /// would, but writes each weight's gradient straight into its slice of the flat gradient
+    /// (no per-leaf tensors to concatenate), takes the per-critic weight gradients as two `mm`s
+    /// (MKL's batched `Xᵀ·G` is slower), and propagates into the first layer's input only
+    /// through the spread columns, the sole part of it with parameters behind it.
+    pub fn loss_and_gradient(&self, s: &Tensor, a: &Tensor, y: &Tensor) -> (Tensor, Tensor) {
+        tch::no_grad(|| {
+            let act = self.layers(s, a);
+            let diff = &act.q - y.unsqueeze(0);
+            let loss = diff.square().mean(Kind::Float) * 2.0;
+            let (grad, g) = self.params.empty_grad();
+            let (spread, p) = self.split();
+            let (g_spread, g) = if spread.is_some() {
+                (Some((&g[0], &g[1])), &g[2..])
+            } else {
+                (None, &g[..])
+            };
+            let t = |x: &Tensor| x.transpose(1, 2);
+            // d loss / d Q = 2·2(Q − y)/(2B).
+            let dq = diff * (2.0 / s.size()[0] as f64);
+            let dh2 = twin_dense_backward(&act.h2, &dq, &p[4], (&g[4], &g[5]));
+            let dh2 = act.h2.threshold_backward(&dh2, 0.0);
+            let dh1 = twin_dense_backward(&act.h1, &dh2, &p[2], (&g[2], &g[3]));
+            let dh1 = act.h1.threshold_backward(&dh1, 0.0);
+            twin_dense_grad(&act.x, &dh1, (&g[0], &g[1]));
+            if let (Some((lo, sp)), Some((gw, gb))) = (&act.spread, g_spread) {
+                let k2 = 2 * self.layout.k as i64;
+                let dsp = dh1.bmm(&t(&p[0].narrow(1, k2, k2)));
+                let dsp = sp.threshold_backward(&dsp, 0.0);
+                twin_dense_grad(lo, &dsp, (gw, gb));
             }
-            None => Tensor::cat(&[s.shallow_clone(), a.shallow_clone()], 1),
-        };
-        let h = w(&p[1]).addmm(&x, &w(&p[0])).relu();
-        let h = w(&p[3]).addmm(&h, &w(&p[2])).relu();
-        w(&p[5]).addmm(&h, &w(&p[4]))
+            (loss, grad)
+        })
     }
+}
+
+/// What [`TwinCritic::layers`] keeps for the backward pass; every tensor `[2, B, ·]`.
+struct Activations {
+    /// The low part (broadcast over both critics) and each critic's spread output.
+    spread: Option<(Tensor, Tensor)>,
+    /// The first layer's input.
+    x: Tensor,
+    /// The hidden layers' outputs (after ReLU).
+    h1: Tensor,
+    h2: Tensor,
+    /// `[Q1, Q2]`.
+    q: Tensor,
+}
+
+/// Writes the gradients of a dense layer `out = b + x·w` into `gw`, `gb`, given
+/// `dout = d loss / d out`: `xᵀ·dout` and the batch sum of `dout`.
+fn dense_grad(x: &Tensor, dout: &Tensor, (gw, gb): (&Tensor, &Tensor)) {
+    let _ = x.tr().mm_out(gw, dout);
+    let _ = dout.sum_intlist_out(gb, [0i64].as_slice(), gb.dim() == 2, Kind::Float);
+}
+
+/// [`dense_grad`], returning `d loss / d x = dout·wᵀ` as well.
+fn dense_backward(x: &Tensor, dout: &Tensor, w: &Tensor, g: (&Tensor, &Tensor)) -> Tensor {
+    dense_grad(x, dout, g);
+    dout.mm(&w.tr())
+}
+
+/// [`dense_grad`] for both critics at once (`[2, ·, ·]` tensors): the weight gradient is one `mm`
+/// per critic, as MKL's batched `Xᵀ·G` is slower than two.
+fn twin_dense_grad(x: &Tensor, dout: &Tensor, (gw, gb): (&Tensor, &Tensor)) {
+    for i in 0..2 {
+        dense_grad(&x.get(i), &dout.get(i), (&gw.get(i), &gb.get(i)));
+    }
+}
+
+/// [`twin_dense_grad`], returning `d loss / d x = dout·wᵀ` as well.
+fn twin_dense_backward(x: &Tensor, dout: &Tensor, w: &Tensor, g: (&Tensor, &Tensor)) -> Tensor {
+    twin_dense_grad(x, dout, g);
+    dout.bmm(&w.transpose(1, 2))
 }
 
 /// Multiply-adds of one forward pass of the actor and of one critic at batch `b` (for GFLOP/s).
@@ -373,32 +534,78 @@ mod tests {
     }
 
     #[test]
-    fn fused_critics_equal_their_halves_and_q1() {
+    fn fused_critics_differ_and_the_actor_loss_uses_q1() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let actor = Actor::new(layout(), 16, &mut rng);
         let c = TwinCritic::new(layout(), 16, &mut rng);
         let s = Tensor::rand([5, 11], (Kind::Float, tch::Device::Cpu));
         let a = Tensor::rand([5, 2], (Kind::Float, tch::Device::Cpu));
         let q = c.forward(&s, &a);
         assert_eq!(q.size(), [2, 5, 1]);
-        let q1 = c.q1_frozen(&s, &a);
-        let diff = (q.get(0) - &q1).abs().max().double_value(&[]);
-        assert!(diff < 1e-6, "{diff}");
         assert!((q.get(0) - q.get(1)).abs().max().double_value(&[]) > 1e-4);
+        let (loss, _) = actor.loss_and_gradient(&c, &s);
+        let want = -c.forward(&s, &actor.forward(&s)).get(0).mean(Kind::Float);
+        let diff = (loss - want).abs().double_value(&[]);
+        assert!(diff < 1e-6, "{diff}");
+    }
+
+    /// `|got − want| ≤ 1e-5 · max |want|`.
+    fn assert_close(got: &Tensor, want: &Tensor) {
+        let err = (got - want).abs().max().double_value(&[]);
+        let scale = want.abs().max().double_value(&[]);
+        assert!(err <= 1e-5 * scale, "{err} vs {scale}");
     }
 
     #[test]
-    fn gradients_reach_the_flat_leaf() {
+    fn the_hand_written_actor_gradient_equals_autograd() {
+        for dimension_spread in [true, false] {
+            let layout = InputLayout {
+                dimension_spread,
+                ..layout()
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(4);
+            let actor = Actor::new(layout, 16, &mut rng);
+            let c = TwinCritic::new(layout, 16, &mut rng);
+            let s = Tensor::rand([6, 11], (Kind::Float, tch::Device::Cpu)) - 0.5;
+            let (_, grad) = actor.loss_and_gradient(&c, &s);
+            let taped = -c.forward(&s, &actor.forward(&s)).get(0).mean(Kind::Float);
+            assert_close(&grad, &actor.params.gradient(&taped));
+        }
+    }
+
+    #[test]
+    fn the_hand_written_critic_gradient_equals_autograd() {
+        for dimension_spread in [true, false] {
+            let layout = InputLayout {
+                dimension_spread,
+                ..layout()
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            let c = TwinCritic::new(layout, 16, &mut rng);
+            let s = Tensor::rand([6, 11], (Kind::Float, tch::Device::Cpu)) - 0.5;
+            let a = Tensor::rand([6, 2], (Kind::Float, tch::Device::Cpu)) - 0.5;
+            let y = Tensor::rand([6, 1], (Kind::Float, tch::Device::Cpu));
+            let (loss, grad) = c.loss_and_gradient(&s, &a, &y);
+            let taped = (c.forward(&s, &a) - y.unsqueeze(0))
+                .square()
+                .mean(Kind::Float)
+                * 2.0;
+            assert!((loss.double_value(&[]) - taped.double_value(&[])).abs() < 1e-6);
+            assert_close(&grad, &c.params.gradient(&taped));
+        }
+    }
+
+    #[test]
+    fn gradients_reach_the_flat_storage() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let mut actor = Actor::new(layout(), 8, &mut rng);
+        let actor = Actor::new(layout(), 8, &mut rng);
         let s = Tensor::rand([3, 11], (Kind::Float, tch::Device::Cpu));
         let mut grads = Vec::new();
         for _ in 0..2 {
-            actor.params.zero_grad();
             let out = actor.forward(&s);
-            out.sum(Kind::Float).backward();
-            let g = to_vec(&actor.params.flat().grad());
+            let g = to_vec(&actor.params.gradient(&out.sum(Kind::Float)));
             assert_eq!(g.len() as i64, actor.params.numel());
-            // d Σout / d out.b[j] = Σ_batch (1 − tanh²), the last two entries of the leaf.
+            // d Σout / d out.b[j] = Σ_batch (1 − tanh²), the last two entries of the flat gradient.
             let o = to_vec(&out);
             for j in 0..2 {
                 let want: f32 = o.chunks(2).map(|r| 1.0 - r[j] * r[j]).sum();
@@ -407,13 +614,11 @@ mod tests {
             }
             grads.push(g);
         }
-        // zero_grad clears: the second backward gives the same gradient, not twice it.
+        // Nothing accumulates: the second gradient equals the first, not twice it.
         assert_eq!(grads[0], grads[1]);
-        // A changed leaf changes the output: the views share its storage.
+        // A changed flat tensor changes the output: the leaves share its storage.
         let before = to_vec(&actor.forward(&s));
-        tch::no_grad(|| {
-            let _ = actor.params.flat().shallow_clone().g_add_scalar_(0.1);
-        });
+        let _ = actor.params.flat().shallow_clone().g_add_scalar_(0.1);
         assert_ne!(before, to_vec(&actor.forward(&s)));
     }
 }

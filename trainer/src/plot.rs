@@ -253,3 +253,194 @@ pub fn run_plots(run_dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     }
     Ok(written)
 }
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// One line per series over a swept parameter (an experiment's figure).
+pub fn sweep(
+    series: &[(String, Vec<(f64, f64)>)],
+    x_name: &str,
+    y_name: &str,
+    title: &str,
+    out: &Path,
+) -> anyhow::Result<()> {
+    font();
+    let draw = || -> Result<(), Err> {
+        let root = BitMapBackend::new(out, (800, 500)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let pts = series.iter().flat_map(|s| s.1.iter().copied());
+        let (x0, x1, y0, y1) = pts.fold(
+            (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            ),
+            |a, p| (a.0.min(p.0), a.1.max(p.0), a.2.min(p.1), a.3.max(p.1)),
+        );
+        let (x0, x1) = if x1 > x0 {
+            (x0, x1)
+        } else {
+            (x0 - 1.0, x0 + 1.0)
+        };
+        let pad = ((y1 - y0) * 0.1).max(1e-3);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, (y0 - pad).min(0.0)..(y1 + pad))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_name)
+            .y_desc(y_name)
+            .label_style(("sans-serif", 12))
+            .draw()?;
+        for (i, (name, pts)) in series.iter().enumerate() {
+            let c = PALETTE[i % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", 12))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
+}
+
+/// Moving averages (10 episodes) of the return of several runs, and of their critic loss.
+pub fn curves(
+    runs: &[(String, Vec<EpisodeRecord>)],
+    title: &str,
+    out: &Path,
+) -> anyhow::Result<()> {
+    font();
+    let draw = || -> Result<(), Err> {
+        let root = BitMapBackend::new(out, (900, 800)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((2, 1));
+        for (panel, (what, get)) in panels.iter().zip([
+            (
+                "return",
+                (|e: &EpisodeRecord| e.episode_return) as fn(&EpisodeRecord) -> f64,
+            ),
+            ("critic loss", |e: &EpisodeRecord| {
+                e.critic_loss.unwrap_or(f64::NAN)
+            }),
+        ]) {
+            let longest = runs.iter().map(|r| r.1.len()).max().unwrap_or(1);
+            let series: Vec<(String, Vec<f64>, RGBColor)> = runs
+                .iter()
+                .enumerate()
+                .map(|(i, (name, recs))| {
+                    let v: Vec<f64> = recs.iter().map(get).collect();
+                    (
+                        name.clone(),
+                        moving_average_finite(&v, 10),
+                        PALETTE[i % PALETTE.len()],
+                    )
+                })
+                .collect();
+            let xs: Vec<f64> = (1..=longest).map(|e| e as f64).collect();
+            let series_ref: Vec<(&str, Vec<f64>, RGBColor)> = series
+                .iter()
+                .map(|(n, v, c)| (n.as_str(), v.clone(), *c))
+                .collect();
+            curve(panel, &format!("{title}: {what}"), &xs, &series_ref)?;
+        }
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
+}
+
+/// Moving average that skips non-finite values (episodes without updates have no loss).
+fn moving_average_finite(v: &[f64], w: usize) -> Vec<f64> {
+    (0..v.len())
+        .map(|i| {
+            let win: Vec<f64> = v[i.saturating_sub(w - 1)..=i]
+                .iter()
+                .copied()
+                .filter(|x| x.is_finite())
+                .collect();
+            if win.is_empty() {
+                f64::NAN
+            } else {
+                win.iter().sum::<f64>() / win.len() as f64
+            }
+        })
+        .collect()
+}
+
+/// A 3D view of the city (buildings as boxes), the nodes on the ground and the flight path at
+/// its altitude.
+pub fn trajectory_3d(
+    map: &MapInfo,
+    path: &[[f64; 2]],
+    altitude: f64,
+    title: &str,
+    out: &Path,
+) -> anyhow::Result<()> {
+    font();
+    let draw = || -> Result<(), Err> {
+        let root = BitMapBackend::new(out, (900, 800)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let d = map.area_side;
+        let top = altitude * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .build_cartesian_3d(0.0..d, 0.0..top, 0.0..d)?;
+        chart.with_projection(|mut p| {
+            p.pitch = 0.55;
+            p.yaw = 0.6;
+            p.scale = 0.85;
+            p.into_matrix()
+        });
+        chart
+            .configure_axes()
+            .label_style(("sans-serif", 11))
+            .draw()?;
+        let hmax = map.buildings.iter().map(|b| b[4]).fold(1.0, f64::max);
+        chart.draw_series(map.buildings.iter().map(|b| {
+            let g = (230.0 - 150.0 * b[4] / hmax) as u8;
+            Cubiod::new(
+                [(b[0], 0.0, b[1]), (b[2], b[4], b[3])],
+                RGBColor(g, g, g).mix(0.6).filled(),
+                RGBColor(90, 90, 90),
+            )
+        }))?;
+        chart.draw_series(
+            map.nodes
+                .iter()
+                .map(|n| Circle::new((n[0], 0.0, n[1]), 4, RED.filled())),
+        )?;
+        let pts: Vec<(f64, f64, f64)> = path.iter().map(|p| (p[0], altitude, p[1])).collect();
+        chart.draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2)))?;
+        if let Some(&s) = pts.first() {
+            chart.draw_series(std::iter::once(Circle::new(s, 6, GREEN.filled())))?;
+        }
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
+}

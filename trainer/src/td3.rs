@@ -3,7 +3,7 @@
 //! averaging.
 
 use rand_chacha::ChaCha8Rng;
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use crate::adam::Adam;
 use crate::config::{Td3Config, Tricks};
@@ -117,25 +117,16 @@ impl Agent {
     pub fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
         let y = self.target(b, noise);
         let s = self.state(&b.obs);
-        let q = self.critic.forward(&s, &b.act);
-        let critic_loss = (q - y.unsqueeze(0)).square().mean(Kind::Float) * 2.0;
-        self.critic.params.zero_grad();
-        critic_loss.backward();
-        self.critic_opt.update(self.critic.params.flat());
+        let (critic_loss, grad) = self.critic.loss_and_gradient(&s, &b.act, &y);
+        self.critic_opt.update(self.critic.params.flat(), grad);
         self.updates += 1;
         let mut stats = UpdateStats {
             critic_loss: critic_loss.double_value(&[]),
             actor_loss: None,
         };
         if self.updates.is_multiple_of(self.cfg.policy_delay) {
-            // Only the actor needs gradients here: Q1's weights enter detached.
-            let actor_loss = -self
-                .critic
-                .q1_frozen(&s, &self.actor.forward(&s))
-                .mean(Kind::Float);
-            self.actor.params.zero_grad();
-            actor_loss.backward();
-            self.actor_opt.update(self.actor.params.flat());
+            let (actor_loss, grad) = self.actor.loss_and_gradient(&self.critic, &s);
+            self.actor_opt.update(self.actor.params.flat(), grad);
             stats.actor_loss = Some(actor_loss.double_value(&[]));
             self.polyak(self.cfg.tau);
         }
@@ -167,6 +158,7 @@ mod tests {
     use crate::nets::to_vec;
     use crate::replay::Replay;
     use rand::SeedableRng;
+    use tch::Kind;
 
     fn small() -> Td3Config {
         Td3Config {

@@ -1,8 +1,8 @@
 //! The end-to-end learning test: TD3-TDCTM with small networks on a small scenario (K = 5 nodes
 //! in a 500 m city, 100-step episodes) must learn to complete missions within 300 episodes.
 //!
-//! Measured when written (release build, `configs/quickstart.toml` is the same run): completion 32% over
-//! episodes 1–50 and 92% over episodes 251–300; the deterministic policy completes 20 of 25
+//! Measured (release build; `configs/quickstart.toml` is the same run): completion 30% over
+//! episodes 1–50 and 84% over episodes 251–300; the deterministic policy completes 23 of 25
 //! evaluation episodes. The bar below leaves a margin for other libtorch CPU kernels.
 
 #![allow(clippy::unwrap_used)]

@@ -110,7 +110,8 @@ pub struct EvalReport {
     pub energy: MeanStd,
     /// Steps.
     pub steps: MeanStd,
-    /// LoS service ratio.
+    /// LoS service ratio, over the episodes that served at least one node (the ratio of an episode
+    /// that served none is undefined).
     pub los_ratio: MeanStd,
     /// Return.
     pub episode_return: MeanStd,
@@ -129,7 +130,7 @@ impl EvalReport {
             completion_time: col(|e| e.completion_time),
             energy: col(|e| e.energy),
             steps: col(|e| f64::from(e.steps)),
-            los_ratio: col(|e| e.los_ratio),
+            los_ratio: MeanStd::of(&eps.iter().filter(|e| e.served > 0).map(|e| e.los_ratio).collect::<Vec<_>>()),
             episode_return: col(|e| e.episode_return),
             per_episode: eps,
         }

@@ -130,7 +130,12 @@ impl EvalReport {
             completion_time: col(|e| e.completion_time),
             energy: col(|e| e.energy),
             steps: col(|e| f64::from(e.steps)),
-            los_ratio: MeanStd::of(&eps.iter().filter(|e| e.served > 0).map(|e| e.los_ratio).collect::<Vec<_>>()),
+            los_ratio: MeanStd::of(
+                &eps.iter()
+                    .filter(|e| e.served > 0)
+                    .map(|e| e.los_ratio)
+                    .collect::<Vec<_>>(),
+            ),
             episode_return: col(|e| e.episode_return),
             per_episode: eps,
         }

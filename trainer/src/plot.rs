@@ -249,6 +249,11 @@ pub fn run_plots(run_dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
             );
             trajectory(&map, &ep.trajectory, &title, &out)?;
             written.push(out);
+            // The 3D view flies at the run's altitude (from its config.toml).
+            let cfg = crate::config::TrainConfig::from_path(&run_dir.join("config.toml"))?;
+            let out3 = run_dir.join("trajectory-3d.png");
+            trajectory_3d(&map, &ep.trajectory, cfg.scenario.altitude, &title, &out3)?;
+            written.push(out3);
         }
     }
     Ok(written)

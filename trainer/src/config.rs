@@ -130,6 +130,8 @@ pub struct TrainConfig {
     pub tricks: Tricks,
     /// Evaluation protocol.
     pub eval: EvalConfig,
+    /// Parameters of the baselines (Scan, ACO, RRT, Oracle).
+    pub baselines: crate::baselines::BaselineConfig,
 }
 
 impl Default for TrainConfig {
@@ -147,6 +149,7 @@ impl Default for TrainConfig {
             td3: Td3Config::default(),
             tricks: Tricks::default(),
             eval: EvalConfig::default(),
+            baselines: crate::baselines::BaselineConfig::default(),
         }
     }
 }
@@ -242,6 +245,44 @@ impl TrainConfig {
         );
         need(t.policy_delay >= 1, "td3.policy_delay", "must be >= 1");
         need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
+        let b = &self.baselines;
+        need(b.aco_ants >= 1, "baselines.aco_ants", "must be >= 1");
+        need(
+            (0.0..=1.0).contains(&b.aco_evaporation),
+            "baselines.aco_evaporation",
+            "must be in [0, 1]",
+        );
+        for (f, v) in [
+            ("baselines.aco_alpha", b.aco_alpha),
+            ("baselines.aco_beta", b.aco_beta),
+        ] {
+            need(v.is_finite() && v >= 0.0, f, "must be a finite number >= 0");
+        }
+        need(
+            (0.0..=1.0).contains(&b.rrt_goal_bias),
+            "baselines.rrt_goal_bias",
+            "must be in [0, 1]",
+        );
+        need(
+            b.rrt_max_samples >= 1,
+            "baselines.rrt_max_samples",
+            "must be >= 1",
+        );
+        need(
+            b.scan_spacing.is_finite() && b.scan_spacing > 0.0,
+            "baselines.scan_spacing",
+            "must be > 0",
+        );
+        need(
+            b.oracle_grid.is_finite() && b.oracle_grid >= 1.0,
+            "baselines.oracle_grid",
+            "must be >= 1 m",
+        );
+        need(
+            b.oracle_margin_db.is_finite(),
+            "baselines.oracle_margin_db",
+            "must be finite",
+        );
         if let Err(e) = self.scenario.validate() {
             errs.push(
                 e.to_string()

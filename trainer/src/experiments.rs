@@ -16,7 +16,7 @@ use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use tracing::info;
 
-use crate::baselines::{self, BaselineConfig};
+use crate::baselines;
 use crate::checkpoint::write_atomic;
 use crate::config::TrainConfig;
 use crate::eval::{EvalReport, Td3Policy, evaluate};
@@ -169,8 +169,7 @@ fn eval_job(
             )?
         }
         None => {
-            let mut p =
-                baselines::by_name(policy, &cfg.env_scenario(), &BaselineConfig::default())?;
+            let mut p = baselines::by_name(policy, &cfg.env_scenario(), &cfg.baselines)?;
             evaluate(
                 envs,
                 scenario,

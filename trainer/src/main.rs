@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
-use uavdc_trainer::baselines::{self, BaselineConfig};
+use uavdc_trainer::baselines;
 use uavdc_trainer::eval::{Policy, Td3Policy, evaluate};
 use uavdc_trainer::train::{Envs, checkpoint_config, checkpoint_path, load_actor, train};
 use uavdc_trainer::{TrainConfig, bench, experiments, plot};
@@ -95,11 +95,12 @@ struct EvalArgs {
     /// A checkpoint file, or a run directory holding checkpoint.safetensors (the TD3 policy).
     #[arg(long, conflicts_with = "policy")]
     checkpoint: Option<PathBuf>,
-    /// A baseline instead: scan, aco, rrt or oracle (SPEC §6), on the scenario of --config.
+    /// scan, aco, rrt or oracle (SPEC §6, on the scenario of --config), or a checkpoint path
+    /// (the same as --checkpoint).
     #[arg(long)]
     policy: Option<String>,
     /// TOML config whose [scenario] (and [eval]) a baseline runs on; default: SPEC's defaults.
-    #[arg(long, requires = "policy")]
+    #[arg(long)]
     config: Option<PathBuf>,
     /// Environment server URL (repeatable); none: an embedded server.
     #[arg(long = "env")]
@@ -199,8 +200,32 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Eval(a) => {
+            // --policy names a baseline, or else a checkpoint (like --checkpoint).
+            let baseline_names = ["scan", "aco", "rrt", "oracle"];
+            let checkpoint = a.checkpoint.clone().or_else(|| {
+                a.policy
+                    .as_ref()
+                    .filter(|p| !baseline_names.contains(&p.as_str()))
+                    .map(PathBuf::from)
+            });
+            if let (None, Some(p)) = (&a.checkpoint, &checkpoint)
+                && !p.exists()
+            {
+                eprintln!(
+                    "trainer: --policy {}: neither a baseline ({}) nor a checkpoint",
+                    p.display(),
+                    baseline_names.join(", ")
+                );
+                return Ok(ExitCode::from(64));
+            }
+            if a.config.is_some() && checkpoint.is_some() {
+                eprintln!(
+                    "trainer: --config goes with a baseline; a checkpoint carries its own config"
+                );
+                return Ok(ExitCode::from(64));
+            }
             let (mut policy, cfg, out_default): (Box<dyn Policy>, TrainConfig, PathBuf) =
-                match (&a.checkpoint, &a.policy) {
+                match (&checkpoint, &a.policy) {
                     (Some(c), _) => {
                         let ckpt = resolve_checkpoint(c);
                         let (agent, cfg) = load_actor(&ckpt)?;
@@ -216,11 +241,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                             Some(p) => TrainConfig::from_path(p)?,
                             None => TrainConfig::default(),
                         };
-                        let policy = baselines::by_name(
-                            name,
-                            &cfg.env_scenario(),
-                            &BaselineConfig::default(),
-                        )?;
+                        if let Err(e) = cfg.validate() {
+                            eprintln!("trainer: invalid config: {e}");
+                            return Ok(ExitCode::from(64));
+                        }
+                        let policy = baselines::by_name(name, &cfg.env_scenario(), &cfg.baselines)?;
                         (policy, cfg, PathBuf::from(format!("eval-{name}.json")))
                     }
                     (None, None) => {

@@ -61,6 +61,17 @@ impl TestServer {
     }
 }
 
+/// The library's own lanes on the scenario a request names: the reference the wire must equal.
+pub fn local_twin(scenario: &pb::Scenario, lanes: usize) -> uavdc_sim::VecEnv {
+    let cfg = uavdc_server::convert::scenario_from_proto(Some(scenario));
+    let world = uavdc_sim::World::new(cfg).expect("a valid scenario");
+    uavdc_sim::VecEnv::new(
+        std::sync::Arc::new(world),
+        lanes,
+        uavdc_sim::Autoreset::SameStep,
+    )
+}
+
 /// Unpacks a little-endian float32 observation buffer.
 pub fn obs(bytes: &[u8]) -> Vec<f32> {
     uavdc_server::convert::unpack_f32(bytes)

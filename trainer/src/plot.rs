@@ -54,18 +54,20 @@ impl MapInfo {
     }
 }
 
-/// Trailing moving average over `w` values.
+/// Trailing moving average over `w` values, skipping non-finite ones (an episode without
+/// updates has no loss); NaN where a window holds none.
 pub fn moving_average(v: &[f64], w: usize) -> Vec<f64> {
-    let mut out = Vec::with_capacity(v.len());
-    let mut sum = 0.0;
-    for i in 0..v.len() {
-        sum += v[i];
-        if i >= w {
-            sum -= v[i - w];
-        }
-        out.push(sum / (i + 1).min(w) as f64);
-    }
-    out
+    let w = w.max(1);
+    (0..v.len())
+        .map(|i| {
+            let win = v[i.saturating_sub(w - 1)..=i]
+                .iter()
+                .copied()
+                .filter(|x| x.is_finite());
+            let (sum, n) = win.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+            if n == 0 { f64::NAN } else { sum / n as f64 }
+        })
+        .collect()
 }
 
 type Err = Box<dyn std::error::Error + Send + Sync>;
@@ -360,7 +362,7 @@ pub fn curves(
                     let v: Vec<f64> = recs.iter().map(get).collect();
                     (
                         name.clone(),
-                        moving_average_finite(&v, 10),
+                        moving_average(&v, 10),
                         PALETTE[i % PALETTE.len()],
                     )
                 })
@@ -376,24 +378,6 @@ pub fn curves(
         Ok(())
     };
     draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
-}
-
-/// Moving average that skips non-finite values (episodes without updates have no loss).
-fn moving_average_finite(v: &[f64], w: usize) -> Vec<f64> {
-    (0..v.len())
-        .map(|i| {
-            let win: Vec<f64> = v[i.saturating_sub(w - 1)..=i]
-                .iter()
-                .copied()
-                .filter(|x| x.is_finite())
-                .collect();
-            if win.is_empty() {
-                f64::NAN
-            } else {
-                win.iter().sum::<f64>() / win.len() as f64
-            }
-        })
-        .collect()
 }
 
 /// A 3D view of the city (buildings as boxes), the nodes on the ground and the flight path at

@@ -1,13 +1,11 @@
 //! Every malformed request gets a precise status naming the field and changes no state; afterwards
 //! the server still serves another client correctly.
 
-use std::sync::Arc;
-
 use tonic::Code;
 use uavdc_proto::v1 as pb;
 use uavdc_server::{Limits, ServerConfig};
-use uavdc_sim::{Autoreset, StepBatch, VecEnv, World};
-use uavdc_tests::{TestServer, obs, scenario};
+use uavdc_sim::StepBatch;
+use uavdc_tests::{TestServer, local_twin, obs, scenario};
 
 use crate::unary::actions;
 
@@ -60,8 +58,7 @@ async fn malformed_requests_are_refused_precisely_and_change_nothing() {
     // A reference group, stepped in lockstep with a local copy; bad requests must not disturb it.
     let sc = scenario(12);
     let (gid, _) = s.create(sc.clone(), 2).await;
-    let cfg = uavdc_server::convert::scenario_from_proto(Some(&sc));
-    let mut local = VecEnv::new(Arc::new(World::new(cfg).unwrap()), 2, Autoreset::SameStep);
+    let mut local = local_twin(&sc, 2);
     let (fresh, _) = s.create(scenario(4), 1).await; // never reset
 
     let c = &mut s.client;

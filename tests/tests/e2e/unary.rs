@@ -1,10 +1,8 @@
 //! The unary calls: create, reset, step, describe, close; the wire equals the library bit for bit.
 
-use std::sync::Arc;
-
 use uavdc_proto::v1 as pb;
-use uavdc_sim::{Autoreset, ScenarioConfig, StepBatch, VecEnv, World};
-use uavdc_tests::{TestServer, obs, scenario};
+use uavdc_sim::{ScenarioConfig, StepBatch, World};
+use uavdc_tests::{TestServer, local_twin, obs, scenario};
 
 /// Deterministic pseudo-random actions for step `t`.
 pub fn actions(t: usize, lanes: usize) -> Vec<f32> {
@@ -52,8 +50,7 @@ async fn the_wire_equals_the_library_bit_for_bit() {
         ..Default::default()
     };
     let (id, spec) = s.create(sc.clone(), 4).await;
-    let cfg = uavdc_server::convert::scenario_from_proto(Some(&sc));
-    let mut local = VecEnv::new(Arc::new(World::new(cfg).unwrap()), 4, Autoreset::SameStep);
+    let mut local = local_twin(&sc, 4);
     let seeds = vec![5, 6, 7, 8];
     let r = s
         .client
@@ -219,8 +216,7 @@ async fn large_groups_step_off_the_async_workers_with_the_same_bits() {
     // 128 lanes × K = 25 is above the inline threshold: reset and step run on the blocking pool.
     let mut s = TestServer::default_config().await;
     let (id, _) = s.create(scenario(25), 128).await;
-    let cfg = uavdc_server::convert::scenario_from_proto(Some(&scenario(25)));
-    let mut local = VecEnv::new(Arc::new(World::new(cfg).unwrap()), 128, Autoreset::SameStep);
+    let mut local = local_twin(&scenario(25), 128);
     let seeds: Vec<u64> = (0..128).collect();
     let r = s
         .client

@@ -1,7 +1,11 @@
-//! Adam with state the checkpoint can save (tch's optimisers cannot), computing exactly PyTorch's
-//! single-tensor `torch.optim.Adam` update on a network's flat parameter leaf.
+//! Adam with state the checkpoint can save (tch's optimisers cannot), computing PyTorch's
+//! single-tensor `torch.optim.Adam` update on a network's flat parameter tensor, fused into one
+//! pass over memory ([`crate::kernels::adam`]).
 
 use tch::Tensor;
+
+use crate::kernels::{self, AdamStep};
+use crate::shards::Shards;
 
 /// Adam's moments and step count for one parameter set.
 #[derive(Debug)]
@@ -20,8 +24,6 @@ pub struct Adam {
     pub v: Tensor,
     /// Updates taken.
     pub step: u64,
-    /// Scratch of the parameters' shape (not state): every pass of the update runs in place.
-    buf: Tensor,
 }
 
 impl Adam {
@@ -35,37 +37,37 @@ impl Adam {
             m: params.zeros_like().detach(),
             v: params.zeros_like().detach(),
             step: 0,
-            buf: params.zeros_like().detach(),
         }
     }
 
-    /// One update of `params` from its gradient `g` (consumed: it is reused as scratch):
-    /// PyTorch's `m ← lerp(m, g, 1−β₁)`, `v ← β₂v + (1−β₂)g²`,
-    /// `p ← p − (lr/(1−β₁ᵗ))·m / (sqrt(v)/sqrt(1−β₂ᵗ) + ε)`, in eight in-place passes that
-    /// allocate nothing. Two rewrites change only the rounding: `v` moves by `lerp(v, g², 1−β₂)`,
-    /// and the bias correction `c₂ = sqrt(1−β₂ᵗ)` is multiplied through,
-    /// `p ← p + m / ((sqrt(v) + εc₂) / (−lr·c₂/(1−β₁ᵗ)))`.
-    pub fn update(&mut self, params: &Tensor, mut g: Tensor) {
-        tch::no_grad(|| {
-            self.step += 1;
-            let t = self.step as i32;
-            let bc1 = 1.0 - self.beta1.powi(t);
-            let bc2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
-            let _ = self.m.lerp_(&g, 1.0 - self.beta1);
-            let _ = g.square_();
-            let _ = self.v.lerp_(&g, 1.0 - self.beta2);
-            // MKL's sqrt takes a slow path (≈ 10× the pass) for zeros, and ReLU-dead units have
-            // v = 0 exactly. From v clamped to the smallest normal float, sqrt(v) ≤ 1.1e-19 is
-            // below half an ulp of εc₂ (≥ 3e-10 at ε = 1e-8), so it vanishes in `+ εc₂` just as
-            // sqrt(0) does: the clamp changes no bit of the denominator.
-            let _ = self
-                .v
-                .clamp_min_out(&self.buf, f64::from(f32::MIN_POSITIVE));
-            let _ = self.buf.sqrt_();
-            let _ = self.buf.g_add_scalar_(self.eps * bc2_sqrt);
-            let _ = self.buf.g_mul_scalar_(bc1 / (-self.lr * bc2_sqrt));
-            let _ = params.shallow_clone().addcdiv_(&self.m, &self.buf);
-        });
+    /// One update of `params` from the sum of `grads` (the shards' gradients, added in order),
+    /// split over the shard threads; with `target`, also Polyak's `target ← lerp(target, params,
+    /// τ)` on the new parameters in the same pass. PyTorch's arithmetic in `f32`, with the bias
+    /// correction multiplied through ([`crate::kernels`]): `m ← lerp(m, g, 1−β₁)`,
+    /// `v ← β₂v + (1−β₂)g²`, `p ← p − (lr/(1−β₁ᵗ))·m / (sqrt(v)/sqrt(1−β₂ᵗ) + ε)`.
+    pub fn update(
+        &mut self,
+        shards: &Shards,
+        params: &Tensor,
+        grads: &[Tensor],
+        target: Option<(&Tensor, f64)>,
+    ) {
+        self.step += 1;
+        let c = AdamStep::new(
+            self.lr,
+            (self.beta1, self.beta2),
+            self.eps,
+            self.step,
+            target.map(|t| t.1),
+        );
+        let mut target = target.map(|t| t.0.shallow_clone());
+        kernels::adam(
+            shards,
+            c,
+            (params, &mut self.m, &mut self.v),
+            grads,
+            target.as_mut(),
+        );
     }
 }
 
@@ -80,9 +82,10 @@ mod tests {
         let run = |p0: &[f32], lr: f64, steps: usize, f: &dyn Fn(&Tensor) -> Tensor| {
             let p = Tensor::from_slice(p0).set_requires_grad(true);
             let mut opt = Adam::new(&p, lr);
+            let shards = Shards::new(1);
             for _ in 0..steps {
                 let g = Tensor::run_backward(&[f(&p)], &[&p], false, false).remove(0);
-                opt.update(&p, g);
+                opt.update(&shards, &p, &[g], None);
             }
             crate::nets::to_vec(&p)
         };
@@ -98,5 +101,26 @@ mod tests {
         for (g, w) in got.iter().zip([0.4505475f32, -0.3000359, 1.9500457]) {
             assert!((g - w).abs() < 2e-6, "{got:?}");
         }
+    }
+
+    /// The pass split over threads (in ranges of whole vectors) gives the bits of one pass.
+    #[test]
+    fn splitting_the_pass_over_threads_changes_no_bit() {
+        // Not the global generator: tests run in parallel.
+        let wave = |f: f32| {
+            Tensor::from_slice(&(0..1000).map(|i| (i as f32 * f).sin()).collect::<Vec<_>>())
+        };
+        let run = |threads: usize| {
+            let (p, t) = (wave(0.1), wave(0.2));
+            let grads = [wave(0.3), wave(0.7)];
+            let mut opt = Adam::new(&p, 0.01);
+            let shards = Shards::new(threads);
+            for _ in 0..3 {
+                opt.update(&shards, &p, &grads, Some((&t, 0.005)));
+            }
+            [&p, &t, &opt.m, &opt.v].map(crate::nets::to_vec)
+        };
+        assert_eq!(run(1), run(2));
+        assert_eq!(run(1), run(3));
     }
 }

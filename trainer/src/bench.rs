@@ -79,14 +79,28 @@ fn filled_replay(k: usize, n: usize, rng: &mut ChaCha8Rng) -> Replay {
 }
 
 /// Updates per second of our update at K with the SPEC networks.
-fn ours(k: usize, seconds: f64) -> f64 {
-    updates_per_second(k, &Td3Config::default(), Tricks::default(), seconds)
+fn ours(k: usize, threads: usize, seconds: f64) -> f64 {
+    updates_per_second(
+        k,
+        &Td3Config::default(),
+        Tricks::default(),
+        threads,
+        seconds,
+    )
 }
 
-/// Updates per second of the update of `cfg`'s networks at K, measured for about `seconds`.
-pub fn updates_per_second(k: usize, cfg: &Td3Config, tricks: Tricks, seconds: f64) -> f64 {
+/// Updates per second of the update of `cfg`'s networks at K on `threads` threads, measured for
+/// about `seconds`.
+pub fn updates_per_second(
+    k: usize,
+    cfg: &Td3Config,
+    tricks: Tricks,
+    threads: usize,
+    seconds: f64,
+) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut agent = Agent::new(k, cfg, tricks, &mut rng);
+    agent.set_threads(threads);
     let replay = filled_replay(k, 4096.max(cfg.batch_size), &mut rng);
     let noise = Tensor::zeros([cfg.batch_size as i64, 2], (Kind::Float, tch::Device::Cpu));
     let step = |agent: &mut Agent, rng: &mut ChaCha8Rng| {
@@ -182,7 +196,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     );
     println!("  matmul 2048x2048 f32: {mm:.1} GFLOP/s");
     for &k in &a.k {
-        let u = ours(k, a.seconds);
+        let u = ours(k, a.threads as usize, a.seconds);
         let flops = update_flops(k, 400, 256, 2);
         let g = u * flops / 1e9;
         print!(

@@ -85,7 +85,13 @@ fn expected_seconds(cfgs: &[&TrainConfig]) -> f64 {
                 Some(m) => m.1,
                 None => {
                     tch::set_num_threads(c.threads.max(1));
-                    let ups = crate::bench::updates_per_second(id.0, &c.td3, c.tricks, 0.3);
+                    let ups = crate::bench::updates_per_second(
+                        id.0,
+                        &c.td3,
+                        c.tricks,
+                        c.threads.max(1) as usize,
+                        0.3,
+                    );
                     memo.push((id, 1.0 / ups));
                     1.0 / ups
                 }

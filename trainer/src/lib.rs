@@ -5,8 +5,10 @@
 //! - [`config`]: [`TrainConfig`] (every SPEC §5 hyper-parameter, scenario, tricks, seeds); TOML.
 //! - [`nets`]: actor and fused twin critics with the dimension-spread layer, PyTorch-like init.
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
+//! - [`kernels`]: the fused Adam and Polyak passes over flat tensors (the crate's only `unsafe`).
+//! - [`shards`]: the update's threads, one minibatch shard each.
 //! - [`replay`]: the replay ring, terminated and truncated kept apart.
-//! - [`td3`]: the agent: target, update, policy delay, Polyak.
+//! - [`td3`]: the agent: target, update (sharded over threads), policy delay, Polyak.
 //! - [`envs`]: lanes over one or many env-servers, with exact failover and restore.
 //! - [`train`]: the training loop, checkpoints, resume.
 //! - [`checkpoint`]: atomic safetensors checkpoints with JSON state.
@@ -24,10 +26,12 @@ pub mod config;
 pub mod envs;
 pub mod eval;
 pub mod experiments;
+pub mod kernels;
 pub mod metrics;
 pub mod nets;
 pub mod plot;
 pub mod replay;
+pub mod shards;
 pub mod td3;
 pub mod train;
 

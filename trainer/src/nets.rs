@@ -12,6 +12,11 @@
 //! to zero), and input gradients are computed only where parameters lie behind them. The tests
 //! check both against autograd on the leaves.
 //!
+//! The passes are shaped for MKL's single-threaded `sgemm` (each update thread runs one shard of
+//! the minibatch, see [`crate::shards`]): layers with one or two output columns are computed
+//! per critic or as the transposed product, which MKL runs several times faster; ReLU masks are
+//! applied in place; gradients go into buffers reused from update to update ([`Grad`]).
+//!
 //! Initialisation matches PyTorch's `nn.Linear`: weights and biases uniform in
 //! `[-1/sqrt(fan_in), 1/sqrt(fan_in)]`, drawn from the trainer's seeded generator.
 
@@ -120,6 +125,15 @@ impl ParamSet {
         &self.names
     }
 
+    /// Another handle on the same parameters (for a shard thread; updates stay visible).
+    fn alias(&self) -> Self {
+        Self {
+            flat: self.flat.shallow_clone(),
+            views: self.views.iter().map(Tensor::shallow_clone).collect(),
+            names: self.names.clone(),
+        }
+    }
+
     /// A deep copy with its own storage (targets start as copies of their online networks).
     fn deep_clone(&self, specs: &[ParamSpec]) -> Self {
         Self::from_values(specs, &to_vec(&self.flat))
@@ -138,9 +152,9 @@ impl ParamSet {
         Ok(())
     }
 
-    /// An uninitialised flat gradient and views into it shaped like the parameters (for
-    /// hand-written backward passes that write every entry).
-    fn empty_grad(&self) -> (Tensor, Vec<Tensor>) {
+    /// An uninitialised gradient buffer shaped like the parameters (for hand-written backward
+    /// passes, which write every entry).
+    pub fn grad_buffer(&self) -> Grad {
         let flat = self.flat.empty_like();
         let mut off = 0i64;
         let views = self
@@ -152,7 +166,7 @@ impl ParamSet {
                 flat.narrow(0, off - n, n).view(v.size().as_slice())
             })
             .collect();
-        (flat, views)
+        Grad { flat, views }
     }
 
     /// `d loss / d params` by autograd, flat in storage order (the tests' reference).
@@ -161,6 +175,20 @@ impl ParamSet {
         let grads = Tensor::run_backward(&[loss], &self.views, false, false);
         let flat: Vec<Tensor> = grads.iter().map(|g| g.reshape(-1)).collect();
         Tensor::cat(&flat, 0)
+    }
+}
+
+/// A flat gradient and views into it shaped like the parameters, reused from update to update.
+#[derive(Debug)]
+pub struct Grad {
+    flat: Tensor,
+    views: Vec<Tensor>,
+}
+
+impl Grad {
+    /// The flat gradient (another handle on the buffer).
+    pub fn flat(&self) -> Tensor {
+        self.flat.shallow_clone()
     }
 }
 
@@ -240,6 +268,15 @@ impl Actor {
         }
     }
 
+    /// Another handle on the same parameters: in-place updates of either are seen by both.
+    pub fn alias(&self) -> Self {
+        Self {
+            layout: self.layout,
+            params: self.params.alias(),
+            specs: self.specs.clone(),
+        }
+    }
+
     /// π(s) in `[-1, 1]²` for states `[B, state_dim]`.
     pub fn forward(&self, s: &Tensor) -> Tensor {
         let p = &self.params.views;
@@ -251,19 +288,40 @@ impl Actor {
         let x = features(&self.layout, s, spread);
         let h = rest[1].addmm(&x, &rest[0]).relu_();
         let h = rest[3].addmm(&h, &rest[2]).relu_();
-        rest[5].addmm(&h, &rest[4]).tanh_()
+        two_column_dense(&h, &rest[4], &rest[5]).tanh_()
     }
 
-    /// The actor loss `−mean Q1(s, π(s))` and its flat gradient, for states `[B, state_dim]`.
+    /// The actor loss `−mean Q1(s, π(s))` and its flat gradient, for states `[B, state_dim]`, the
+    /// mean taken over a minibatch of `batch` rows (`B` for a whole minibatch; a shard's loss
+    /// and gradient are its part of the minibatch's).
     /// Q1's weights are constants here (the actor update must not train the critic), so the
     /// backward pass, written out like [`TwinCritic::loss_and_gradient`]'s, carries through Q1
     /// only the input gradient of the action, which enters Q1's first layer through its own two
     /// rows of `l1.w`.
-    pub fn loss_and_gradient(&self, critic: &TwinCritic, s: &Tensor) -> (Tensor, Tensor) {
+    pub fn loss_and_gradient(
+        &self,
+        critic: &TwinCritic,
+        s: &Tensor,
+        batch: i64,
+    ) -> (Tensor, Tensor) {
+        let grad = self.params.grad_buffer();
+        let loss = self.loss_and_gradient_into(critic, s, batch, &grad);
+        (loss, grad.flat)
+    }
+
+    /// [`loss_and_gradient`](Self::loss_and_gradient), writing the gradient into `grad` (from
+    /// this actor's [`ParamSet::grad_buffer`]) and returning the loss.
+    pub fn loss_and_gradient_into(
+        &self,
+        critic: &TwinCritic,
+        s: &Tensor,
+        batch: i64,
+        grad: &Grad,
+    ) -> Tensor {
         tch::no_grad(|| {
             let layout = &self.layout;
             let p = &self.params.views;
-            let (grad, gv) = self.params.empty_grad();
+            let gv = &grad.views;
             let k2 = 2 * layout.k as i64;
             let f = layout.feature_dim() as i64;
             // π(s), keeping the activations.
@@ -278,7 +336,7 @@ impl Actor {
             let x = spread.as_ref().map_or(s, |(_, _, x)| x);
             let h1 = p[1].addmm(x, &p[0]).relu_();
             let h2 = p[3].addmm(&h1, &p[2]).relu_();
-            let a = p[5].addmm(&h2, &p[4]).tanh_();
+            let a = two_column_dense(&h2, &p[4], &p[5]).tanh_();
             // Q1(s, a): the state's part of the first layer, then the action's rows.
             let (c_spread, c) = critic.split();
             let cx = match c_spread {
@@ -297,20 +355,26 @@ impl Actor {
                 .relu_();
             let ch2 = c[3].get(0).addmm(&ch1, &cw2).relu_();
             let q = c[5].get(0).addmm(&ch2, &cw3);
-            let loss = -q.mean(Kind::Float);
-            // Back through Q1 to the action, then through π.
-            let dq = q.full_like(-1.0 / s.size()[0] as f64);
-            let dch2 = ch2.threshold_backward(&dq.mm(&cw3.tr()), 0.0);
-            let dch1 = ch1.threshold_backward(&dch2.mm(&cw2.tr()), 0.0);
-            let da = Tensor::tanh_backward(&dch1.mm(&cw1_a.tr()), &a);
-            let dh2 = h2.threshold_backward(&dense_backward(&h2, &da, &p[4], (&g[4], &g[5])), 0.0);
-            let dh1 = h1.threshold_backward(&dense_backward(&h1, &dh2, &p[2], (&g[2], &g[3])), 0.0);
+            let loss = q.sum(Kind::Float) * (-1.0 / batch as f64);
+            // Back through Q1 to the action, then through π. d loss / d Q1 is the same −1/batch
+            // on every row, so its product with the output weights is one broadcast row.
+            let dq_w = cw3.tr() * (-1.0 / batch as f64);
+            let dch2 = ch2.threshold_backward(&dq_w.expand(ch2.size().as_slice(), false), 0.0);
+            let dch1 = in_place_relu_backward(dch2.mm(&cw2.tr()), &ch1);
+            // dch1·cw1_aᵀ as (cw1_a·dch1ᵀ)ᵀ: see `two_column_dense`.
+            let da = Tensor::tanh_backward(&cw1_a.mm(&dch1.tr()).tr(), &a);
+            // π's output layer, transposed likewise: d w = (daᵀ·h2)ᵀ.
+            g[4].shallow_clone().copy_(&da.tr().mm(&h2).tr());
+            let _ = da.sum_intlist_out(&g[5], [0i64].as_slice(), false, Kind::Float);
+            let dh2 = in_place_relu_backward(da.mm(&p[4].tr()), &h2);
+            let dh1 = in_place_relu_backward(dense_backward(&h1, &dh2, &p[2], (&g[2], &g[3])), &h1);
             dense_grad(x, &dh1, (&g[0], &g[1]));
             if let Some((low, sp, _)) = &spread {
-                let dsp = sp.threshold_backward(&dh1.mm(&p[0].narrow(0, k2, k2).tr()), 0.0);
+                let w = p[0].narrow(0, k2, k2).tr().contiguous();
+                let dsp = in_place_relu_backward(dh1.mm(&w), sp);
                 dense_grad(low, &dsp, (&gv[0], &gv[1]));
             }
-            (loss, grad)
+            loss
         })
     }
 }
@@ -364,6 +428,15 @@ impl TwinCritic {
         }
     }
 
+    /// Another handle on the same parameters: in-place updates of either are seen by both.
+    pub fn alias(&self) -> Self {
+        Self {
+            layout: self.layout,
+            params: self.params.alias(),
+            specs: self.specs.clone(),
+        }
+    }
+
     fn split(&self) -> (Option<(&Tensor, &Tensor)>, &[Tensor]) {
         let p = &self.params.views;
         if self.layout.dimension_spread {
@@ -407,7 +480,11 @@ impl TwinCritic {
         };
         let h1 = p[1].baddbmm(&x, &p[0], 1.0, 1.0).relu_();
         let h2 = p[3].baddbmm(&h1, &p[2], 1.0, 1.0).relu_();
-        let q = p[5].baddbmm(&h2, &p[4], 1.0, 1.0);
+        // One output column: MKL's batched product is slow there, two plain ones are not.
+        let q = Tensor::stack(
+            &[0, 1].map(|i: i64| p[5].get(i).addmm(&h2.get(i), &p[4].get(i))),
+            0,
+        );
         Activations {
             spread,
             x,
@@ -418,19 +495,41 @@ impl TwinCritic {
     }
 
     /// The critic loss `2·mean((Q − y)²)` over both critics `Q = [Q1, Q2]` (each critic's mean
-    /// squared TD error, summed) and its flat gradient, for targets `y` `[B, 1]`.
+    /// squared TD error, summed) and its flat gradient, for targets `y` `[B, 1]`, the mean taken
+    /// over a minibatch of `batch` rows (`B` for a whole minibatch; a shard's loss and gradient
+    /// are its part of the minibatch's).
     ///
     /// The backward pass is written out rather than taped: it computes the same products autograd
     /// would, but writes each weight's gradient straight into its slice of the flat gradient
-    /// (no per-leaf tensors to concatenate), takes the per-critic weight gradients as two `mm`s
-    /// (MKL's batched `Xᵀ·G` is slower), and propagates into the first layer's input only
+    /// (no per-leaf tensors to concatenate), and propagates into the first layer's input only
     /// through the spread columns, the sole part of it with parameters behind it.
-    pub fn loss_and_gradient(&self, s: &Tensor, a: &Tensor, y: &Tensor) -> (Tensor, Tensor) {
+    pub fn loss_and_gradient(
+        &self,
+        s: &Tensor,
+        a: &Tensor,
+        y: &Tensor,
+        batch: i64,
+    ) -> (Tensor, Tensor) {
+        let grad = self.params.grad_buffer();
+        let loss = self.loss_and_gradient_into(s, a, y, batch, &grad);
+        (loss, grad.flat)
+    }
+
+    /// [`loss_and_gradient`](Self::loss_and_gradient), writing the gradient into `grad` (from
+    /// these critics' [`ParamSet::grad_buffer`]) and returning the loss.
+    pub fn loss_and_gradient_into(
+        &self,
+        s: &Tensor,
+        a: &Tensor,
+        y: &Tensor,
+        batch: i64,
+        grad: &Grad,
+    ) -> Tensor {
         tch::no_grad(|| {
             let act = self.layers(s, a);
             let diff = &act.q - y.unsqueeze(0);
-            let loss = diff.square().mean(Kind::Float) * 2.0;
-            let (grad, g) = self.params.empty_grad();
+            let loss = diff.square().sum(Kind::Float) * (1.0 / batch as f64);
+            let g = &grad.views;
             let (spread, p) = self.split();
             let (g_spread, g) = if spread.is_some() {
                 (Some((&g[0], &g[1])), &g[2..])
@@ -439,19 +538,23 @@ impl TwinCritic {
             };
             let t = |x: &Tensor| x.transpose(1, 2);
             // d loss / d Q = 2·2(Q − y)/(2B).
-            let dq = diff * (2.0 / s.size()[0] as f64);
-            let dh2 = twin_dense_backward(&act.h2, &dq, &p[4], (&g[4], &g[5]));
-            let dh2 = act.h2.threshold_backward(&dh2, 0.0);
+            let dq = diff * (2.0 / batch as f64);
+            // The output layer (one column): d w = (dqᵀ·h2)ᵀ, stored alike as [2, H, 1] and
+            // [2, 1, H]; d h2 = dq·wᵀ, an outer product, as a broadcast.
+            let h = act.h2.size()[2];
+            let _ = t(&dq).bmm_out(&g[4].view([2, 1, h]), &act.h2);
+            let _ = dq.sum_intlist_out(&g[5], [1i64].as_slice(), true, Kind::Float);
+            let dh2 = in_place_relu_backward(&dq * t(&p[4]), &act.h2);
             let dh1 = twin_dense_backward(&act.h1, &dh2, &p[2], (&g[2], &g[3]));
-            let dh1 = act.h1.threshold_backward(&dh1, 0.0);
+            let dh1 = in_place_relu_backward(dh1, &act.h1);
             twin_dense_grad(&act.x, &dh1, (&g[0], &g[1]));
             if let (Some((lo, sp)), Some((gw, gb))) = (&act.spread, g_spread) {
                 let k2 = 2 * self.layout.k as i64;
-                let dsp = dh1.bmm(&t(&p[0].narrow(1, k2, k2)));
-                let dsp = sp.threshold_backward(&dsp, 0.0);
+                let w = t(&p[0].narrow(1, k2, k2)).contiguous();
+                let dsp = in_place_relu_backward(dh1.bmm(&w), sp);
                 twin_dense_grad(lo, &dsp, (gw, gb));
             }
-            (loss, grad)
+            loss
         })
     }
 }
@@ -482,12 +585,23 @@ fn dense_backward(x: &Tensor, dout: &Tensor, w: &Tensor, g: (&Tensor, &Tensor)) 
     dout.mm(&w.tr())
 }
 
-/// [`dense_grad`] for both critics at once (`[2, ·, ·]` tensors): the weight gradient is one `mm`
-/// per critic, as MKL's batched `Xᵀ·G` is slower than two.
+/// [`dense_grad`] for both critics at once (`[2, ·, ·]` tensors).
 fn twin_dense_grad(x: &Tensor, dout: &Tensor, (gw, gb): (&Tensor, &Tensor)) {
-    for i in 0..2 {
-        dense_grad(&x.get(i), &dout.get(i), (&gw.get(i), &gb.get(i)));
-    }
+    let _ = x.transpose(1, 2).bmm_out(gw, dout);
+    let _ = dout.sum_intlist_out(gb, [1i64].as_slice(), true, Kind::Float);
+}
+
+/// `relu'(out) ⊙ grad` for a ReLU output `out`, in `grad`'s memory.
+fn in_place_relu_backward(grad: Tensor, out: &Tensor) -> Tensor {
+    let _ = out.threshold_backward_grad_input(&grad, &grad, 0.0);
+    grad
+}
+
+/// `b + h·w` for an output layer of two columns (`w` `[H, 2]`), as the transposed view of
+/// `b + wᵀ·hᵀ`: MKL's product with two output columns is about four times slower than the
+/// same product with two output rows.
+fn two_column_dense(h: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
+    b.view([-1, 1]).addmm(&w.tr().contiguous(), &h.tr()).tr()
 }
 
 /// [`twin_dense_grad`], returning `d loss / d x = dout·wᵀ` as well.
@@ -543,7 +657,7 @@ mod tests {
         let q = c.forward(&s, &a);
         assert_eq!(q.size(), [2, 5, 1]);
         assert!((q.get(0) - q.get(1)).abs().max().double_value(&[]) > 1e-4);
-        let (loss, _) = actor.loss_and_gradient(&c, &s);
+        let (loss, _) = actor.loss_and_gradient(&c, &s, 5);
         let want = -c.forward(&s, &actor.forward(&s)).get(0).mean(Kind::Float);
         let diff = (loss - want).abs().double_value(&[]);
         assert!(diff < 1e-6, "{diff}");
@@ -567,7 +681,7 @@ mod tests {
             let actor = Actor::new(layout, 16, &mut rng);
             let c = TwinCritic::new(layout, 16, &mut rng);
             let s = Tensor::rand([6, 11], (Kind::Float, tch::Device::Cpu)) - 0.5;
-            let (_, grad) = actor.loss_and_gradient(&c, &s);
+            let (_, grad) = actor.loss_and_gradient(&c, &s, 6);
             let taped = -c.forward(&s, &actor.forward(&s)).get(0).mean(Kind::Float);
             assert_close(&grad, &actor.params.gradient(&taped));
         }
@@ -585,7 +699,7 @@ mod tests {
             let s = Tensor::rand([6, 11], (Kind::Float, tch::Device::Cpu)) - 0.5;
             let a = Tensor::rand([6, 2], (Kind::Float, tch::Device::Cpu)) - 0.5;
             let y = Tensor::rand([6, 1], (Kind::Float, tch::Device::Cpu));
-            let (loss, grad) = c.loss_and_gradient(&s, &a, &y);
+            let (loss, grad) = c.loss_and_gradient(&s, &a, &y, 6);
             let taped = (c.forward(&s, &a) - y.unsqueeze(0))
                 .square()
                 .mean(Kind::Float)
@@ -593,6 +707,34 @@ mod tests {
             assert!((loss.double_value(&[]) - taped.double_value(&[])).abs() < 1e-6);
             assert_close(&grad, &c.params.gradient(&taped));
         }
+    }
+
+    #[test]
+    fn shard_gradients_sum_to_the_minibatch_gradient() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let actor = Actor::new(layout(), 16, &mut rng);
+        let c = TwinCritic::new(layout(), 16, &mut rng);
+        let cpu = (Kind::Float, tch::Device::Cpu);
+        let s = Tensor::rand([7, 11], cpu) - 0.5;
+        let a = Tensor::rand([7, 2], cpu) - 0.5;
+        let y = Tensor::rand([7, 1], cpu);
+        let rows = |t: &Tensor, lo: i64, n: i64| t.narrow(0, lo, n);
+        let (loss, grad) = c.loss_and_gradient(&s, &a, &y, 7);
+        let parts: Vec<_> = [(0, 3), (3, 4)]
+            .iter()
+            .map(|&(lo, n)| {
+                c.loss_and_gradient(&rows(&s, lo, n), &rows(&a, lo, n), &rows(&y, lo, n), 7)
+            })
+            .collect();
+        assert_close(&(&parts[0].1 + &parts[1].1), &grad);
+        assert_close(&(&parts[0].0 + &parts[1].0), &loss);
+        let (loss, grad) = actor.loss_and_gradient(&c, &s, 7);
+        let parts: Vec<_> = [(0, 3), (3, 4)]
+            .iter()
+            .map(|&(lo, n)| actor.loss_and_gradient(&c, &rows(&s, lo, n), 7))
+            .collect();
+        assert_close(&(&parts[0].1 + &parts[1].1), &grad);
+        assert_close(&(&parts[0].0 + &parts[1].0), &loss);
     }
 
     #[test]

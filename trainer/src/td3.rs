@@ -1,14 +1,23 @@
 //! The TD3 agent of TD3-TDCTM (SPEC §5): actor, twin critics, their targets, two Adams, the
 //! target computation with its terminated/truncated mask, delayed policy updates and Polyak
 //! averaging.
+//!
+//! An update runs on [`Shards`]: the minibatch is split into one shard per thread, each thread
+//! computes its shard's target, loss and gradient on its own handles to the networks, and the
+//! fused optimiser and Polyak passes then sum the shards' gradients and update each range of the
+//! parameters on its own thread.
+
+use std::sync::Mutex;
 
 use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
 use crate::adam::Adam;
 use crate::config::{Td3Config, Tricks};
-use crate::nets::{Actor, InputLayout, TwinCritic};
+use crate::kernels;
+use crate::nets::{Actor, Grad, InputLayout, TwinCritic};
 use crate::replay::Batch;
+use crate::shards::{Shards, lock, row_ranges};
 
 /// The losses of one update.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -25,6 +34,18 @@ pub fn to_env_action(a: [f32; 2], v_max: f32) -> [f32; 2] {
         std::f32::consts::PI * (a[0] + 1.0),
         v_max * (a[1] + 1.0) / 2.0,
     ]
+}
+
+/// One shard thread's handles on the four networks (aliases: the agent's in-place updates are
+/// seen through them) and its gradient buffers.
+#[derive(Debug)]
+struct Replica {
+    actor: Actor,
+    actor_target: Actor,
+    critic: TwinCritic,
+    critic_target: TwinCritic,
+    actor_grad: Grad,
+    critic_grad: Grad,
 }
 
 /// Actor, critics, targets and optimisers.
@@ -50,6 +71,10 @@ pub struct Agent {
     pub critic_opt: Adam,
     /// Critic updates so far (the policy delay counts these).
     pub updates: u64,
+    /// The update's threads.
+    shards: Shards,
+    /// One [`Replica`] per shard.
+    replicas: Vec<Mutex<Replica>>,
 }
 
 impl Agent {
@@ -65,7 +90,7 @@ impl Agent {
         let critic = TwinCritic::new(layout, cfg.hidden, rng);
         let actor_target = actor.deep_clone();
         let critic_target = critic.deep_clone();
-        Self {
+        let mut agent = Self {
             actor_opt: Adam::new(actor.params.flat(), cfg.actor_lr),
             critic_opt: Adam::new(critic.params.flat(), cfg.critic_lr),
             layout,
@@ -76,16 +101,39 @@ impl Agent {
             critic,
             critic_target,
             updates: 0,
-        }
+            shards: Shards::new(1),
+            replicas: Vec::new(),
+        };
+        agent.set_threads(1);
+        agent
+    }
+
+    /// Runs updates on `n` threads, one minibatch shard each (1: on the caller's thread, with its
+    /// libtorch thread setting). Results are bit-identical for the same seeds and the same `n`.
+    pub fn set_threads(&mut self, n: usize) {
+        self.shards = Shards::new(n);
+        self.replicas = (0..self.shards.len())
+            .map(|_| {
+                Mutex::new(Replica {
+                    actor: self.actor.alias(),
+                    actor_target: self.actor_target.alias(),
+                    critic: self.critic.alias(),
+                    critic_target: self.critic_target.alias(),
+                    actor_grad: self.actor.params.grad_buffer(),
+                    critic_grad: self.critic.params.grad_buffer(),
+                })
+            })
+            .collect();
+    }
+
+    /// Threads an update runs on.
+    pub fn threads(&self) -> usize {
+        self.shards.len()
     }
 
     /// The network state from server observations `[B, 2K+3]`: without trick 1, ζ is dropped.
     pub fn state(&self, obs: &Tensor) -> Tensor {
-        if self.tricks.information_enhancement {
-            obs.shallow_clone()
-        } else {
-            obs.narrow(1, 0, self.layout.state_dim() as i64)
-        }
+        state(&self.layout, &self.tricks, obs)
     }
 
     /// π(s) for a row-major batch of observations, in `[-1, 1]²`, without gradients.
@@ -98,58 +146,118 @@ impl Agent {
     /// `d` is *terminated* (trick 4) or *terminated or truncated* (trick 4 off). `noise` is `ε`
     /// already scaled by the target-noise std, `[B, 2]`.
     pub fn target(&self, b: &Batch, noise: &Tensor) -> Tensor {
-        tch::no_grad(|| {
-            let s2 = self.state(&b.next_obs);
-            let c = self.cfg.target_noise_clip;
-            let a2 = (self.actor_target.forward(&s2) + noise.clamp(-c, c)).clamp(-1.0, 1.0);
-            let q2 = self.critic_target.forward(&s2, &a2).amin(0, false);
-            let done = if self.tricks.done_or_terminated {
-                b.terminated.shallow_clone()
-            } else {
-                (&b.terminated + &b.truncated).clamp_max(1.0)
-            };
-            &b.rew + (1.0 - done) * q2 * self.cfg.gamma
-        })
+        target(
+            &self.actor_target,
+            &self.critic_target,
+            (&self.cfg, &self.tricks),
+            b,
+            noise,
+        )
     }
 
     /// One TD3 update on `b`: the critics always; the actor and both targets every
     /// `policy_delay` critic updates.
     pub fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
-        let y = self.target(b, noise);
-        let s = self.state(&b.obs);
-        let (critic_loss, grad) = self.critic.loss_and_gradient(&s, &b.act, &y);
-        self.critic_opt.update(self.critic.params.flat(), grad);
+        let rows = b.obs.size()[0];
+        let parts: Vec<Mutex<(Batch, Tensor)>> = row_ranges(rows, self.shards.len())
+            .into_iter()
+            .map(|(lo, n)| Mutex::new((b.rows(lo, n), noise.narrow(0, lo, n))))
+            .collect();
+        let (cfg, tricks, layout, replicas) =
+            (&self.cfg, &self.tricks, &self.layout, &self.replicas);
+        let out = self.shards.each(&|i| {
+            let part = lock(parts.get(i)?);
+            let (b, noise) = &*part;
+            let r = lock(&replicas[i]);
+            let y = target(&r.actor_target, &r.critic_target, (cfg, tricks), b, noise);
+            let s = state(layout, tricks, &b.obs);
+            let g = &r.critic_grad;
+            let loss = r.critic.loss_and_gradient_into(&s, &b.act, &y, rows, g);
+            Some((loss, g.flat()))
+        });
+        let (critic_loss, grads) = sum_losses(out);
         self.updates += 1;
+        // On policy-delay steps the targets move too, each in its optimiser's pass: the critics
+        // do not change between their step and the actor's, so this equals Polyak after both.
+        let delayed = self.updates.is_multiple_of(self.cfg.policy_delay);
+        let tau = self.cfg.tau;
+        self.critic_opt.update(
+            &self.shards,
+            self.critic.params.flat(),
+            &grads,
+            delayed.then(|| (self.critic_target.params.flat(), tau)),
+        );
         let mut stats = UpdateStats {
-            critic_loss: critic_loss.double_value(&[]),
+            critic_loss,
             actor_loss: None,
         };
-        if self.updates.is_multiple_of(self.cfg.policy_delay) {
-            let (actor_loss, grad) = self.actor.loss_and_gradient(&self.critic, &s);
-            self.actor_opt.update(self.actor.params.flat(), grad);
-            stats.actor_loss = Some(actor_loss.double_value(&[]));
-            self.polyak(self.cfg.tau);
+        if delayed {
+            let out = self.shards.each(&|i| {
+                let part = lock(parts.get(i)?);
+                let r = lock(&replicas[i]);
+                let s = state(layout, tricks, &part.0.obs);
+                let g = &r.actor_grad;
+                let loss = r.actor.loss_and_gradient_into(&r.critic, &s, rows, g);
+                Some((loss, g.flat()))
+            });
+            let (actor_loss, grads) = sum_losses(out);
+            self.actor_opt.update(
+                &self.shards,
+                self.actor.params.flat(),
+                &grads,
+                Some((self.actor_target.params.flat(), tau)),
+            );
+            stats.actor_loss = Some(actor_loss);
         }
         stats
     }
 
-    /// `θ' ← (1 − τ)θ' + τθ` for both targets (`lerp`, exact at τ = 1).
+    /// `θ' ← (1 − τ)θ' + τθ` for both targets (PyTorch's `lerp`, exact at τ = 1).
     pub fn polyak(&mut self, tau: f64) {
-        tch::no_grad(|| {
-            let _ = self
-                .actor_target
-                .params
-                .flat()
-                .shallow_clone()
-                .lerp_(self.actor.params.flat(), tau);
-            let _ = self
-                .critic_target
-                .params
-                .flat()
-                .shallow_clone()
-                .lerp_(self.critic.params.flat(), tau);
-        });
+        for (target, online) in [
+            (self.actor_target.params.flat(), self.actor.params.flat()),
+            (self.critic_target.params.flat(), self.critic.params.flat()),
+        ] {
+            kernels::lerp_(&self.shards, &mut target.shallow_clone(), online, tau);
+        }
     }
+}
+
+/// The network state from server observations `[B, 2K+3]`: without trick 1, ζ is dropped.
+fn state(layout: &InputLayout, tricks: &Tricks, obs: &Tensor) -> Tensor {
+    if tricks.information_enhancement {
+        obs.shallow_clone()
+    } else {
+        obs.narrow(1, 0, layout.state_dim() as i64)
+    }
+}
+
+/// [`Agent::target`] on the given target networks (row by row: a shard's rows give its part).
+fn target(
+    actor_target: &Actor,
+    critic_target: &TwinCritic,
+    (cfg, tricks): (&Td3Config, &Tricks),
+    b: &Batch,
+    noise: &Tensor,
+) -> Tensor {
+    tch::no_grad(|| {
+        let s2 = state(&actor_target.layout, tricks, &b.next_obs);
+        let c = cfg.target_noise_clip;
+        let a2 = (actor_target.forward(&s2) + noise.clamp(-c, c)).clamp(-1.0, 1.0);
+        let q2 = critic_target.forward(&s2, &a2).amin(0, false);
+        let done = if tricks.done_or_terminated {
+            b.terminated.shallow_clone()
+        } else {
+            (&b.terminated + &b.truncated).clamp_max(1.0)
+        };
+        &b.rew + (1.0 - done) * q2 * cfg.gamma
+    })
+}
+
+/// The shards' summed loss and their gradients, in shard order.
+fn sum_losses(out: Vec<Option<(Tensor, Tensor)>>) -> (f64, Vec<Tensor>) {
+    let (losses, grads): (Vec<_>, Vec<_>) = out.into_iter().flatten().unzip();
+    (losses.iter().map(|l| l.double_value(&[])).sum(), grads)
 }
 
 #[cfg(test)]
@@ -269,6 +377,95 @@ mod tests {
             let before = to_vec(a.critic.params.flat());
             a.update(&batch(3, 0.0, 0.0), &zero_noise());
             assert_ne!(before, to_vec(a.critic.params.flat()));
+        }
+    }
+
+    /// A replay of varied transitions (unlike [`batch`]'s repeated rows).
+    fn varied_replay(k: usize, seed: u64) -> Replay {
+        use rand::RngExt;
+        let dim = 2 * k + 3;
+        let mut g = ChaCha8Rng::seed_from_u64(seed);
+        let mut r = Replay::new(64, dim);
+        for i in 0..64 {
+            let o: Vec<f32> = (0..dim).map(|_| g.random::<f32>()).collect();
+            let o2: Vec<f32> = (0..dim).map(|_| g.random::<f32>()).collect();
+            let a = [g.random::<f32>() * 2.0 - 1.0, g.random::<f32>() * 2.0 - 1.0];
+            r.push(&o, a, g.random::<f32>(), &o2, i % 9 == 0, i % 7 == 0);
+        }
+        r
+    }
+
+    #[test]
+    fn updates_on_two_threads_are_bit_identical_run_to_run_and_close_to_one_thread() {
+        let cfg = Td3Config {
+            hidden: 32,
+            batch_size: 16,
+            ..Td3Config::default()
+        };
+        let replay = varied_replay(3, 11);
+        let run = |threads: usize| {
+            let mut a = Agent::new(
+                3,
+                &cfg,
+                Tricks::default(),
+                &mut ChaCha8Rng::seed_from_u64(9),
+            );
+            a.set_threads(threads);
+            assert_eq!(a.threads(), threads);
+            let mut g = ChaCha8Rng::seed_from_u64(1);
+            let noise = Tensor::full([16, 2], 0.05, (Kind::Float, tch::Device::Cpu));
+            let mut losses = Vec::new();
+            for _ in 0..6 {
+                let st = a.update(&replay.sample(16, &mut g), &noise);
+                losses.push((st.critic_loss, st.actor_loss));
+            }
+            let nets = [
+                a.critic.params.flat(),
+                a.actor.params.flat(),
+                a.critic_target.params.flat(),
+                a.actor_target.params.flat(),
+            ]
+            .map(to_vec);
+            (nets, losses)
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(two, run(2), "two threads must give the same bits every run");
+        for (x, y) in one.0.iter().zip(&two.0) {
+            let err = x.iter().zip(y).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(err < 1e-5, "one vs two threads differ by {err}");
+        }
+        for (x, y) in one.1.iter().zip(&two.1) {
+            assert!(
+                (x.0 - y.0).abs() <= 1e-5 * x.0.abs().max(1.0),
+                "{x:?} vs {y:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn targets_move_by_polyak_on_policy_delay_updates_only() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut a = Agent::new(3, &small(), Tricks::default(), &mut rng);
+        let targets = |a: &Agent| {
+            (
+                a.critic_target.params.flat().copy(),
+                a.actor_target.params.flat().copy(),
+            )
+        };
+        let (c0, a0) = targets(&a);
+        a.update(&batch(3, 0.0, 0.0), &zero_noise());
+        let (c1, a1) = targets(&a);
+        assert_eq!((to_vec(&c0), to_vec(&a0)), (to_vec(&c1), to_vec(&a1)));
+        a.update(&batch(3, 0.0, 0.0), &zero_noise());
+        let tau = a.cfg.tau;
+        for (before, now, online) in [
+            (&c1, a.critic_target.params.flat(), a.critic.params.flat()),
+            (&a1, a.actor_target.params.flat(), a.actor.params.flat()),
+        ] {
+            let want = before.lerp(online, tau);
+            let err = (now - &want).abs().max().double_value(&[]);
+            assert!(err < 1e-7, "{err}");
+            assert_ne!(to_vec(before), to_vec(now));
         }
     }
 

@@ -505,6 +505,13 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let k = cfg.scenario.k() as usize;
     let dim = 2 * k + 3;
     let mut agent = Agent::new(k, &cfg.td3, cfg.tricks, &mut rng(cfg.seed, STREAM_INIT));
+    agent.set_threads(threads as usize);
+    if threads > 1 {
+        // The update runs on its own threads; what is left on this one (acting on one
+        // observation, sampling) is too small to split, and an idle libtorch thread team would
+        // spin on the cores the update needs.
+        tch::set_num_threads(1);
+    }
     let mut replay = Replay::new(cfg.td3.replay_capacity, dim);
     let mut explore = rng(cfg.seed, STREAM_EXPLORE);
     let mut update = rng(cfg.seed, STREAM_UPDATE);

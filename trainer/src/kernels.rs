@@ -1,0 +1,410 @@
+//! Fused element-wise passes over flat parameter tensors: the Adam step (summing per-shard
+//! gradients on the way, and on policy-delay steps moving the target network towards the new
+//! parameters) and Polyak averaging, each one loop over memory instead of a chain of libtorch
+//! ops (eight passes for Adam), split over the update's shard threads.
+//!
+//! This is the trainer's only `unsafe` code: it borrows a tensor's memory as a Rust slice.
+//! [`Memory`] checks what makes that sound (a defined, contiguous, CPU, `f32` tensor) and that
+//! no two slices of one call overlap; the caller guarantees that no libtorch op touches those
+//! tensors while the pass runs, which holds because each pass runs between the update's phases.
+//!
+//! The arithmetic is PyTorch's in `f32` (`lerp`, `mul` + `addcmul`, `sqrt`, `addcdiv`), with
+//! one rewrite that changes only the rounding: the bias correction `c₂ = sqrt(1 − β₂ᵗ)` is
+//! multiplied through, `p ← p − (lr·c₂/(1−β₁ᵗ))·m / (sqrt(v) + εc₂)`, which saves a division per
+//! element (a division and a square root are what the pass costs). Rust contracts nothing into
+//! fused multiply-adds and `sqrt` and `/` are correctly rounded, so every instruction set gives
+//! the same bits.
+#![allow(unsafe_code)]
+
+use tch::{Device, Kind, Tensor};
+
+use crate::shards::Shards;
+
+/// Elements per task boundary (a multiple of every vector width).
+const ALIGN: usize = 64;
+
+/// A tensor's memory, checked for use as a slice.
+struct Memory {
+    ptr: *mut f32,
+    len: usize,
+}
+
+impl Memory {
+    fn of(t: &Tensor, what: &str) -> Self {
+        assert!(
+            t.defined()
+                && t.kind() == Kind::Float
+                && t.device() == Device::Cpu
+                && t.is_contiguous(),
+            "{what}: kernels need a defined, contiguous CPU f32 tensor"
+        );
+        Self {
+            ptr: t.data_ptr().cast::<f32>(),
+            len: t.numel(),
+        }
+    }
+
+    fn range(&self) -> (usize, usize) {
+        let start = self.ptr as usize;
+        (start, start + self.len * size_of::<f32>())
+    }
+}
+
+/// Checks that the memories have one length and pairwise disjoint bytes.
+fn check(mems: &[&Memory]) -> usize {
+    let len = mems[0].len;
+    for (i, a) in mems.iter().enumerate() {
+        assert_eq!(a.len, len, "kernels need tensors of one length");
+        for b in &mems[i + 1..] {
+            let ((a0, a1), (b0, b1)) = (a.range(), b.range());
+            assert!(a1 <= b0 || b1 <= a0, "kernels need disjoint tensors");
+        }
+    }
+    len
+}
+
+/// The slices of `[lo, hi)` of each task, and the task count.
+fn split(len: usize, tasks: usize) -> Vec<(usize, usize)> {
+    let per = len.div_ceil(tasks).div_ceil(ALIGN) * ALIGN;
+    (0..tasks)
+        .map(|i| ((i * per).min(len), ((i + 1) * per).min(len)))
+        .filter(|(lo, hi)| lo < hi)
+        .collect()
+}
+
+/// The coefficients of one Adam step, computed in `f64` and rounded to `f32` as PyTorch passes
+/// Python floats to its kernels.
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep {
+    /// `1 − β₁` (the `lerp` weight).
+    pub one_minus_beta1: f32,
+    /// `β₂`.
+    pub beta2: f32,
+    /// `1 − β₂`.
+    pub one_minus_beta2: f32,
+    /// `ε·sqrt(1 − β₂ᵗ)`.
+    pub eps_c2: f32,
+    /// `−lr·sqrt(1 − β₂ᵗ) / (1 − β₁ᵗ)`.
+    pub neg_step_c2: f32,
+    /// The Polyak weight τ when the pass also moves a target network (`None`: it does not).
+    pub polyak: Option<f32>,
+}
+
+impl AdamStep {
+    /// Step `t` (from 1) of Adam with these hyper-parameters, optionally with a Polyak update.
+    pub fn new(lr: f64, (beta1, beta2): (f64, f64), eps: f64, t: u64, polyak: Option<f64>) -> Self {
+        let t = t as i32;
+        let c2 = (1.0 - beta2.powi(t)).sqrt();
+        Self {
+            one_minus_beta1: (1.0 - beta1) as f32,
+            beta2: beta2 as f32,
+            one_minus_beta2: (1.0 - beta2) as f32,
+            eps_c2: (eps * c2) as f32,
+            neg_step_c2: (-lr * c2 / (1.0 - beta1.powi(t))) as f32,
+            polyak: polyak.map(|tau| tau as f32),
+        }
+    }
+}
+
+/// PyTorch's `lerp` in `f32`: `a + w(b − a)` for `|w| < ½`, else `b − (b − a)(1 − w)`.
+#[inline(always)]
+fn lerp(a: f32, b: f32, w: f32) -> f32 {
+    if w.abs() < 0.5 {
+        a + w * (b - a)
+    } else {
+        b - (b - a) * (1.0 - w)
+    }
+}
+
+/// The slices one Adam task works on: parameters, moments, the target network's slice when the
+/// step moves it, and the gradients to sum.
+struct AdamSlices<'a> {
+    p: &'a mut [f32],
+    m: &'a mut [f32],
+    v: &'a mut [f32],
+    target: Option<&'a mut [f32]>,
+    grads: Vec<&'a [f32]>,
+}
+
+/// One Adam step on a slice: `g = Σ grads` (in order), PyTorch's update, then the target's
+/// `lerp` towards the new parameters.
+#[inline(always)]
+fn adam_body(c: AdamStep, s: AdamSlices<'_>) {
+    let n = s.p.len();
+    let (p, m, v) = (s.p, &mut s.m[..n], &mut s.v[..n]);
+    let t = s.target.map(|t| &mut t[..n]);
+    // Monomorphised per gradient count, so that each loop vectorises.
+    match s.grads.as_slice() {
+        [g] => {
+            let g = &g[..n];
+            adam_loop(c, (p, m, v, t), |i| g[i]);
+        }
+        [g0, g1] => {
+            let (g0, g1) = (&g0[..n], &g1[..n]);
+            adam_loop(c, (p, m, v, t), |i| g0[i] + g1[i]);
+        }
+        gs => adam_loop(c, (p, m, v, t), |i| {
+            gs.iter().fold(0.0f32, |acc, g| acc + g[i])
+        }),
+    }
+}
+
+type Rows<'a> = (
+    &'a mut [f32],
+    &'a mut [f32],
+    &'a mut [f32],
+    Option<&'a mut [f32]>,
+);
+
+#[inline(always)]
+fn adam_loop(c: AdamStep, (p, m, v, t): Rows<'_>, grad: impl Fn(usize) -> f32) {
+    let n = p.len();
+    match (t, c.polyak) {
+        (Some(t), Some(tau)) => {
+            for i in 0..n {
+                p[i] = adam_one(c, p[i], &mut m[i], &mut v[i], grad(i));
+                t[i] = lerp(t[i], p[i], tau);
+            }
+        }
+        _ => {
+            for i in 0..n {
+                p[i] = adam_one(c, p[i], &mut m[i], &mut v[i], grad(i));
+            }
+        }
+    }
+}
+
+/// One element: returns the new parameter.
+#[inline(always)]
+fn adam_one(c: AdamStep, p: f32, m: &mut f32, v: &mut f32, g: f32) -> f32 {
+    *m = lerp(*m, g, c.one_minus_beta1);
+    *v = *v * c.beta2 + c.one_minus_beta2 * g * g;
+    p + c.neg_step_c2 * *m / (v.sqrt() + c.eps_c2)
+}
+
+#[inline(always)]
+fn lerp_body(t: &mut [f32], o: &[f32], w: f32) {
+    let o = &o[..t.len()];
+    for (t, o) in t.iter_mut().zip(o) {
+        *t = lerp(*t, *o, w);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl")]
+fn adam_avx512(c: AdamStep, s: AdamSlices<'_>) {
+    adam_body(c, s);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn adam_avx2(c: AdamStep, s: AdamSlices<'_>) {
+    adam_body(c, s);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl")]
+fn lerp_avx512(t: &mut [f32], o: &[f32], w: f32) {
+    lerp_body(t, o, w);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn lerp_avx2(t: &mut [f32], o: &[f32], w: f32) {
+    lerp_body(t, o, w);
+}
+
+fn adam_slice(c: AdamStep, s: AdamSlices<'_>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { adam_avx512(c, s) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { adam_avx2(c, s) };
+        }
+    }
+    adam_body(c, s);
+}
+
+fn lerp_slice(t: &mut [f32], o: &[f32], w: f32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { lerp_avx512(t, o, w) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { lerp_avx2(t, o, w) };
+        }
+    }
+    lerp_body(t, o, w);
+}
+
+/// A pointer that may cross to a shard thread (each task touches its own range only).
+#[derive(Clone, Copy)]
+struct Ptr(*mut f32);
+// SAFETY: the tasks of one pass write disjoint ranges, and the pass ends (the scope joins) before
+// the tensors are used again.
+unsafe impl Send for Ptr {}
+unsafe impl Sync for Ptr {}
+
+impl Ptr {
+    /// # Safety
+    /// `[lo, hi)` lies in the memory, and nothing else accesses it while the slice lives.
+    unsafe fn slice<'a>(self, lo: usize, hi: usize) -> &'a mut [f32] {
+        // SAFETY: per the function's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.0.add(lo), hi - lo) }
+    }
+
+    /// # Safety
+    /// `[lo, hi)` lies in the memory, and nothing writes it while the slice lives.
+    unsafe fn slice_ref<'a>(self, lo: usize, hi: usize) -> &'a [f32] {
+        // SAFETY: per the function's contract.
+        unsafe { std::slice::from_raw_parts(self.0.add(lo), hi - lo) }
+    }
+}
+
+/// One Adam step on `params` with moments `m`, `v` from the sum of `grads` (in order), split
+/// over the shard threads; with `target` (and `c.polyak` = τ), also `target ← lerp(target,
+/// params, τ)` with the new parameters. Panics unless all are contiguous CPU `f32` tensors of
+/// one length with disjoint memory.
+pub fn adam(
+    shards: &Shards,
+    c: AdamStep,
+    (params, m, v): (&Tensor, &mut Tensor, &mut Tensor),
+    grads: &[Tensor],
+    target: Option<&mut Tensor>,
+) {
+    assert_eq!(
+        target.is_some(),
+        c.polyak.is_some(),
+        "a Polyak weight goes with a target network"
+    );
+    let mut mems = vec![
+        Memory::of(params, "params"),
+        Memory::of(m, "adam.m"),
+        Memory::of(v, "adam.v"),
+    ];
+    let has_target = target.is_some();
+    if let Some(t) = target {
+        mems.push(Memory::of(t, "target"));
+    }
+    let first_grad = mems.len();
+    mems.extend(grads.iter().map(|g| Memory::of(g, "gradient")));
+    let len = check(&mems.iter().collect::<Vec<_>>());
+    let ptrs: Vec<Ptr> = mems.iter().map(|m| Ptr(m.ptr)).collect();
+    shards.for_ranges(&split(len, shards.len()), &|lo, hi| {
+        // SAFETY: the memories are checked and disjoint, each task gets its own [lo, hi), and
+        // the gradients are only read.
+        let s = unsafe {
+            AdamSlices {
+                p: ptrs[0].slice(lo, hi),
+                m: ptrs[1].slice(lo, hi),
+                v: ptrs[2].slice(lo, hi),
+                target: has_target.then(|| ptrs[3].slice(lo, hi)),
+                grads: ptrs[first_grad..]
+                    .iter()
+                    .map(|g| g.slice_ref(lo, hi))
+                    .collect(),
+            }
+        };
+        adam_slice(c, s);
+    });
+}
+
+/// `target ← lerp(target, online, w)` (PyTorch's `lerp_`), split over the shard threads.
+pub fn lerp_(shards: &Shards, target: &mut Tensor, online: &Tensor, w: f64) {
+    let mems = [Memory::of(target, "target"), Memory::of(online, "online")];
+    let len = check(&[&mems[0], &mems[1]]);
+    let (t, o) = (Ptr(mems[0].ptr), Ptr(mems[1].ptr));
+    let w = w as f32;
+    shards.for_ranges(&split(len, shards.len()), &|lo, hi| {
+        // SAFETY: checked and disjoint memories; each task gets its own [lo, hi); `online` is
+        // only read.
+        let (t, o) = unsafe { (t.slice(lo, hi), o.slice_ref(lo, hi)) };
+        lerp_slice(t, o, w);
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_covers_the_range_once_in_aligned_pieces() {
+        for (len, tasks) in [(0, 2), (1, 2), (100, 1), (1000, 3), (404_000, 2), (65, 8)] {
+            let r = split(len, tasks);
+            let mut next = 0;
+            for &(lo, hi) in &r {
+                assert_eq!(lo, next);
+                assert!(lo % ALIGN == 0 && hi > lo);
+                next = hi;
+            }
+            assert_eq!(next, len);
+            assert!(r.len() <= tasks);
+        }
+    }
+
+    #[test]
+    fn every_instruction_set_and_code_path_gives_the_same_bits() {
+        let n = 1000;
+        let f = |i: usize, s: f32| (i as f32 * s).sin() * 3.0;
+        let c = AdamStep::new(0.01, (0.9, 0.999), 1e-8, 3, Some(0.005));
+        let g0: Vec<f32> = (0..n).map(|i| f(i, 0.7)).collect();
+        let g1: Vec<f32> = (0..n).map(|i| f(i, 1.3)).collect();
+        let zero = vec![0.0f32; n];
+        type Run<'a> = &'a dyn Fn(AdamSlices<'_>);
+        let run = |grads: Vec<&[f32]>, body: Run| {
+            let mut p: Vec<f32> = (0..n).map(|i| f(i, 0.1)).collect();
+            let mut m: Vec<f32> = (0..n).map(|i| f(i, 0.2) * 0.1).collect();
+            let mut v: Vec<f32> = (0..n).map(|i| f(i, 0.3).abs() * 0.01).collect();
+            let mut t: Vec<f32> = (0..n).map(|i| f(i, 0.4)).collect();
+            v[3] = 0.0;
+            let s = AdamSlices {
+                p: &mut p,
+                m: &mut m,
+                v: &mut v,
+                target: Some(&mut t),
+                grads,
+            };
+            body(s);
+            (p, m, v, t)
+        };
+        let plain = run(vec![&g0, &g1], &|s| adam_body(c, s));
+        assert_eq!(plain, run(vec![&g0, &g1], &|s| adam_slice(c, s)));
+        // The general loops (three gradients) agree with the two-gradient one.
+        assert_eq!(plain, run(vec![&g0, &g1, &zero], &|s| adam_body(c, s)));
+        assert_eq!(plain, run(vec![&g0, &g1, &zero], &|s| adam_slice(c, s)));
+        let mut a: Vec<f32> = g0.clone();
+        let mut b = g0.clone();
+        lerp_body(&mut a, &g1, 0.005);
+        lerp_slice(&mut b, &g1, 0.005);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    #[should_panic(expected = "disjoint")]
+    fn overlapping_tensors_are_refused() {
+        let shards = Shards::new(1);
+        let mut t = Tensor::zeros([8], (Kind::Float, Device::Cpu));
+        let o = t.shallow_clone();
+        lerp_(&shards, &mut t, &o, 0.5);
+    }
+
+    #[test]
+    #[should_panic(expected = "contiguous CPU f32")]
+    fn other_kinds_are_refused() {
+        let shards = Shards::new(1);
+        let mut t = Tensor::zeros([8], (Kind::Double, Device::Cpu));
+        let o = Tensor::zeros([8], (Kind::Double, Device::Cpu));
+        lerp_(&shards, &mut t, &o, 0.5);
+    }
+}

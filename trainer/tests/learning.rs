@@ -1,9 +1,11 @@
 //! The end-to-end learning test: TD3-TDCTM with small networks on a small scenario (K = 5 nodes
-//! in a 500 m city, 100-step episodes) must learn to complete missions within 300 episodes.
+//! in a 500 m city, 100-step episodes) must learn to complete missions within 500 episodes.
 //!
-//! Measured (release build; `configs/quickstart.toml` is the same run): completion 30% over
-//! episodes 1–50 and 84% over episodes 251–300; the deterministic policy completes 23 of 25
-//! evaluation episodes. The bar below leaves a margin for other libtorch CPU kernels.
+//! Measured (release build; `configs/quickstart.toml` is the same run): completion 22% over
+//! episodes 1–50 and 94% over episodes 451–500; the deterministic policy completes 23 of 25
+//! evaluation episodes. With trainer seeds 1, 2, 3 the last 50 episodes complete 88%, 86% and 92%
+//! (after 300 episodes the same seeds were only at 42–90%, too close to any bar). The bar below
+//! leaves that margin for other libtorch CPU kernels, which round differently.
 
 #![allow(clippy::unwrap_used)]
 
@@ -16,7 +18,7 @@ fn td3_learns_to_complete_missions_on_a_small_scenario() {
     let _ = std::fs::remove_dir_all(&dir);
     let mut c = TrainConfig {
         run_dir: dir.clone(),
-        episodes: 300,
+        episodes: 500,
         threads: 1,
         checkpoint_every: 0,
         ..TrainConfig::default()
@@ -33,8 +35,8 @@ fn td3_learns_to_complete_missions_on_a_small_scenario() {
     let rate = |r: &[uavdc_trainer::metrics::EpisodeRecord]| {
         r.iter().filter(|e| e.completed).count() as f64 / r.len() as f64
     };
-    let (first, last) = (rate(&recs[..50]), rate(&recs[250..]));
-    assert!(last >= 0.6, "completion over the last 50 episodes: {last}");
+    let (first, last) = (rate(&recs[..50]), rate(&recs[450..]));
+    assert!(last >= 0.7, "completion over the last 50 episodes: {last}");
     assert!(last >= first + 0.2, "no learning: {first} → {last}");
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -53,20 +53,14 @@ impl Adam {
         target: Option<(&Tensor, f64)>,
     ) {
         self.step += 1;
-        let c = AdamStep::new(
-            self.lr,
-            (self.beta1, self.beta2),
-            self.eps,
-            self.step,
-            target.map(|t| t.1),
-        );
-        let mut target = target.map(|t| t.0.shallow_clone());
+        let c = AdamStep::new(self.lr, (self.beta1, self.beta2), self.eps, self.step);
+        let mut target = target.map(|(t, tau)| (t.shallow_clone(), tau));
         kernels::adam(
             shards,
             c,
             (params, &mut self.m, &mut self.v),
             grads,
-            target.as_mut(),
+            target.as_mut().map(|(t, tau)| (t, *tau)),
         );
     }
 }

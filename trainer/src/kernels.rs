@@ -1,7 +1,7 @@
-//! Fused element-wise passes over flat parameter tensors: the Adam step (summing per-shard
-//! gradients on the way, and on policy-delay steps moving the target network towards the new
-//! parameters) and Polyak averaging, each one loop over memory instead of a chain of libtorch
-//! ops (eight passes for Adam), split over the update's shard threads.
+//! The fused Adam step over a flat parameter tensor: one loop over memory instead of a chain of
+//! libtorch ops (eight passes), which sums the shards' gradients on the way and, on policy-delay
+//! steps, also moves the target network towards the new parameters (Polyak averaging), split
+//! over the update's shard threads.
 //!
 //! This is the trainer's only `unsafe` code: it borrows a tensor's memory as a Rust slice.
 //! [`Memory`] checks what makes that sound (a defined, contiguous, CPU, `f32` tensor) and that
@@ -86,13 +86,11 @@ pub struct AdamStep {
     pub eps_c2: f32,
     /// `−lr·sqrt(1 − β₂ᵗ) / (1 − β₁ᵗ)`.
     pub neg_step_c2: f32,
-    /// The Polyak weight τ when the pass also moves a target network (`None`: it does not).
-    pub polyak: Option<f32>,
 }
 
 impl AdamStep {
-    /// Step `t` (from 1) of Adam with these hyper-parameters, optionally with a Polyak update.
-    pub fn new(lr: f64, (beta1, beta2): (f64, f64), eps: f64, t: u64, polyak: Option<f64>) -> Self {
+    /// Step `t` (from 1) of Adam with these hyper-parameters.
+    pub fn new(lr: f64, (beta1, beta2): (f64, f64), eps: f64, t: u64) -> Self {
         let t = t as i32;
         let c2 = (1.0 - beta2.powi(t)).sqrt();
         Self {
@@ -101,7 +99,6 @@ impl AdamStep {
             one_minus_beta2: (1.0 - beta2) as f32,
             eps_c2: (eps * c2) as f32,
             neg_step_c2: (-lr * c2 / (1.0 - beta1.powi(t))) as f32,
-            polyak: polyak.map(|tau| tau as f32),
         }
     }
 }
@@ -116,13 +113,13 @@ fn lerp(a: f32, b: f32, w: f32) -> f32 {
     }
 }
 
-/// The slices one Adam task works on: parameters, moments, the target network's slice when the
-/// step moves it, and the gradients to sum.
+/// The slices one Adam task works on: parameters, moments, the target network's slice with the
+/// Polyak weight τ when the step moves it, and the gradients to sum.
 struct AdamSlices<'a> {
     p: &'a mut [f32],
     m: &'a mut [f32],
     v: &'a mut [f32],
-    target: Option<&'a mut [f32]>,
+    target: Option<(&'a mut [f32], f32)>,
     grads: Vec<&'a [f32]>,
 }
 
@@ -132,7 +129,7 @@ struct AdamSlices<'a> {
 fn adam_body(c: AdamStep, s: AdamSlices<'_>) {
     let n = s.p.len();
     let (p, m, v) = (s.p, &mut s.m[..n], &mut s.v[..n]);
-    let t = s.target.map(|t| &mut t[..n]);
+    let t = s.target.map(|(t, tau)| (&mut t[..n], tau));
     // Monomorphised per gradient count, so that each loop vectorises.
     match s.grads.as_slice() {
         [g] => {
@@ -153,20 +150,20 @@ type Rows<'a> = (
     &'a mut [f32],
     &'a mut [f32],
     &'a mut [f32],
-    Option<&'a mut [f32]>,
+    Option<(&'a mut [f32], f32)>,
 );
 
 #[inline(always)]
 fn adam_loop(c: AdamStep, (p, m, v, t): Rows<'_>, grad: impl Fn(usize) -> f32) {
     let n = p.len();
-    match (t, c.polyak) {
-        (Some(t), Some(tau)) => {
+    match t {
+        Some((t, tau)) => {
             for i in 0..n {
                 p[i] = adam_one(c, p[i], &mut m[i], &mut v[i], grad(i));
                 t[i] = lerp(t[i], p[i], tau);
             }
         }
-        _ => {
+        None => {
             for i in 0..n {
                 p[i] = adam_one(c, p[i], &mut m[i], &mut v[i], grad(i));
             }
@@ -182,14 +179,6 @@ fn adam_one(c: AdamStep, p: f32, m: &mut f32, v: &mut f32, g: f32) -> f32 {
     p + c.neg_step_c2 * *m / (v.sqrt() + c.eps_c2)
 }
 
-#[inline(always)]
-fn lerp_body(t: &mut [f32], o: &[f32], w: f32) {
-    let o = &o[..t.len()];
-    for (t, o) in t.iter_mut().zip(o) {
-        *t = lerp(*t, *o, w);
-    }
-}
-
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl")]
 fn adam_avx512(c: AdamStep, s: AdamSlices<'_>) {
@@ -200,18 +189,6 @@ fn adam_avx512(c: AdamStep, s: AdamSlices<'_>) {
 #[target_feature(enable = "avx2")]
 fn adam_avx2(c: AdamStep, s: AdamSlices<'_>) {
     adam_body(c, s);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl")]
-fn lerp_avx512(t: &mut [f32], o: &[f32], w: f32) {
-    lerp_body(t, o, w);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn lerp_avx2(t: &mut [f32], o: &[f32], w: f32) {
-    lerp_body(t, o, w);
 }
 
 fn adam_slice(c: AdamStep, s: AdamSlices<'_>) {
@@ -229,23 +206,6 @@ fn adam_slice(c: AdamStep, s: AdamSlices<'_>) {
         }
     }
     adam_body(c, s);
-}
-
-fn lerp_slice(t: &mut [f32], o: &[f32], w: f32) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-        {
-            // SAFETY: the CPU has the features the function is compiled for.
-            return unsafe { lerp_avx512(t, o, w) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return unsafe { lerp_avx2(t, o, w) };
-        }
-    }
-    lerp_body(t, o, w);
 }
 
 /// A pointer that may cross to a shard thread (each task touches its own range only).
@@ -273,30 +233,25 @@ impl Ptr {
 }
 
 /// One Adam step on `params` with moments `m`, `v` from the sum of `grads` (in order), split
-/// over the shard threads; with `target` (and `c.polyak` = τ), also `target ← lerp(target,
-/// params, τ)` with the new parameters. Panics unless all are contiguous CPU `f32` tensors of
-/// one length with disjoint memory.
+/// over the shard threads; with `target` `(t, τ)`, also `t ← lerp(t, params, τ)` (PyTorch's
+/// `lerp_`) with the new parameters. Panics unless all are contiguous CPU `f32` tensors of one
+/// length with disjoint memory.
 pub fn adam(
     shards: &Shards,
     c: AdamStep,
     (params, m, v): (&Tensor, &mut Tensor, &mut Tensor),
     grads: &[Tensor],
-    target: Option<&mut Tensor>,
+    target: Option<(&mut Tensor, f64)>,
 ) {
-    assert_eq!(
-        target.is_some(),
-        c.polyak.is_some(),
-        "a Polyak weight goes with a target network"
-    );
     let mut mems = vec![
         Memory::of(params, "params"),
         Memory::of(m, "adam.m"),
         Memory::of(v, "adam.v"),
     ];
-    let has_target = target.is_some();
-    if let Some(t) = target {
+    let tau = target.map(|(t, tau)| {
         mems.push(Memory::of(t, "target"));
-    }
+        tau as f32
+    });
     let first_grad = mems.len();
     mems.extend(grads.iter().map(|g| Memory::of(g, "gradient")));
     let len = check(&mems.iter().collect::<Vec<_>>());
@@ -309,7 +264,7 @@ pub fn adam(
                 p: ptrs[0].slice(lo, hi),
                 m: ptrs[1].slice(lo, hi),
                 v: ptrs[2].slice(lo, hi),
-                target: has_target.then(|| ptrs[3].slice(lo, hi)),
+                target: tau.map(|tau| (ptrs[3].slice(lo, hi), tau)),
                 grads: ptrs[first_grad..]
                     .iter()
                     .map(|g| g.slice_ref(lo, hi))
@@ -317,20 +272,6 @@ pub fn adam(
             }
         };
         adam_slice(c, s);
-    });
-}
-
-/// `target ← lerp(target, online, w)` (PyTorch's `lerp_`), split over the shard threads.
-pub fn lerp_(shards: &Shards, target: &mut Tensor, online: &Tensor, w: f64) {
-    let mems = [Memory::of(target, "target"), Memory::of(online, "online")];
-    let len = check(&[&mems[0], &mems[1]]);
-    let (t, o) = (Ptr(mems[0].ptr), Ptr(mems[1].ptr));
-    let w = w as f32;
-    shards.for_ranges(&split(len, shards.len()), &|lo, hi| {
-        // SAFETY: checked and disjoint memories; each task gets its own [lo, hi); `online` is
-        // only read.
-        let (t, o) = unsafe { (t.slice(lo, hi), o.slice_ref(lo, hi)) };
-        lerp_slice(t, o, w);
     });
 }
 
@@ -357,7 +298,7 @@ mod tests {
     fn every_instruction_set_and_code_path_gives_the_same_bits() {
         let n = 1000;
         let f = |i: usize, s: f32| (i as f32 * s).sin() * 3.0;
-        let c = AdamStep::new(0.01, (0.9, 0.999), 1e-8, 3, Some(0.005));
+        let c = AdamStep::new(0.01, (0.9, 0.999), 1e-8, 3);
         let g0: Vec<f32> = (0..n).map(|i| f(i, 0.7)).collect();
         let g1: Vec<f32> = (0..n).map(|i| f(i, 1.3)).collect();
         let zero = vec![0.0f32; n];
@@ -372,7 +313,7 @@ mod tests {
                 p: &mut p,
                 m: &mut m,
                 v: &mut v,
-                target: Some(&mut t),
+                target: Some((&mut t, 0.005)),
                 grads,
             };
             body(s);
@@ -383,28 +324,30 @@ mod tests {
         // The general loops (three gradients) agree with the two-gradient one.
         assert_eq!(plain, run(vec![&g0, &g1, &zero], &|s| adam_body(c, s)));
         assert_eq!(plain, run(vec![&g0, &g1, &zero], &|s| adam_slice(c, s)));
-        let mut a: Vec<f32> = g0.clone();
-        let mut b = g0.clone();
-        lerp_body(&mut a, &g1, 0.005);
-        lerp_slice(&mut b, &g1, 0.005);
-        assert_eq!(a, b);
     }
 
     #[test]
     #[should_panic(expected = "disjoint")]
     fn overlapping_tensors_are_refused() {
-        let shards = Shards::new(1);
-        let mut t = Tensor::zeros([8], (Kind::Float, Device::Cpu));
-        let o = t.shallow_clone();
-        lerp_(&shards, &mut t, &o, 0.5);
+        let (shards, c) = (Shards::new(1), AdamStep::new(0.1, (0.9, 0.999), 1e-8, 1));
+        let zeros = || Tensor::zeros([8], (Kind::Float, Device::Cpu));
+        let (p, mut m, mut v) = (zeros(), zeros(), zeros());
+        let mut target = p.shallow_clone();
+        adam(
+            &shards,
+            c,
+            (&p, &mut m, &mut v),
+            &[zeros()],
+            Some((&mut target, 0.5)),
+        );
     }
 
     #[test]
     #[should_panic(expected = "contiguous CPU f32")]
     fn other_kinds_are_refused() {
-        let shards = Shards::new(1);
-        let mut t = Tensor::zeros([8], (Kind::Double, Device::Cpu));
-        let o = Tensor::zeros([8], (Kind::Double, Device::Cpu));
-        lerp_(&shards, &mut t, &o, 0.5);
+        let (shards, c) = (Shards::new(1), AdamStep::new(0.1, (0.9, 0.999), 1e-8, 1));
+        let zeros = || Tensor::zeros([8], (Kind::Double, Device::Cpu));
+        let (p, mut m, mut v) = (zeros(), zeros(), zeros());
+        adam(&shards, c, (&p, &mut m, &mut v), &[zeros()], None);
     }
 }

@@ -5,7 +5,7 @@
 //! - [`config`]: [`TrainConfig`] (every SPEC §5 hyper-parameter, scenario, tricks, seeds); TOML.
 //! - [`nets`]: actor and fused twin critics with the dimension-spread layer, PyTorch-like init.
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
-//! - [`kernels`]: the fused Adam and Polyak passes over flat tensors (the crate's only `unsafe`).
+//! - [`kernels`]: the fused Adam pass, with the Polyak step, over flat tensors (the crate's only `unsafe`).
 //! - [`shards`]: the update's threads, one minibatch shard each.
 //! - [`replay`]: the replay ring, terminated and truncated kept apart.
 //! - [`td3`]: the agent: target, update (sharded over threads), policy delay, Polyak.

@@ -4,8 +4,8 @@
 //!
 //! An update runs on [`Shards`]: the minibatch is split into one shard per thread, each thread
 //! computes its shard's target, loss and gradient on its own handles to the networks, and the
-//! fused optimiser and Polyak passes then sum the shards' gradients and update each range of the
-//! parameters on its own thread.
+//! fused optimiser pass (with the Polyak step on policy-delay updates) then sums the shards'
+//! gradients and updates each range of the parameters on its own thread.
 
 use std::sync::Mutex;
 
@@ -14,7 +14,6 @@ use tch::Tensor;
 
 use crate::adam::Adam;
 use crate::config::{Td3Config, Tricks};
-use crate::kernels;
 use crate::nets::{Actor, Grad, InputLayout, TwinCritic};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
@@ -211,16 +210,6 @@ impl Agent {
         }
         stats
     }
-
-    /// `θ' ← (1 − τ)θ' + τθ` for both targets (PyTorch's `lerp`, exact at τ = 1).
-    pub fn polyak(&mut self, tau: f64) {
-        for (target, online) in [
-            (self.actor_target.params.flat(), self.actor.params.flat()),
-            (self.critic_target.params.flat(), self.critic.params.flat()),
-        ] {
-            kernels::lerp_(&self.shards, &mut target.shallow_clone(), online, tau);
-        }
-    }
 }
 
 /// The network state from server observations `[B, 2K+3]`: without trick 1, ζ is dropped.
@@ -352,7 +341,11 @@ mod tests {
             to_vec(a.critic.params.flat()),
             to_vec(a.critic_target.params.flat())
         );
-        a.polyak(1.0);
+        // Two more updates with τ = 1: the second is a policy-delay step, whose Polyak pass copies.
+        a.cfg.tau = 1.0;
+        for _ in 0..2 {
+            a.update(&batch(3, 0.0, 0.0), &zero_noise());
+        }
         assert_eq!(
             to_vec(a.critic.params.flat()),
             to_vec(a.critic_target.params.flat())

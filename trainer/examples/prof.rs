@@ -1,7 +1,7 @@
 //! Profiler of the TD3 update at K = 25 with the SPEC networks (hidden 400, batch 256).
 //!
 //! First the phases of one shard's work as each of the update's threads runs it (256 / threads
-//! rows, libtorch on one thread; the actor phase every update), the best of several rounds; then
+//! rows, one BLAS thread; the actor phase every update), the best of several rounds; then
 //! the whole update on that many threads; then the raw matmuls for reference.
 //! `cargo run --release -p uavdc-trainer --example prof` (`PROF_THREADS`, default 2).
 use rand::RngExt;
@@ -10,6 +10,8 @@ use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 use tch::{Kind, Tensor};
 use uavdc_trainer::config::{Td3Config, Tricks};
+use uavdc_trainer::kernels::{adam_step, with_memory};
+use uavdc_trainer::passes::{self, Dims, TargetRule, Workspace};
 use uavdc_trainer::replay::Replay;
 use uavdc_trainer::shards::Shards;
 use uavdc_trainer::td3::Agent;
@@ -50,49 +52,109 @@ fn main() {
     let one = Shards::new(1);
     let noise = Tensor::zeros([rows as i64, 2], (Kind::Float, tch::Device::Cpu));
     let names = [
-        "target",
-        "critic fwd+bwd",
+        "target actions",
+        "target critics",
+        "critic fwd+bwd+adam",
         "actor fwd+bwd",
-        "critic adam",
         "actor adam",
     ];
-    // The optimiser passes are split over the threads: one thread's share, with one gradient
-    // per shard to sum.
-    let share = |g: &Tensor| g.narrow(0, 0, g.numel() as i64 / threads as i64).copy();
-    let (cs, a_s) = (
-        share(agent.critic.params.flat()),
-        share(agent.actor.params.flat()),
+    // Thread 0's work: its rows of the batch-split phases, and its critics (both on one thread)
+    // on the whole minibatch.
+    let critics: Vec<usize> = (0..2).filter(|c| c % threads == 0).collect();
+    let numel = |t: &Tensor| t.numel() as i64;
+    let a_share = agent
+        .actor
+        .params
+        .flat()
+        .narrow(0, 0, numel(agent.actor.params.flat()) / threads as i64)
+        .copy();
+    let ags: Vec<Tensor> = (0..threads).map(|_| a_share.rand_like()).collect();
+    let mut a_opt = uavdc_trainer::adam::Adam::new(&a_share, 1e-4);
+    let d = Dims::new(&agent.layout, cfg.hidden as usize, dim);
+    let rule = TargetRule {
+        gamma: cfg.gamma as f32,
+        noise_clip: cfg.target_noise_clip as f32,
+        done_or_terminated: true,
+    };
+    let (critic_grad, actor_grad) = (
+        agent.critic.params.flat().zeros_like(),
+        agent.actor.params.flat().zeros_like(),
     );
-    let (cgs, ags): (Vec<Tensor>, Vec<Tensor>) = (0..threads)
-        .map(|_| (cs.rand_like(), a_s.rand_like()))
-        .unzip();
-    let mut c_opt = uavdc_trainer::adam::Adam::new(&cs, 1e-3);
-    let mut a_opt = uavdc_trainer::adam::Adam::new(&a_s, 1e-4);
+    let mut ws = Workspace::default();
     let mut best_ms = [f64::MAX; 5];
     let n = 50;
     for round in 0..8 {
         let mut t = [0f64; 5];
         for _ in 0..n {
-            let b = r.sample(rows, &mut rng);
+            let b = r.sample(batch, &mut rng);
+            let reads = [
+                agent.actor_target.params.flat(),
+                agent.critic_target.params.flat(),
+                agent.actor.params.flat(),
+                &b.obs,
+                &b.act,
+                &b.next_obs,
+                &noise,
+            ];
+            let step = agent.critic_opt.next_step();
+            let writes = [
+                agent.critic.params.flat(),
+                &agent.critic_opt.m,
+                &agent.critic_opt.v,
+                &critic_grad,
+                &actor_grad,
+            ];
             let mut ts = vec![Instant::now()];
-            let y = agent.target(&b, &noise);
+            with_memory(&reads, &writes, |r, w| {
+                let mut w = w.into_iter();
+                let mut a2 = vec![0.0f32; 2 * batch];
+                let shard = (&r[5][..rows * dim], &r[6][..2 * rows]);
+                passes::target_actions(&d, rule, r[0], shard, &mut ws, &mut a2[..2 * rows]);
+                ts.push(Instant::now());
+                let mut q = vec![0.0f32; batch];
+                let targets = passes::critic_layers(&d, r[1]);
+                for &c in &critics {
+                    passes::target_q(&d, &targets[c], (r[5], &a2), &mut ws, &mut q);
+                }
+                ts.push(Instant::now());
+                let mut next = || passes::critic_layers_mut(&d, w.next().expect("writes"));
+                let (ps, ms, vs, gs) = (next(), next(), next(), next());
+                let each = ps.into_iter().zip(ms).zip(vs).zip(gs).enumerate();
+                for (c, (((p, m), v), g)) in each {
+                    if critics.contains(&c) {
+                        let mut state: Vec<_> = m.parts().into_iter().zip(v.parts()).collect();
+                        let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
+                            let (m, v) = &mut state[i];
+                            adam_step(step, (p, m, v), &[g], None);
+                        };
+                        let input = (r[3], r[4], &q[..]);
+                        passes::critic_loss_and_gradient(
+                            &d,
+                            (p, g),
+                            input,
+                            batch,
+                            &mut ws,
+                            &mut adam,
+                        );
+                    }
+                }
+                ts.push(Instant::now());
+            });
+            // The actor reads Q1, which the critic phase wrote: a scope of its own.
+            let reads = [
+                agent.actor.params.flat(),
+                agent.critic.params.flat(),
+                &b.obs,
+            ];
+            with_memory(&reads, &[&actor_grad], |r, mut g| {
+                let obs = &r[2][..rows * dim];
+                passes::actor_loss_and_gradient(&d, (r[0], r[1]), obs, batch, &mut *g[0], &mut ws);
+            });
             ts.push(Instant::now());
-            let s = agent.state(&b.obs);
-            let (_, cg) = agent.critic.loss_and_gradient(&s, &b.act, &y, batch as i64);
-            ts.push(Instant::now());
-            let (_, ag) = agent
-                .actor
-                .loss_and_gradient(&agent.critic, &s, batch as i64);
-            ts.push(Instant::now());
-            let _ = (cg, ag);
-            ts.push(Instant::now());
-            c_opt.update(&one, &cs, &cgs, None);
-            ts.push(Instant::now());
-            a_opt.update(&one, &a_s, &ags, None);
+            a_opt.update(&one, &a_share, &ags, None);
             ts.push(Instant::now());
             for (j, tj) in t.iter_mut().enumerate() {
-                let j2 = if j < 3 { j } else { j + 1 };
-                *tj += (ts[j2 + 1] - ts[j2]).as_secs_f64();
+                *tj += (ts[j + 1] - ts[j]).as_secs_f64();
             }
         }
         if round > 0 {
@@ -101,11 +163,13 @@ fn main() {
             }
         }
     }
-    println!("one shard of {rows} rows, libtorch on one thread:");
+    println!(
+        "thread 0 of {threads}: {rows} rows, critics {critics:?} on all {batch}, one BLAS thread:"
+    );
     for (nm, v) in names.iter().zip(best_ms) {
         println!("{nm:>16}: {v:.3} ms");
     }
-    let delayed = best_ms[0] + best_ms[1] + best_ms[3] + (best_ms[2] + best_ms[4]) / 2.0;
+    let delayed = best_ms[..3].iter().sum::<f64>() + (best_ms[3] + best_ms[4]) / 2.0;
     println!("  with delay 2: {delayed:.3} ms per update and thread");
 
     agent.set_threads(threads);

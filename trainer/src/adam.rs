@@ -40,6 +40,13 @@ impl Adam {
         }
     }
 
+    /// Counts one step and returns its coefficients, for a step whose pass the caller runs
+    /// ([`kernels::adam_step`]).
+    pub fn next_step(&mut self) -> AdamStep {
+        self.step += 1;
+        AdamStep::new(self.lr, (self.beta1, self.beta2), self.eps, self.step)
+    }
+
     /// One update of `params` from the sum of `grads` (the shards' gradients, added in order),
     /// split over the shard threads; with `target`, also Polyak's `target ← lerp(target, params,
     /// τ)` on the new parameters in the same pass. PyTorch's arithmetic in `f32`, with the bias
@@ -52,8 +59,7 @@ impl Adam {
         grads: &[Tensor],
         target: Option<(&Tensor, f64)>,
     ) {
-        self.step += 1;
-        let c = AdamStep::new(self.lr, (self.beta1, self.beta2), self.eps, self.step);
+        let c = self.next_step();
         let mut target = target.map(|(t, tau)| (t.shallow_clone(), tau));
         kernels::adam(
             shards,

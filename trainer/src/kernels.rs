@@ -3,7 +3,8 @@
 //! steps, also moves the target network towards the new parameters (Polyak averaging), split
 //! over the update's shard threads.
 //!
-//! This is the trainer's only `unsafe` code: it borrows a tensor's memory as a Rust slice.
+//! This module and [`crate::blas`] hold the trainer's only `unsafe` code: this one borrows a
+//! tensor's memory as a Rust slice (for Adam and for the update's passes, [`with_memory`]).
 //! [`Memory`] checks what makes that sound (a defined, contiguous, CPU, `f32` tensor) and that
 //! no two slices of one call overlap; the caller guarantees that no libtorch op touches those
 //! tensors while the pass runs, which holds because each pass runs between the update's phases.
@@ -273,6 +274,80 @@ pub fn adam(
         };
         adam_slice(c, s);
     });
+}
+
+/// One Adam step on slices on the calling thread: [`adam`]'s arithmetic, for a parameter range
+/// whose gradient one thread holds whole. Panics unless all slices have one length.
+pub fn adam_step(
+    c: AdamStep,
+    (p, m, v): (&mut [f32], &mut [f32], &mut [f32]),
+    grads: &[&[f32]],
+    target: Option<(&mut [f32], f32)>,
+) {
+    let n = p.len();
+    assert!(
+        m.len() == n
+            && v.len() == n
+            && grads.iter().all(|g| g.len() == n)
+            && target.as_ref().is_none_or(|(t, _)| t.len() == n),
+        "kernels need slices of one length"
+    );
+    adam_slice(
+        c,
+        AdamSlices {
+            p,
+            m,
+            v,
+            target,
+            grads: grads.to_vec(),
+        },
+    );
+}
+
+/// Lends the memory of `reads` (shared) and `writes` (unique) as slices for the duration of `f`,
+/// for the update's passes ([`crate::passes`]). Panics unless every tensor is defined,
+/// contiguous, CPU and `f32`, and every write is disjoint from every other tensor (reads may
+/// share memory). The caller guarantees that no libtorch op writes any of these tensors, or reads
+/// the written ones, while `f` runs.
+pub fn with_memory<R>(
+    reads: &[&Tensor],
+    writes: &[&Tensor],
+    f: impl FnOnce(&[&[f32]], Vec<&mut [f32]>) -> R,
+) -> R {
+    let r: Vec<Memory> = reads.iter().map(|t| Memory::of(t, "read")).collect();
+    let w: Vec<Memory> = writes.iter().map(|t| Memory::of(t, "write")).collect();
+    for (i, a) in w.iter().enumerate() {
+        for b in w[i + 1..].iter().chain(&r) {
+            let ((a0, a1), (b0, b1)) = (a.range(), b.range());
+            assert!(a1 <= b0 || b1 <= a0, "kernels need disjoint tensors");
+        }
+    }
+    // SAFETY: each memory is a live tensor's (checked above; the tensors outlive `f` because
+    // the caller's borrows of them do), writes overlap nothing else, and per the contract no
+    // libtorch op touches them meanwhile.
+    let (r, w) = unsafe {
+        (
+            r.iter()
+                .map(|m| {
+                    if m.len == 0 {
+                        &[][..]
+                    } else {
+                        Ptr(m.ptr).slice_ref(0, m.len)
+                    }
+                })
+                .collect::<Vec<_>>(),
+            w.iter()
+                .map(|m| {
+                    if m.len == 0 {
+                        &mut [][..]
+                    } else {
+                        Ptr(m.ptr).slice(0, m.len)
+                    }
+                })
+                .collect::<Vec<_>>(),
+        )
+    };
+    f(&r, w)
 }
 
 #[cfg(test)]

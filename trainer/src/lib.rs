@@ -21,6 +21,7 @@
 pub mod adam;
 pub mod baselines;
 pub mod bench;
+pub mod blas;
 pub mod checkpoint;
 pub mod config;
 pub mod envs;
@@ -29,6 +30,7 @@ pub mod experiments;
 pub mod kernels;
 pub mod metrics;
 pub mod nets;
+pub mod passes;
 pub mod plot;
 pub mod replay;
 pub mod shards;

@@ -1,12 +1,11 @@
-//! The update's shard threads: a TD3 update splits its minibatch into one shard per thread, and
-//! each thread runs its shard's whole forward and backward pass with libtorch single-threaded.
+//! The update's threads: a TD3 update gives each thread a long run of work (a shard of the
+//! minibatch's rows, or one critic) with libtorch, and the BLAS under it, single-threaded there.
 //!
-//! Splitting the work this way, rather than letting every libtorch op fork onto all threads,
-//! keeps each thread on a long run of ops with no synchronisation in between: MKL's
-//! single-threaded `sgemm` runs these 128-row products close to one core's peak, where the
-//! two-threaded one loses a fifth to the fork and join of every op, and the small element-wise
-//! ops (ReLU masks, biases) stop paying for a thread team each. The shards' gradients are summed
-//! in shard order, so a run is bit-identical for the same seeds and the same number of threads.
+//! Splitting the work this way, rather than letting every product fork onto all threads, keeps
+//! each thread on a long run of products with no synchronisation in between: MKL's
+//! single-threaded `sgemm` runs these 128- and 256-row products close to one core's peak, where
+//! the two-threaded one loses a fifth to the fork and join of every call. Results are combined in
+//! a fixed order, so a run is bit-identical for the same seeds and the same number of threads.
 
 use std::sync::{Mutex, MutexGuard};
 

@@ -2,10 +2,14 @@
 //! target computation with its terminated/truncated mask, delayed policy updates and Polyak
 //! averaging.
 //!
-//! An update runs on [`Shards`]: the minibatch is split into one shard per thread, each thread
-//! computes its shard's target, loss and gradient on its own handles to the networks, and the
-//! fused optimiser pass (with the Polyak step on policy-delay updates) then sums the shards'
-//! gradients and updates each range of the parameters on its own thread.
+//! An update runs the passes of [`crate::passes`] on [`Shards`], one thread each, in four phases:
+//! the target policy's actions (the minibatch's rows split over the threads); the two target
+//! critics (one per thread, on the whole minibatch); each critic's loss, whole-minibatch gradient
+//! and Adam step on one thread, each parameter stepped as soon as its gradient is final (and
+//! the target critic's Polyak step in the same pass on policy-delay updates); and on those
+//! updates the actor's loss and gradient through Q1 (rows split again), summed over the shards
+//! in order by the actor's fused Adam pass. The critics' results are thus the same on any number
+//! of threads, and the actor's equal to rounding.
 
 use std::sync::Mutex;
 
@@ -14,7 +18,9 @@ use tch::Tensor;
 
 use crate::adam::Adam;
 use crate::config::{Td3Config, Tricks};
-use crate::nets::{Actor, Grad, InputLayout, TwinCritic};
+use crate::kernels;
+use crate::nets::{Actor, InputLayout, TwinCritic};
+use crate::passes::{self, Dims, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
 
@@ -33,18 +39,6 @@ pub fn to_env_action(a: [f32; 2], v_max: f32) -> [f32; 2] {
         std::f32::consts::PI * (a[0] + 1.0),
         v_max * (a[1] + 1.0) / 2.0,
     ]
-}
-
-/// One shard thread's handles on the four networks (aliases: the agent's in-place updates are
-/// seen through them) and its gradient buffers.
-#[derive(Debug)]
-struct Replica {
-    actor: Actor,
-    actor_target: Actor,
-    critic: TwinCritic,
-    critic_target: TwinCritic,
-    actor_grad: Grad,
-    critic_grad: Grad,
 }
 
 /// Actor, critics, targets and optimisers.
@@ -70,10 +64,16 @@ pub struct Agent {
     pub critic_opt: Adam,
     /// Critic updates so far (the policy delay counts these).
     pub updates: u64,
+    /// The networks' shapes for the update's passes.
+    dims: Dims,
     /// The update's threads.
     shards: Shards,
-    /// One [`Replica`] per shard.
-    replicas: Vec<Mutex<Replica>>,
+    /// One workspace per shard.
+    workspaces: Vec<Mutex<Workspace>>,
+    /// Both critics' gradient (each critic's is computed whole, on one thread).
+    critic_grad: Tensor,
+    /// One actor gradient per shard, summed by the actor's optimiser.
+    actor_grads: Vec<Tensor>,
 }
 
 impl Agent {
@@ -89,6 +89,17 @@ impl Agent {
         let critic = TwinCritic::new(layout, cfg.hidden, rng);
         let actor_target = actor.deep_clone();
         let critic_target = critic.deep_clone();
+        let dims = Dims::new(&layout, cfg.hidden as usize, 2 * k + 3);
+        let numels = (
+            actor.params.numel() as usize,
+            critic.params.numel() as usize,
+        );
+        assert_eq!(
+            dims.numels(),
+            numels,
+            "the passes' layout must be the networks'"
+        );
+        let critic_grad = critic.params.flat().zeros_like();
         let mut agent = Self {
             actor_opt: Adam::new(actor.params.flat(), cfg.actor_lr),
             critic_opt: Adam::new(critic.params.flat(), cfg.critic_lr),
@@ -100,8 +111,11 @@ impl Agent {
             critic,
             critic_target,
             updates: 0,
+            dims,
             shards: Shards::new(1),
-            replicas: Vec::new(),
+            workspaces: Vec::new(),
+            critic_grad,
+            actor_grads: Vec::new(),
         };
         agent.set_threads(1);
         agent
@@ -111,17 +125,10 @@ impl Agent {
     /// libtorch thread setting). Results are bit-identical for the same seeds and the same `n`.
     pub fn set_threads(&mut self, n: usize) {
         self.shards = Shards::new(n);
-        self.replicas = (0..self.shards.len())
-            .map(|_| {
-                Mutex::new(Replica {
-                    actor: self.actor.alias(),
-                    actor_target: self.actor_target.alias(),
-                    critic: self.critic.alias(),
-                    critic_target: self.critic_target.alias(),
-                    actor_grad: self.actor.params.grad_buffer(),
-                    critic_grad: self.critic.params.grad_buffer(),
-                })
-            })
+        let n = self.shards.len();
+        self.workspaces = (0..n).map(|_| Mutex::default()).collect();
+        self.actor_grads = (0..n)
+            .map(|_| self.actor.params.flat().zeros_like())
             .collect();
     }
 
@@ -145,71 +152,197 @@ impl Agent {
     /// `d` is *terminated* (trick 4) or *terminated or truncated* (trick 4 off). `noise` is `ε`
     /// already scaled by the target-noise std, `[B, 2]`.
     pub fn target(&self, b: &Batch, noise: &Tensor) -> Tensor {
-        target(
-            &self.actor_target,
-            &self.critic_target,
-            (&self.cfg, &self.tricks),
-            b,
+        let rows = b.rew.numel();
+        let mut y = vec![0.0f32; rows];
+        let reads = [
+            self.actor_target.params.flat(),
+            self.critic_target.params.flat(),
+            &b.next_obs,
             noise,
-        )
+            &b.rew,
+            &b.terminated,
+            &b.truncated,
+        ];
+        kernels::with_memory(&reads, &[], |r, _| {
+            passes::target(
+                &self.dims,
+                self.target_rule(),
+                (r[0], r[1]),
+                r[2],
+                r[3],
+                (r[4], r[5], r[6]),
+                &mut Workspace::default(),
+                &mut y,
+            );
+        });
+        Tensor::from_slice(&y).view([rows as i64, 1])
+    }
+
+    fn target_rule(&self) -> TargetRule {
+        TargetRule {
+            gamma: self.cfg.gamma as f32,
+            noise_clip: self.cfg.target_noise_clip as f32,
+            done_or_terminated: self.tricks.done_or_terminated,
+        }
     }
 
     /// One TD3 update on `b`: the critics always; the actor and both targets every
     /// `policy_delay` critic updates.
     pub fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
-        let rows = b.obs.size()[0];
-        let parts: Vec<Mutex<(Batch, Tensor)>> = row_ranges(rows, self.shards.len())
-            .into_iter()
-            .map(|(lo, n)| Mutex::new((b.rows(lo, n), noise.narrow(0, lo, n))))
-            .collect();
-        let (cfg, tricks, layout, replicas) =
-            (&self.cfg, &self.tricks, &self.layout, &self.replicas);
-        let out = self.shards.each(&|i| {
-            let part = lock(parts.get(i)?);
-            let (b, noise) = &*part;
-            let r = lock(&replicas[i]);
-            let y = target(&r.actor_target, &r.critic_target, (cfg, tricks), b, noise);
-            let s = state(layout, tricks, &b.obs);
-            let g = &r.critic_grad;
-            let loss = r.critic.loss_and_gradient_into(&s, &b.act, &y, rows, g);
-            Some((loss, g.flat()))
+        let batch = b.rew.numel();
+        let n = self.shards.len();
+        let ranges = row_ranges(batch as i64, n);
+        let (d, rule, ws) = (&self.dims, self.target_rule(), &self.workspaces);
+        // The target policy's actions, rows split over the threads.
+        let mut a2 = vec![0.0f32; 2 * batch];
+        let reads = [self.actor_target.params.flat(), &b.next_obs, noise];
+        kernels::with_memory(&reads, &[], |r, _| {
+            let out = shard_parts(&mut a2, &ranges, 2);
+            self.shards.each(&|i| {
+                let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
+                let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], 2));
+                passes::target_actions(d, rule, r[0], input, &mut ws, &mut out);
+                Some(())
+            });
         });
-        let (critic_loss, grads) = sum_losses(out);
+        // Each target critic on the whole minibatch, one critic per thread.
+        let mut q = [vec![0.0f32; batch], vec![0.0f32; batch]];
+        let reads = [self.critic_target.params.flat(), &b.next_obs];
+        kernels::with_memory(&reads, &[], |r, _| {
+            let critics = passes::critic_layers(d, r[0]);
+            let q: Vec<Mutex<&mut Vec<f32>>> = q.iter_mut().map(Mutex::new).collect();
+            self.shards.each(&|i| {
+                let mut ws = lock(ws.get(i)?);
+                for c in critics_of(i, n) {
+                    passes::target_q(d, &critics[c], (r[1], &a2), &mut ws, &mut lock(&q[c]));
+                }
+                Some(())
+            });
+        });
+        let mut y = vec![0.0f32; batch];
+        let flags = [&b.rew, &b.terminated, &b.truncated];
+        kernels::with_memory(&flags, &[], |r, _| {
+            passes::td_target(rule, (r[0], r[1], r[2]), (&q[0], &q[1]), &mut y);
+        });
+        // Each critic's loss, whole-minibatch gradient and Adam step, one critic per thread: the
+        // step reads the gradient on the thread that wrote it. On policy-delay steps the target
+        // critics move too, in the same pass: the critics do not change between their step and
+        // the actor's, so this equals Polyak after both.
         self.updates += 1;
-        // On policy-delay steps the targets move too, each in its optimiser's pass: the critics
-        // do not change between their step and the actor's, so this equals Polyak after both.
         let delayed = self.updates.is_multiple_of(self.cfg.policy_delay);
-        let tau = self.cfg.tau;
-        self.critic_opt.update(
-            &self.shards,
+        let tau = self.cfg.tau as f32;
+        let step = self.critic_opt.next_step();
+        let writes = [
             self.critic.params.flat(),
-            &grads,
-            delayed.then(|| (self.critic_target.params.flat(), tau)),
-        );
+            &self.critic_opt.m,
+            &self.critic_opt.v,
+            self.critic_target.params.flat(),
+            &self.critic_grad,
+        ];
+        let critic_loss = kernels::with_memory(&[&b.obs, &b.act], &writes, |r, w| {
+            let mut w = w.into_iter().map(|w| passes::critic_layers_mut(d, w));
+            let mut next = || w.next().expect("five flat tensors");
+            let (p, m, v, t, g) = (next(), next(), next(), next(), next());
+            let per_critic: Vec<Mutex<Option<_>>> = p
+                .into_iter()
+                .zip(m)
+                .zip(v)
+                .zip(t)
+                .zip(g)
+                .map(|x| Mutex::new(Some(x)))
+                .collect();
+            let out = self.shards.each(&|i| {
+                let mut ws = lock(ws.get(i)?);
+                let losses: Vec<(usize, f64)> = critics_of(i, n)
+                    .filter_map(|c| {
+                        let ((((p, m), v), t), g) = lock(&per_critic[c]).take()?;
+                        let mut state: Vec<_> = m
+                            .parts()
+                            .into_iter()
+                            .zip(v.parts())
+                            .zip(t.parts())
+                            .collect();
+                        let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
+                            let ((m, v), t) = &mut state[i];
+                            let target = delayed.then_some((&mut **t, tau));
+                            kernels::adam_step(step, (p, m, v), &[g], target);
+                        };
+                        let input = (r[0], r[1], &y[..]);
+                        let loss = passes::critic_loss_and_gradient(
+                            d,
+                            (p, g),
+                            input,
+                            batch,
+                            &mut ws,
+                            &mut adam,
+                        );
+                        Some((c, loss))
+                    })
+                    .collect();
+                Some(losses)
+            });
+            // Summed in critic order, whatever thread ran which.
+            let mut losses: Vec<(usize, f64)> = out.into_iter().flatten().flatten().collect();
+            losses.sort_by_key(|l| l.0);
+            losses.iter().map(|l| l.1).sum::<f64>()
+        });
         let mut stats = UpdateStats {
             critic_loss,
             actor_loss: None,
         };
         if delayed {
-            let out = self.shards.each(&|i| {
-                let part = lock(parts.get(i)?);
-                let r = lock(&replicas[i]);
-                let s = state(layout, tricks, &part.0.obs);
-                let g = &r.actor_grad;
-                let loss = r.actor.loss_and_gradient_into(&r.critic, &s, rows, g);
-                Some((loss, g.flat()))
+            let reads = [self.actor.params.flat(), self.critic.params.flat(), &b.obs];
+            let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
+            let actor_loss = kernels::with_memory(&reads, &grads, |r, grads| {
+                let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
+                let out = self.shards.each(&|i| {
+                    let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
+                    let obs = shard(r[2], ranges[i], d.obs);
+                    let loss = passes::actor_loss_and_gradient(
+                        d,
+                        (r[0], r[1]),
+                        obs,
+                        batch,
+                        &mut g,
+                        &mut ws,
+                    );
+                    Some(loss)
+                });
+                out.into_iter().flatten().sum::<f64>()
             });
-            let (actor_loss, grads) = sum_losses(out);
             self.actor_opt.update(
                 &self.shards,
                 self.actor.params.flat(),
-                &grads,
-                Some((self.actor_target.params.flat(), tau)),
+                &self.actor_grads,
+                Some((self.actor_target.params.flat(), f64::from(tau))),
             );
             stats.actor_loss = Some(actor_loss);
         }
         stats
     }
+}
+
+/// The critics (0: Q1, 1: Q2) that thread `i` of `n` runs.
+fn critics_of(i: usize, n: usize) -> impl Iterator<Item = usize> {
+    (0..2).filter(move |c| c % n == i)
+}
+
+/// Each range's rows of a row-major buffer of `w` values per row, one lock each.
+fn shard_parts<'a>(t: &'a mut [f32], ranges: &[(i64, i64)], w: usize) -> Vec<Mutex<&'a mut [f32]>> {
+    let mut rest = t;
+    ranges
+        .iter()
+        .map(|&(_, n)| {
+            let (a, b) = std::mem::take(&mut rest).split_at_mut(n as usize * w);
+            rest = b;
+            Mutex::new(a)
+        })
+        .collect()
+}
+
+/// Rows `[lo, lo + n)` of a row-major batch field of `w` values per row.
+fn shard(t: &[f32], (lo, n): (i64, i64), w: usize) -> &[f32] {
+    &t[lo as usize * w..(lo + n) as usize * w]
 }
 
 /// The network state from server observations `[B, 2K+3]`: without trick 1, ζ is dropped.
@@ -219,34 +352,6 @@ fn state(layout: &InputLayout, tricks: &Tricks, obs: &Tensor) -> Tensor {
     } else {
         obs.narrow(1, 0, layout.state_dim() as i64)
     }
-}
-
-/// [`Agent::target`] on the given target networks (row by row: a shard's rows give its part).
-fn target(
-    actor_target: &Actor,
-    critic_target: &TwinCritic,
-    (cfg, tricks): (&Td3Config, &Tricks),
-    b: &Batch,
-    noise: &Tensor,
-) -> Tensor {
-    tch::no_grad(|| {
-        let s2 = state(&actor_target.layout, tricks, &b.next_obs);
-        let c = cfg.target_noise_clip;
-        let a2 = (actor_target.forward(&s2) + noise.clamp(-c, c)).clamp(-1.0, 1.0);
-        let q2 = critic_target.forward(&s2, &a2).amin(0, false);
-        let done = if tricks.done_or_terminated {
-            b.terminated.shallow_clone()
-        } else {
-            (&b.terminated + &b.truncated).clamp_max(1.0)
-        };
-        &b.rew + (1.0 - done) * q2 * cfg.gamma
-    })
-}
-
-/// The shards' summed loss and their gradients, in shard order.
-fn sum_losses(out: Vec<Option<(Tensor, Tensor)>>) -> (f64, Vec<Tensor>) {
-    let (losses, grads): (Vec<_>, Vec<_>) = out.into_iter().flatten().unzip();
-    (losses.iter().map(|l| l.double_value(&[])).sum(), grads)
 }
 
 #[cfg(test)]

@@ -2,10 +2,11 @@
 //! in a 500 m city, 100-step episodes) must learn to complete missions within 500 episodes.
 //!
 //! It trains on `configs/quickstart.toml`, the main job's configuration. Measured (release
-//! build): completion 22% over episodes 1–50 and 94% over episodes 451–500; the deterministic
-//! policy completes 23 of 25 evaluation episodes. With trainer seeds 1, 2, 3 the last 50 episodes complete 88%, 86% and 92%
-//! (after 300 episodes the same seeds were only at 42–90%, too close to any bar). The bar below
-//! leaves that margin for other libtorch CPU kernels, which round differently.
+//! build): completion 20% over episodes 1–50 and 88% over episodes 451–500; the deterministic
+//! policy completes 19 of 25 evaluation episodes. The outcome depends on the seed: with trainer
+//! seeds 1, 2, 3 the last 50 episodes complete 98%, 80% and 22% (seed 3 had reached 60% over
+//! episodes 401–450, then fell back), so another rounding of the update (other CPU kernels)
+//! can move this seed's run across the bar below as well.
 
 #![allow(clippy::unwrap_used)]
 

@@ -1,0 +1,202 @@
+//! Single-precision matrix products by the BLAS that libtorch carries (MKL's `sgemm_`, exported
+//! by `libtorch_cpu`), called on Rust slices: the update's passes ([`crate::passes`]) run on their
+//! own buffers and need neither a tensor per product nor libtorch's dispatch around it.
+//!
+//! Matrices are row-major. [`gemm`] checks that every slice covers the elements the product
+//! reads or writes before handing raw pointers to the BLAS, which is what makes the call sound.
+#![allow(unsafe_code)]
+
+use std::ffi::c_char;
+
+unsafe extern "C" {
+    /// The Fortran BLAS `sgemm` (column-major, LP64 integers).
+    fn sgemm_(
+        transa: *const c_char,
+        transb: *const c_char,
+        m: *const i32,
+        n: *const i32,
+        k: *const i32,
+        alpha: *const f32,
+        a: *const f32,
+        lda: *const i32,
+        b: *const f32,
+        ldb: *const i32,
+        beta: *const f32,
+        c: *mut f32,
+        ldc: *const i32,
+    );
+}
+
+/// A row-major matrix operand: its elements, leading dimension (row stride) and whether the
+/// product uses its transpose.
+#[derive(Clone, Copy, Debug)]
+pub struct Mat<'a> {
+    /// The elements, from the matrix's first one.
+    pub data: &'a [f32],
+    /// Row stride.
+    pub ld: usize,
+    /// Use the transpose.
+    pub t: bool,
+}
+
+impl<'a> Mat<'a> {
+    /// `data` as a matrix with row stride `ld`.
+    pub fn new(data: &'a [f32], ld: usize) -> Self {
+        Self { data, ld, t: false }
+    }
+
+    /// The transpose.
+    pub fn t(self) -> Self {
+        Self { t: !self.t, ..self }
+    }
+
+    /// Checks that the stored matrix behind an operand of `rows × cols` (after the transpose)
+    /// lies in `data`.
+    fn check(&self, rows: usize, cols: usize, what: &str) {
+        let (r, c) = if self.t { (cols, rows) } else { (rows, cols) };
+        assert!(
+            self.ld >= c.max(1),
+            "{what}: row stride {} < {c} columns",
+            self.ld
+        );
+        if r > 0 && c > 0 {
+            let need = (r - 1) * self.ld + c;
+            assert!(
+                self.data.len() >= need,
+                "{what}: {} elements < {need}",
+                self.data.len()
+            );
+        }
+    }
+}
+
+fn int(v: usize, what: &str) -> i32 {
+    i32::try_from(v).unwrap_or_else(|_| panic!("{what} = {v} exceeds the BLAS's 32-bit range"))
+}
+
+/// `C ← α·op(A)·op(B) + β·C` for row-major `C` of `m × n` with row stride `ldc`, `op(A)` of
+/// `m × k` and `op(B)` of `k × n`. With `β = 0`, `C` is only written (its old values, even NaN,
+/// do not matter).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Mat<'_>,
+    b: Mat<'_>,
+    beta: f32,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    a.check(m, k, "gemm A");
+    b.check(k, n, "gemm B");
+    assert!(ldc >= n, "gemm C: row stride {ldc} < {n} columns");
+    assert!(
+        c.len() >= (m - 1) * ldc + n,
+        "gemm C: {} elements < {}",
+        c.len(),
+        (m - 1) * ldc + n
+    );
+    // Row-major C = op(A)·op(B) is column-major Cᵀ = op(B)ᵀ·op(A)ᵀ: the BLAS's first operand is
+    // B, with the roles of m and n swapped.
+    let tr = |t: bool| if t { b'T' as c_char } else { b'N' as c_char };
+    let (ta, tb) = (tr(b.t), tr(a.t));
+    let (mm, nn, kk) = (int(n, "n"), int(m, "m"), int(k.max(1), "k"));
+    let (lda, ldb, ldc) = (int(b.ld, "ldb"), int(a.ld, "lda"), int(ldc, "ldc"));
+    let alpha = if k == 0 { 0.0 } else { alpha };
+    // SAFETY: every operand's accessed elements lie in its slice (checked above), C is a unique
+    // borrow, and sgemm_ reads its scalar arguments through the pointers only during the call.
+    unsafe {
+        sgemm_(
+            &ta,
+            &tb,
+            &mm,
+            &nn,
+            &kk,
+            &alpha,
+            b.data.as_ptr(),
+            &lda,
+            a.data.as_ptr(),
+            &ldb,
+            &beta,
+            c.as_mut_ptr(),
+            &ldc,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Kind, Tensor};
+
+    fn vals(n: usize, s: f32) -> Vec<f32> {
+        (0..n).map(|i| ((i as f32) * s).sin()).collect()
+    }
+
+    #[test]
+    fn products_match_libtorch_in_every_orientation() {
+        let (m, n, k) = (5, 7, 3);
+        for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
+            let a = vals(m * k, 0.3);
+            let b = vals(k * n, 0.7);
+            let ta_ = |t: Tensor, r: i64, c: i64, tr: bool| {
+                if tr {
+                    t.view([c, r]).tr()
+                } else {
+                    t.view([r, c])
+                }
+            };
+            let want = ta_(Tensor::from_slice(&a), m as i64, k as i64, ta).mm(&ta_(
+                Tensor::from_slice(&b),
+                k as i64,
+                n as i64,
+                tb,
+            ));
+            // C with a wider row stride and a β term.
+            let ldc = n + 2;
+            let mut c = vec![1.0f32; m * ldc];
+            let am = Mat {
+                data: &a,
+                ld: if ta { m } else { k },
+                t: ta,
+            };
+            let bm = Mat {
+                data: &b,
+                ld: if tb { k } else { n },
+                t: tb,
+            };
+            gemm(m, n, k, 2.0, am, bm, 0.5, &mut c, ldc);
+            let want = crate::nets::to_vec(&(want * 2.0 + 0.5));
+            for i in 0..m {
+                for j in 0..n {
+                    let (g, w) = (c[i * ldc + j], want[i * n + j]);
+                    assert!((g - w).abs() < 1e-5, "{ta} {tb} ({i},{j}): {g} vs {w}");
+                }
+                assert_eq!(&c[i * ldc + n..(i + 1) * ldc], &[1.0, 1.0]);
+            }
+        }
+        let _ = Kind::Float;
+    }
+
+    #[test]
+    #[should_panic(expected = "gemm A")]
+    fn short_operands_are_refused() {
+        let mut c = vec![0.0; 4];
+        gemm(
+            2,
+            2,
+            2,
+            1.0,
+            Mat::new(&[0.0; 3], 2),
+            Mat::new(&[0.0; 4], 2),
+            0.0,
+            &mut c,
+            2,
+        );
+    }
+}

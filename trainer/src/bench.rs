@@ -28,7 +28,7 @@ pub struct BenchArgs {
     /// Threads for libtorch (and PyTorch).
     #[arg(long, default_value_t = 2)]
     pub threads: i32,
-    /// Seconds per update measurement.
+    /// Seconds of updates per K, split over the rounds (each after half as long of the matmul).
     #[arg(long, default_value_t = 5.0)]
     pub seconds: f64,
     /// Python with torch for the eager reference (default: .venv/bin/python).
@@ -78,15 +78,51 @@ fn filled_replay(k: usize, n: usize, rng: &mut ChaCha8Rng) -> Replay {
     r
 }
 
-/// Updates per second of our update at K with the SPEC networks.
-fn ours(k: usize, threads: usize, seconds: f64) -> f64 {
-    updates_per_second(
-        k,
-        &Td3Config::default(),
-        Tricks::default(),
-        threads,
-        seconds,
-    )
+/// Updates of one agent on a filled replay buffer, measured in timed stretches.
+struct UpdateLoop {
+    agent: Agent,
+    replay: Replay,
+    noise: Tensor,
+    rng: ChaCha8Rng,
+    batch: usize,
+}
+
+impl UpdateLoop {
+    /// The update of `cfg`'s networks at K on `threads` threads, warmed up.
+    fn new(k: usize, cfg: &Td3Config, tricks: Tricks, threads: usize) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut agent = Agent::new(k, cfg, tricks, &mut rng);
+        agent.set_threads(threads);
+        let replay = filled_replay(k, 4096.max(cfg.batch_size), &mut rng);
+        let noise = Tensor::zeros([cfg.batch_size as i64, 2], (Kind::Float, tch::Device::Cpu));
+        let mut lp = Self {
+            agent,
+            replay,
+            noise,
+            rng,
+            batch: cfg.batch_size,
+        };
+        for _ in 0..20 {
+            lp.step();
+        }
+        lp
+    }
+
+    fn step(&mut self) {
+        let b = self.replay.sample(self.batch, &mut self.rng);
+        self.agent.update(&b, &self.noise);
+    }
+
+    /// Updates per second over about `seconds` (sampling included).
+    fn measure(&mut self, seconds: f64) -> f64 {
+        let start = Instant::now();
+        let mut n = 0u64;
+        while start.elapsed().as_secs_f64() < seconds {
+            self.step();
+            n += 1;
+        }
+        n as f64 / start.elapsed().as_secs_f64()
+    }
 }
 
 /// Updates per second of the update of `cfg`'s networks at K on `threads` threads, measured for
@@ -98,40 +134,48 @@ pub fn updates_per_second(
     threads: usize,
     seconds: f64,
 ) -> f64 {
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut agent = Agent::new(k, cfg, tricks, &mut rng);
-    agent.set_threads(threads);
-    let replay = filled_replay(k, 4096.max(cfg.batch_size), &mut rng);
-    let noise = Tensor::zeros([cfg.batch_size as i64, 2], (Kind::Float, tch::Device::Cpu));
-    let step = |agent: &mut Agent, rng: &mut ChaCha8Rng| {
-        let b = replay.sample(cfg.batch_size, rng);
-        agent.update(&b, &noise);
-    };
-    for _ in 0..20 {
-        step(&mut agent, &mut rng);
-    }
-    let start = Instant::now();
-    let mut n = 0u64;
-    while start.elapsed().as_secs_f64() < seconds {
-        step(&mut agent, &mut rng);
-        n += 1;
-    }
-    n as f64 / start.elapsed().as_secs_f64()
+    UpdateLoop::new(k, cfg, tricks, threads).measure(seconds)
 }
 
-/// GFLOP/s of a 2048² single-precision matmul.
-fn matmul_gflops(seconds: f64) -> f64 {
-    let n = 2048i64;
-    let a = Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu));
-    let b = Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu));
-    let _ = a.mm(&b);
-    let start = Instant::now();
-    let mut reps = 0u64;
-    while start.elapsed().as_secs_f64() < seconds {
-        let _ = a.mm(&b);
-        reps += 1;
+/// A 2048² single-precision matmul.
+struct Matmul {
+    a: Tensor,
+    b: Tensor,
+}
+
+impl Matmul {
+    const N: i64 = 2048;
+
+    fn new() -> Self {
+        let n = Self::N;
+        let m = Self {
+            a: Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu)),
+            b: Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu)),
+        };
+        let _ = m.a.mm(&m.b);
+        m
     }
-    2.0 * (n as f64).powi(3) * reps as f64 / start.elapsed().as_secs_f64() / 1e9
+
+    /// GFLOP/s over about `seconds`.
+    fn measure(&self, seconds: f64) -> f64 {
+        let start = Instant::now();
+        let mut reps = 0u64;
+        while start.elapsed().as_secs_f64() < seconds {
+            let _ = self.a.mm(&self.b);
+            reps += 1;
+        }
+        2.0 * (Self::N as f64).powi(3) * reps as f64 / start.elapsed().as_secs_f64() / 1e9
+    }
+}
+
+/// Rounds of alternating update and matmul measurements: the host's speed may drift during a
+/// run, and each round's share compares two figures measured under the same conditions.
+const ROUNDS: usize = 5;
+
+/// The median of `v` (not empty).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 fn pytorch(python: &PathBuf, k: usize, threads: i32, seconds: f64) -> anyhow::Result<f64> {
@@ -189,19 +233,39 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         .python
         .clone()
         .unwrap_or_else(|| PathBuf::from(".venv/bin/python"));
-    let mm = matmul_gflops(a.seconds.min(3.0));
+    let mm = Matmul::new();
     println!(
-        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2",
-        a.threads
+        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2; {ROUNDS} rounds of {:.1} s of updates, each after {:.1} s of a 2048x2048 f32 matmul",
+        a.threads,
+        a.seconds / ROUNDS as f64,
+        a.seconds / ROUNDS as f64 / 2.0
     );
-    println!("  matmul 2048x2048 f32: {mm:.1} GFLOP/s");
     for &k in &a.k {
-        let u = ours(k, a.threads as usize, a.seconds);
+        let mut lp = UpdateLoop::new(
+            k,
+            &Td3Config::default(),
+            Tricks::default(),
+            a.threads as usize,
+        );
         let flops = update_flops(k, 400, 256, 2);
-        let g = u * flops / 1e9;
+        let rounds: Vec<(f64, f64)> = (0..ROUNDS)
+            .map(|_| {
+                let m = mm.measure(a.seconds / ROUNDS as f64 / 2.0);
+                (lp.measure(a.seconds / ROUNDS as f64), m)
+            })
+            .collect();
+        let shares: Vec<f64> = rounds.iter().map(|(u, m)| u * flops / 1e9 / m).collect();
+        let (lo, hi) = shares
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), s| (l.min(*s), h.max(*s)));
+        let u = median(rounds.iter().map(|r| r.0).collect());
+        let m = median(rounds.iter().map(|r| r.1).collect());
         print!(
-            "  K = {k:>3}: ours {u:7.1} updates/s, {g:6.1} GFLOP/s ({:4.1}% of matmul)",
-            100.0 * g / mm
+            "  K = {k:>3}: ours {u:7.1} updates/s, {:6.1} GFLOP/s; matmul {m:6.1} GFLOP/s; share {:4.1}% (rounds {:4.1}-{:4.1}%)",
+            u * flops / 1e9,
+            100.0 * median(shares),
+            100.0 * lo,
+            100.0 * hi
         );
         if a.no_pytorch {
             println!();

@@ -530,6 +530,15 @@ fn critic_forward(
     }
 }
 
+/// π(s) in `[-1, 1]²` for the states of `obs` (`rows` rows) into `out` `[rows, 2]`, from the
+/// actor's flat parameters.
+pub fn act(d: &Dims, actor: &[f32], obs: &[f32], ws: &mut Workspace, out: &mut [f32]) {
+    let rows = out.len() / 2;
+    ws.fit(d, rows);
+    actor_forward(d, &actor_layers(d, actor), obs, rows, ws);
+    out.copy_from_slice(&ws.a[..2 * rows]);
+}
+
 /// The target policy's smoothed action `clip(π'(s') + clip(ε, ±c), ±1)` for the rows of
 /// `next_obs` into `a2` `[rows, 2]`, from the target actor's flat parameters; `noise` is `ε`
 /// `[rows, 2]`, already scaled.
@@ -938,6 +947,19 @@ mod tests {
                 .get(0)
                 .mean(Kind::Float);
             assert_matches_autograd((loss, &grad), &taped, &c.actor.params);
+        }
+    }
+
+    #[test]
+    fn acting_equals_the_actors_forward_pass() {
+        for layout in layouts() {
+            let c = case(layout, 5, 7);
+            let mut out = vec![0.0f32; 10];
+            with_memory(&[c.actor.params.flat(), &c.obs], &[], |r, _| {
+                act(&c.dims, r[0], r[1], &mut Workspace::default(), &mut out);
+            });
+            let want = c.actor.forward(&c.state());
+            assert_close(&Tensor::from_slice(&out).view([5, 2]), &want);
         }
     }
 

@@ -22,21 +22,6 @@ pub struct Batch {
     pub truncated: Tensor,
 }
 
-impl Batch {
-    /// Rows `[lo, lo + n)` of every field (views, no copy).
-    pub fn rows(&self, lo: i64, n: i64) -> Batch {
-        let r = |t: &Tensor| t.narrow(0, lo, n);
-        Batch {
-            obs: r(&self.obs),
-            act: r(&self.act),
-            rew: r(&self.rew),
-            next_obs: r(&self.next_obs),
-            terminated: r(&self.terminated),
-            truncated: r(&self.truncated),
-        }
-    }
-}
-
 /// A fixed-capacity ring of transitions.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Replay {

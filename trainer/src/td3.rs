@@ -144,8 +144,18 @@ impl Agent {
 
     /// π(s) for a row-major batch of observations, in `[-1, 1]²`, without gradients.
     pub fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
-        let o = Tensor::from_slice(obs).view([n as i64, -1]);
-        tch::no_grad(|| crate::nets::to_vec(&self.actor.forward(&self.state(&o))))
+        assert_eq!(
+            obs.len(),
+            n * self.dims.obs,
+            "act: {n} observations of {} values",
+            self.dims.obs
+        );
+        let mut out = vec![0.0f32; 2 * n];
+        let mut ws = lock(&self.workspaces[0]);
+        kernels::with_memory(&[self.actor.params.flat()], &[], |r, _| {
+            passes::act(&self.dims, r[0], obs, &mut ws, &mut out);
+        });
+        out
     }
 
     /// The TD target `y = r + (1 − d)·γ·min(Q1', Q2')(s', clip(π'(s') + clip(ε, ±c), ±1))`, where

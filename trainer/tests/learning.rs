@@ -2,11 +2,11 @@
 //! in a 500 m city, 100-step episodes) must learn to complete missions within 500 episodes.
 //!
 //! It trains on `configs/quickstart.toml`, the main job's configuration. Measured (release
-//! build): completion 20% over episodes 1–50 and 88% over episodes 451–500; the deterministic
-//! policy completes 19 of 25 evaluation episodes. The outcome depends on the seed: with trainer
-//! seeds 1, 2, 3 the last 50 episodes complete 98%, 80% and 22% (seed 3 had reached 60% over
-//! episodes 401–450, then fell back), so another rounding of the update (other CPU kernels)
-//! can move this seed's run across the bar below as well.
+//! build): completion 40% over episodes 1–50 and 96% over episodes 451–500; the deterministic
+//! policy completes 25 of 25 evaluation episodes. The outcome depends on the seed: with trainer
+//! seeds 1, 2, 3 the last 50 episodes complete 82%, 66% and 94% (seed 2 below the bar), so
+//! another rounding of the update or of acting (other CPU kernels) could move this seed's run
+//! across the bar below as well; on one machine runs are bit-identical.
 
 #![allow(clippy::unwrap_used)]
 

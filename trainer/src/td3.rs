@@ -306,8 +306,10 @@ impl Agent {
             let actor_loss = kernels::with_memory(&reads, &grads, |r, grads| {
                 let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
                 let out = self.shards.each(&|i| {
+                    // A minibatch smaller than the thread count leaves some threads no rows.
+                    let range = *ranges.get(i)?;
                     let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
-                    let obs = shard(r[2], ranges[i], d.obs);
+                    let obs = shard(r[2], range, d.obs);
                     let loss = passes::actor_loss_and_gradient(
                         d,
                         (r[0], r[1]),
@@ -323,7 +325,7 @@ impl Agent {
             self.actor_opt.update(
                 &self.shards,
                 self.actor.params.flat(),
-                &self.actor_grads,
+                &self.actor_grads[..ranges.len()],
                 Some((self.actor_target.params.flat(), f64::from(tau))),
             );
             stats.actor_loss = Some(actor_loss);
@@ -501,6 +503,46 @@ mod tests {
             r.push(&o, a, g.random::<f32>(), &o2, i % 9 == 0, i % 7 == 0);
         }
         r
+    }
+
+    #[test]
+    fn minibatches_smaller_than_or_uneven_over_the_threads_update_alike() {
+        for (batch, threads) in [(1usize, 2usize), (7, 3)] {
+            let cfg = Td3Config {
+                hidden: 16,
+                batch_size: batch,
+                ..Td3Config::default()
+            };
+            let replay = varied_replay(3, 11);
+            let run = |threads: usize| {
+                let mut a = Agent::new(
+                    3,
+                    &cfg,
+                    Tricks::default(),
+                    &mut ChaCha8Rng::seed_from_u64(2),
+                );
+                a.set_threads(threads);
+                let mut g = ChaCha8Rng::seed_from_u64(4);
+                let noise = Tensor::full([batch as i64, 2], 0.05, (Kind::Float, tch::Device::Cpu));
+                for _ in 0..4 {
+                    a.update(&replay.sample(batch, &mut g), &noise);
+                }
+                [
+                    a.critic.params.flat(),
+                    a.actor.params.flat(),
+                    a.actor_target.params.flat(),
+                ]
+                .map(to_vec)
+            };
+            let (one, many) = (run(1), run(threads));
+            for (x, y) in one.iter().zip(&many) {
+                let err = x.iter().zip(y).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(
+                    err < 1e-5,
+                    "batch {batch} on {threads} threads differs by {err}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -117,7 +117,7 @@ fn main() {
                     passes::target_q(&d, &targets[c], (r[5], &a2), &mut ws, &mut q);
                 }
                 ts.push(Instant::now());
-                let mut next = || passes::critic_layers_mut(&d, w.next().expect("writes"));
+                let mut next = || passes::critic_layers(&d, w.next().expect("writes"));
                 let (ps, ms, vs, gs) = (next(), next(), next(), next());
                 let each = ps.into_iter().zip(ms).zip(vs).zip(gs).enumerate();
                 for (c, (((p, m), v), g)) in each {

@@ -132,7 +132,7 @@ pub fn gemm(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::{Kind, Tensor};
+    use tch::Tensor;
 
     fn vals(n: usize, s: f32) -> Vec<f32> {
         (0..n).map(|i| ((i as f32) * s).sin()).collect()
@@ -180,7 +180,6 @@ mod tests {
                 assert_eq!(&c[i * ldc + n..(i + 1) * ldc], &[1.0, 1.0]);
             }
         }
-        let _ = Kind::Float;
     }
 
     #[test]

@@ -6,8 +6,9 @@
 //!
 //! The twin critics are fused: each layer of both critics is one batched matmul (`baddbmm`) over
 //! a leading dimension of 2, and their parameters are stored alike (Q1's block, then Q2's, per
-//! parameter). The forward passes here serve acting, evaluation and the tests' autograd
-//! references; training runs the same networks through [`crate::passes`], on the flat storage.
+//! parameter). Training, acting and evaluation run these networks through [`crate::passes`], on
+//! the flat storage; the libtorch forward passes here are the reference those passes are tested
+//! against (their values and, through autograd, their gradients).
 //!
 //! Initialisation matches PyTorch's `nn.Linear`: weights and biases uniform in
 //! `[-1/sqrt(fan_in), 1/sqrt(fan_in)]`, drawn from the trainer's seeded generator.

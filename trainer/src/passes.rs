@@ -167,70 +167,64 @@ impl<T> Layers<T> {
     }
 }
 
-fn check_len(len: usize, sizes: &[usize]) {
-    let want: usize = sizes.iter().sum();
+/// A slice that splits into two of its kind: `&[f32]` and `&mut [f32]`, so that one function
+/// cuts flat storage into parameters for reading and for writing.
+pub trait Split: Sized {
+    /// Its number of values.
+    fn count(&self) -> usize;
+    /// The first `n` elements and the rest.
+    fn split(self, n: usize) -> (Self, Self);
+}
+
+impl Split for &[f32] {
+    fn count(&self) -> usize {
+        self.len()
+    }
+    fn split(self, n: usize) -> (Self, Self) {
+        self.split_at(n)
+    }
+}
+
+impl Split for &mut [f32] {
+    fn count(&self) -> usize {
+        self.len()
+    }
+    fn split(self, n: usize) -> (Self, Self) {
+        self.split_at_mut(n)
+    }
+}
+
+/// `flat` cut into consecutive parts of `sizes` (`copies` parts of each size in turn), checked
+/// to be exactly as long as they are.
+fn cut<T: Split>(flat: T, sizes: &[usize], copies: usize) -> Vec<T> {
+    let want = copies * sizes.iter().sum::<usize>();
+    let len = flat.count();
     assert_eq!(len, want, "a flat network of {len} values, expected {want}");
+    let mut rest = flat;
+    let mut parts = Vec::with_capacity(copies * sizes.len());
+    for &n in sizes {
+        for _ in 0..copies {
+            let (a, b) = rest.split(n);
+            parts.push(a);
+            rest = b;
+        }
+    }
+    parts
 }
 
-fn actor_layers<'a>(d: &Dims, flat: &'a [f32]) -> Layers<&'a [f32]> {
-    let sizes = d.sizes(false);
-    check_len(flat.len(), &sizes);
-    let mut rest = flat;
-    let parts = sizes
-        .iter()
-        .map(|&n| {
-            let (a, b) = rest.split_at(n);
-            rest = b;
-            a
-        })
-        .collect();
-    Layers::new(parts, d.spread)
-}
-
-fn actor_layers_mut<'a>(d: &Dims, flat: &'a mut [f32]) -> Layers<&'a mut [f32]> {
-    let sizes = d.sizes(false);
-    check_len(flat.len(), &sizes);
-    let mut rest = flat;
-    let parts = sizes
-        .iter()
-        .map(|&n| {
-            let (a, b) = std::mem::take(&mut rest).split_at_mut(n);
-            rest = b;
-            a
-        })
-        .collect();
-    Layers::new(parts, d.spread)
+/// The actor's parameters (or gradient) in its flat storage.
+fn actor_layers<T: Split>(d: &Dims, flat: T) -> Layers<T> {
+    Layers::new(cut(flat, &d.sizes(false), 1), d.spread)
 }
 
 /// Both critics' parameters (or gradients, or moments) in their flat storage, where each
 /// parameter holds Q1's block, then Q2's.
-pub fn critic_layers<'a>(d: &Dims, flat: &'a [f32]) -> [Layers<&'a [f32]>; 2] {
-    let sizes = d.sizes(true);
-    check_len(flat.len(), &sizes.iter().map(|n| 2 * n).collect::<Vec<_>>());
+pub fn critic_layers<T: Split>(d: &Dims, flat: T) -> [Layers<T>; 2] {
     let (mut q1, mut q2) = (Vec::new(), Vec::new());
-    let mut rest = flat;
-    for &n in &sizes {
-        let (a, b) = rest.split_at(n);
-        let (c, r) = b.split_at(n);
+    let mut parts = cut(flat, &d.sizes(true), 2).into_iter();
+    while let (Some(a), Some(b)) = (parts.next(), parts.next()) {
         q1.push(a);
-        q2.push(c);
-        rest = r;
-    }
-    [Layers::new(q1, d.spread), Layers::new(q2, d.spread)]
-}
-
-/// [`critic_layers`], mutable.
-pub fn critic_layers_mut<'a>(d: &Dims, flat: &'a mut [f32]) -> [Layers<&'a mut [f32]>; 2] {
-    let sizes = d.sizes(true);
-    check_len(flat.len(), &sizes.iter().map(|n| 2 * n).collect::<Vec<_>>());
-    let (mut q1, mut q2) = (Vec::new(), Vec::new());
-    let mut rest = flat;
-    for &n in &sizes {
-        let (a, b) = std::mem::take(&mut rest).split_at_mut(n);
-        let (c, r) = b.split_at_mut(n);
-        q1.push(a);
-        q2.push(c);
-        rest = r;
+        q2.push(b);
     }
     [Layers::new(q1, d.spread), Layers::new(q2, d.spread)]
 }
@@ -301,21 +295,26 @@ impl Workspace {
         if matches!(self.dims, Some((dims, cap)) if dims == *d && cap >= rows) {
             return;
         }
-        let size = |v: &mut Buf, n: usize| v.fit(n);
         let (h, cf) = (d.h, d.f + 2);
-        size(&mut self.x, rows * d.f);
-        for v in [&mut self.h1, &mut self.h2, &mut self.ch1, &mut self.ch2] {
-            size(v, rows * h);
+        let sizes = [
+            (&mut self.x, rows * d.f),
+            (&mut self.h1, rows * h),
+            (&mut self.h2, rows * h),
+            (&mut self.a, rows * 2),
+            (&mut self.cx, rows * cf),
+            (&mut self.ch1, rows * h),
+            (&mut self.ch2, rows * h),
+            (&mut self.q, rows),
+            (&mut self.d1, rows * h),
+            (&mut self.d2, rows * h),
+            (&mut self.dsp, rows * d.k2),
+            (&mut self.dout, rows * 2),
+            (&mut self.wt, 2 * h),
+            (&mut self.gwt, 2 * h),
+        ];
+        for (buf, n) in sizes {
+            buf.fit(n);
         }
-        size(&mut self.d1, rows * h);
-        size(&mut self.d2, rows * h);
-        size(&mut self.a, rows * 2);
-        size(&mut self.dout, rows * 2);
-        size(&mut self.cx, rows * cf);
-        size(&mut self.q, rows);
-        size(&mut self.dsp, rows * d.k2);
-        size(&mut self.wt, 2 * h);
-        size(&mut self.gwt, 2 * h);
         self.dims = Some((*d, rows));
     }
 }
@@ -706,7 +705,7 @@ pub fn actor_loss_and_gradient(
     let rows = obs.len() / d.obs;
     ws.fit(d, rows);
     let (p, [q1, _]) = (actor_layers(d, actor), critic_layers(d, critics));
-    let g = actor_layers_mut(d, grad);
+    let g = actor_layers(d, grad);
     actor_forward(d, &p, obs, rows, ws);
     critic_forward(d, &q1, obs, None, rows, ws);
     let Workspace {
@@ -866,8 +865,8 @@ mod tests {
                 let ws = &mut Workspace::default();
                 let d = &self.dims;
                 let mut w = w.into_iter();
-                let ps = critic_layers_mut(d, w.next().expect("params"));
-                let gs = critic_layers_mut(d, w.next().expect("grad"));
+                let ps = critic_layers(d, w.next().expect("params"));
+                let gs = critic_layers(d, w.next().expect("grad"));
                 let mut seen = Vec::new();
                 let loss = ps
                     .into_iter()

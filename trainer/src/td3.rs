@@ -121,8 +121,8 @@ impl Agent {
         agent
     }
 
-    /// Runs updates on `n` threads, one minibatch shard each (1: on the caller's thread, with its
-    /// libtorch thread setting). Results are bit-identical for the same seeds and the same `n`.
+    /// Runs updates on `n` threads: row shards of the minibatch, one critic each (1: on the
+    /// caller's thread, with its libtorch thread setting). Results are bit-identical for the same seeds and the same `n`.
     pub fn set_threads(&mut self, n: usize) {
         self.shards = Shards::new(n);
         let n = self.shards.len();
@@ -173,6 +173,7 @@ impl Agent {
             &b.terminated,
             &b.truncated,
         ];
+        let mut ws = lock(&self.workspaces[0]);
         kernels::with_memory(&reads, &[], |r, _| {
             passes::target(
                 &self.dims,
@@ -181,7 +182,7 @@ impl Agent {
                 r[2],
                 r[3],
                 (r[4], r[5], r[6]),
-                &mut Workspace::default(),
+                &mut ws,
                 &mut y,
             );
         });
@@ -250,7 +251,7 @@ impl Agent {
             &self.critic_grad,
         ];
         let critic_loss = kernels::with_memory(&[&b.obs, &b.act], &writes, |r, w| {
-            let mut w = w.into_iter().map(|w| passes::critic_layers_mut(d, w));
+            let mut w = w.into_iter().map(|w| passes::critic_layers(d, w));
             let mut next = || w.next().expect("five flat tensors");
             let (p, m, v, t, g) = (next(), next(), next(), next(), next());
             let per_critic: Vec<Mutex<Option<_>>> = p
@@ -326,7 +327,7 @@ impl Agent {
                 &self.shards,
                 self.actor.params.flat(),
                 &self.actor_grads[..ranges.len()],
-                Some((self.actor_target.params.flat(), f64::from(tau))),
+                Some((self.actor_target.params.flat(), self.cfg.tau)),
             );
             stats.actor_loss = Some(actor_loss);
         }
@@ -505,6 +506,40 @@ mod tests {
         r
     }
 
+    /// The four networks' values and the losses after `updates` updates of `cfg`'s networks on
+    /// `threads` threads (initial weights from seed 9, minibatches drawn with seed 1).
+    type Trained = ([Vec<f32>; 4], Vec<(f64, Option<f64>)>);
+
+    fn trained(cfg: &Td3Config, threads: usize, updates: usize) -> Trained {
+        let replay = varied_replay(3, 11);
+        let mut a = Agent::new(3, cfg, Tricks::default(), &mut ChaCha8Rng::seed_from_u64(9));
+        a.set_threads(threads);
+        assert_eq!(a.threads(), threads);
+        let mut g = ChaCha8Rng::seed_from_u64(1);
+        let rows = cfg.batch_size;
+        let noise = Tensor::full([rows as i64, 2], 0.05, (Kind::Float, tch::Device::Cpu));
+        let losses = (0..updates)
+            .map(|_| {
+                let st = a.update(&replay.sample(rows, &mut g), &noise);
+                (st.critic_loss, st.actor_loss)
+            })
+            .collect();
+        let nets = [
+            a.critic.params.flat(),
+            a.actor.params.flat(),
+            a.critic_target.params.flat(),
+            a.actor_target.params.flat(),
+        ]
+        .map(to_vec);
+        (nets, losses)
+    }
+
+    /// The largest difference between two runs' networks.
+    fn largest_difference(x: &Trained, y: &Trained) -> f32 {
+        let pairs = x.0.iter().zip(&y.0).flat_map(|(a, b)| a.iter().zip(b));
+        pairs.fold(0f32, |m, (a, b)| m.max((a - b).abs()))
+    }
+
     #[test]
     fn minibatches_smaller_than_or_uneven_over_the_threads_update_alike() {
         for (batch, threads) in [(1usize, 2usize), (7, 3)] {
@@ -513,35 +548,11 @@ mod tests {
                 batch_size: batch,
                 ..Td3Config::default()
             };
-            let replay = varied_replay(3, 11);
-            let run = |threads: usize| {
-                let mut a = Agent::new(
-                    3,
-                    &cfg,
-                    Tricks::default(),
-                    &mut ChaCha8Rng::seed_from_u64(2),
-                );
-                a.set_threads(threads);
-                let mut g = ChaCha8Rng::seed_from_u64(4);
-                let noise = Tensor::full([batch as i64, 2], 0.05, (Kind::Float, tch::Device::Cpu));
-                for _ in 0..4 {
-                    a.update(&replay.sample(batch, &mut g), &noise);
-                }
-                [
-                    a.critic.params.flat(),
-                    a.actor.params.flat(),
-                    a.actor_target.params.flat(),
-                ]
-                .map(to_vec)
-            };
-            let (one, many) = (run(1), run(threads));
-            for (x, y) in one.iter().zip(&many) {
-                let err = x.iter().zip(y).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
-                assert!(
-                    err < 1e-5,
-                    "batch {batch} on {threads} threads differs by {err}"
-                );
-            }
+            let err = largest_difference(&trained(&cfg, 1, 4), &trained(&cfg, threads, 4));
+            assert!(
+                err < 1e-5,
+                "batch {batch} on {threads} threads differs by {err}"
+            );
         }
     }
 
@@ -552,38 +563,14 @@ mod tests {
             batch_size: 16,
             ..Td3Config::default()
         };
-        let replay = varied_replay(3, 11);
-        let run = |threads: usize| {
-            let mut a = Agent::new(
-                3,
-                &cfg,
-                Tricks::default(),
-                &mut ChaCha8Rng::seed_from_u64(9),
-            );
-            a.set_threads(threads);
-            assert_eq!(a.threads(), threads);
-            let mut g = ChaCha8Rng::seed_from_u64(1);
-            let noise = Tensor::full([16, 2], 0.05, (Kind::Float, tch::Device::Cpu));
-            let mut losses = Vec::new();
-            for _ in 0..6 {
-                let st = a.update(&replay.sample(16, &mut g), &noise);
-                losses.push((st.critic_loss, st.actor_loss));
-            }
-            let nets = [
-                a.critic.params.flat(),
-                a.actor.params.flat(),
-                a.critic_target.params.flat(),
-                a.actor_target.params.flat(),
-            ]
-            .map(to_vec);
-            (nets, losses)
-        };
-        let (one, two) = (run(1), run(2));
-        assert_eq!(two, run(2), "two threads must give the same bits every run");
-        for (x, y) in one.0.iter().zip(&two.0) {
-            let err = x.iter().zip(y).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
-            assert!(err < 1e-5, "one vs two threads differ by {err}");
-        }
+        let (one, two) = (trained(&cfg, 1, 6), trained(&cfg, 2, 6));
+        assert_eq!(
+            two,
+            trained(&cfg, 2, 6),
+            "two threads must give the same bits every run"
+        );
+        let err = largest_difference(&one, &two);
+        assert!(err < 1e-5, "one vs two threads differ by {err}");
         for (x, y) in one.1.iter().zip(&two.1) {
             assert!(
                 (x.0 - y.0).abs() <= 1e-5 * x.0.abs().max(1.0),

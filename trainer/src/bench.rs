@@ -16,7 +16,7 @@ use tch::{Kind, Tensor};
 
 use crate::config::{Td3Config, TrainConfig, Tricks};
 use crate::nets::forward_macs;
-use crate::replay::Replay;
+use crate::replay::{Batch, Replay};
 use crate::td3::Agent;
 
 /// Flags of `trainer bench`.
@@ -28,7 +28,8 @@ pub struct BenchArgs {
     /// Threads for libtorch (and PyTorch).
     #[arg(long, default_value_t = 2)]
     pub threads: i32,
-    /// Seconds of updates per K, split over the rounds (each after half as long of the matmul).
+    /// Seconds of updates per K, split over the rounds (each between two runs of the matmul,
+    /// half as long).
     #[arg(long, default_value_t = 5.0)]
     pub seconds: f64,
     /// Python with torch for the eager reference (default: .venv/bin/python).
@@ -84,7 +85,7 @@ struct UpdateLoop {
     replay: Replay,
     noise: Tensor,
     rng: ChaCha8Rng,
-    batch: usize,
+    batch: Batch,
 }
 
 impl UpdateLoop {
@@ -100,7 +101,7 @@ impl UpdateLoop {
             replay,
             noise,
             rng,
-            batch: cfg.batch_size,
+            batch: Batch::zeros(cfg.batch_size, 2 * k + 3),
         };
         for _ in 0..20 {
             lp.step();
@@ -109,8 +110,8 @@ impl UpdateLoop {
     }
 
     fn step(&mut self) {
-        let b = self.replay.sample(self.batch, &mut self.rng);
-        self.agent.update(&b, &self.noise);
+        self.replay.sample_into(&mut self.batch, &mut self.rng);
+        self.agent.update(&self.batch, &self.noise);
     }
 
     /// Updates per second over about `seconds` (sampling included).
@@ -168,9 +169,10 @@ impl Matmul {
     }
 }
 
-/// Rounds of alternating update and matmul measurements: the host's speed may drift during a
-/// run, and each round's share compares two figures measured under the same conditions.
-const ROUNDS: usize = 5;
+/// Rounds of update measurements, each between two matmul measurements: the host's speed may
+/// drift during a run, and each round's share compares its updates with the mean of the matmul
+/// just before and just after them, which cancels a steady drift.
+const ROUNDS: usize = 9;
 
 /// The median of `v` (not empty).
 fn median(mut v: Vec<f64>) -> f64 {
@@ -235,7 +237,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| PathBuf::from(".venv/bin/python"));
     let mm = Matmul::new();
     println!(
-        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2; {ROUNDS} rounds of {:.1} s of updates, each after {:.1} s of a 2048x2048 f32 matmul",
+        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2; {ROUNDS} rounds of {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 f32 matmul",
         a.threads,
         a.seconds / ROUNDS as f64,
         a.seconds / ROUNDS as f64 / 2.0
@@ -248,10 +250,15 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
             a.threads as usize,
         );
         let flops = update_flops(k, 400, 256, 2);
+        let (us, ms) = (a.seconds / ROUNDS as f64, a.seconds / ROUNDS as f64 / 2.0);
+        let mut before = mm.measure(ms);
         let rounds: Vec<(f64, f64)> = (0..ROUNDS)
             .map(|_| {
-                let m = mm.measure(a.seconds / ROUNDS as f64 / 2.0);
-                (lp.measure(a.seconds / ROUNDS as f64), m)
+                let u = lp.measure(us);
+                let after = mm.measure(ms);
+                let m = (before + after) / 2.0;
+                before = after;
+                (u, m)
             })
             .collect();
         let shares: Vec<f64> = rounds.iter().map(|(u, m)| u * flops / 1e9 / m).collect();

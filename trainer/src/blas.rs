@@ -25,6 +25,27 @@ unsafe extern "C" {
         c: *mut f32,
         ldc: *const i32,
     );
+    /// MKL's thread count for the calling thread only (0: back to the global setting); returns
+    /// the previous local value. The C interface: the lower-case symbol is Fortran's, which
+    /// takes its argument by reference.
+    fn MKL_Set_Num_Threads_Local(nt: i32) -> i32;
+    /// The threads MKL would use for a call on the calling thread.
+    fn MKL_Get_Max_Threads() -> i32;
+}
+
+/// Sets the threads the BLAS uses for products called from this thread only (0: the process-wide
+/// setting again) and returns the previous local value, for [`set_local_threads`] to restore.
+pub fn set_local_threads(n: usize) -> usize {
+    let n = i32::try_from(n).unwrap_or(i32::MAX);
+    // SAFETY: MKL's thread setting takes an integer and touches only MKL's thread-local state.
+    let prev = unsafe { MKL_Set_Num_Threads_Local(n) };
+    usize::try_from(prev).unwrap_or(0)
+}
+
+/// The threads the BLAS would use for a product called from this thread.
+pub fn local_threads() -> usize {
+    // SAFETY: a query of MKL's thread setting, no arguments.
+    usize::try_from(unsafe { MKL_Get_Max_Threads() }).unwrap_or(1)
 }
 
 /// A row-major matrix operand: its elements, leading dimension (row stride) and whether the

@@ -5,8 +5,11 @@
 //! - [`config`]: [`TrainConfig`] (every SPEC §5 hyper-parameter, scenario, tricks, seeds); TOML.
 //! - [`nets`]: actor and fused twin critics with the dimension-spread layer, PyTorch-like init.
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
-//! - [`kernels`]: the fused Adam pass, with the Polyak step, over flat tensors (the crate's only `unsafe`).
-//! - [`shards`]: the update's threads, one minibatch shard each.
+//! - [`kernels`]: the fused Adam pass, with the Polyak step, over flat tensors, and tensor memory
+//!   lent as slices (`unsafe`, as are [`blas`] and [`shards`]).
+//! - [`blas`]: MKL's `sgemm` on slices, and its per-thread thread count.
+//! - [`passes`]: the update's forward and backward passes on plain buffers.
+//! - [`shards`]: the update's threads (the caller's and a spinning pool), one shard of work each.
 //! - [`replay`]: the replay ring, terminated and truncated kept apart.
 //! - [`td3`]: the agent: target, update (sharded over threads), policy delay, Polyak.
 //! - [`envs`]: lanes over one or many env-servers, with exact failover and restore.

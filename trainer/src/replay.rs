@@ -3,7 +3,9 @@
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
-use tch::Tensor;
+use tch::{Device, Kind, Tensor};
+
+use crate::kernels;
 
 /// One minibatch, as tensors.
 #[derive(Debug)]
@@ -87,31 +89,63 @@ impl Replay {
 
     /// `n` transitions drawn uniformly with replacement.
     pub fn sample(&self, n: usize, rng: &mut ChaCha8Rng) -> Batch {
-        let d = self.dim;
-        let mut obs = Vec::with_capacity(n * d);
-        let mut next_obs = Vec::with_capacity(n * d);
-        let mut act = Vec::with_capacity(n * 2);
-        let mut rew = Vec::with_capacity(n);
-        let mut term = Vec::with_capacity(n);
-        let mut trunc = Vec::with_capacity(n);
-        for _ in 0..n {
-            let i = rng.random_range(0..self.len);
-            obs.extend_from_slice(&self.obs[i * d..(i + 1) * d]);
-            next_obs.extend_from_slice(&self.next_obs[i * d..(i + 1) * d]);
-            act.extend_from_slice(&self.act[i * 2..i * 2 + 2]);
-            rew.push(self.rew[i]);
-            term.push(self.terminated[i]);
-            trunc.push(self.truncated[i]);
+        let mut b = Batch::zeros(n, self.dim);
+        self.sample_into(&mut b, rng);
+        b
+    }
+
+    /// As many transitions as `b` has rows, drawn as [`sample`](Self::sample) draws them, into
+    /// `b`'s tensors: the update loop's path, which allocates nothing. Panics unless `b` was
+    /// made for this buffer's observation length, or when the buffer is empty.
+    pub fn sample_into(&self, b: &mut Batch, rng: &mut ChaCha8Rng) {
+        let (n, d) = (b.rows(), self.dim);
+        assert!(self.len > 0, "sampling an empty replay buffer");
+        assert_eq!(
+            b.obs.size(),
+            [n as i64, d as i64],
+            "a batch for observations of another length"
+        );
+        let fields = [
+            &b.obs,
+            &b.act,
+            &b.rew,
+            &b.next_obs,
+            &b.terminated,
+            &b.truncated,
+        ];
+        kernels::with_memory(&[], &fields, |_, w| {
+            let [obs, act, rew, next_obs, term, trunc]: [&mut [f32]; 6] =
+                w.try_into().expect("six fields");
+            for r in 0..n {
+                let i = rng.random_range(0..self.len);
+                obs[r * d..(r + 1) * d].copy_from_slice(&self.obs[i * d..(i + 1) * d]);
+                next_obs[r * d..(r + 1) * d].copy_from_slice(&self.next_obs[i * d..(i + 1) * d]);
+                act[r * 2..r * 2 + 2].copy_from_slice(&self.act[i * 2..i * 2 + 2]);
+                rew[r] = self.rew[i];
+                term[r] = self.terminated[i];
+                trunc[r] = self.truncated[i];
+            }
+        });
+    }
+}
+
+impl Batch {
+    /// `n` rows of zeros for observations of `dim` values.
+    pub fn zeros(n: usize, dim: usize) -> Self {
+        let z = |w: usize| Tensor::zeros([n as i64, w as i64], (Kind::Float, Device::Cpu));
+        Self {
+            obs: z(dim),
+            act: z(2),
+            rew: z(1),
+            next_obs: z(dim),
+            terminated: z(1),
+            truncated: z(1),
         }
-        let (n, d) = (n as i64, d as i64);
-        Batch {
-            obs: Tensor::from_slice(&obs).view([n, d]),
-            act: Tensor::from_slice(&act).view([n, 2]),
-            rew: Tensor::from_slice(&rew).view([n, 1]),
-            next_obs: Tensor::from_slice(&next_obs).view([n, d]),
-            terminated: Tensor::from_slice(&term).view([n, 1]),
-            truncated: Tensor::from_slice(&trunc).view([n, 1]),
-        }
+    }
+
+    /// Rows.
+    pub fn rows(&self) -> usize {
+        self.rew.size()[0] as usize
     }
 }
 
@@ -138,5 +172,52 @@ mod tests {
         for (r, t) in rew.iter().zip(&term) {
             assert_eq!(*t == 1.0, *r == 3.0);
         }
+    }
+
+    #[test]
+    fn sampling_into_a_batch_draws_what_sample_draws() {
+        let mut r = Replay::new(50, 3);
+        for i in 0..40 {
+            let v = i as f32;
+            r.push(
+                &[v, v + 0.5, -v],
+                [v, 1.0 - v],
+                2.0 * v,
+                &[v + 1.0; 3],
+                i % 7 == 0,
+                i % 5 == 0,
+            );
+        }
+        let fields = |b: &Batch| {
+            [
+                &b.obs,
+                &b.act,
+                &b.rew,
+                &b.next_obs,
+                &b.terminated,
+                &b.truncated,
+            ]
+            .map(crate::nets::to_vec)
+        };
+        let (mut g1, mut g2) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
+        let mut reused = Batch::zeros(16, 3);
+        for _ in 0..3 {
+            let fresh = r.sample(16, &mut g1);
+            r.sample_into(&mut reused, &mut g2);
+            assert_eq!(fields(&fresh), fields(&reused));
+        }
+        // A fresh batch of rows drawn one by one, in order.
+        let mut g = ChaCha8Rng::seed_from_u64(9);
+        let b = r.sample(4, &mut ChaCha8Rng::seed_from_u64(9));
+        let want: Vec<f32> = (0..4).map(|_| r.rew[g.random_range(0..r.len)]).collect();
+        assert_eq!(crate::nets::to_vec(&b.rew), want);
+    }
+
+    #[test]
+    #[should_panic(expected = "another length")]
+    fn a_batch_for_another_observation_length_is_refused() {
+        let mut r = Replay::new(4, 3);
+        r.push(&[0.0; 3], [0.0; 2], 0.0, &[0.0; 3], false, false);
+        r.sample_into(&mut Batch::zeros(2, 5), &mut ChaCha8Rng::seed_from_u64(0));
     }
 }

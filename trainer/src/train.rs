@@ -23,7 +23,7 @@ use crate::config::TrainConfig;
 use crate::envs::{EnvPool, LaneState, RetryPolicy};
 use crate::metrics::{EpisodeRecord, MetricsWriter};
 use crate::nets::to_vec;
-use crate::replay::Replay;
+use crate::replay::{Batch, Replay};
 use crate::td3::{Agent, to_env_action};
 
 /// The checkpoint file of a run directory.
@@ -168,6 +168,8 @@ struct Trainer {
     cfg: TrainConfig,
     agent: Agent,
     replay: Replay,
+    /// The minibatch each update samples into (reused: no allocation per update).
+    batch: Batch,
     explore: ChaCha8Rng,
     update: ChaCha8Rng,
     episodes: u64,
@@ -282,12 +284,12 @@ impl Trainer {
                 break;
             }
             let started = Instant::now();
-            let batch = self.replay.sample(t.batch_size, &mut self.update);
+            self.replay.sample_into(&mut self.batch, &mut self.update);
             let noise: Vec<f32> = (0..t.batch_size * 2)
                 .map(|_| (self.update.sample::<f64, _>(StandardNormal) * t.target_noise) as f32)
                 .collect();
             let noise = Tensor::from_slice(&noise).view([t.batch_size as i64, 2]);
-            let s = self.agent.update(&batch, &noise);
+            let s = self.agent.update(&self.batch, &noise);
             self.update_time += started.elapsed();
             tracing::trace!(
                 update = self.agent.updates,
@@ -567,6 +569,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let mut tr = Trainer {
         cfg: cfg.clone(),
         agent,
+        batch: Batch::zeros(cfg.td3.batch_size, dim),
         replay,
         explore,
         update,

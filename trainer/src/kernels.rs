@@ -209,6 +209,66 @@ fn adam_slice(c: AdamStep, s: AdamSlices<'_>) {
     adam_body(c, s);
 }
 
+/// The vector extensions [`simd`] chooses from, narrowest first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Simd {
+    /// The target's baseline (SSE2 on x86-64).
+    Baseline,
+    /// AVX2.
+    Avx2,
+    /// AVX-512 (F and VL).
+    Avx512,
+}
+
+thread_local! {
+    static SIMD_LIMIT: std::cell::Cell<Simd> = const { std::cell::Cell::new(Simd::Avx512) };
+}
+
+/// Caps the extension [`simd`] uses on this thread (by default the widest the CPU has) and
+/// returns the previous cap: the tests run each variant this way.
+pub fn limit_simd(s: Simd) -> Simd {
+    SIMD_LIMIT.with(|c| c.replace(s))
+}
+
+/// Runs `f` compiled for the widest vector extension the CPU has, up to this thread's
+/// [`limit_simd`] (AVX-512, AVX2, or the baseline): the update's elementwise loops
+/// ([`crate::passes`]), which the baseline target runs four lanes wide. Only the instructions
+/// change, not the arithmetic: Rust contracts no `a·b + c` into a fused multiply-add and
+/// reorders no floating-point sum, so every variant computes the same bits (tested). `f` and
+/// what it calls must be inlined into it to be compiled so (an `#[inline(always)]` closure
+/// calling `#[inline(always)]` functions).
+#[inline(always)]
+pub fn simd<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let limit = SIMD_LIMIT.with(std::cell::Cell::get);
+        if limit >= Simd::Avx512
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { simd_avx512(f) };
+        }
+        if limit >= Simd::Avx2 && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { simd_avx2(f) };
+        }
+    }
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl")]
+fn simd_avx512<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn simd_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
 /// A pointer that may cross to a shard thread (each task touches its own range only).
 #[derive(Clone, Copy)]
 struct Ptr(*mut f32);

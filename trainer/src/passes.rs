@@ -21,6 +21,7 @@
 //! [`TwinCritic::forward`]: crate::nets::TwinCritic::forward
 
 use crate::blas::{Mat, gemm};
+use crate::kernels;
 use crate::nets::InputLayout;
 
 /// The networks' shapes, as the passes need them.
@@ -321,6 +322,7 @@ impl Workspace {
 
 /// `v ← max(v + b, 0)` on the first `b.len()` columns of `rows` rows of stride `ld` (NaN stays
 /// NaN, like libtorch's ReLU).
+#[inline(always)]
 fn bias_relu(out: &mut [f32], ld: usize, rows: usize, b: &[f32]) {
     for r in 0..rows {
         for (o, bb) in out[r * ld..r * ld + b.len()].iter_mut().zip(b) {
@@ -332,6 +334,7 @@ fn bias_relu(out: &mut [f32], ld: usize, rows: usize, b: &[f32]) {
 
 /// ReLU backward in place (`g ← 0` where the ReLU's output is ≤ 0) on `sum.len()` columns of
 /// `rows` rows, with the column sums of the result (the bias gradient) into `sum`.
+#[inline(always)]
 fn relu_backward_sum(
     (g, ldg): (&mut [f32], usize),
     (out, ldo): (&[f32], usize),
@@ -350,6 +353,7 @@ fn relu_backward_sum(
 }
 
 /// ReLU backward in place on `n` columns of `rows` rows: `g ← 0` where the output is ≤ 0.
+#[inline(always)]
 fn relu_backward(
     (g, ldg): (&mut [f32], usize),
     (out, ldo): (&[f32], usize),
@@ -365,6 +369,7 @@ fn relu_backward(
 }
 
 /// `Σ aᵢbᵢ` in a fixed order (sixteen interleaved partial sums), which vectorises.
+#[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     const L: usize = 16;
     let mut acc = [0.0f32; L];
@@ -383,6 +388,7 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// `y ← y + αx`.
+#[inline(always)]
 fn axpy(y: &mut [f32], alpha: f32, x: &[f32]) {
     for (y, x) in y.iter_mut().zip(x) {
         *y += alpha * x;
@@ -390,6 +396,7 @@ fn axpy(y: &mut [f32], alpha: f32, x: &[f32]) {
 }
 
 /// `out ← relu(x·w + b)` for `rows` rows, `x` of `k` columns, `out` of `b.len()` columns.
+#[inline(always)]
 fn dense_relu(rows: usize, (x, k): (Mat<'_>, usize), w: &[f32], b: &[f32], out: &mut [f32]) {
     let n = b.len();
     gemm(rows, n, k, 1.0, x, Mat::new(w, n), 0.0, out, n);
@@ -398,6 +405,7 @@ fn dense_relu(rows: usize, (x, k): (Mat<'_>, usize), w: &[f32], b: &[f32], out: 
 
 /// `dx ← dout·wᵀ` for a layer `x·w`: `dout` `[rows, n]`, `w` `[k, n]` (its first `k` rows), `dx`
 /// `[rows, k]`.
+#[inline(always)]
 fn input_grad(rows: usize, (dout, n): (&[f32], usize), (w, k): (&[f32], usize), dx: &mut [f32]) {
     gemm(
         rows,
@@ -413,11 +421,13 @@ fn input_grad(rows: usize, (dout, n): (&[f32], usize), (w, k): (&[f32], usize), 
 }
 
 /// `gw ← xᵀ·dout` for a layer `x·w`: `x` `[rows, k]`, `dout` `[rows, n]`, `gw` `[k, n]`.
+#[inline(always)]
 fn weight_grad(rows: usize, (x, k): (Mat<'_>, usize), (dout, n): (&[f32], usize), gw: &mut [f32]) {
     gemm(k, n, rows, 1.0, x.t(), Mat::new(dout, n), 0.0, gw, n);
 }
 
 /// The spread layer `relu(low·w + b)` into columns `[2K, 4K)` of `x` (row stride `ldx`).
+#[inline(always)]
 fn spread_forward(
     d: &Dims,
     (w, b): (&[f32], &[f32]),
@@ -445,6 +455,7 @@ fn spread_forward(
 /// pre-activation: back through the first layer's spread rows of `w1`, the ReLU (outputs in
 /// columns `[2K, 4K)` of `x`) and into `(gw, gb)`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn spread_backward(
     d: &Dims,
     w1: &[f32],
@@ -463,6 +474,7 @@ fn spread_backward(
 }
 
 /// π(s) for `rows` states into `ws.a` `[rows, 2]`, keeping the activations.
+#[inline(always)]
 fn actor_forward(d: &Dims, p: &Layers<&[f32]>, s: &[f32], rows: usize, ws: &mut Workspace) {
     let (k2, f, h) = (d.k2, d.f, d.h);
     let Workspace {
@@ -494,6 +506,7 @@ fn actor_forward(d: &Dims, p: &Layers<&[f32]>, s: &[f32], rows: usize, ws: &mut 
 
 /// One critic's `Q(s, a)` for `rows` rows into `ws.q`, keeping the activations; the actions are
 /// `a` `[rows, 2]` (`None`: `ws.a`).
+#[inline(always)]
 fn critic_forward(
     d: &Dims,
     p: &Layers<&[f32]>,
@@ -532,10 +545,15 @@ fn critic_forward(
 /// π(s) in `[-1, 1]²` for the states of `obs` (`rows` rows) into `out` `[rows, 2]`, from the
 /// actor's flat parameters.
 pub fn act(d: &Dims, actor: &[f32], obs: &[f32], ws: &mut Workspace, out: &mut [f32]) {
-    let rows = out.len() / 2;
-    ws.fit(d, rows);
-    actor_forward(d, &actor_layers(d, actor), obs, rows, ws);
-    out.copy_from_slice(&ws.a[..2 * rows]);
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            let rows = out.len() / 2;
+            ws.fit(d, rows);
+            actor_forward(d, &actor_layers(d, actor), obs, rows, ws);
+            out.copy_from_slice(&ws.a[..2 * rows]);
+        },
+    )
 }
 
 /// The target policy's smoothed action `clip(π'(s') + clip(ε, ±c), ±1)` for the rows of
@@ -549,13 +567,18 @@ pub fn target_actions(
     ws: &mut Workspace,
     a2: &mut [f32],
 ) {
-    let rows = a2.len() / 2;
-    ws.fit(d, rows);
-    actor_forward(d, &actor_layers(d, actor), next_obs, rows, ws);
-    let c = rule.noise_clip;
-    for ((out, a), e) in a2.iter_mut().zip(ws.a.iter()).zip(&noise[..2 * rows]) {
-        *out = (*a + e.clamp(-c, c)).clamp(-1.0, 1.0);
-    }
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            let rows = a2.len() / 2;
+            ws.fit(d, rows);
+            actor_forward(d, &actor_layers(d, actor), next_obs, rows, ws);
+            let c = rule.noise_clip;
+            for ((out, a), e) in a2.iter_mut().zip(ws.a.iter()).zip(&noise[..2 * rows]) {
+                *out = (*a + e.clamp(-c, c)).clamp(-1.0, 1.0);
+            }
+        },
+    )
 }
 
 /// One target critic's `Q'(s', a')` for the rows of `next_obs` and `a2` into `q` `[rows]`.
@@ -566,10 +589,15 @@ pub fn target_q(
     ws: &mut Workspace,
     q: &mut [f32],
 ) {
-    let rows = q.len();
-    ws.fit(d, rows);
-    critic_forward(d, critic, next_obs, Some(a2), rows, ws);
-    q.copy_from_slice(&ws.q[..rows]);
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            let rows = q.len();
+            ws.fit(d, rows);
+            critic_forward(d, critic, next_obs, Some(a2), rows, ws);
+            q.copy_from_slice(&ws.q[..rows]);
+        },
+    )
 }
 
 /// The TD target `y = r + (1 − d)·γ·min(Q1', Q2')` into `y`, where `d` is *terminated* (trick 4)
@@ -580,16 +608,21 @@ pub fn td_target(
     (q1, q2): (&[f32], &[f32]),
     y: &mut [f32],
 ) {
-    for (r, y) in y.iter_mut().enumerate() {
-        let done = if rule.done_or_terminated {
-            terminated[r]
-        } else {
-            (terminated[r] + truncated[r]).min(1.0)
-        };
-        let (a, b) = (q1[r], q2[r]);
-        let q = if a.is_nan() || b < a { b } else { a };
-        *y = rew[r] + (1.0 - done) * q * rule.gamma;
-    }
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            for (r, y) in y.iter_mut().enumerate() {
+                let done = if rule.done_or_terminated {
+                    terminated[r]
+                } else {
+                    (terminated[r] + truncated[r]).min(1.0)
+                };
+                let (a, b) = (q1[r], q2[r]);
+                let q = if a.is_nan() || b < a { b } else { a };
+                *y = rew[r] + (1.0 - done) * q * rule.gamma;
+            }
+        },
+    )
 }
 
 /// The whole TD target `y = r + (1 − d)·γ·min(Q1', Q2')(s', clip(π'(s') + clip(ε, ±c), ±1))`
@@ -605,14 +638,19 @@ pub fn target(
     ws: &mut Workspace,
     y: &mut [f32],
 ) {
-    let rows = y.len();
-    let mut a2 = vec![0.0f32; 2 * rows];
-    target_actions(d, rule, actor, (next_obs, noise), ws, &mut a2);
-    let mut q = [vec![0.0f32; rows], vec![0.0f32; rows]];
-    for (p, q) in critic_layers(d, critics).iter().zip(&mut q) {
-        target_q(d, p, (next_obs, &a2), ws, q);
-    }
-    td_target(rule, flags, (&q[0], &q[1]), y);
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            let rows = y.len();
+            let mut a2 = vec![0.0f32; 2 * rows];
+            target_actions(d, rule, actor, (next_obs, noise), ws, &mut a2);
+            let mut q = [vec![0.0f32; rows], vec![0.0f32; rows]];
+            for (p, q) in critic_layers(d, critics).iter().zip(&mut q) {
+                target_q(d, p, (next_obs, &a2), ws, q);
+            }
+            td_target(rule, flags, (&q[0], &q[1]), y);
+        },
+    )
 }
 
 /// What [`critic_loss_and_gradient`] calls with each parameter's index, values and final
@@ -634,59 +672,65 @@ pub fn critic_loss_and_gradient(
     ws: &mut Workspace,
     step: &mut ParamStep<'_>,
 ) -> f64 {
-    let (rows, h, cf) = (y.len(), d.h, d.f + 2);
-    ws.fit(d, rows);
-    let scale = (2.0 / batch as f64) as f32;
-    let mut loss = 0.0f64;
-    critic_forward(d, &p.as_ref(), obs, Some(act), rows, ws);
-    let Workspace {
-        cx,
-        ch1,
-        ch2,
-        q,
-        d1,
-        d2,
-        dsp,
-        dout: dq,
-        ..
-    } = ws;
-    for r in 0..rows {
-        let diff = q[r] - y[r];
-        loss += f64::from(diff) * f64::from(diff);
-        dq[r] = diff * scale;
-    }
-    // Where w1 … b3 are in `parts` order.
-    let at = if d.spread { 2 } else { 0 };
-    // The output layer: d w = ch2ᵀ·dq, d b = Σ dq, d ch2 = dq·wᵀ (an outer product).
-    g.b3[0] = dq[..rows].iter().sum();
-    g.w3.fill(0.0);
-    for r in 0..rows {
-        axpy(g.w3, dq[r], &ch2[r * h..(r + 1) * h]);
-    }
-    for r in 0..rows {
-        for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(p.w3.iter()) {
-            *o = dq[r] * w;
-        }
-    }
-    step(at + 4, p.w3, g.w3);
-    step(at + 5, p.b3, g.b3);
-    relu_backward_sum((d2, h), (ch2, h), rows, g.b2);
-    input_grad(rows, (d2, h), (p.w2, h), d1);
-    weight_grad(rows, (Mat::new(ch1, h), h), (d2, h), g.w2);
-    step(at + 2, p.w2, g.w2);
-    step(at + 3, p.b2, g.b2);
-    relu_backward_sum((d1, h), (ch1, h), rows, g.b1);
-    weight_grad(rows, (Mat::new(cx, cf), cf), (d1, h), g.w1);
-    if let Some((gw, gb)) = g.spread.as_mut() {
-        spread_backward(d, p.w1, (&cx[..], cf), obs, rows, d1, dsp, (gw, gb));
-    }
-    step(at, p.w1, g.w1);
-    step(at + 1, p.b1, g.b1);
-    if let (Some((pw, pb)), Some((gw, gb))) = (p.spread.as_mut(), g.spread.as_ref()) {
-        step(0, pw, gw);
-        step(1, pb, gb);
-    }
-    loss / batch as f64
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            let (rows, h, cf) = (y.len(), d.h, d.f + 2);
+            ws.fit(d, rows);
+            let scale = (2.0 / batch as f64) as f32;
+            let mut loss = 0.0f64;
+            critic_forward(d, &p.as_ref(), obs, Some(act), rows, ws);
+            let Workspace {
+                cx,
+                ch1,
+                ch2,
+                q,
+                d1,
+                d2,
+                dsp,
+                dout: dq,
+                ..
+            } = ws;
+            for r in 0..rows {
+                let diff = q[r] - y[r];
+                loss += f64::from(diff) * f64::from(diff);
+                dq[r] = diff * scale;
+            }
+            // Where w1 … b3 are in `parts` order.
+            let at = if d.spread { 2 } else { 0 };
+            // The output layer: d w = ch2ᵀ·dq, d b = Σ dq, d ch2 = dq·wᵀ (an outer product).
+            g.b3[0] = dq[..rows].iter().sum();
+            g.w3.fill(0.0);
+            for r in 0..rows {
+                axpy(g.w3, dq[r], &ch2[r * h..(r + 1) * h]);
+            }
+            for r in 0..rows {
+                let s = dq[r];
+                for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(p.w3.iter()) {
+                    *o = s * w;
+                }
+            }
+            step(at + 4, p.w3, g.w3);
+            step(at + 5, p.b3, g.b3);
+            relu_backward_sum((d2, h), (ch2, h), rows, g.b2);
+            input_grad(rows, (d2, h), (p.w2, h), d1);
+            weight_grad(rows, (Mat::new(ch1, h), h), (d2, h), g.w2);
+            step(at + 2, p.w2, g.w2);
+            step(at + 3, p.b2, g.b2);
+            relu_backward_sum((d1, h), (ch1, h), rows, g.b1);
+            weight_grad(rows, (Mat::new(cx, cf), cf), (d1, h), g.w1);
+            if let Some((gw, gb)) = g.spread.as_mut() {
+                spread_backward(d, p.w1, (&cx[..], cf), obs, rows, d1, dsp, (gw, gb));
+            }
+            step(at, p.w1, g.w1);
+            step(at + 1, p.b1, g.b1);
+            if let (Some((pw, pb)), Some((gw, gb))) = (p.spread.as_mut(), g.spread.as_ref()) {
+                step(0, pw, gw);
+                step(1, pb, gb);
+            }
+            loss / batch as f64
+        },
+    )
 }
 
 /// The actor loss `−mean Q1(s, π(s))` over a minibatch of `batch` rows, this shard's part of it
@@ -701,83 +745,88 @@ pub fn actor_loss_and_gradient(
     grad: &mut [f32],
     ws: &mut Workspace,
 ) -> f64 {
-    let (f, h) = (d.f, d.h);
-    let rows = obs.len() / d.obs;
-    ws.fit(d, rows);
-    let (p, [q1, _]) = (actor_layers(d, actor), critic_layers(d, critics));
-    let g = actor_layers(d, grad);
-    actor_forward(d, &p, obs, rows, ws);
-    critic_forward(d, &q1, obs, None, rows, ws);
-    let Workspace {
-        x,
-        h1,
-        h2,
-        a,
-        ch1,
-        ch2,
-        q,
-        d1,
-        d2,
-        dsp,
-        dout: da,
-        wt,
-        gwt,
-        ..
-    } = ws;
-    let scale = -1.0 / batch as f64;
-    let loss = q[..rows].iter().map(|&v| f64::from(v)).sum::<f64>() * scale;
-    // Back through Q1 to the action: d loss / d Q1 is the same on every row.
-    let scale = scale as f32;
-    for r in 0..rows {
-        for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(q1.w3.iter()) {
-            *o = w * scale;
-        }
-    }
-    relu_backward((d2, h), (ch2, h), rows, h);
-    input_grad(rows, (d2, h), (q1.w2, h), d1);
-    relu_backward((d1, h), (ch1, h), rows, h);
-    for r in 0..rows {
-        for j in 0..2 {
-            let w = &q1.w1[(f + j) * h..(f + j + 1) * h];
-            let out = a[2 * r + j];
-            da[2 * r + j] = dot(&d1[r * h..(r + 1) * h], w) * (1.0 - out * out);
-        }
-    }
-    // π's output layer: d w by column, then interleaved as stored (`[h, 2]`).
-    gwt.fill(0.0);
-    for r in 0..rows {
-        let row = &h2[r * h..(r + 1) * h];
-        let (g0, g1) = gwt.split_at_mut(h);
-        axpy(g0, da[2 * r], row);
-        axpy(g1, da[2 * r + 1], row);
-    }
-    for i in 0..h {
-        g.w3[2 * i] = gwt[i];
-        g.w3[2 * i + 1] = gwt[h + i];
-    }
-    for j in 0..2 {
-        g.b3[j] = (0..rows).map(|r| da[2 * r + j]).sum();
-    }
-    for r in 0..rows {
-        let (a0, a1) = (da[2 * r], da[2 * r + 1]);
-        for ((o, w0), w1) in d2[r * h..(r + 1) * h]
-            .iter_mut()
-            .zip(&wt[..h])
-            .zip(&wt[h..])
-        {
-            *o = a0 * w0 + a1 * w1;
-        }
-    }
-    relu_backward_sum((d2, h), (h2, h), rows, g.b2);
-    weight_grad(rows, (Mat::new(h1, h), h), (d2, h), g.w2);
-    input_grad(rows, (d2, h), (p.w2, h), d1);
-    relu_backward_sum((d1, h), (h1, h), rows, g.b1);
-    let input = if d.spread { (&x[..], f) } else { (obs, d.obs) };
-    weight_grad(rows, (Mat::new(input.0, input.1), f), (d1, h), g.w1);
-    if let Some(spread) = g.spread {
-        spread_backward(d, p.w1, (&x[..], f), obs, rows, d1, dsp, spread);
-    }
-    loss
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            let (f, h) = (d.f, d.h);
+            let rows = obs.len() / d.obs;
+            ws.fit(d, rows);
+            let (p, [q1, _]) = (actor_layers(d, actor), critic_layers(d, critics));
+            let g = actor_layers(d, grad);
+            actor_forward(d, &p, obs, rows, ws);
+            critic_forward(d, &q1, obs, None, rows, ws);
+            let Workspace {
+                x,
+                h1,
+                h2,
+                a,
+                ch1,
+                ch2,
+                q,
+                d1,
+                d2,
+                dsp,
+                dout: da,
+                wt,
+                gwt,
+                ..
+            } = ws;
+            let scale = -1.0 / batch as f64;
+            let loss = q[..rows].iter().map(|&v| f64::from(v)).sum::<f64>() * scale;
+            // Back through Q1 to the action: d loss / d Q1 is the same on every row.
+            let scale = scale as f32;
+            for r in 0..rows {
+                for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(q1.w3.iter()) {
+                    *o = w * scale;
+                }
+            }
+            relu_backward((d2, h), (ch2, h), rows, h);
+            input_grad(rows, (d2, h), (q1.w2, h), d1);
+            relu_backward((d1, h), (ch1, h), rows, h);
+            for r in 0..rows {
+                for j in 0..2 {
+                    let w = &q1.w1[(f + j) * h..(f + j + 1) * h];
+                    let out = a[2 * r + j];
+                    da[2 * r + j] = dot(&d1[r * h..(r + 1) * h], w) * (1.0 - out * out);
+                }
+            }
+            // π's output layer: d w by column, then interleaved as stored (`[h, 2]`).
+            gwt.fill(0.0);
+            for r in 0..rows {
+                let row = &h2[r * h..(r + 1) * h];
+                let (g0, g1) = gwt.split_at_mut(h);
+                axpy(g0, da[2 * r], row);
+                axpy(g1, da[2 * r + 1], row);
+            }
+            for i in 0..h {
+                g.w3[2 * i] = gwt[i];
+                g.w3[2 * i + 1] = gwt[h + i];
+            }
+            for j in 0..2 {
+                g.b3[j] = (0..rows).map(|r| da[2 * r + j]).sum();
+            }
+            for r in 0..rows {
+                let (a0, a1) = (da[2 * r], da[2 * r + 1]);
+                for ((o, w0), w1) in d2[r * h..(r + 1) * h]
+                    .iter_mut()
+                    .zip(&wt[..h])
+                    .zip(&wt[h..])
+                {
+                    *o = a0 * w0 + a1 * w1;
+                }
+            }
+            relu_backward_sum((d2, h), (h2, h), rows, g.b2);
+            weight_grad(rows, (Mat::new(h1, h), h), (d2, h), g.w2);
+            input_grad(rows, (d2, h), (p.w2, h), d1);
+            relu_backward_sum((d1, h), (h1, h), rows, g.b1);
+            let input = if d.spread { (&x[..], f) } else { (obs, d.obs) };
+            weight_grad(rows, (Mat::new(input.0, input.1), f), (d1, h), g.w1);
+            if let Some(spread) = g.spread {
+                spread_backward(d, p.w1, (&x[..], f), obs, rows, d1, dsp, spread);
+            }
+            loss
+        },
+    )
 }
 
 #[cfg(test)]
@@ -1027,6 +1076,50 @@ mod tests {
                 let rew = to_vec(&rew);
                 assert_eq!((y[1], y[4]), (rew[1], rew[4]));
                 assert_eq!(y[2] == rew[2], !done_or_terminated);
+            }
+        }
+    }
+
+    /// Every vector extension the CPU has computes the same bits in every pass.
+    #[test]
+    fn every_vector_extension_computes_the_same_bits() {
+        use crate::kernels::{Simd, limit_simd};
+        for layout in layouts() {
+            // 21 rows: full vectors and a remainder in both directions.
+            let c = case(layout, 21, 8);
+            let run = |s: Simd| {
+                let prev = limit_simd(s);
+                let (cl, cg) = c.critic_pass(21);
+                let (al, ag) = c.actor_pass(21);
+                let mut out = vec![0.0f32; 42];
+                let mut y = vec![0.0f32; 21];
+                let rule = TargetRule {
+                    gamma: 0.9,
+                    noise_clip: 0.1,
+                    done_or_terminated: true,
+                };
+                let noise = wave(21, 2, 2.1) * 0.6;
+                let flags = wave(21, 1, 0.2).gt(0.0).to_kind(Kind::Float);
+                let reads = [
+                    c.actor.params.flat(),
+                    c.critic.params.flat(),
+                    &c.obs,
+                    &noise,
+                ];
+                with_memory(&[&reads[..], &[&c.y, &flags]].concat(), &[], |r, _| {
+                    let ws = &mut Workspace::default();
+                    act(&c.dims, r[0], r[2], ws, &mut out);
+                    let input = (r[4], r[5], r[5]);
+                    target(&c.dims, rule, (r[0], r[1]), r[2], r[3], input, ws, &mut y);
+                });
+                limit_simd(prev);
+                (cl, to_vec(&cg), al, to_vec(&ag), out, y)
+            };
+            let base = run(Simd::Baseline);
+            assert!(base.1.iter().any(|g| *g != 0.0) && base.3.iter().any(|g| *g != 0.0));
+            for s in [Simd::Avx2, Simd::Avx512] {
+                let got = run(s);
+                assert!(got == base, "{s:?} differs from the baseline ({layout:?})");
             }
         }
     }

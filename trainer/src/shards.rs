@@ -10,8 +10,9 @@
 //! An update forks and joins four or five times, a millisecond or less apart, so the hand-off is
 //! built for latency: the calling thread runs shard 0 itself, the other shards' threads spin for
 //! a while after a job before they sleep, and the caller spins for their results. A general pool
-//! (rayon's broadcast, which this replaced) parks the caller on a condition variable and loses
-//! 40–70 µs per fork and join to wake-ups, 4 % of an update.
+//! (rayon's broadcast, which this replaced) parks the caller on a condition variable: measured
+//! in the update, its threads started 10–50 µs after the fork and the caller resumed 15–25 µs
+//! after the last of them finished, 3–4 % of an update in all; here 4–15 µs and 2–7 µs.
 #![allow(unsafe_code)]
 
 use std::any::Any;
@@ -28,9 +29,11 @@ use crate::blas;
 /// which a spinning thread would take a core from the environment server.
 const IDLE_SPIN: Duration = Duration::from_micros(100);
 
-/// How long the caller spins for the other shards before it also yields its core between
-/// checks (a loaded machine may have descheduled a shard thread).
+/// How long the caller spins for the other shards before it yields its core between checks (a
+/// loaded machine may have descheduled a shard thread), and how long it yields before it sleeps
+/// between checks instead.
 const JOIN_SPIN: Duration = Duration::from_micros(200);
+const JOIN_YIELD: Duration = Duration::from_millis(2);
 
 /// One thread per shard: the caller's for shard 0, and `n − 1` of the pool's.
 #[derive(Debug)]
@@ -192,11 +195,15 @@ impl Pool {
         let workers = self.threads.len();
         let start = Instant::now();
         while s.done.load(Ordering::Acquire) < workers {
-            for _ in 0..64 {
-                std::hint::spin_loop();
-            }
-            if start.elapsed() > JOIN_SPIN {
+            let waited = start.elapsed();
+            if waited < JOIN_SPIN {
+                for _ in 0..64 {
+                    std::hint::spin_loop();
+                }
+            } else if waited < JOIN_YIELD {
                 std::thread::yield_now();
+            } else {
+                std::thread::sleep(Duration::from_micros(50));
             }
         }
         *lock(&s.task) = None;
@@ -335,6 +342,20 @@ mod tests {
             sum.fetch_add((lo..hi).sum::<usize>(), Ordering::Relaxed);
         });
         assert_eq!(sum.into_inner(), (0..15).sum::<usize>());
+    }
+
+    #[test]
+    fn the_caller_waits_for_a_slow_shard() {
+        let s = Shards::new(2);
+        let slow = |i: usize| {
+            if i == 1 {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            i
+        };
+        let start = Instant::now();
+        assert_eq!(s.each(&slow), [0, 1]);
+        assert!(start.elapsed() >= Duration::from_millis(10));
     }
 
     #[test]

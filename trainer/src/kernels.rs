@@ -180,33 +180,11 @@ fn adam_one(c: AdamStep, p: f32, m: &mut f32, v: &mut f32, g: f32) -> f32 {
     p + c.neg_step_c2 * *m / (v.sqrt() + c.eps_c2)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl")]
-fn adam_avx512(c: AdamStep, s: AdamSlices<'_>) {
-    adam_body(c, s);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn adam_avx2(c: AdamStep, s: AdamSlices<'_>) {
-    adam_body(c, s);
-}
-
 fn adam_slice(c: AdamStep, s: AdamSlices<'_>) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-        {
-            // SAFETY: the CPU has the features the function is compiled for.
-            return unsafe { adam_avx512(c, s) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return unsafe { adam_avx2(c, s) };
-        }
-    }
-    adam_body(c, s);
+    simd(
+        #[inline(always)]
+        move || adam_body(c, s),
+    );
 }
 
 /// The vector extensions [`simd`] chooses from, narrowest first.
@@ -231,8 +209,8 @@ pub fn limit_simd(s: Simd) -> Simd {
 }
 
 /// Runs `f` compiled for the widest vector extension the CPU has, up to this thread's
-/// [`limit_simd`] (AVX-512, AVX2, or the baseline): the update's elementwise loops
-/// ([`crate::passes`]), which the baseline target runs four lanes wide. Only the instructions
+/// [`limit_simd`] (AVX-512, AVX2, or the baseline): Adam's pass and the update's elementwise
+/// loops ([`crate::passes`]), which the baseline target runs four lanes wide. Only the instructions
 /// change, not the arithmetic: Rust contracts no `a·b + c` into a fused multiply-add and
 /// reorders no floating-point sum, so every variant computes the same bits (tested). `f` and
 /// what it calls must be inlined into it to be compiled so (an `#[inline(always)]` closure

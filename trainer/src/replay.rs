@@ -105,15 +105,7 @@ impl Replay {
             [n as i64, d as i64],
             "a batch for observations of another length"
         );
-        let fields = [
-            &b.obs,
-            &b.act,
-            &b.rew,
-            &b.next_obs,
-            &b.terminated,
-            &b.truncated,
-        ];
-        kernels::with_memory(&[], &fields, |_, w| {
+        kernels::with_memory(&[], &b.fields(), |_, w| {
             let [obs, act, rew, next_obs, term, trunc]: [&mut [f32]; 6] =
                 w.try_into().expect("six fields");
             for r in 0..n {
@@ -141,6 +133,18 @@ impl Batch {
             terminated: z(1),
             truncated: z(1),
         }
+    }
+
+    /// Its tensors, in field order.
+    pub fn fields(&self) -> [&Tensor; 6] {
+        [
+            &self.obs,
+            &self.act,
+            &self.rew,
+            &self.next_obs,
+            &self.terminated,
+            &self.truncated,
+        ]
     }
 
     /// Rows.
@@ -188,17 +192,7 @@ mod tests {
                 i % 5 == 0,
             );
         }
-        let fields = |b: &Batch| {
-            [
-                &b.obs,
-                &b.act,
-                &b.rew,
-                &b.next_obs,
-                &b.terminated,
-                &b.truncated,
-            ]
-            .map(crate::nets::to_vec)
-        };
+        let fields = |b: &Batch| b.fields().map(crate::nets::to_vec);
         let (mut g1, mut g2) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
         let mut reused = Batch::zeros(16, 3);
         for _ in 0..3 {

@@ -121,8 +121,9 @@ impl Agent {
         agent
     }
 
-    /// Runs updates on `n` threads: row shards of the minibatch, one critic each (1: on the
-    /// caller's thread, with its libtorch thread setting). Results are bit-identical for the same seeds and the same `n`.
+    /// Runs updates on `n` threads, the caller's among them: row shards of the minibatch, one
+    /// critic each (1: on the caller's thread, with its BLAS thread setting). Results are
+    /// bit-identical for the same seeds and the same `n`.
     pub fn set_threads(&mut self, n: usize) {
         self.shards = Shards::new(n);
         let n = self.shards.len();

@@ -102,6 +102,37 @@ impl Default for EvalConfig {
     }
 }
 
+/// When a run stops before its `episodes` budget: once it has converged. Off by default (the
+/// paper trains a fixed number of episodes).
+///
+/// With `window = w`, after episode `e ≥ 2w` the run has converged when the completion rate over
+/// episodes `e−w+1 … e` is at least `completion`, and the mean completion time of the completed
+/// episodes among them is not more than `improvement` (a fraction) below the mean over the `w`
+/// episodes before them. The rule is checked after every episode.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConvergenceConfig {
+    /// Stop once converged (false: train every episode of the budget).
+    pub enabled: bool,
+    /// Episodes per window.
+    pub window: u64,
+    /// Least completion rate over the last window.
+    pub completion: f64,
+    /// Largest relative improvement of the mean completion time that still counts as converged.
+    pub improvement: f64,
+}
+
+impl Default for ConvergenceConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            window: 200,
+            completion: 0.95,
+            improvement: 0.01,
+        }
+    }
+}
+
 /// Everything one training run needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -130,6 +161,8 @@ pub struct TrainConfig {
     pub tricks: Tricks,
     /// Evaluation protocol.
     pub eval: EvalConfig,
+    /// The early stop once converged (off: the fixed budget).
+    pub convergence: ConvergenceConfig,
     /// Parameters of the baselines (Scan, ACO, RRT, Oracle).
     pub baselines: crate::baselines::BaselineConfig,
 }
@@ -149,6 +182,7 @@ impl Default for TrainConfig {
             td3: Td3Config::default(),
             tricks: Tricks::default(),
             eval: EvalConfig::default(),
+            convergence: ConvergenceConfig::default(),
             baselines: crate::baselines::BaselineConfig::default(),
         }
     }
@@ -245,6 +279,18 @@ impl TrainConfig {
         );
         need(t.policy_delay >= 1, "td3.policy_delay", "must be >= 1");
         need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
+        let cv = &self.convergence;
+        need(cv.window >= 1, "convergence.window", "must be >= 1");
+        need(
+            (0.0..=1.0).contains(&cv.completion),
+            "convergence.completion",
+            "must be in [0, 1]",
+        );
+        need(
+            cv.improvement.is_finite() && cv.improvement >= 0.0,
+            "convergence.improvement",
+            "must be a finite number >= 0",
+        );
         let b = &self.baselines;
         need(b.aco_ants >= 1, "baselines.aco_ants", "must be >= 1");
         need(

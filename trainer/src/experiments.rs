@@ -2,10 +2,15 @@
 //! quick|paper` trains and evaluates what experiment N needs and writes, into its results folder,
 //! `results.json` (every number), `table.md` and PNG figures.
 //!
-//! Every training run and evaluation is a job with a key derived from everything that determines
-//! it; its outputs live in `<results>/jobs/<key>/` and a finished job (its `done.json` exists) is
-//! never redone, so an interrupted experiment resumes where it stopped and experiments that need
-//! the same runs (E2, E3, E5, E6 share their K sweep) share them.
+//! An experiment is a list of *jobs*, one training run each, named by what sets it apart
+//! (`k25`, `k40-no-reward-shaping`, `k25-h140`); `--list-jobs` shows them and `--job I` runs one,
+//! so a cluster runs an experiment as one process per job over a shared results folder. A job
+//! trains its run in `<results>/jobs/<preset>/<name>/`, writes its policy-only checkpoint and
+//! evaluates it (and, for the sweeps with baselines, the baselines at its point); a finished job
+//! (`done.json`) is never redone, an interrupted one resumes from its checkpoint, and a job folder
+//! that holds a run of another config is refused. Experiments that need the same run share it
+//! (E2, E3, E5, E6 and E8 share the K sweep; E1 at H = 95 m is the sweep's K = 25). Once every
+//! job of an experiment is done, its tables and figures are written.
 
 use std::collections::hash_map::DefaultHasher;
 use std::hash::{Hash, Hasher};
@@ -22,15 +27,28 @@ use crate::config::TrainConfig;
 use crate::eval::{EvalReport, Td3Policy, evaluate};
 use crate::metrics::{self, EpisodeRecord};
 use crate::plot;
-use crate::train::{Envs, checkpoint_path, load_actor, train};
+use crate::train::{
+    Envs, checkpoint_path, load_actor, policy_path, resolve_checkpoint, stop_path, train,
+    write_policy,
+};
 
 /// Budget presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
 pub enum Preset {
     /// Minutes: small K, small networks, few episodes (exercised by the test suite).
     Quick,
-    /// The paper's budgets (SPEC §5, §7): hours to days on a CPU.
+    /// The paper's configuration at real budgets: hours per run on a CPU.
     Paper,
+}
+
+impl Preset {
+    /// `quick` or `paper`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Quick => "quick",
+            Self::Paper => "paper",
+        }
+    }
 }
 
 /// One policy evaluated at one sweep point.
@@ -48,22 +66,30 @@ pub struct Row {
     pub run_dir: Option<PathBuf>,
 }
 
-/// Training settings of a preset, applied to a base config.
+/// Training settings of a preset, applied to a base config. The paper preset trains until the
+/// convergence rule holds, at most 4000 episodes (the experiments that need other budgets set
+/// theirs).
 fn preset_config(p: Preset) -> TrainConfig {
     let mut c = TrainConfig {
         checkpoint_every: 100,
         ..TrainConfig::default()
     };
-    if p == Preset::Quick {
-        c.episodes = 40;
-        c.threads = 1;
-        c.scenario.area_side = 500.0;
-        c.scenario.max_steps = 80;
-        c.td3.hidden = 64;
-        c.td3.batch_size = 64;
-        c.td3.learning_starts = 500;
-        c.td3.sigma_decay = 0.97;
-        c.eval.episodes = 5;
+    match p {
+        Preset::Paper => {
+            c.episodes = 4000;
+            c.convergence.enabled = true;
+        }
+        Preset::Quick => {
+            c.episodes = 40;
+            c.threads = 1;
+            c.scenario.area_side = 500.0;
+            c.scenario.max_steps = 80;
+            c.td3.hidden = 64;
+            c.td3.batch_size = 64;
+            c.td3.learning_starts = 500;
+            c.td3.sigma_decay = 0.97;
+            c.eval.episodes = 5;
+        }
     }
     c
 }
@@ -101,91 +127,278 @@ fn expected_seconds(cfgs: &[&TrainConfig]) -> f64 {
         .sum()
 }
 
-fn announce(what: &str, cfgs: &[&TrainConfig]) {
-    println!(
-        "{what}\nexpected: at most {:.0} s of TD3 updates (every episode at N_max steps, update cost measured now), plus environment steps and evaluations; finished runs are skipped",
-        expected_seconds(cfgs)
-    );
-}
-
 /// Where the jobs of the experiments writing into `out` live: beside it, so that experiments
 /// in the same results folder share their runs.
-fn jobs_root(out: &Path) -> PathBuf {
+fn jobs_root(out: &Path, preset: Preset) -> PathBuf {
     out.parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."))
-        .to_path_buf()
+        .join("jobs")
+        .join(preset.name())
 }
 
-/// Runs (or reuses) the training of `cfg` under `root/jobs`; returns its run directory.
-fn train_job(root: &Path, name: &str, mut cfg: TrainConfig) -> anyhow::Result<PathBuf> {
-    // The key is what determines the run: not where it is written or which servers run it.
-    let keyed = TrainConfig {
+/// The config with what does not change a run's computation cleared (where it is written,
+/// which servers and how many threads run it, how often it checkpoints).
+fn normalised(c: &TrainConfig) -> TrainConfig {
+    TrainConfig {
         run_dir: PathBuf::new(),
         envs: Vec::new(),
-        ..cfg.clone()
-    };
-    let dir = root
-        .join("jobs")
-        .join(format!("train-{name}-{}", key(&keyed)?));
+        threads: 0,
+        checkpoint_every: 0,
+        ..c.clone()
+    }
+}
+
+/// The dotted paths of the fields in which `a` and `b` differ (TOML tables compared).
+fn differing_fields(a: &toml::Value, b: &toml::Value, at: &str, out: &mut Vec<String>) {
+    match (a, b) {
+        (toml::Value::Table(x), toml::Value::Table(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for k in keys {
+                let path = if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                };
+                match (x.get(k), y.get(k)) {
+                    (Some(u), Some(v)) => differing_fields(u, v, &path, out),
+                    _ => out.push(path),
+                }
+            }
+        }
+        _ if a != b => out.push(at.to_owned()),
+        _ => {}
+    }
+}
+
+/// One training run of an experiment.
+#[derive(Clone, Debug)]
+pub struct Job {
+    /// Its name: the run's folder under `jobs/<preset>/` and its name under `models/`.
+    pub name: String,
+    /// The sweep variable's value (for the tables and figures).
+    pub x: f64,
+    /// The row name in the tables (`td3`, an ablation arm, a grid cell).
+    pub label: String,
+    /// The run.
+    pub cfg: TrainConfig,
+}
+
+/// Where a job stands.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct JobStatus {
+    /// Index in the experiment's job list (`--job`).
+    pub index: usize,
+    /// The job's name.
+    pub name: String,
+    /// Its run directory.
+    pub dir: PathBuf,
+    /// `done`, `partial` (a checkpoint exists) or `pending`.
+    pub state: &'static str,
+    /// Episodes trained so far (from the metrics).
+    pub episodes: u64,
+    /// The episode budget.
+    pub budget: u64,
+    /// How a finished run stopped (its `stop.json` detail).
+    pub stop: Option<String>,
+}
+
+fn job_dir(root: &Path, job: &Job) -> PathBuf {
+    root.join(&job.name)
+}
+
+fn read_json(p: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
+}
+
+fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
+    let dir = job_dir(root, job);
+    let done = dir.join("done.json").exists();
+    let episodes = std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .map(|t| t.lines().count() as u64)
+        .unwrap_or(0);
+    let stop = read_json(&stop_path(&dir))
+        .and_then(|v| v.get("detail").and_then(|d| d.as_str()).map(str::to_owned));
+    JobStatus {
+        index,
+        name: job.name.clone(),
+        state: if done {
+            "done"
+        } else if checkpoint_path(&dir).exists() {
+            "partial"
+        } else {
+            "pending"
+        },
+        dir,
+        episodes,
+        budget: job.cfg.episodes,
+        stop,
+    }
+}
+
+/// Refuses a job folder that holds a run of another config than `cfg`, naming the fields.
+fn check_same_run(dir: &Path, cfg: &TrainConfig) -> anyhow::Result<()> {
+    let p = dir.join("config.toml");
+    if !p.exists() {
+        return Ok(());
+    }
+    let have = TrainConfig::from_path(&p)?;
+    let (a, b) = (normalised(&have), normalised(cfg));
+    if a != b {
+        let mut fields = Vec::new();
+        differing_fields(
+            &toml::Value::try_from(&a)?,
+            &toml::Value::try_from(&b)?,
+            "",
+            &mut fields,
+        );
+        bail!(
+            "{} holds a run of another config (differs in {}); move it away or choose another --out",
+            dir.display(),
+            fields.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Trains (or resumes, or reuses) `job` under `root`, writes its policy-only checkpoint, evaluates
+/// it into the run's `eval.json` and plots the run; returns its run directory.
+fn train_job(root: &Path, envs: &Envs, job: &Job, threads: Option<i32>) -> anyhow::Result<PathBuf> {
+    let dir = job_dir(root, job);
+    let mut cfg = job.cfg.clone();
+    if let Some(t) = threads {
+        cfg.threads = t;
+    }
     cfg.run_dir = dir.clone();
+    cfg.envs = envs.urls.clone();
     if dir.join("done.json").exists() {
-        info!(job = %dir.display(), "training done already: skipped");
+        check_same_run(&dir, &cfg)?;
+        info!(job = %dir.display(), "done already: skipped");
         return Ok(dir);
     }
+    check_same_run(&dir, &cfg)?;
     let resume = checkpoint_path(&dir).exists();
+    println!(
+        "job {}: {} ({} of at most {} episodes{})",
+        job.name,
+        if resume { "resuming" } else { "training" },
+        status(root, 0, job).episodes,
+        cfg.episodes,
+        if cfg.convergence.enabled {
+            ", stops once converged"
+        } else {
+            ""
+        }
+    );
     let started = Instant::now();
-    let s = train(cfg, resume, true)?;
+    let s = train(cfg.clone(), resume, true)?;
     if s.interrupted {
         bail!("interrupted: run the same command again to resume");
     }
-    let done = serde_json::json!({ "episodes": s.episodes, "wall_s": s.wall_s, "this_invocation_s": started.elapsed().as_secs_f64() });
+    write_policy(&checkpoint_path(&dir), &policy_path(&dir))?;
+    let eval = eval_td3(envs, &cfg, &dir)?;
+    write_atomic(
+        &dir.join("eval.json"),
+        serde_json::to_string_pretty(&eval)?.as_bytes(),
+    )?;
+    plot::run_plots(&dir)?;
+    let done = serde_json::json!({
+        "episodes": s.episodes,
+        "stop": s.stop,
+        "stop_detail": s.stop_detail,
+        "wall_s": s.wall_s,
+        "this_invocation_s": started.elapsed().as_secs_f64(),
+        "commit": crate::COMMIT,
+    });
     write_atomic(&dir.join("done.json"), done.to_string().as_bytes())?;
+    println!(
+        "job {}: {} at episode {} ({:.0} s of training): completed {}/{} evaluation episodes, {:.2} ± {:.2} s",
+        job.name,
+        s.stop,
+        s.episodes,
+        s.wall_s,
+        (eval.completion_rate * eval.episodes as f64).round(),
+        eval.episodes,
+        eval.completion_time.mean,
+        eval.completion_time.std
+    );
     Ok(dir)
 }
 
-/// Evaluates a TD3 run or a baseline on `cfg`'s scenario (or reuses the stored report).
-fn eval_job(
+/// The files of a finished run that ship as a model: small, enough to evaluate and plot it.
+pub const MODEL_FILES: [&str; 7] = [
+    "config.toml",
+    "policy.safetensors",
+    "eval.json",
+    "metrics.csv",
+    "map.json",
+    "stop.json",
+    "invocations.jsonl",
+];
+
+/// Copies a finished run's [`MODEL_FILES`] into `out` (a `models/<name>/` folder), writing a
+/// policy-only checkpoint first if the run has none.
+pub fn export_model(run_dir: &Path, out: &Path) -> anyhow::Result<()> {
+    if !policy_path(run_dir).exists() {
+        write_policy(&checkpoint_path(run_dir), &policy_path(run_dir))?;
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    for f in MODEL_FILES {
+        let from = run_dir.join(f);
+        if !from.exists() {
+            if matches!(f, "config.toml" | "policy.safetensors" | "metrics.csv") {
+                bail!("{} is missing", from.display());
+            }
+            continue;
+        }
+        let bytes =
+            std::fs::read(&from).with_context(|| format!("cannot read {}", from.display()))?;
+        write_atomic(&out.join(f), &bytes)?;
+    }
+    Ok(())
+}
+
+fn eval_td3(envs: &Envs, cfg: &TrainConfig, dir: &Path) -> anyhow::Result<EvalReport> {
+    let (agent, c) = load_actor(&resolve_checkpoint(dir))?;
+    let mut p = Td3Policy {
+        agent,
+        v_max: c.scenario.max_speed as f32,
+    };
+    let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    evaluate(
+        envs,
+        scenario,
+        &mut p,
+        cfg.eval.episodes,
+        cfg.eval.seed,
+        true,
+    )
+}
+
+/// Evaluates a baseline on `cfg`'s scenario (or reuses the stored report).
+fn eval_baseline(
     root: &Path,
     envs: &Envs,
     cfg: &TrainConfig,
     policy: &str,
-    run: Option<&Path>,
 ) -> anyhow::Result<EvalReport> {
-    let k = key(&(cfg.env_scenario(), &cfg.eval, policy, run))?;
-    let path = root.join("jobs").join(format!("eval-{policy}-{k}.json"));
+    let k = key(&(cfg.env_scenario(), &cfg.eval, policy, &cfg.baselines))?;
+    let path = root.join(format!("eval-{policy}-{k}.json"));
     if path.exists() {
         return Ok(serde_json::from_str(&std::fs::read_to_string(&path)?)?);
     }
     let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
-    let report = match run {
-        Some(dir) => {
-            let (agent, c) = load_actor(&checkpoint_path(dir))?;
-            let mut p = Td3Policy {
-                agent,
-                v_max: c.scenario.max_speed as f32,
-            };
-            evaluate(
-                envs,
-                scenario,
-                &mut p,
-                cfg.eval.episodes,
-                cfg.eval.seed,
-                true,
-            )?
-        }
-        None => {
-            let mut p = baselines::by_name(policy, &cfg.env_scenario(), &cfg.baselines)?;
-            evaluate(
-                envs,
-                scenario,
-                p.as_mut(),
-                cfg.eval.episodes,
-                cfg.eval.seed,
-                true,
-            )?
-        }
-    };
+    let mut p = baselines::by_name(policy, &cfg.env_scenario(), &cfg.baselines)?;
+    let report = evaluate(
+        envs,
+        scenario,
+        p.as_mut(),
+        cfg.eval.episodes,
+        cfg.eval.seed,
+        true,
+    )?;
     write_atomic(&path, serde_json::to_string(&report)?.as_bytes())?;
     Ok(report)
 }
@@ -193,14 +406,32 @@ fn eval_job(
 /// The experiments, by id.
 pub const ALL: [&str; 8] = ["e1", "e2", "e3", "e4", "e5", "e6", "e7", "e8"];
 
-/// What one experiment sweeps.
+/// The baselines every sweep with baselines evaluates.
+pub const BASELINES: [&str; 4] = ["scan", "aco", "rrt", "oracle"];
+
+/// What one experiment trains and how it is shown.
 struct Plan {
-    title: &'static str,
+    title: String,
     x_name: &'static str,
-    points: Vec<(f64, TrainConfig)>,
+    jobs: Vec<Job>,
+    /// The baselines are evaluated at every job's scenario.
     baselines: bool,
-    /// The metric of the table and the figure.
-    metric: Metric,
+    show: Show,
+}
+
+/// How an experiment's results are shown.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Show {
+    /// A table and a figure of `metric` over the sweep.
+    Sweep(Metric),
+    /// Learning curves (E5).
+    Curves,
+    /// Learning curves and the table of every arm (E4).
+    Ablation,
+    /// The table of every cell and a figure of completion time per cell (E7).
+    Grid,
+    /// The trajectory of the one run, 2D and 3D (E8).
+    Trajectory,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -208,7 +439,6 @@ enum Metric {
     Time,
     Energy,
     Los,
-    Return,
 }
 
 impl Metric {
@@ -217,7 +447,6 @@ impl Metric {
             Self::Time => "completion time [s]",
             Self::Energy => "flight energy [kJ]",
             Self::Los => "LoS service ratio",
-            Self::Return => "return",
         }
     }
 
@@ -226,7 +455,6 @@ impl Metric {
             Self::Time => (r.completion_time.mean, r.completion_time.std),
             Self::Energy => (r.energy.mean / 1e3, r.energy.std / 1e3),
             Self::Los => (r.los_ratio.mean, r.los_ratio.std),
-            Self::Return => (r.episode_return.mean, r.episode_return.std),
         }
     }
 }
@@ -244,17 +472,27 @@ fn with_k(base: &TrainConfig, k: u32) -> TrainConfig {
     c
 }
 
+fn k_sweep(p: Preset) -> Vec<Job> {
+    let base = preset_config(p);
+    ks(p)
+        .into_iter()
+        .map(|k| Job {
+            name: format!("k{k}"),
+            x: f64::from(k),
+            label: "td3".into(),
+            cfg: with_k(&base, k),
+        })
+        .collect()
+}
+
 fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
     let base = preset_config(p);
-    let k_sweep = |metric| Plan {
-        title: "",
+    let sweep = |title: &str, show| Plan {
+        title: title.into(),
         x_name: "K",
-        points: ks(p)
-            .into_iter()
-            .map(|k| (f64::from(k), with_k(&base, k)))
-            .collect(),
-        baselines: true,
-        metric,
+        jobs: k_sweep(p),
+        baselines: show != Show::Curves,
+        show,
     };
     Ok(match id {
         "e1" => {
@@ -263,40 +501,186 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                 Preset::Paper => vec![50.0, 65.0, 80.0, 95.0, 110.0, 125.0, 140.0],
             };
             let k = if p == Preset::Quick { 5 } else { 25 };
+            let default_h = TrainConfig::default().scenario.altitude;
             Plan {
-                title: "E1: completion time vs altitude H",
+                title: "E1: completion time vs altitude H".into(),
                 x_name: "H [m]",
-                points: hs
+                jobs: hs
                     .into_iter()
                     .map(|h| {
                         let mut c = with_k(&base, k);
                         c.scenario.altitude = h;
-                        (h, c)
+                        Job {
+                            // At the default altitude it is the K sweep's run.
+                            name: if h == default_h {
+                                format!("k{k}")
+                            } else {
+                                format!("k{k}-h{h}")
+                            },
+                            x: h,
+                            label: "td3".into(),
+                            cfg: c,
+                        }
                     })
                     .collect(),
                 baselines: false,
-                metric: Metric::Time,
+                show: Show::Sweep(Metric::Time),
             }
         }
-        "e2" => Plan {
-            title: "E2: completion time vs K",
-            ..k_sweep(Metric::Time)
-        },
-        "e3" => Plan {
-            title: "E3: flight energy vs K",
-            ..k_sweep(Metric::Energy)
-        },
-        "e5" => Plan {
-            title: "E5: accumulated reward vs episode for several K",
-            baselines: false,
-            ..k_sweep(Metric::Return)
-        },
-        "e6" => Plan {
-            title: "E6: LoS service ratio vs K",
-            ..k_sweep(Metric::Los)
-        },
-        other => bail!("experiment {other:?} has no sweep plan (see `trainer experiment --help`)"),
+        "e2" => sweep("E2: completion time vs K", Show::Sweep(Metric::Time)),
+        "e3" => sweep("E3: flight energy vs K", Show::Sweep(Metric::Energy)),
+        "e5" => sweep(
+            "E5: accumulated reward vs episode for several K",
+            Show::Curves,
+        ),
+        "e6" => sweep("E6: LoS service ratio vs K", Show::Sweep(Metric::Los)),
+        "e4" => {
+            // The same fixed budget for every arm, no early stop, so that the curves compare.
+            let k = if p == Preset::Quick { 5 } else { 40 };
+            let mut base = with_k(&base, k);
+            if p == Preset::Paper {
+                base.episodes = 3000;
+            }
+            base.convergence.enabled = false;
+            let arm = |name: &str, off: fn(&mut crate::config::Tricks)| {
+                let mut c = base.clone();
+                off(&mut c.tricks);
+                (name.to_owned(), c)
+            };
+            let arms = vec![
+                arm("all-tricks", |_| {}),
+                arm("no-information-enhancement", |t| {
+                    t.information_enhancement = false
+                }),
+                arm("no-reward-shaping", |t| t.reward_shaping = false),
+                arm("no-dimension-spread", |t| t.dimension_spread = false),
+                arm("no-done-or-terminated", |t| t.done_or_terminated = false),
+            ];
+            Plan {
+                title: format!("E4: ablation of the tricks at K = {k}"),
+                x_name: "arm",
+                jobs: arms
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, (name, cfg))| Job {
+                        name: format!("k{k}-{name}"),
+                        x: i as f64,
+                        label: name,
+                        cfg,
+                    })
+                    .collect(),
+                baselines: false,
+                show: Show::Ablation,
+            }
+        }
+        "e7" => {
+            let k = if p == Preset::Quick { 5 } else { 25 };
+            let mut base = with_k(&base, k);
+            if p == Preset::Paper {
+                base.episodes = 3000;
+            }
+            let (gammas, buffers, hidden): (Vec<f64>, Vec<usize>, Vec<i64>) = match p {
+                Preset::Quick => (vec![0.8, 0.99], vec![5_000], vec![32]),
+                Preset::Paper => (
+                    vec![0.8, 0.9, 0.99],
+                    vec![50_000, 100_000, 150_000],
+                    vec![200, 400, 600],
+                ),
+            };
+            let mut cells: Vec<(String, TrainConfig)> = Vec::new();
+            for &b in &buffers {
+                for &g in &gammas {
+                    let mut c = base.clone();
+                    c.td3.gamma = g;
+                    c.td3.replay_capacity = b;
+                    cells.push((format!("gamma={g} buffer={b}"), c));
+                }
+                for &h in &hidden {
+                    let mut c = base.clone();
+                    c.td3.hidden = h;
+                    c.td3.replay_capacity = b;
+                    cells.push((format!("hidden={h} buffer={b}"), c));
+                }
+            }
+            // A cell equal to an earlier one (the default γ and the default width) shares its run.
+            let mut jobs: Vec<Job> = Vec::new();
+            for (i, (label, cfg)) in cells.into_iter().enumerate() {
+                let name = jobs
+                    .iter()
+                    .find(|j| j.cfg == cfg)
+                    .map(|j| j.name.clone())
+                    .unwrap_or_else(|| {
+                        format!("k{k}-grid-{}", label.replace("=", "").replace(' ', "-"))
+                    });
+                jobs.push(Job {
+                    name,
+                    x: i as f64,
+                    label,
+                    cfg,
+                });
+            }
+            Plan {
+                title: format!("E7: hyper-parameter grids at K = {k}"),
+                x_name: "cell",
+                jobs,
+                baselines: false,
+                show: Show::Grid,
+            }
+        }
+        "e8" => {
+            let k = if p == Preset::Quick { 8 } else { 40 };
+            Plan {
+                title: format!("E8: trajectory of TD3 at K = {k}"),
+                x_name: "K",
+                jobs: vec![Job {
+                    name: format!("k{k}"),
+                    x: f64::from(k),
+                    label: "td3".into(),
+                    cfg: with_k(&base, k),
+                }],
+                baselines: false,
+                show: Show::Trajectory,
+            }
+        }
+        other => bail!(
+            "unknown experiment {other:?}; expected one of {}",
+            ALL.join(", ")
+        ),
     })
+}
+
+/// The distinct runs of a plan, in order (a grid's repeated cell is one job).
+fn distinct(jobs: &[Job]) -> Vec<&Job> {
+    let mut out: Vec<&Job> = Vec::new();
+    for j in jobs {
+        if !out.iter().any(|o| o.name == j.name) {
+            out.push(j);
+        }
+    }
+    out
+}
+
+/// Experiment `id`'s jobs and where each stands, for `--list-jobs`.
+pub fn list_jobs(id: &str, preset: Preset, out: &Path) -> anyhow::Result<Vec<JobStatus>> {
+    let plan = plan(id, preset)?;
+    let root = jobs_root(out, preset);
+    Ok(distinct(&plan.jobs)
+        .into_iter()
+        .enumerate()
+        .map(|(i, j)| status(&root, i, j))
+        .collect())
+}
+
+/// What [`run_with`] does beyond the whole experiment.
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    /// Only this job (an index into [`list_jobs`]); the tables are written only once every job
+    /// is done.
+    pub job: Option<usize>,
+    /// Copy every finished run's model files into `<models>/<job name>/`.
+    pub models: Option<PathBuf>,
+    /// Threads of the training runs (None: the preset's).
+    pub threads: Option<i32>,
 }
 
 /// Runs experiment `id` with `preset`, writing into `out`; returns the files written.
@@ -306,85 +690,251 @@ pub fn run(
     out: &Path,
     envs_urls: &[String],
 ) -> anyhow::Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    match id {
-        "e4" => return ablation(preset, out, envs_urls),
-        "e7" => return grids(preset, out, envs_urls),
-        "e8" => return trajectory(preset, out, envs_urls),
-        _ => {}
-    }
+    run_with(id, preset, out, envs_urls, &Options::default())
+}
+
+/// Runs experiment `id` (every job, or `opts.job` only) and, once every job is done, writes its
+/// results; returns the files written.
+pub fn run_with(
+    id: &str,
+    preset: Preset,
+    out: &Path,
+    envs_urls: &[String],
+    opts: &Options,
+) -> anyhow::Result<Vec<PathBuf>> {
     let plan = plan(id, preset)?;
-    let episodes: u64 = plan.points.iter().map(|(_, c)| c.episodes).sum();
-    announce(
-        &format!(
-            "{}: {} training runs ({} episodes in all){}, preset {:?}",
-            plan.title,
-            plan.points.len(),
-            episodes,
-            if plan.baselines {
-                " and the baselines"
-            } else {
-                ""
-            },
-            preset
-        ),
-        &plan.points.iter().map(|p| &p.1).collect::<Vec<_>>(),
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let root = jobs_root(out, preset);
+    let jobs = distinct(&plan.jobs);
+    let chosen: Vec<&Job> = match opts.job {
+        Some(i) => vec![*jobs.get(i).with_context(|| {
+            format!(
+                "--job {i}: {id} ({}) has {} jobs, 0..={} (see --list-jobs)",
+                preset.name(),
+                jobs.len(),
+                jobs.len().saturating_sub(1)
+            )
+        })?],
+        None => jobs.clone(),
+    };
+    let todo: Vec<&TrainConfig> = chosen
+        .iter()
+        .filter(|j| !job_dir(&root, j).join("done.json").exists())
+        .map(|j| &j.cfg)
+        .collect();
+    println!(
+        "{}, preset {}: {} of {} training runs to do{}\nexpected: at most {:.0} s of TD3 updates (every episode at N_max steps, update cost measured now), plus environment steps and evaluations",
+        plan.title,
+        preset.name(),
+        todo.len(),
+        chosen.len(),
+        if plan.baselines {
+            ", and the baselines"
+        } else {
+            ""
+        },
+        expected_seconds(&todo)
     );
     let envs = Envs::start(envs_urls)?;
-    let mut rows = Vec::new();
-    let mut curves: Vec<(String, Vec<EpisodeRecord>)> = Vec::new();
-    for (x, cfg) in &plan.points {
-        let mut cfg = cfg.clone();
-        cfg.envs = envs.urls.clone();
-        let name = format!(
-            "{}{}",
-            plan.x_name.split(' ').next().unwrap_or("x").to_lowercase(),
-            x
+    for job in &chosen {
+        let dir = train_job(&root, &envs, job, opts.threads)?;
+        if plan.baselines {
+            for b in BASELINES {
+                eval_baseline(&root, &envs, &job.cfg, b)?;
+            }
+        }
+        if let Some(m) = &opts.models {
+            export_model(&dir, &m.join(&job.name))?;
+            println!("job {}: model in {}", job.name, m.join(&job.name).display());
+        }
+    }
+    let pending: Vec<&str> = jobs
+        .iter()
+        .filter(|j| !job_dir(&root, j).join("done.json").exists())
+        .map(|j| j.name.as_str())
+        .collect();
+    if !pending.is_empty() {
+        println!(
+            "{id}: {} jobs still to run ({}); the tables are written once all are done",
+            pending.len(),
+            pending.join(", ")
         );
-        let dir = train_job(&jobs_root(out), &name, cfg.clone())?;
-        curves.push((format!("{} = {x}", plan.x_name), metrics::read(&dir)?));
-        let r = eval_job(&jobs_root(out), &envs, &cfg, "td3", Some(&dir))?;
+        envs.stop();
+        return Ok(Vec::new());
+    }
+    let written = tabulate(id, &plan, &root, &envs, out);
+    envs.stop();
+    written
+}
+
+/// Reads every job's evaluation (and the baselines') and writes the experiment's results.
+fn tabulate(
+    id: &str,
+    plan: &Plan,
+    root: &Path,
+    envs: &Envs,
+    out: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let mut rows = Vec::new();
+    let mut runs: Vec<(&Job, PathBuf)> = Vec::new();
+    for job in &plan.jobs {
+        let dir = job_dir(root, job);
+        let eval: EvalReport = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("eval.json"))
+                .with_context(|| format!("{}: no eval.json", dir.display()))?,
+        )?;
         rows.push(Row {
             x_name: plan.x_name.into(),
-            x: *x,
-            policy: "td3".into(),
-            eval: r,
-            run_dir: Some(dir),
+            x: job.x,
+            policy: job.label.clone(),
+            eval,
+            run_dir: Some(dir.clone()),
         });
+        if !runs.iter().any(|r| r.0.name == job.name) {
+            runs.push((job, dir));
+        }
         if plan.baselines {
-            for b in ["scan", "aco", "rrt", "oracle"] {
-                let r = eval_job(&jobs_root(out), &envs, &cfg, b, None)?;
+            for b in BASELINES {
                 rows.push(Row {
                     x_name: plan.x_name.into(),
-                    x: *x,
+                    x: job.x,
                     policy: b.into(),
-                    eval: r,
+                    eval: eval_baseline(root, envs, &job.cfg, b)?,
                     run_dir: None,
                 });
             }
         }
     }
-    envs.stop();
     let mut written = Vec::new();
     let json = out.join("results.json");
     write_atomic(&json, serde_json::to_string_pretty(&rows)?.as_bytes())?;
     written.push(json);
+    let mut md = match plan.show {
+        Show::Sweep(m) => markdown(plan, m, &rows),
+        Show::Curves => markdown(plan, Metric::Time, &rows),
+        Show::Ablation | Show::Grid | Show::Trajectory => run_table(&plan.title, &rows),
+    };
+    md.push_str(&runs_table(&runs));
     let table = out.join("table.md");
-    write_atomic(&table, markdown(&plan, &rows).as_bytes())?;
+    write_atomic(&table, md.as_bytes())?;
     written.push(table);
     let fig = out.join(format!("{id}.png"));
-    if plan.metric == Metric::Return {
-        plot::curves(
-            &curves,
+    let curves = || -> anyhow::Result<Vec<(String, Vec<EpisodeRecord>)>> {
+        runs.iter()
+            .map(|(j, d)| {
+                let label = if plan.show == Show::Ablation {
+                    j.label.clone()
+                } else {
+                    format!("{} = {}", plan.x_name, j.x)
+                };
+                Ok((label, metrics::read(d)?))
+            })
+            .collect()
+    };
+    match plan.show {
+        Show::Sweep(m) => {
+            plot::sweep(&series(&rows, m), plan.x_name, m.name(), &plan.title, &fig)?;
+        }
+        Show::Curves => plot::curves(
+            &curves()?,
             &format!("{} (mean of 10 episodes)", plan.title),
             &fig,
-        )?;
-    } else {
-        let series = series(&rows, plan.metric);
-        plot::sweep(&series, plan.x_name, plan.metric.name(), plan.title, &fig)?;
+        )?,
+        Show::Ablation => plot::curves(&curves()?, &plan.title, &fig)?,
+        Show::Grid => {
+            let series: Vec<(String, Vec<(f64, f64)>)> = rows
+                .iter()
+                .map(|r| (r.policy.clone(), vec![(r.x, r.eval.completion_time.mean)]))
+                .collect();
+            plot::sweep(
+                &series,
+                "cell",
+                "completion time [s]",
+                "E7: completion time per cell",
+                &fig,
+            )?;
+        }
+        Show::Trajectory => {
+            let (job, dir) = &runs[0];
+            let map: plot::MapInfo =
+                serde_json::from_str(&std::fs::read_to_string(dir.join("map.json"))?)
+                    .context("map.json")?;
+            let eval = &rows[0].eval;
+            let ep = eval
+                .per_episode
+                .iter()
+                .find(|e| e.completed)
+                .or(eval.per_episode.first())
+                .context("no evaluation episode")?;
+            let title = format!(
+                "E8: TD3, K = {}, seed {}: {} steps, {:.1} s, {}",
+                job.x,
+                ep.seed,
+                ep.steps,
+                ep.completion_time,
+                if ep.completed {
+                    "every node served"
+                } else {
+                    "incomplete"
+                }
+            );
+            plot::trajectory(&map, &ep.trajectory, &title, &fig)?;
+            let fig3d = out.join(format!("{id}-3d.png"));
+            plot::trajectory_3d(
+                &map,
+                &ep.trajectory,
+                job.cfg.scenario.altitude,
+                &title,
+                &fig3d,
+            )?;
+            written.push(fig3d);
+        }
     }
     written.push(fig);
     Ok(written)
+}
+
+/// A commit hash cut to 12 digits, its `-dirty` mark kept.
+fn short_commit(c: &str) -> String {
+    let (hash, dirty) = c.split_once('-').unwrap_or((c, ""));
+    let short: String = hash.chars().take(12).collect();
+    if dirty.is_empty() {
+        short
+    } else {
+        format!("{short}-{dirty}")
+    }
+}
+
+/// Where each run stopped and why, and what trained it.
+fn runs_table(runs: &[(&Job, PathBuf)]) -> String {
+    let mut s = String::from(
+        "\n## Runs\n\n| run | stopped at episode | why | training wall-clock [s] | trainer commit |\n|---|---|---|---|---|\n",
+    );
+    for (job, dir) in runs {
+        let stop = read_json(&stop_path(dir)).unwrap_or_default();
+        let commits: Vec<String> = std::fs::read_to_string(dir.join("invocations.jsonl"))
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter_map(|v| v.get("commit").and_then(|c| c.as_str()).map(short_commit))
+            .fold(Vec::new(), |mut acc: Vec<String>, c: String| {
+                if !acc.contains(&c) {
+                    acc.push(c);
+                }
+                acc
+            });
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.0} | {} |\n",
+            job.name,
+            stop.get("episode")
+                .map(|v| v.to_string())
+                .unwrap_or_default(),
+            stop.get("detail").and_then(|v| v.as_str()).unwrap_or(""),
+            stop.get("wall_s").and_then(|v| v.as_f64()).unwrap_or(0.0),
+            commits.join(", ")
+        ));
+    }
+    s
 }
 
 fn series(rows: &[Row], m: Metric) -> Vec<(String, Vec<(f64, f64)>)> {
@@ -399,7 +949,7 @@ fn series(rows: &[Row], m: Metric) -> Vec<(String, Vec<(f64, f64)>)> {
     out
 }
 
-fn markdown(plan: &Plan, rows: &[Row]) -> String {
+fn markdown(plan: &Plan, metric: Metric, rows: &[Row]) -> String {
     let mut policies: Vec<&str> = Vec::new();
     for r in rows {
         if !policies.contains(&r.policy.as_str()) {
@@ -411,7 +961,7 @@ fn markdown(plan: &Plan, rows: &[Row]) -> String {
     let mut s = format!(
         "# {}\n\n{} (mean ± std over the evaluation episodes; completed/episodes in brackets)\n\n| {} |",
         plan.title,
-        plan.metric.name(),
+        metric.name(),
         plan.x_name
     );
     for p in &policies {
@@ -425,7 +975,7 @@ fn markdown(plan: &Plan, rows: &[Row]) -> String {
         for p in &policies {
             match rows.iter().find(|r| r.x == x && r.policy == *p) {
                 Some(r) => {
-                    let (m, d) = plan.metric.of(&r.eval);
+                    let (m, d) = metric.of(&r.eval);
                     let done = (r.eval.completion_rate * r.eval.episodes as f64).round();
                     s.push_str(&format!(" {m:.2} ± {d:.2} ({done}/{}) |", r.eval.episodes));
                 }
@@ -437,194 +987,8 @@ fn markdown(plan: &Plan, rows: &[Row]) -> String {
     s
 }
 
-/// E4: the ablation of the four tricks at K = 40 (quick: K = 5): learning curves and critic loss
-/// of the full method and of each trick switched off, and their evaluations.
-fn ablation(preset: Preset, out: &Path, envs_urls: &[String]) -> anyhow::Result<Vec<PathBuf>> {
-    let k = if preset == Preset::Quick { 5 } else { 40 };
-    let base = with_k(&preset_config(preset), k);
-    let variants: Vec<(&str, TrainConfig)> = vec![
-        ("full", base.clone()),
-        ("no-information-enhancement", {
-            let mut c = base.clone();
-            c.tricks.information_enhancement = false;
-            c
-        }),
-        ("no-reward-shaping", {
-            let mut c = base.clone();
-            c.tricks.reward_shaping = false;
-            c
-        }),
-        ("no-dimension-spread", {
-            let mut c = base.clone();
-            c.tricks.dimension_spread = false;
-            c
-        }),
-        ("no-done-or-terminated", {
-            let mut c = base.clone();
-            c.tricks.done_or_terminated = false;
-            c
-        }),
-    ];
-    announce(
-        &format!(
-            "E4: ablation of the four tricks at K = {k}: {} training runs of {} episodes, preset {preset:?}",
-            variants.len(),
-            base.episodes
-        ),
-        &variants.iter().map(|v| &v.1).collect::<Vec<_>>(),
-    );
-    let envs = Envs::start(envs_urls)?;
-    let mut rows = Vec::new();
-    let mut curves = Vec::new();
-    for (i, (name, cfg)) in variants.iter().enumerate() {
-        let mut cfg = cfg.clone();
-        cfg.envs = envs.urls.clone();
-        let dir = train_job(&jobs_root(out), name, cfg.clone())?;
-        curves.push((name.to_string(), metrics::read(&dir)?));
-        let eval = eval_job(&jobs_root(out), &envs, &cfg, name, Some(&dir))?;
-        rows.push(Row {
-            x_name: "variant".into(),
-            x: i as f64,
-            policy: name.to_string(),
-            eval,
-            run_dir: Some(dir),
-        });
-    }
-    envs.stop();
-    finish(out, "e4", &rows, "E4: ablation of the tricks", |fig| {
-        plot::curves(&curves, &format!("E4 (K = {k})"), fig)
-    })
-}
-
-/// E7: hyper-parameter grids at K = 25 (quick: K = 5): γ × replay size and hidden units ×
-/// replay size, TD3 completion time in each cell.
-fn grids(preset: Preset, out: &Path, envs_urls: &[String]) -> anyhow::Result<Vec<PathBuf>> {
-    let k = if preset == Preset::Quick { 5 } else { 25 };
-    let base = with_k(&preset_config(preset), k);
-    let (gammas, buffers, hidden): (Vec<f64>, Vec<usize>, Vec<i64>) = match preset {
-        Preset::Quick => (vec![0.8, 0.99], vec![5_000], vec![32]),
-        Preset::Paper => (
-            vec![0.8, 0.9, 0.99],
-            vec![10_000, 50_000, 100_000],
-            vec![100, 200, 400],
-        ),
-    };
-    let mut cells: Vec<(String, TrainConfig)> = Vec::new();
-    for &b in &buffers {
-        for &g in &gammas {
-            let mut c = base.clone();
-            c.td3.gamma = g;
-            c.td3.replay_capacity = b;
-            cells.push((format!("gamma={g} buffer={b}"), c));
-        }
-        for &h in &hidden {
-            let mut c = base.clone();
-            c.td3.hidden = h;
-            c.td3.replay_capacity = b;
-            cells.push((format!("hidden={h} buffer={b}"), c));
-        }
-    }
-    announce(
-        &format!(
-            "E7: hyper-parameter grids at K = {k}: {} training runs of {} episodes, preset {preset:?}",
-            cells.len(),
-            base.episodes
-        ),
-        &cells.iter().map(|c| &c.1).collect::<Vec<_>>(),
-    );
-    let envs = Envs::start(envs_urls)?;
-    let mut rows = Vec::new();
-    for (i, (name, cfg)) in cells.iter().enumerate() {
-        let mut cfg = cfg.clone();
-        cfg.envs = envs.urls.clone();
-        let dir = train_job(&jobs_root(out), &name.replace(['=', ' '], "-"), cfg.clone())?;
-        let eval = eval_job(&jobs_root(out), &envs, &cfg, "td3", Some(&dir))?;
-        rows.push(Row {
-            x_name: "cell".into(),
-            x: i as f64,
-            policy: name.clone(),
-            eval,
-            run_dir: Some(dir),
-        });
-    }
-    envs.stop();
-    let series: Vec<(String, Vec<(f64, f64)>)> = rows
-        .iter()
-        .map(|r| (r.policy.clone(), vec![(r.x, r.eval.completion_time.mean)]))
-        .collect();
-    finish(out, "e7", &rows, "E7: hyper-parameter grids", |fig| {
-        plot::sweep(
-            &series,
-            "cell",
-            "completion time [s]",
-            "E7: completion time per cell",
-            fig,
-        )
-    })
-}
-
-/// E8: the trajectory of a trained policy at K = 40 (quick: K = 8) on the map, 2D and 3D.
-fn trajectory(preset: Preset, out: &Path, envs_urls: &[String]) -> anyhow::Result<Vec<PathBuf>> {
-    let k = if preset == Preset::Quick { 8 } else { 40 };
-    let mut cfg = with_k(&preset_config(preset), k);
-    announce(
-        &format!(
-            "E8: trajectory of TD3 at K = {k}: 1 training run of {} episodes, preset {preset:?}",
-            cfg.episodes
-        ),
-        &[&cfg],
-    );
-    let envs = Envs::start(envs_urls)?;
-    cfg.envs = envs.urls.clone();
-    let dir = train_job(&jobs_root(out), "k", cfg.clone())?;
-    let eval = eval_job(&jobs_root(out), &envs, &cfg, "td3", Some(&dir))?;
-    envs.stop();
-    let map: plot::MapInfo = serde_json::from_str(&std::fs::read_to_string(dir.join("map.json"))?)
-        .context("map.json")?;
-    let ep = eval
-        .per_episode
-        .iter()
-        .find(|e| e.completed)
-        .or(eval.per_episode.first())
-        .context("no evaluation episode")?
-        .clone();
-    let title = format!(
-        "E8: TD3, K = {k}, seed {}: {} steps, {:.1} s, {}",
-        ep.seed,
-        ep.steps,
-        ep.completion_time,
-        if ep.completed {
-            "every node served"
-        } else {
-            "incomplete"
-        }
-    );
-    let rows = vec![Row {
-        x_name: "K".into(),
-        x: f64::from(k),
-        policy: "td3".into(),
-        eval,
-        run_dir: Some(dir),
-    }];
-    let fig3d = out.join("e8-3d.png");
-    plot::trajectory_3d(&map, &ep.trajectory, cfg.scenario.altitude, &title, &fig3d)?;
-    let mut written = finish(out, "e8", &rows, "E8: trajectory", |fig| {
-        plot::trajectory(&map, &ep.trajectory, &title, fig)
-    })?;
-    written.push(fig3d);
-    Ok(written)
-}
-
-/// Writes `results.json`, `table.md` (completion time, energy, LoS per row) and `<id>.png`.
-fn finish(
-    out: &Path,
-    id: &str,
-    rows: &[Row],
-    title: &str,
-    figure: impl FnOnce(&Path) -> anyhow::Result<()>,
-) -> anyhow::Result<Vec<PathBuf>> {
-    let json = out.join("results.json");
-    write_atomic(&json, serde_json::to_string_pretty(rows)?.as_bytes())?;
+/// The table of every run: completion, time, energy, LoS (E4, E7, E8).
+fn run_table(title: &str, rows: &[Row]) -> String {
     let mut md = format!(
         "# {title}\n\n| run | completed | completion time [s] | flight energy [kJ] | LoS service ratio |\n|---|---|---|---|---|\n"
     );
@@ -642,9 +1006,5 @@ fn finish(
             e.los_ratio.mean
         ));
     }
-    let table = out.join("table.md");
-    write_atomic(&table, md.as_bytes())?;
-    let fig = out.join(format!("{id}.png"));
-    figure(&fig)?;
-    Ok(vec![json, table, fig])
+    md
 }

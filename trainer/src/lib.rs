@@ -14,6 +14,7 @@
 //! - [`td3`]: the agent: target, update (sharded over threads), policy delay, Polyak.
 //! - [`envs`]: lanes over one or many env-servers, with exact failover and restore.
 //! - [`train`]: the training loop, checkpoints, resume.
+//! - [`convergence`]: the early-stop rule, a function of the episode history.
 //! - [`checkpoint`]: atomic safetensors checkpoints with JSON state.
 //! - [`metrics`]: per-episode JSONL/CSV.
 //! - [`eval`]: the 25-episode evaluation protocol and the [`eval::Policy`] trait.
@@ -27,6 +28,7 @@ pub mod bench;
 pub mod blas;
 pub mod checkpoint;
 pub mod config;
+pub mod convergence;
 pub mod envs;
 pub mod eval;
 pub mod experiments;
@@ -41,3 +43,7 @@ pub mod td3;
 pub mod train;
 
 pub use config::TrainConfig;
+
+/// The commit this trainer was built from (`-dirty` if tracked files differed; `unknown`
+/// outside a git checkout), recorded in every run.
+pub const COMMIT: &str = env!("UAVDC_COMMIT");

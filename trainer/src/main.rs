@@ -2,14 +2,16 @@
 //! Thin: parse and validate, set up logging, run, map errors to exit codes (64 bad usage,
 //! 1 failure, 130 interrupted).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use uavdc_trainer::baselines;
 use uavdc_trainer::eval::{Policy, Td3Policy, evaluate};
-use uavdc_trainer::train::{Envs, checkpoint_config, checkpoint_path, load_actor, train};
+use uavdc_trainer::train::{
+    Envs, checkpoint_config, checkpoint_path, load_actor, resolve_checkpoint, train,
+};
 use uavdc_trainer::{TrainConfig, bench, experiments, plot};
 
 #[derive(Debug, Parser)]
@@ -38,6 +40,8 @@ enum Cmd {
     Experiment(ExperimentArgs),
     /// Benchmark TD3 updates against PyTorch eager and a large matmul.
     Bench(bench::BenchArgs),
+    /// Ship a finished run as a model folder: config, policy-only checkpoint, evaluation, metrics.
+    Export(ExportArgs),
 }
 
 #[derive(Debug, Args)]
@@ -53,6 +57,31 @@ struct ExperimentArgs {
     /// Environment server URL (repeatable); none: an embedded server.
     #[arg(long = "env")]
     envs: Vec<String>,
+    /// List the experiment's jobs (one training run each) with their index and state, and stop.
+    #[arg(long, conflicts_with = "job")]
+    list_jobs: bool,
+    /// Run only the job with this index (see --list-jobs): one process per job on a cluster,
+    /// over a shared results folder; the tables are written once every job is done.
+    #[arg(long)]
+    job: Option<usize>,
+    /// Copy every finished run's model files (config, policy-only checkpoint, evaluation,
+    /// metrics) into DIR/<job name>/.
+    #[arg(long, value_name = "DIR")]
+    models: Option<PathBuf>,
+    /// Threads of each training run's updates (0: all cores; default: the preset's). A run
+    /// resumed with another count continues correctly but not bit for bit.
+    #[arg(long)]
+    threads: Option<i32>,
+}
+
+#[derive(Debug, Args)]
+struct ExportArgs {
+    /// A finished run directory.
+    #[arg(long)]
+    run_dir: PathBuf,
+    /// The model folder to write (e.g. models/k25).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -111,7 +140,8 @@ struct EvalArgs {
     /// Seed of the first episode (default: the run's eval.seed).
     #[arg(long)]
     seed: Option<u64>,
-    /// Where to write the JSON report (default: eval.json beside the checkpoint).
+    /// Where to write the JSON report (default: eval.json beside the checkpoint; for a baseline,
+    /// runs/baselines/eval-<name>.json).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -162,14 +192,6 @@ fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
     Ok(cfg)
 }
 
-fn resolve_checkpoint(p: &Path) -> PathBuf {
-    if p.is_dir() {
-        checkpoint_path(p)
-    } else {
-        p.to_path_buf()
-    }
-}
-
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.cmd {
         Cmd::Train(a) => {
@@ -189,6 +211,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 s.recent_episodes,
                 100.0 * s.recent_completion
             );
+            if let Some(why) = &s.stop_detail {
+                println!("stopped early, {why}");
+            }
             println!("checkpoint: {}", checkpoint_path(&cfg.run_dir).display());
             if s.interrupted {
                 println!(
@@ -246,7 +271,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                             return Ok(ExitCode::from(64));
                         }
                         let policy = baselines::by_name(name, &cfg.env_scenario(), &cfg.baselines)?;
-                        (policy, cfg, PathBuf::from(format!("eval-{name}.json")))
+                        (
+                            policy,
+                            cfg,
+                            PathBuf::from(format!("runs/baselines/eval-{name}.json")),
+                        )
                     }
                     (None, None) => {
                         eprintln!(
@@ -296,12 +325,33 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
                 return Ok(ExitCode::from(64));
             }
-            let preset = format!("{:?}", a.preset).to_lowercase();
+            let preset = a.preset.name();
             let out = a
                 .out
                 .unwrap_or_else(|| PathBuf::from(format!("results/{id}-{preset}")));
+            if a.list_jobs {
+                let jobs = experiments::list_jobs(&id, a.preset, &out)?;
+                println!("{id} ({preset}): {} jobs", jobs.len());
+                for j in jobs {
+                    println!(
+                        "{:>3}  {:<40} {:<8} {:>5}/{:<5} episodes  {}",
+                        j.index,
+                        j.name,
+                        j.state,
+                        j.episodes,
+                        j.budget,
+                        j.stop.unwrap_or_default()
+                    );
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let started = std::time::Instant::now();
-            for p in experiments::run(&id, a.preset, &out, &a.envs)? {
+            let opts = experiments::Options {
+                job: a.job,
+                models: a.models.clone(),
+                threads: a.threads,
+            };
+            for p in experiments::run_with(&id, a.preset, &out, &a.envs, &opts)? {
                 println!("wrote {}", p.display());
             }
             println!(
@@ -312,6 +362,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Bench(a) => {
             bench::run(&a)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Export(a) => {
+            experiments::export_model(&a.run_dir, &a.out)?;
+            println!("model: {}", a.out.display());
             Ok(ExitCode::SUCCESS)
         }
     }

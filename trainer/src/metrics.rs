@@ -142,12 +142,105 @@ fn truncate_lines(path: &PathBuf, n: usize) -> anyhow::Result<()> {
     crate::checkpoint::write_atomic(path, text.as_bytes())
 }
 
-/// Reads `metrics.jsonl` of a run.
+/// Reads the episodes of a run: `metrics.jsonl`, or where a shipped model carries only the CSV,
+/// `metrics.csv`.
 pub fn read(dir: &Path) -> anyhow::Result<Vec<EpisodeRecord>> {
     let p = dir.join("metrics.jsonl");
+    if !p.exists() && dir.join("metrics.csv").exists() {
+        return read_csv(&dir.join("metrics.csv"));
+    }
     let f = File::open(&p).with_context(|| format!("cannot read {}", p.display()))?;
     BufReader::new(f)
         .lines()
         .map(|l| Ok(serde_json::from_str(&l?)?))
         .collect()
+}
+
+/// Reads a `metrics.csv` written by [`MetricsWriter`].
+fn read_csv(p: &Path) -> anyhow::Result<Vec<EpisodeRecord>> {
+    let f = File::open(p).with_context(|| format!("cannot read {}", p.display()))?;
+    let mut lines = BufReader::new(f).lines();
+    let header = lines.next().transpose()?.unwrap_or_default();
+    if header != CSV_HEADER {
+        anyhow::bail!("{}: unexpected header {header:?}", p.display());
+    }
+    lines
+        .enumerate()
+        .map(|(i, l)| {
+            let l = l?;
+            let c: Vec<&str> = l.split(',').collect();
+            let bad = || anyhow::anyhow!("{} line {}: {l:?}", p.display(), i + 2);
+            if c.len() != 17 {
+                return Err(bad());
+            }
+            let f = |j: usize| c[j].parse::<f64>().map_err(|_| bad());
+            let u = |j: usize| c[j].parse::<u64>().map_err(|_| bad());
+            let o = |j: usize| {
+                if c[j].is_empty() {
+                    Ok(None)
+                } else {
+                    f(j).map(Some)
+                }
+            };
+            Ok(EpisodeRecord {
+                episode: u(0)?,
+                lane: u(1)? as u32,
+                episode_return: f(2)?,
+                steps: u(3)? as u32,
+                completed: c[4].parse().map_err(|_| bad())?,
+                completion_time: f(5)?,
+                energy: f(6)?,
+                served: u(7)? as u32,
+                los_ratio: f(8)?,
+                path_length: f(9)?,
+                boundary_violations: u(10)? as u32,
+                critic_loss: o(11)?,
+                actor_loss: o(12)?,
+                sigma: f(13)?,
+                env_steps: u(14)?,
+                updates: u(15)?,
+                wall_s: f(16)?,
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_csv_reads_back_exactly_what_the_jsonl_holds() {
+        let dir = std::env::temp_dir().join(format!("uavdc-metrics-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = MetricsWriter::open(&dir, 0).unwrap();
+        for i in 1..=3u64 {
+            w.write(&EpisodeRecord {
+                episode: i,
+                lane: 0,
+                episode_return: -12.345_678_9 * i as f64,
+                steps: 40 + i as u32,
+                completed: i != 2,
+                completion_time: 123.456_789_012_3 + i as f64,
+                energy: 2.1e4 / 3.0,
+                served: 7,
+                los_ratio: 1.0 / 3.0,
+                path_length: 1234.5,
+                boundary_violations: 1,
+                critic_loss: (i > 1).then_some(0.1 + 0.2),
+                actor_loss: None,
+                sigma: 0.6 * 0.999f64.powi(i as i32),
+                env_steps: 100 * i,
+                updates: 90 * i,
+                wall_s: 1.5 * i as f64,
+            })
+            .unwrap();
+        }
+        let from_jsonl = read(&dir).unwrap();
+        std::fs::remove_file(dir.join("metrics.jsonl")).unwrap();
+        assert_eq!(read(&dir).unwrap(), from_jsonl);
+        assert_eq!(from_jsonl.len(), 3);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

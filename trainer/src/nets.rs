@@ -118,6 +118,12 @@ impl ParamSet {
         &self.names
     }
 
+    /// The parameters as tensors of their own shapes (aliasing the flat storage), in storage
+    /// order.
+    pub fn views(&self) -> &[Tensor] {
+        &self.views
+    }
+
     /// A deep copy with its own storage (targets start as copies of their online networks).
     fn deep_clone(&self, specs: &[ParamSpec]) -> Self {
         Self::from_values(specs, &to_vec(&self.flat))

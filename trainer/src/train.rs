@@ -102,6 +102,30 @@ pub struct Summary {
     pub update_s: f64,
     /// Stopped by SIGINT/SIGTERM before the budget.
     pub interrupted: bool,
+    /// Why it stopped: `budget`, `converged` or `interrupted`.
+    pub stop: &'static str,
+    /// The convergence rule's verdict when it stopped the run.
+    pub stop_detail: Option<String>,
+}
+
+/// `stop.json` of a run directory: how a finished run (not an interrupted one) ended.
+pub fn stop_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("stop.json")
+}
+
+/// Appends one line about this invocation of [`train`] to the run's `invocations.jsonl`: the
+/// trainer's commit, the episodes it started and ended at, its threads and how it ended.
+fn log_invocation(run_dir: &Path, line: &serde_json::Value) -> anyhow::Result<()> {
+    use std::io::Write;
+    let p = run_dir.join("invocations.jsonl");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&p)
+        .with_context(|| format!("cannot write {}", p.display()))?;
+    writeln!(f, "{line}")?;
+    f.sync_all()?;
+    Ok(())
 }
 
 /// A tokio runtime for the gRPC client and, when no server is given, an embedded env-server.
@@ -435,9 +459,124 @@ pub fn checkpoint_config(run_dir: &Path) -> anyhow::Result<TrainConfig> {
     Ok(s.config)
 }
 
-/// Loads the actor of a checkpoint (for evaluation), with its config.
+/// The policy-only checkpoint of a run directory (written by [`write_policy`]).
+pub fn policy_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("policy.safetensors")
+}
+
+/// The checkpoint a run directory (or a shipped model's directory) evaluates with: the full
+/// checkpoint when there is one, else the policy-only one.
+pub fn resolve_checkpoint(p: &Path) -> PathBuf {
+    if !p.is_dir() {
+        return p.to_path_buf();
+    }
+    let full = checkpoint_path(p);
+    if full.exists() { full } else { policy_path(p) }
+}
+
+/// What a policy-only checkpoint says about itself, beside its tensors.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct PolicyState {
+    /// `"uavdc.policy"`.
+    format: String,
+    /// Version of this layout.
+    version: u32,
+    config: TrainConfig,
+    /// The actor's parameter names, in storage order (each a tensor `actor.<name>`).
+    params: Vec<String>,
+    /// The observation layout the actor reads (K, and which tricks shape its input).
+    k: usize,
+    information_enhancement: bool,
+    dimension_spread: bool,
+    /// The maps from the actor's `[-1, 1]²` to `[θ, v]`.
+    v_max: f64,
+    episodes: u64,
+    updates: u64,
+    commit: String,
+}
+
+/// Writes the actor of the checkpoint at `checkpoint` to `out` as a policy-only safetensors file:
+/// one tensor per parameter (`actor.l1.w`, …, weights `[in, out]`) and, in the metadata, the
+/// config and the input layout: enough to act and evaluate, a few hundred KB, no critics,
+/// optimiser state or replay buffer.
+pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
+    let (agent, cfg) = load_actor(checkpoint)?;
+    let (_, state) = checkpoint::read(checkpoint)?;
+    let (episodes, updates) = match serde_json::from_str::<State>(&state) {
+        Ok(s) => (s.episodes, s.updates),
+        Err(_) => {
+            let p: PolicyState = serde_json::from_str(&state).context("checkpoint state")?;
+            (p.episodes, p.updates)
+        }
+    };
+    let mut t = Tensors::new();
+    for (name, view) in agent
+        .actor
+        .params
+        .names()
+        .iter()
+        .zip(agent.actor.params.views())
+    {
+        let shape: Vec<usize> = view.size().iter().map(|&d| d as usize).collect();
+        t.insert(format!("actor.{name}"), (to_vec(view), shape));
+    }
+    let l = agent.layout;
+    let meta = PolicyState {
+        format: "uavdc.policy".into(),
+        version: 1,
+        config: TrainConfig {
+            envs: Vec::new(),
+            ..cfg.clone()
+        },
+        params: agent.actor.params.names().to_vec(),
+        k: l.k,
+        information_enhancement: l.information_enhancement,
+        dimension_spread: l.dimension_spread,
+        v_max: cfg.scenario.max_speed,
+        episodes,
+        updates,
+        commit: crate::COMMIT.into(),
+    };
+    checkpoint::write(out, &t, &serde_json::to_string(&meta)?)
+}
+
+/// Loads the actor of a checkpoint (for evaluation), with its config: a full training
+/// checkpoint or a policy-only one ([`write_policy`]; its critics stay as initialised).
 pub fn load_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig)> {
     let (t, state) = checkpoint::read(path)?;
+    if let Ok(p) = serde_json::from_str::<PolicyState>(&state)
+        && p.format == "uavdc.policy"
+    {
+        let cfg = p.config;
+        let mut agent = Agent::new(
+            cfg.scenario.k() as usize,
+            &cfg.td3,
+            cfg.tricks,
+            &mut rng(cfg.seed, STREAM_INIT),
+        );
+        if agent.actor.params.names() != p.params.as_slice() {
+            bail!(
+                "{}: the policy's parameters {:?} are not this trainer's {:?}",
+                path.display(),
+                p.params,
+                agent.actor.params.names()
+            );
+        }
+        let mut flat = Vec::new();
+        for name in &p.params {
+            let (v, _) = t
+                .get(&format!("actor.{name}"))
+                .with_context(|| format!("{}: lacks actor.{name}", path.display()))?;
+            flat.extend_from_slice(v);
+        }
+        agent
+            .actor
+            .params
+            .load(&flat)
+            .map_err(|e| anyhow::anyhow!("{}: actor: {e}", path.display()))?;
+        agent.updates = p.updates;
+        return Ok((agent, cfg));
+    }
     let s: State = serde_json::from_str(&state).context("checkpoint state")?;
     let k = s.config.scenario.k() as usize;
     let mut agent = Agent::new(
@@ -479,11 +618,12 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             threads: 0,
             checkpoint_every: 0,
             run_dir: PathBuf::new(),
+            convergence: Default::default(),
             ..c.clone()
         };
         if norm(&s.config) != norm(&cfg) {
             bail!(
-                "the config differs from the checkpoint's in more than episodes, envs, threads, checkpoint_every or run_dir"
+                "the config differs from the checkpoint's in more than episodes, convergence, envs, threads, checkpoint_every or run_dir"
             );
         }
         if cfg.episodes < s.episodes {
@@ -598,12 +738,30 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     bar.set_position(tr.episodes);
     let log_every = (cfg.episodes / 20).max(1);
     let mut interrupted = false;
-    while tr.episodes < cfg.episodes {
+    let started_at = tr.episodes;
+    // What the convergence rule sees: every episode so far (a resumed run reads its metrics).
+    let mut history: Vec<crate::convergence::Episode> = if rows > 0 {
+        crate::metrics::read(&cfg.run_dir)?
+            .iter()
+            .map(|r| (r.completed, r.completion_time))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let mut converged = crate::convergence::converged(&cfg.convergence, &history);
+    while converged.is_none() && tr.episodes < cfg.episodes {
         if stop.load(Ordering::SeqCst) {
             interrupted = true;
             break;
         }
         let records = tr.step(&envs, &mut pool, &mut obs)?;
+        history.extend(records.iter().map(|r| (r.completed, r.completion_time)));
+        if !records.is_empty() {
+            converged = crate::convergence::converged(&cfg.convergence, &history);
+            if let Some(why) = &converged {
+                info!(episode = tr.episodes, "{why}");
+            }
+        }
         for r in &records {
             tr.metrics.write(r)?;
             tr.recent.push_back(r.completed);
@@ -632,6 +790,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             if cfg.checkpoint_every > 0
                 && r.episode % cfg.checkpoint_every == 0
                 && r.episode < cfg.episodes
+                && converged.is_none()
             {
                 tr.checkpoint(&pool.lanes)?;
             }
@@ -646,6 +805,13 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     } else {
         tr.recent.iter().filter(|&&c| c).count() as f64 / tr.recent.len() as f64
     };
+    let stop_reason = if interrupted {
+        "interrupted"
+    } else if converged.is_some() {
+        "converged"
+    } else {
+        "budget"
+    };
     let summary = Summary {
         episodes: tr.episodes,
         env_steps: tr.env_steps,
@@ -655,7 +821,49 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         wall_s: tr.wall_s(),
         update_s: tr.update_s(),
         interrupted,
+        stop: stop_reason,
+        stop_detail: converged.clone(),
     };
+    log_invocation(
+        &cfg.run_dir,
+        &serde_json::json!({
+            "commit": crate::COMMIT,
+            "version": env!("CARGO_PKG_VERSION"),
+            "from_episode": started_at,
+            "to_episode": tr.episodes,
+            "threads": threads,
+            "wall_s": tr.started.elapsed().as_secs_f64(),
+            "stop": stop_reason,
+        }),
+    )?;
+    if interrupted {
+        let _ = std::fs::remove_file(stop_path(&cfg.run_dir));
+    } else {
+        let detail = converged.unwrap_or_else(|| {
+            format!(
+                "budget: {} of {} episodes trained{}",
+                tr.episodes,
+                cfg.episodes,
+                if cfg.convergence.enabled {
+                    " without meeting the convergence rule"
+                } else {
+                    " (no convergence rule)"
+                }
+            )
+        });
+        checkpoint::write_atomic(
+            &stop_path(&cfg.run_dir),
+            serde_json::to_string_pretty(&serde_json::json!({
+                "episode": tr.episodes,
+                "reason": stop_reason,
+                "detail": detail,
+                "rule": cfg.convergence,
+                "wall_s": tr.wall_s(),
+                "commit": crate::COMMIT,
+            }))?
+            .as_bytes(),
+        )?;
+    }
     info!(?summary, checkpoint = %checkpoint_path(&cfg.run_dir).display(), "training stopped");
     Ok(summary)
 }

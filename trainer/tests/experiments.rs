@@ -40,8 +40,20 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
     for p in ["scan", "aco", "rrt", "oracle"] {
         assert!(e2.contains(p), "{e2}");
     }
+    // Every finished job ships its policy-only checkpoint, evaluation and how it stopped.
+    for name in ["k4", "k6", "k5-all-tricks", "k5-no-reward-shaping", "k8"] {
+        let dir = root.join("jobs/quick").join(name);
+        for f in ["policy.safetensors", "eval.json", "stop.json", "done.json"] {
+            assert!(dir.join(f).exists(), "{}: no {f}", dir.display());
+        }
+    }
+    let e4 = std::fs::read_to_string(root.join("e4/table.md")).unwrap();
+    assert!(
+        e4.contains("## Runs") && e4.contains("budget: 40 of 40"),
+        "{e4}"
+    );
     // Resume: nothing is trained or evaluated again.
-    let jobs = root.join("jobs");
+    let jobs = root.join("jobs/quick");
     let stamp = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
     let before: Vec<(std::path::PathBuf, SystemTime)> = std::fs::read_dir(&jobs)
         .unwrap()
@@ -60,5 +72,85 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
     for (f, t) in before {
         assert_eq!(stamp(&f), t, "{} was redone", f.display());
     }
+    std::fs::remove_dir_all(root).unwrap();
+}
+
+/// The table part of a `table.md` (the Runs section below it has wall-clock times).
+fn tables(p: &std::path::Path) -> String {
+    let t = std::fs::read_to_string(p).unwrap();
+    t.split("\n## Runs").next().unwrap().to_owned()
+}
+
+#[test]
+fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
+    let root = std::env::temp_dir().join(format!("uavdc-jobs-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (seq, par) = (root.join("seq"), root.join("par"));
+    run("e2", Preset::Quick, &seq.join("e2"), &[]).unwrap();
+
+    let trainer = env!("CARGO_BIN_EXE_trainer");
+    let out = par.join("e2");
+    let cmd = |extra: &[&str]| {
+        let mut c = std::process::Command::new(trainer);
+        c.args([
+            "--log",
+            "warn",
+            "experiment",
+            "e2",
+            "--preset",
+            "quick",
+            "--out",
+        ])
+        .arg(&out)
+        .args(extra);
+        c
+    };
+    let listed = cmd(&["--list-jobs"]).output().unwrap();
+    let listed = String::from_utf8(listed.stdout).unwrap();
+    assert!(
+        listed.contains("2 jobs") && listed.contains("k4") && listed.contains("pending"),
+        "{listed}"
+    );
+    let models = par.join("models");
+    let children: Vec<_> = ["0", "1"]
+        .iter()
+        .map(|i| {
+            cmd(&["--job", i, "--models"])
+                .arg(&models)
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for mut c in children {
+        assert!(c.wait().unwrap().success());
+    }
+    for m in ["k4", "k6"] {
+        for f in [
+            "config.toml",
+            "policy.safetensors",
+            "eval.json",
+            "metrics.csv",
+        ] {
+            assert!(models.join(m).join(f).exists(), "models/{m}/{f}");
+        }
+    }
+    let out_of_range = cmd(&["--job", "2"]).output().unwrap();
+    assert!(!out_of_range.status.success());
+    assert!(String::from_utf8_lossy(&out_of_range.stderr).contains("has 2 jobs"));
+    // Every job is done: a run of the whole experiment only merges.
+    let merged = cmd(&[]).output().unwrap();
+    assert!(
+        merged.status.success(),
+        "{}",
+        String::from_utf8_lossy(&merged.stderr)
+    );
+    assert!(String::from_utf8_lossy(&merged.stdout).contains("0 of 2 training runs to do"));
+    assert_eq!(
+        tables(&out.join("table.md")),
+        tables(&seq.join("e2/table.md"))
+    );
+    let listed = cmd(&["--list-jobs"]).output().unwrap();
+    assert!(String::from_utf8(listed.stdout).unwrap().contains("done"));
     std::fs::remove_dir_all(root).unwrap();
 }

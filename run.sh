@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on the embedded default: installs what it needs, then a short TD3-TDCTM training
 # run (configs/quickstart.toml) against an env-server the trainer starts for you, the paper's
-# 25-episode evaluation of the trained policy, and the plots (learning curves, a trajectory).
+# 25-episode evaluation of the trained policy next to Scan, ACO, RRT, Greedy and the Oracle on the
+# same scenario and episodes, and the plots (learning curves, a trajectory).
 # Usage: ./run.sh [RUN_DIR]   (default: runs/quickstart-<date>-<time>)
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -11,8 +12,8 @@ run_dir=${1:-runs/quickstart-$(date +%Y%m%d-%H%M%S)}
 trainer=target/release/trainer
 echo "== training (configs/quickstart.toml) into $run_dir"
 "$trainer" train --config configs/quickstart.toml --run-dir "$run_dir"
-echo "== evaluation: 25 episodes, deterministic policy"
-"$trainer" eval --checkpoint "$run_dir"
+echo "== evaluation: 25 episodes, deterministic policy, next to the baselines on the same episodes"
+"$trainer" eval --checkpoint "$run_dir" --baselines
 echo "== plots"
 "$trainer" plot --run-dir "$run_dir"
-echo "done: $run_dir holds config.toml, checkpoint.safetensors, metrics.{jsonl,csv}, eval.json and the PNGs"
+echo "done: $run_dir holds config.toml, checkpoint.safetensors, metrics.{jsonl,csv}, eval.json, eval-baselines.json and the PNGs"

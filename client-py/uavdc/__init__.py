@@ -7,6 +7,8 @@
   ``gymnasium.make_vec("uavdc/Uavdc-v0", num_envs=N, address=...)`` once ``uavdc`` is imported.
 - :func:`evaluate`, :func:`rollout`, :func:`plot_map`, :class:`GreedyNearestPolicy`,
   :class:`RandomPolicy`: notebook helpers.
+- :func:`load_policy` / :class:`TD3Policy`: a trained TD3-TDCTM policy from the trainer's policy
+  file (``models/<name>/``), numpy only.
 - :class:`LocalServer`: start an ``env-server`` binary as a child process.
 """
 
@@ -33,6 +35,7 @@ from .errors import (
     UnavailableError,
 )
 from .helpers import GreedyNearestPolicy, RandomPolicy, evaluate, plot_map, rollout
+from .policy import TD3Policy, load_policy
 from .server import LocalServer, find_server_binary
 from .vector import UavdcVectorEnv
 
@@ -57,11 +60,13 @@ __all__ = [
     "RandomPolicy",
     "ResourceExhaustedError",
     "StepResult",
+    "TD3Policy",
     "UavdcEnv",
     "UavdcVectorEnv",
     "UnavailableError",
     "evaluate",
     "find_server_binary",
+    "load_policy",
     "next_episode_seed",
     "plot_map",
     "register_envs",

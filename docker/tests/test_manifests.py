@@ -189,3 +189,31 @@ def test_compose_tool_accepts_file() -> None:
         # (docker-compose 1.x lists profiled services here too; v2 only with --profile.)
         want = {"env-server-1", "env-server-2", "env-server-3"} | ({"trainer"} if extra else set())
         assert want <= set(r.stdout.split()), r.stdout
+
+
+def test_experiment_job_runs_one_training_run_per_completion_index() -> None:
+    res = resources()
+    job = res[("Job", "experiment-e2")]
+    spec = job["spec"]
+    assert spec["completionMode"] == "Indexed"
+    # E2's K sweep at the paper preset: K = 10, 15, …, 40 (trainer experiment e2 --list-jobs).
+    assert spec["completions"] == 7
+    assert 1 <= spec["parallelism"] <= spec["completions"]
+    pod = spec["template"]["spec"]
+    assert pod["restartPolicy"] == "Never"
+    (c,) = pod["containers"]
+    env = {e["name"]: e for e in c["env"]}
+    index = env["JOB_INDEX"]["valueFrom"]["fieldRef"]["fieldPath"]
+    assert index == "metadata.annotations['batch.kubernetes.io/job-completion-index']"
+    args = c["args"]
+    assert args[:3] == ["trainer", "experiment", "e2"]
+    assert args[args.index("--job") + 1] == "$(JOB_INDEX)"
+    assert args[args.index("--preset") + 1] == "paper"
+    # Every index writes into the same shared results folder, and ships its model there.
+    mount = c["volumeMounts"][0]["mountPath"]
+    assert args[args.index("--out") + 1].startswith(mount + "/")
+    assert args[args.index("--models") + 1].startswith(mount + "/")
+    claim = pod["volumes"][0]["persistentVolumeClaim"]["claimName"]
+    pvc = res[("PersistentVolumeClaim", claim)]
+    assert pvc["spec"]["accessModes"] == ["ReadWriteMany"]
+    assert pod["securityContext"]["runAsNonRoot"] is True

@@ -325,6 +325,11 @@ impl TrainConfig {
             "must be >= 1 m",
         );
         need(
+            b.oracle_rounds >= 1,
+            "baselines.oracle_rounds",
+            "must be >= 1",
+        );
+        need(
             b.oracle_margin_db.is_finite(),
             "baselines.oracle_margin_db",
             "must be finite",

@@ -82,8 +82,14 @@ pub struct EvalEpisode {
     pub steps: u32,
     /// Mission time, s.
     pub completion_time: f64,
-    /// Flight energy, J.
+    /// Flight energy, J: propulsion while flying plus hovering (SPEC's bookkeeping).
     pub energy: f64,
+    /// Propulsion energy while flying only (hover excluded), J.
+    #[serde(default)]
+    pub propulsion_energy: f64,
+    /// Time spent hovering to collect data, s (completion time less steps × δ_ft).
+    #[serde(default)]
+    pub hover_time: f64,
     /// LoS service ratio.
     pub los_ratio: f64,
     /// Nodes served.
@@ -106,8 +112,14 @@ pub struct EvalReport {
     pub completion_rate: f64,
     /// Mission time, s (for an incomplete episode: its time at truncation).
     pub completion_time: MeanStd,
-    /// Flight energy, J.
+    /// Flight energy, J (flying plus hovering).
     pub energy: MeanStd,
+    /// Propulsion energy while flying only, J.
+    #[serde(default)]
+    pub propulsion_energy: MeanStd,
+    /// Share of the mission time spent hovering.
+    #[serde(default)]
+    pub hover_share: MeanStd,
     /// Steps.
     pub steps: MeanStd,
     /// LoS service ratio, over the episodes that served at least one node (the ratio of an episode
@@ -129,6 +141,8 @@ impl EvalReport {
                 / eps.len().max(1) as f64,
             completion_time: col(|e| e.completion_time),
             energy: col(|e| e.energy),
+            propulsion_energy: col(|e| e.propulsion_energy),
+            hover_share: col(|e| e.hover_time / e.completion_time.max(1e-9)),
             steps: col(|e| f64::from(e.steps)),
             los_ratio: MeanStd::of(
                 &eps.iter()
@@ -145,7 +159,7 @@ impl EvalReport {
     pub fn table(&self) -> String {
         let m = |x: MeanStd| format!("{:.2} ± {:.2}", x.mean, x.std);
         format!(
-            "policy {} over {} episodes\n  completion rate      {}/{} ({:.0}%)\n  completion time [s]  {}\n  flight energy [kJ]   {}\n  steps                {}\n  LoS service ratio    {}\n  return               {}\n",
+            "policy {} over {} episodes\n  completion rate      {}/{} ({:.0}%)\n  completion time [s]  {}\n  flight energy [kJ]   {} (flying only: {}; hovering {:.1}% of the time)\n  steps                {}\n  LoS service ratio    {}\n  return               {}\n",
             self.policy,
             self.episodes,
             (self.completion_rate * self.episodes as f64).round(),
@@ -156,11 +170,54 @@ impl EvalReport {
                 mean: self.energy.mean / 1e3,
                 std: self.energy.std / 1e3
             }),
+            m(MeanStd {
+                mean: self.propulsion_energy.mean / 1e3,
+                std: self.propulsion_energy.std / 1e3
+            }),
+            100.0 * self.hover_share.mean,
             m(self.steps),
             m(self.los_ratio),
             m(self.episode_return),
         )
     }
+}
+
+/// Evaluations of several policies on the same episodes, one row each, fastest first: completion,
+/// time, energy (flying plus hovering, and flying only), the share of time hovering, steps, LoS
+/// ratio, and each one's time against the first row's.
+pub fn comparison(reports: &[&EvalReport]) -> String {
+    let mut rows: Vec<&EvalReport> = reports.to_vec();
+    let reference = rows.first().map_or(0.0, |r| r.completion_time.mean);
+    rows.sort_by(|a, b| a.completion_time.mean.total_cmp(&b.completion_time.mean));
+    let pm = |x: MeanStd, scale: f64| format!("{:.2} ± {:.2}", x.mean / scale, x.std / scale);
+    let mut s = format!(
+        "{:<8} {:>9} {:>20} {:>18} {:>18} {:>6} {:>13} {:>6} {:>8}\n",
+        "policy",
+        "completed",
+        "completion time [s]",
+        "flight energy [kJ]",
+        "flying only [kJ]",
+        "hover",
+        "steps",
+        "LoS",
+        "vs first"
+    );
+    for r in rows {
+        let done = (r.completion_rate * r.episodes as f64).round();
+        s.push_str(&format!(
+            "{:<8} {:>9} {:>20} {:>18} {:>18} {:>5.1}% {:>13} {:>6.3} {:>+7.1}%\n",
+            r.policy,
+            format!("{done}/{}", r.episodes),
+            pm(r.completion_time, 1.0),
+            pm(r.energy, 1e3),
+            pm(r.propulsion_energy, 1e3),
+            100.0 * r.hover_share.mean,
+            format!("{:.1} ± {:.1}", r.steps.mean, r.steps.std),
+            r.los_ratio.mean,
+            100.0 * (r.completion_time.mean / reference.max(1e-9) - 1.0),
+        ));
+    }
+    s
 }
 
 /// Runs `policy` on `episodes` episodes of `scenario` seeded `seed..seed+episodes`.
@@ -186,7 +243,22 @@ pub fn evaluate(
         RetryPolicy::default(),
     ))?;
     let dim = pool.obs_dim();
-    let area = envs.rt.block_on(area_side(&pool))?;
+    let described = envs
+        .rt
+        .block_on(pool.describe())?
+        .scenario
+        .ok_or_else(|| anyhow::anyhow!("Describe carried no scenario"))?;
+    let area = described
+        .area_side
+        .ok_or_else(|| anyhow::anyhow!("Describe carried no area side"))?;
+    let flight_time = described
+        .flight_time
+        .ok_or_else(|| anyhow::anyhow!("Describe carried no flight time"))?;
+    // Hover power P(0) = P0 + P1 (SPEC §3).
+    let hover_power = described
+        .propulsion
+        .and_then(|p| Some(p.blade_power? + p.induced_power?))
+        .ok_or_else(|| anyhow::anyhow!("Describe carried no propulsion parameters"))?;
     let n = episodes as usize;
     let mut current = obs;
     let mut active: Vec<usize> = (0..n).collect();
@@ -210,12 +282,15 @@ pub fn evaluate(
         }
         for f in &out.finished {
             let m = &f.metrics;
+            let hover_time = (m.completion_time - f64::from(m.steps) * flight_time).max(0.0);
             done[f.lane] = Some(EvalEpisode {
                 seed: seed + f.lane as u64,
                 completed: m.completed,
                 steps: m.steps,
                 completion_time: m.completion_time,
                 energy: m.flight_energy,
+                propulsion_energy: m.flight_energy - hover_power * hover_time,
+                hover_time,
                 los_ratio: m.los_service_ratio,
                 served: m.served,
                 episode_return: m.episode_return,
@@ -234,12 +309,4 @@ pub fn evaluate(
     envs.rt.block_on(pool.close());
     let eps = done.into_iter().flatten().collect();
     Ok(EvalReport::from_episodes(policy.name(), eps))
-}
-
-async fn area_side(pool: &EnvPool) -> anyhow::Result<f64> {
-    pool.describe()
-        .await?
-        .scenario
-        .and_then(|s| s.area_side)
-        .ok_or_else(|| anyhow::anyhow!("Describe carried no area side"))
 }

@@ -353,8 +353,18 @@ pub fn export_model(run_dir: &Path, out: &Path) -> anyhow::Result<()> {
             }
             continue;
         }
-        let bytes =
-            std::fs::read(&from).with_context(|| format!("cannot read {}", from.display()))?;
+        let bytes = if f == "config.toml" {
+            // The model folder is the run directory a user evaluates or plots; the servers it
+            // trained against are gone.
+            let cfg = TrainConfig {
+                run_dir: out.to_path_buf(),
+                envs: Vec::new(),
+                ..TrainConfig::from_path(&from)?
+            };
+            toml::to_string(&cfg)?.into_bytes()
+        } else {
+            std::fs::read(&from).with_context(|| format!("cannot read {}", from.display()))?
+        };
         write_atomic(&out.join(f), &bytes)?;
     }
     Ok(())
@@ -404,10 +414,15 @@ fn eval_baseline(
 }
 
 /// The experiments, by id.
-pub const ALL: [&str; 8] = ["e1", "e2", "e3", "e4", "e5", "e6", "e7", "e8"];
+pub const ALL: [&str; 9] = ["e1", "e2", "e3", "e4", "e5", "e6", "e6-nlos", "e7", "e8"];
+
+/// η_NLoS of the E6 variant in which NLoS links close: at the default altitude and power, the
+/// NLoS coverage radius is then about half the LoS one (≈ 93 m against 187 m); at the paper's
+/// 21 dB it is below the altitude, so no NLoS link ever closes and E6 measures nothing.
+pub const E6_NLOS_ETA_DB: f64 = 4.0;
 
 /// The baselines every sweep with baselines evaluates.
-pub const BASELINES: [&str; 4] = ["scan", "aco", "rrt", "oracle"];
+pub const BASELINES: [&str; 5] = baselines::NAMES;
 
 /// What one experiment trains and how it is shown.
 struct Plan {
@@ -534,6 +549,33 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
             Show::Curves,
         ),
         "e6" => sweep("E6: LoS service ratio vs K", Show::Sweep(Metric::Los)),
+        "e6-nlos" => {
+            let ks: Vec<u32> = match p {
+                Preset::Quick => vec![4, 6],
+                Preset::Paper => vec![10, 25, 40],
+            };
+            Plan {
+                title: format!(
+                    "E6 with NLoS links that close (η_NLoS = {E6_NLOS_ETA_DB} dB): LoS service ratio vs K"
+                ),
+                x_name: "K",
+                jobs: ks
+                    .into_iter()
+                    .map(|k| {
+                        let mut c = with_k(&base, k);
+                        c.scenario.eta_nlos = E6_NLOS_ETA_DB;
+                        Job {
+                            name: format!("k{k}-nlos{E6_NLOS_ETA_DB}"),
+                            x: f64::from(k),
+                            label: "td3".into(),
+                            cfg: c,
+                        }
+                    })
+                    .collect(),
+                baselines: true,
+                show: Show::Sweep(Metric::Los),
+            }
+        }
         "e4" => {
             // The same fixed budget for every arm, no early stop, so that the curves compare.
             let k = if p == Preset::Quick { 5 } else { 40 };

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use uavdc_trainer::baselines;
-use uavdc_trainer::eval::{Policy, Td3Policy, evaluate};
+use uavdc_trainer::eval::{EvalReport, Policy, Td3Policy, evaluate};
 use uavdc_trainer::train::{
     Envs, checkpoint_config, checkpoint_path, load_actor, resolve_checkpoint, train,
 };
@@ -46,7 +46,7 @@ enum Cmd {
 
 #[derive(Debug, Args)]
 struct ExperimentArgs {
-    /// e1 … e8 (SPEC §7).
+    /// e1 … e8 (the paper's experiments), or e6-nlos (E6 with NLoS links that close).
     id: String,
     /// Budget: quick (minutes) or paper (the paper's budgets).
     #[arg(long, value_enum, default_value_t = experiments::Preset::Quick)]
@@ -124,7 +124,7 @@ struct EvalArgs {
     /// A checkpoint file, or a run directory holding checkpoint.safetensors (the TD3 policy).
     #[arg(long, conflicts_with = "policy")]
     checkpoint: Option<PathBuf>,
-    /// scan, aco, rrt or oracle (SPEC §6, on the scenario of --config), or a checkpoint path
+    /// scan, aco, rrt, greedy or oracle (on the scenario of --config), or a checkpoint path
     /// (the same as --checkpoint).
     #[arg(long)]
     policy: Option<String>,
@@ -140,6 +140,11 @@ struct EvalArgs {
     /// Seed of the first episode (default: the run's eval.seed).
     #[arg(long)]
     seed: Option<u64>,
+    /// Also evaluate every baseline (Scan, ACO, RRT, Greedy, Oracle) on the same scenario and
+    /// episodes, print them in one table with the policy, and write them beside its report
+    /// (eval-baselines.json).
+    #[arg(long)]
+    baselines: bool,
     /// Where to write the JSON report (default: eval.json beside the checkpoint; for a baseline,
     /// runs/baselines/eval-<name>.json).
     #[arg(long)]
@@ -226,7 +231,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Cmd::Eval(a) => {
             // --policy names a baseline, or else a checkpoint (like --checkpoint).
-            let baseline_names = ["scan", "aco", "rrt", "oracle"];
+            let baseline_names = baselines::NAMES;
             let checkpoint = a.checkpoint.clone().or_else(|| {
                 a.policy
                     .as_ref()
@@ -279,7 +284,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     }
                     (None, None) => {
                         eprintln!(
-                            "trainer: eval needs --checkpoint PATH or --policy scan|aco|rrt|oracle"
+                            "trainer: eval needs --checkpoint PATH or --policy {}",
+                            baseline_names.join("|")
                         );
                         return Ok(ExitCode::from(64));
                     }
@@ -299,6 +305,22 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 a.seed.unwrap_or(cfg.eval.seed),
                 true,
             )?;
+            let mut others = Vec::new();
+            if a.baselines {
+                for name in baseline_names.iter().filter(|n| **n != report.policy) {
+                    let mut b = baselines::by_name(name, &cfg.env_scenario(), &cfg.baselines)?;
+                    let scenario =
+                        uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+                    others.push(evaluate(
+                        &envs,
+                        scenario,
+                        b.as_mut(),
+                        episodes,
+                        a.seed.unwrap_or(cfg.eval.seed),
+                        false,
+                    )?);
+                }
+            }
             envs.stop();
             print!("{}", report.table());
             let out = a.out.unwrap_or(out_default);
@@ -307,6 +329,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 serde_json::to_string_pretty(&report)?.as_bytes(),
             )?;
             println!("report: {}", out.display());
+            if a.baselines {
+                let all: Vec<&EvalReport> = std::iter::once(&report).chain(&others).collect();
+                print!("\n{}", uavdc_trainer::eval::comparison(&all));
+                let path = out.with_file_name("eval-baselines.json");
+                uavdc_trainer::checkpoint::write_atomic(
+                    &path,
+                    serde_json::to_string_pretty(&others)?.as_bytes(),
+                )?;
+                println!("baselines: {}", path.display());
+            }
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Plot(a) => {

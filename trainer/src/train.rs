@@ -474,6 +474,9 @@ pub fn resolve_checkpoint(p: &Path) -> PathBuf {
     if full.exists() { full } else { policy_path(p) }
 }
 
+/// Observations in a policy file's probe (`probe.obs`, `probe.actions`).
+const PROBE_ROWS: usize = 16;
+
 /// What a policy-only checkpoint says about itself, beside its tensors.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct PolicyState {
@@ -498,7 +501,8 @@ struct PolicyState {
 /// Writes the actor of the checkpoint at `checkpoint` to `out` as a policy-only safetensors file:
 /// one tensor per parameter (`actor.l1.w`, …, weights `[in, out]`) and, in the metadata, the
 /// config and the input layout: enough to act and evaluate, a few hundred KB, no critics,
-/// optimiser state or replay buffer.
+/// optimiser state or replay buffer. `probe.obs` and `probe.actions` hold 16 observations and
+/// the actor's outputs on them (in `[-1, 1]²`), for checking another implementation.
 pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
     let (agent, cfg) = load_actor(checkpoint)?;
     let (_, state) = checkpoint::read(checkpoint)?;
@@ -520,6 +524,14 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
         let shape: Vec<usize> = view.size().iter().map(|&d| d as usize).collect();
         t.insert(format!("actor.{name}"), (to_vec(view), shape));
     }
+    // A probe for other implementations of the policy (the Python client's, say): observations
+    // drawn in [0, 1] and this trainer's deterministic actions on them.
+    let dim = 2 * agent.layout.k + 3;
+    let mut g = rng(0, STREAM_INIT);
+    let probe: Vec<f32> = (0..PROBE_ROWS * dim).map(|_| g.random::<f32>()).collect();
+    let acts = agent.act(&probe, PROBE_ROWS);
+    t.insert("probe.obs".into(), (probe, vec![PROBE_ROWS, dim]));
+    t.insert("probe.actions".into(), (acts, vec![PROBE_ROWS, 2]));
     let l = agent.layout;
     let meta = PolicyState {
         format: "uavdc.policy".into(),

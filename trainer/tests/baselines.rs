@@ -1,5 +1,5 @@
-//! The baselines of SPEC §6 and the Oracle, driving a real env-server over gRPC, complete every
-//! episode of a small scenario.
+//! The baselines (Scan, ACO, RRT, Greedy) and the Oracle, driving a real env-server over gRPC,
+//! complete every episode of a small scenario, and the Oracle is the fastest.
 
 #![allow(clippy::unwrap_used)]
 
@@ -23,7 +23,7 @@ fn every_baseline_completes_every_episode_of_a_small_scenario() {
         ..BaselineConfig::default()
     };
     let mut times = Vec::new();
-    for name in ["scan", "aco", "rrt", "oracle"] {
+    for name in uavdc_trainer::baselines::NAMES {
         let mut policy = by_name(name, &cfg, &b).unwrap();
         let r = evaluate(&envs, scenario.clone(), policy.as_mut(), 5, 100, true).unwrap();
         assert_eq!(r.episodes, 5);
@@ -35,11 +35,41 @@ fn every_baseline_completes_every_episode_of_a_small_scenario() {
         );
         times.push((name, r.completion_time.mean));
     }
-    // The full-information planner is the yardstick: no baseline beats it by much.
-    let oracle = times[3].1;
-    for (name, t) in &times {
-        assert!(*t >= 0.9 * oracle, "{name} {t} vs oracle {oracle}");
+    // The full-information planner is the yardstick: every other baseline is slower, Greedy
+    // flight (the strongest of them) included.
+    let oracle = times.iter().find(|t| t.0 == "oracle").unwrap().1;
+    for (name, t) in times.iter().filter(|t| t.0 != "oracle") {
+        assert!(*t > oracle, "{name} {t} vs oracle {oracle}");
     }
     assert!(by_name("nope", &cfg, &b).is_err());
+    envs.stop();
+}
+
+#[test]
+fn the_oracle_is_clearly_faster_than_greedy_flight_on_the_default_scenario() {
+    // The paper's scenario at K = 25, 8 of the evaluation protocol's episodes.
+    let cfg = ScenarioConfig::default();
+    let envs = Envs::start(&[]).unwrap();
+    let scenario = uavdc_server::convert::scenario_to_proto(&cfg, true);
+    let b = BaselineConfig::default();
+    let mean = |name: &str| {
+        let mut policy = by_name(name, &cfg, &b).unwrap();
+        let r = evaluate(
+            &envs,
+            scenario.clone(),
+            policy.as_mut(),
+            8,
+            1_000_000,
+            false,
+        )
+        .unwrap();
+        assert_eq!(r.completion_rate, 1.0, "{name}: {}", r.table());
+        r.completion_time.mean
+    };
+    let (oracle, greedy) = (mean("oracle"), mean("greedy"));
+    assert!(
+        oracle < 0.9 * greedy,
+        "oracle {oracle} s vs greedy {greedy} s"
+    );
     envs.stop();
 }

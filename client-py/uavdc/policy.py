@@ -1,0 +1,142 @@
+"""Trained TD3-TDCTM policies, loaded from the trainer's policy files with numpy alone.
+
+``trainer`` writes ``policy.safetensors`` into every finished run (and ``trainer export`` /
+``trainer experiment --models`` into ``models/<name>/``): the actor's parameters, one tensor each
+(weights ``[in, out]``), and in its metadata the run's config and the actor's input layout.
+:func:`load_policy` reads it and returns a :class:`TD3Policy` that acts exactly as the trainer's
+deterministic policy does (to float32 rounding), for :func:`uavdc.evaluate` or any loop of yours.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from safetensors import safe_open
+
+__all__ = ["TD3Policy", "load_policy"]
+
+_STATE_KEY = "uavdc.state"
+_FORMAT = "uavdc.policy"
+
+
+def _relu(x: np.ndarray) -> np.ndarray:
+    return np.maximum(x, np.float32(0.0))
+
+
+class TD3Policy:
+    """The deterministic policy ``π(s)`` of a trained actor.
+
+    Calling it maps one observation ``(2K+3,)`` or a batch ``(n, 2K+3)``, as the server sends
+    them, to ``[θ, v]`` actions (``θ = π(a₀+1)``, ``v = v_max(a₁+1)/2``); :meth:`normalized`
+    gives the actor's own outputs in ``[-1, 1]²``.
+
+    Attributes: ``k`` (nodes), ``v_max``, ``information_enhancement`` and ``dimension_spread``
+    (the tricks that shape the actor's input), ``config`` (the run's training config, a dict),
+    ``params`` (name → float32 array), ``episodes`` and ``updates`` (how long it trained).
+    """
+
+    def __init__(self, params: dict[str, np.ndarray], meta: dict[str, Any]):
+        self.params = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in params.items()}
+        self.meta = meta
+        self.config: dict[str, Any] = meta["config"]
+        self.k = int(meta["k"])
+        self.v_max = float(meta["v_max"])
+        self.information_enhancement = bool(meta["information_enhancement"])
+        self.dimension_spread = bool(meta["dimension_spread"])
+        self.episodes = int(meta.get("episodes", 0))
+        self.updates = int(meta.get("updates", 0))
+        self.obs_dim = 2 * self.k + 3
+        # The trainer's own actions on 16 observations, when the file carries them:
+        # (observations (16, 2K+3), actor outputs (16, 2) in [-1, 1]²).
+        self.probe: tuple[np.ndarray, np.ndarray] | None = None
+        need = ["l1.w", "l1.b", "l2.w", "l2.b", "out.w", "out.b"]
+        if self.dimension_spread:
+            need = ["spread.w", "spread.b", *need]
+        missing = [n for n in need if n not in self.params]
+        if missing:
+            raise ValueError(f"policy lacks the actor parameter(s) {missing}")
+
+    def __repr__(self) -> str:
+        return (
+            f"TD3Policy(k={self.k}, hidden={self.params['l1.w'].shape[1]}, "
+            f"episodes={self.episodes}, updates={self.updates})"
+        )
+
+    @property
+    def scenario(self) -> dict[str, Any]:
+        """The scenario the policy was trained on, as ``Client.create_group`` keywords (reward
+        shaping as the run's trick 2 had it)."""
+        s = {k: v for k, v in self.config["scenario"].items() if v is not None and k != "map"}
+        if self.config["scenario"].get("map") is not None:
+            m = self.config["scenario"]["map"]
+            s["explicit_map"] = {"buildings": m["buildings"], "nodes": m["nodes"]}
+        s["reward_shaping"] = bool(self.config["tricks"]["reward_shaping"])
+        return s
+
+    @property
+    def eval_protocol(self) -> dict[str, int]:
+        """``episodes`` and first ``seed`` of the trainer's evaluation of this policy."""
+        e = self.config["eval"]
+        return {"episodes": int(e["episodes"]), "seed": int(e["seed"])}
+
+    def normalized(self, obs: np.ndarray) -> np.ndarray:
+        """The actor's outputs in ``[-1, 1]²`` for one observation or a batch."""
+        o = np.asarray(obs, dtype=np.float32)
+        single = o.ndim == 1
+        o = o.reshape(-1, o.shape[-1])
+        if o.shape[1] != self.obs_dim:
+            raise ValueError(f"observations of {o.shape[1]} values; this policy (K = {self.k}) reads {self.obs_dim}")
+        p, k2 = self.params, 2 * self.k
+        s = o if self.information_enhancement else o[:, :-1]
+        if self.dimension_spread:
+            x = np.concatenate([s[:, :k2], _relu(s[:, k2:] @ p["spread.w"] + p["spread.b"])], axis=1)
+        else:
+            x = s
+        h = _relu(x @ p["l1.w"] + p["l1.b"])
+        h = _relu(h @ p["l2.w"] + p["l2.b"])
+        a = np.tanh(h @ p["out.w"] + p["out.b"]).astype(np.float32)
+        return a[0] if single else a
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        a = self.normalized(obs)
+        out = np.empty_like(a)
+        out[..., 0] = np.float32(math.pi) * (a[..., 0] + np.float32(1.0))
+        out[..., 1] = np.float32(self.v_max) * (a[..., 1] + np.float32(1.0)) / np.float32(2.0)
+        return out
+
+
+def load_policy(path: str | os.PathLike[str]) -> TD3Policy:
+    """Loads a trained policy: a model folder (``models/k25``), a run directory, or a
+    ``policy.safetensors`` file itself. Needs numpy and safetensors, not torch.
+
+    >>> policy = uavdc.load_policy("models/k25")
+    >>> results = uavdc.evaluate(group, policy, episodes=25, seed=1_000_000, vectorized=True)
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / "policy.safetensors"
+    if not p.exists():
+        hint = ""
+        if (p.parent / "checkpoint.safetensors").exists():
+            hint = f"; write it with `trainer export --run-dir {p.parent} --out DIR`"
+        raise FileNotFoundError(f"{p}: no policy file{hint}")
+    with safe_open(str(p), framework="numpy") as f:
+        meta_raw = (f.metadata() or {}).get(_STATE_KEY)
+        if meta_raw is None:
+            raise ValueError(f"{p}: not a uavdc policy file (no {_STATE_KEY!r} metadata)")
+        meta = json.loads(meta_raw)
+        if meta.get("format") != _FORMAT:
+            raise ValueError(
+                f"{p}: a {meta.get('format', 'training checkpoint')!r} file, not a policy file; "
+                "export the run's policy with `trainer export`"
+            )
+        params = {name: f.get_tensor(f"actor.{name}") for name in meta["params"]}
+        policy = TD3Policy(params, meta)
+        if "probe.obs" in f.keys():
+            policy.probe = (f.get_tensor("probe.obs"), f.get_tensor("probe.actions"))
+    return policy

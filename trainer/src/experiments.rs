@@ -137,14 +137,15 @@ fn jobs_root(out: &Path, preset: Preset) -> PathBuf {
         .join(preset.name())
 }
 
-/// The config with what does not change a run's computation cleared (where it is written,
-/// which servers and how many threads run it, how often it checkpoints).
+/// The config with what does not change a run's training cleared (where it is written, which
+/// servers and how many threads run it, how often it checkpoints, the baselines' parameters).
 fn normalised(c: &TrainConfig) -> TrainConfig {
     TrainConfig {
         run_dir: PathBuf::new(),
         envs: Vec::new(),
         threads: 0,
         checkpoint_every: 0,
+        baselines: Default::default(),
         ..c.clone()
     }
 }

@@ -623,7 +623,8 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     };
     if let Some((_, s)) = &loaded {
         // Only what cannot change the computation may differ on resume (threads may change the
-        // floating-point reduction order, so a bitwise-equal resume keeps them too).
+        // floating-point reduction order, so a bitwise-equal resume keeps them too; the
+        // evaluation protocol and the baselines' parameters take no part in training).
         let norm = |c: &TrainConfig| TrainConfig {
             episodes: 0,
             envs: Vec::new(),
@@ -631,11 +632,13 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             checkpoint_every: 0,
             run_dir: PathBuf::new(),
             convergence: Default::default(),
+            eval: Default::default(),
+            baselines: Default::default(),
             ..c.clone()
         };
         if norm(&s.config) != norm(&cfg) {
             bail!(
-                "the config differs from the checkpoint's in more than episodes, convergence, envs, threads, checkpoint_every or run_dir"
+                "the config differs from the checkpoint's in more than episodes, convergence, eval, baselines, envs, threads, checkpoint_every or run_dir"
             );
         }
         if cfg.episodes < s.episodes {

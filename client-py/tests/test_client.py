@@ -76,7 +76,7 @@ def test_describe(client):
         d = g.describe()
         assert d.buildings.shape == (144, 5)  # 12 x 12 lattice per km^2
         assert d.nodes.shape == (9, 2) and np.all((d.nodes >= 0) & (d.nodes <= 1000))
-        assert d.coverage_radius == pytest.approx(187, abs=2)  # SPEC 2: ~187 m at H = 95 m
+        assert d.coverage_radius == pytest.approx(187, abs=2)  # MODEL §2: ~187 m at H = 95 m
         assert d.scenario["altitude"] == 95 and d.scenario["scenario_seed"] == 3 and d.area_side == 1000
         assert d.scenario["propulsion"]["blade_power"] == pytest.approx(79.8563)
         assert d.lanes == [{"active": False, "x": d.lanes[0]["x"], "y": d.lanes[0]["y"], "steps": 0, "seed": 0}]

@@ -152,7 +152,7 @@ def build_scenario(scenario: Mapping[str, Any], caller: str = "create_group") ->
 
     ``propulsion`` is a dict of :data:`PROPULSION_FIELDS`; ``explicit_map`` a dict with
     ``buildings`` (dicts ``{x0, y0, x1, y1, height}``, 5-sequences or an (n, 5) array) and ``nodes``
-    (dicts ``{x, y}``, pairs or an (n, 2) array). ``None`` leaves a field unset (SPEC default).
+    (dicts ``{x, y}``, pairs or an (n, 2) array). ``None`` leaves a field unset (model default).
     An unknown name raises :class:`TypeError`, a wrong type :class:`TypeError`, a value the field
     cannot hold :class:`ValueError`; the server validates the rest.
     """

@@ -23,7 +23,7 @@ pub fn unpack_f32(bytes: &[u8]) -> Vec<f32> {
         .collect()
 }
 
-/// The scenario of a request: SPEC defaults overridden by every field that is set.
+/// The scenario of a request: model defaults overridden by every field that is set.
 pub fn scenario_from_proto(s: Option<&pb::Scenario>) -> ScenarioConfig {
     let mut c = ScenarioConfig::default();
     let Some(s) = s else { return c };

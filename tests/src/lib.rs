@@ -77,7 +77,7 @@ pub fn obs(bytes: &[u8]) -> Vec<f32> {
     uavdc_server::convert::unpack_f32(bytes)
 }
 
-/// A scenario with K nodes and every other field at its SPEC default.
+/// A scenario with K nodes and every other field at its model default.
 pub fn scenario(k: u32) -> pb::Scenario {
     pb::Scenario {
         num_nodes: Some(k),

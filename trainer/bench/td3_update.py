@@ -1,7 +1,7 @@
 """PyTorch eager reference of the trainer's TD3-TDCTM update (used by `trainer bench`).
 
 The same computation as `trainer/src/td3.rs`, written the straightforward eager way: nn.Linear
-layers, two separate critics, torch.optim.Adam. Spread layer (trick 3) on, SPEC sizes: hidden 400,
+layers, two separate critics, torch.optim.Adam. Spread layer (trick 3) on, the paper's sizes: hidden 400,
 batch 256, K nodes, policy delay 2. Prints one JSON line: {"updates_per_s": ...}.
 """
 

@@ -1,4 +1,4 @@
-//! Profiler of the TD3 update at K = 25 with the SPEC networks (hidden 400, batch 256).
+//! Profiler of the TD3 update at K = 25 with the paper's networks (hidden 400, batch 256).
 //!
 //! First the phases of one shard's work as each of the update's threads runs it (256 / threads
 //! rows, one BLAS thread; the actor phase every update), the best of several rounds; then

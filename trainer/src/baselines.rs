@@ -1,4 +1,4 @@
-//! The non-learning baselines of SPEC §6 and the Oracle, as [`Policy`]s driving the same gRPC
+//! The non-learning baselines of MODEL §6 and the Oracle, as [`Policy`]s driving the same gRPC
 //! environment as TD3 and evaluated by the same protocol.
 //!
 //! - [`Scan`]: a lawn-mower track from the lower-left to the upper-left corner covering the area,
@@ -203,7 +203,7 @@ const ARRIVED: f64 = 0.05;
 /// How far inside the border the scan track turns, m.
 const EDGE: f64 = 0.5;
 
-/// The lawn-mower scan (SPEC §6).
+/// The lawn-mower scan (MODEL §6).
 #[derive(Debug)]
 pub struct Scan {
     geo: Geometry,
@@ -425,7 +425,7 @@ pub fn aco_tour(start: P2, pts: &[P2], cfg: &BaselineConfig, rng: &mut ChaCha8Rn
     best
 }
 
-/// ACO order, flown node to node (SPEC §6).
+/// ACO order, flown node to node (MODEL §6).
 #[derive(Debug)]
 pub struct Aco {
     geo: Geometry,
@@ -533,7 +533,7 @@ pub fn rrt_path(
     vec![to]
 }
 
-/// ACO order, each leg planned by an RRT, served nodes dropped (SPEC §6).
+/// ACO order, each leg planned by an RRT, served nodes dropped (MODEL §6).
 #[derive(Debug)]
 pub struct Rrt {
     geo: Geometry,

@@ -1,4 +1,4 @@
-//! `trainer bench`: TD3 updates per second of the SPEC networks (hidden 400, batch 256) at the
+//! `trainer bench`: TD3 updates per second of the paper's networks (hidden 400, batch 256) at the
 //! given K, next to a PyTorch eager implementation of the identical update run in the same
 //! invocation (`trainer/bench/td3_update.py` with the venv's torch), the achieved GFLOP/s next to
 //! a large single-precision matmul on the same threads, and the share of a short real training

@@ -1,4 +1,4 @@
-//! The training configuration: every SPEC §5 hyper-parameter, the scenario, the four trick
+//! The training configuration: every MODEL §5 hyper-parameter, the scenario, the four trick
 //! switches, seeds and the run directory; TOML, validated as a whole before anything runs.
 
 use std::path::PathBuf;
@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use uavdc_sim::ScenarioConfig;
 
-/// TD3 hyper-parameters (SPEC §5 defaults).
+/// TD3 hyper-parameters (MODEL §5 defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Td3Config {
@@ -58,7 +58,7 @@ impl Default for Td3Config {
     }
 }
 
-/// The four tricks of TD3-TDCTM (SPEC §5), each a switch for the ablation.
+/// The four tricks of TD3-TDCTM (MODEL §5), each a switch for the ablation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Tricks {
@@ -153,7 +153,7 @@ pub struct TrainConfig {
     pub threads: i32,
     /// Environment servers; empty: an embedded server on 127.0.0.1:0.
     pub envs: Vec<String>,
-    /// The scenario (SPEC §1–4).
+    /// The scenario (MODEL §1–4).
     pub scenario: ScenarioConfig,
     /// TD3 hyper-parameters.
     pub td3: Td3Config,

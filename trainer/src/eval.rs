@@ -82,7 +82,7 @@ pub struct EvalEpisode {
     pub steps: u32,
     /// Mission time, s.
     pub completion_time: f64,
-    /// Flight energy, J: propulsion while flying plus hovering (SPEC's bookkeeping).
+    /// Flight energy, J: propulsion while flying plus hovering (the model's bookkeeping).
     pub energy: f64,
     /// Propulsion energy while flying only (hover excluded), J.
     #[serde(default)]
@@ -254,7 +254,7 @@ pub fn evaluate(
     let flight_time = described
         .flight_time
         .ok_or_else(|| anyhow::anyhow!("Describe carried no flight time"))?;
-    // Hover power P(0) = P0 + P1 (SPEC §3).
+    // Hover power P(0) = P0 + P1 (MODEL §3).
     let hover_power = described
         .propulsion
         .and_then(|p| Some(p.blade_power? + p.induced_power?))

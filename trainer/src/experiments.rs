@@ -1,4 +1,4 @@
-//! The paper's experiments (SPEC §7) as resumable job lists: `trainer experiment eN --preset
+//! The paper's experiments (MODEL §7) as resumable job lists: `trainer experiment eN --preset
 //! quick|paper` trains and evaluates what experiment N needs and writes, into its results folder,
 //! `results.json` (every number), `table.md` and PNG figures.
 //!

@@ -1,8 +1,8 @@
-//! The uavdc trainer: TD3-TDCTM (SPEC §5) on tch (libtorch, CPU), talking to environment servers
+//! The uavdc trainer: TD3-TDCTM (MODEL §5) on tch (libtorch, CPU), talking to environment servers
 //! only over gRPC.
 //!
 //! Layout, in the order data flows:
-//! - [`config`]: [`TrainConfig`] (every SPEC §5 hyper-parameter, scenario, tricks, seeds); TOML.
+//! - [`config`]: [`TrainConfig`] (every MODEL §5 hyper-parameter, scenario, tricks, seeds); TOML.
 //! - [`nets`]: actor and fused twin critics with the dimension-spread layer, PyTorch-like init.
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
 //! - [`kernels`]: the fused Adam pass, with the Polyak step, over flat tensors, and tensor memory

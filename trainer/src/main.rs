@@ -86,7 +86,7 @@ struct ExportArgs {
 
 #[derive(Debug, Args)]
 struct TrainArgs {
-    /// TOML config; flags below override it. Default: SPEC's defaults.
+    /// TOML config; flags below override it. Default: the model's defaults.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Run directory (config, checkpoint, metrics).
@@ -128,7 +128,7 @@ struct EvalArgs {
     /// (the same as --checkpoint).
     #[arg(long)]
     policy: Option<String>,
-    /// TOML config whose [scenario] (and [eval]) a baseline runs on; default: SPEC's defaults.
+    /// TOML config whose [scenario] (and [eval]) a baseline runs on; default: the model's defaults.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Environment server URL (repeatable); none: an embedded server.

@@ -1,4 +1,4 @@
-//! The actor and the twin critics of TD3-TDCTM (SPEC §5), with the dimension-spread input layer.
+//! The actor and the twin critics of TD3-TDCTM (MODEL §5), with the dimension-spread input layer.
 //!
 //! Every network keeps all its parameters in one flat tensor, and each weight is a leaf aliasing a
 //! slice of it (a detached view with its own `requires_grad`): the optimiser, the Polyak update

@@ -84,7 +84,7 @@ impl Dims {
     }
 }
 
-/// How the TD target is formed (SPEC §5).
+/// How the TD target is formed (MODEL §5).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TargetRule {
     /// γ.

@@ -1,5 +1,5 @@
 //! The replay buffer: a ring of transitions with *terminated* and *truncated* stored separately
-//! (SPEC §4–5), sampled uniformly with the trainer's seeded generator.
+//! (MODEL §4–5), sampled uniformly with the trainer's seeded generator.
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;

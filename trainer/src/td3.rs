@@ -1,4 +1,4 @@
-//! The TD3 agent of TD3-TDCTM (SPEC §5): actor, twin critics, their targets, two Adams, the
+//! The TD3 agent of TD3-TDCTM (MODEL §5): actor, twin critics, their targets, two Adams, the
 //! target computation with its terminated/truncated mask, delayed policy updates and Polyak
 //! averaging.
 //!
@@ -33,7 +33,7 @@ pub struct UpdateStats {
     pub actor_loss: Option<f64>,
 }
 
-/// Maps the actor's `[-1, 1]²` output to `[θ, v]`: `θ = π(a₀+1)`, `v = v_max(a₁+1)/2` (SPEC §5).
+/// Maps the actor's `[-1, 1]²` output to `[θ, v]`: `θ = π(a₀+1)`, `v = v_max(a₁+1)/2` (MODEL §5).
 pub fn to_env_action(a: [f32; 2], v_max: f32) -> [f32; 2] {
     [
         std::f32::consts::PI * (a[0] + 1.0),

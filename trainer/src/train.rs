@@ -1,4 +1,4 @@
-//! The training loop (SPEC §5): act with exploration noise, step every lane over gRPC, store the
+//! The training loop (MODEL §5): act with exploration noise, step every lane over gRPC, store the
 //! transitions, one TD3 update per environment step once the buffer is warm, σ decayed per
 //! episode; metrics per episode, checkpoints every N episodes, at the end and on SIGINT/SIGTERM,
 //! and an exact resume.

@@ -1,4 +1,4 @@
-//! The air-to-ground channel (SPEC §2): free-space path loss with Al-Hourani's excess loss,
+//! The air-to-ground channel (MODEL §2): free-space path loss with Al-Hourani's excess loss,
 //! Rician (LoS) or Rayleigh (NLoS) small-scale fading, SNR and coverage.
 //!
 //! The hot path works in the linear domain: `ρ = G_los|nlos · |h̃|² / d²` with the gains folded
@@ -9,7 +9,7 @@ use rand_distr::StandardNormal;
 
 use crate::config::ScenarioConfig;
 
-/// Speed of light, m/s (SPEC §2).
+/// Speed of light, m/s (MODEL §2).
 pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
 
 /// Converts dB to a linear power ratio.
@@ -25,7 +25,7 @@ pub fn lin_to_db(lin: f64) -> f64 {
 /// Precomputed channel constants of one scenario.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Channel {
-    /// 20log10(f_c) + 20log10(4π/c), dB: the distance-free part of the FSPL (SPEC §2).
+    /// 20log10(f_c) + 20log10(4π/c), dB: the distance-free part of the FSPL (MODEL §2).
     pub fspl_constant_db: f64,
     /// P_tx·10^(−(FSPL₀+η_LoS)/10)/P_N: SNR·d² in LoS with |h̃|² = 1.
     pub gain_los: f64,
@@ -56,7 +56,7 @@ impl Channel {
         }
     }
 
-    /// Path loss in dB at slant distance `d` (SPEC §2); for reports and tests, not the hot path.
+    /// Path loss in dB at slant distance `d` (MODEL §2); for reports and tests, not the hot path.
     pub fn path_loss_db(&self, cfg: &ScenarioConfig, d: f64, los: bool) -> f64 {
         20.0 * d.log10() + self.fspl_constant_db + if los { cfg.eta_los } else { cfg.eta_nlos }
     }

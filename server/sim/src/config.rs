@@ -1,4 +1,4 @@
-//! The scenario: every parameter of SPEC sections 1–4 with its SPEC default, loadable from TOML or
+//! The scenario: every parameter of MODEL §1–4 with its default, loadable from TOML or
 //! JSON, and validated as a whole (every bad field reported, by name).
 
 use serde::{Deserialize, Serialize};
@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ConfigError, FieldError};
 use crate::map::{Building, ExplicitMap};
 
-/// Rotary-wing propulsion parameters (SPEC §3).
+/// Rotary-wing propulsion parameters (MODEL §3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Propulsion {
@@ -43,7 +43,7 @@ impl Default for Propulsion {
     }
 }
 
-/// Every parameter of one scenario. `Default` is SPEC's default scenario.
+/// Every parameter of one scenario. `Default` is the model's default scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ScenarioConfig {
@@ -146,7 +146,7 @@ impl Default for ScenarioConfig {
     }
 }
 
-/// Geometry of the ITU-R P.1410 lattice implied by α, β and D (SPEC §1).
+/// Geometry of the ITU-R P.1410 lattice implied by α, β and D (MODEL §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Lattice {
     /// Footprint side W = 1000·sqrt(α/β), m.
@@ -194,18 +194,18 @@ impl ScenarioConfig {
         }
     }
 
-    /// P_ob: the configured boundary penalty, else 1/K (SPEC §4).
+    /// P_ob: the configured boundary penalty, else 1/K (MODEL §4).
     pub fn boundary_penalty(&self) -> f64 {
         self.boundary_penalty
             .unwrap_or_else(|| 1.0 / f64::from(self.k().max(1)))
     }
 
-    /// Observation length 2K + 3 (SPEC §4).
+    /// Observation length 2K + 3 (MODEL §4).
     pub fn obs_dim(&self) -> usize {
         2 * self.k() as usize + 3
     }
 
-    /// The lattice implied by α, β, D (SPEC §1).
+    /// The lattice implied by α, β, D (MODEL §1).
     pub fn lattice(&self) -> Lattice {
         let width = 1000.0 * (self.built_up_ratio / self.buildings_per_km2).sqrt();
         let pitch = 1000.0 / self.buildings_per_km2.sqrt();

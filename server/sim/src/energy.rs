@@ -1,9 +1,9 @@
-//! Rotary-wing propulsion power (SPEC §3).
+//! Rotary-wing propulsion power (MODEL §3).
 
 use crate::config::Propulsion;
 
 /// Propulsion power at horizontal speed `v` (m/s), W:
-/// `P0(1+3v²/U²) + P1·(sqrt(1+v⁴/(4v0⁴)) − v²/(2v0²))^½ + ½·d0·ρ·s·A·v³` (SPEC §3).
+/// `P0(1+3v²/U²) + P1·(sqrt(1+v⁴/(4v0⁴)) − v²/(2v0²))^½ + ½·d0·ρ·s·A·v³` (MODEL §3).
 pub fn propulsion_power(p: &Propulsion, v: f64) -> f64 {
     let v2 = v * v;
     let v0_2 = p.mean_induced_velocity * p.mean_induced_velocity;

@@ -1,4 +1,4 @@
-//! One environment of the decision process (SPEC §4): the state of one UAV mission and the step
+//! One environment of the decision process (MODEL §4): the state of one UAV mission and the step
 //! that advances it. [`Lane`] holds only the per-episode state and borrows the shared [`World`];
 //! [`Env`] bundles both for single-environment use.
 
@@ -26,7 +26,7 @@ pub enum LaneStatus {
 /// What one step returned.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepOutcome {
-    /// r_n (SPEC §4).
+    /// r_n (MODEL §4).
     pub reward: f64,
     /// All nodes served.
     pub terminated: bool,
@@ -34,7 +34,7 @@ pub struct StepOutcome {
     pub truncated: bool,
 }
 
-/// What a user can read about the last step (SPEC §4, per-step info).
+/// What a user can read about the last step (MODEL §4, per-step info).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepInfo {
     /// Raw position, m.
@@ -67,7 +67,7 @@ pub struct StepInfo {
     pub served_total: u32,
 }
 
-/// Metrics of one episode (SPEC §4).
+/// Metrics of one episode (MODEL §4).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EpisodeMetrics {
     /// All nodes served.
@@ -210,7 +210,7 @@ impl Lane {
     }
 
     /// Draws fading and computes every node's LoS, SNR and coverage at the current position
-    /// (SPEC §2; step order (2)).
+    /// (MODEL §2; step order (2)).
     fn sense(&mut self, w: &World) {
         let h = w.cfg.altitude;
         let ch = &w.channel;
@@ -243,7 +243,7 @@ impl Lane {
     pub fn step(&mut self, w: &World, theta: f32, v: f32) -> StepOutcome {
         debug_assert_eq!(self.status, LaneStatus::Running);
         let c = &w.cfg;
-        // (1) Move; leaving the area cancels the move (SPEC §4).
+        // (1) Move; leaving the area cancels the move (MODEL §4).
         let theta = f64::from(theta).rem_euclid(std::f64::consts::TAU);
         let v = f64::from(v).clamp(0.0, c.max_speed);
         let m = c.flight_time * v;
@@ -261,7 +261,7 @@ impl Lane {
         };
         // (2) Channel at the new position.
         self.sense(w);
-        // (3) Serve at most K_up covered, unserved nodes, largest SNR first (SPEC §3).
+        // (3) Serve at most K_up covered, unserved nodes, largest SNR first (MODEL §3).
         self.candidates.clear();
         self.candidates.extend(
             (0..w.k as u32).filter(|&k| self.covered[k as usize] && !self.served[k as usize]),

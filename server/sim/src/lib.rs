@@ -1,10 +1,10 @@
 //! The uavdc simulation core: a UAV collecting data from IoT ground nodes in a 3D city, exactly as
-//! `shared/SPEC.md` sections 1–4 state it. A plain library: no async, no I/O, no clock, so a test,
+//! `docs/MODEL.md` §1–4 state it. A plain library: no async, no I/O, no clock, so a test,
 //! a benchmark and the gRPC service step the very same code. Same scenario seed, episode seeds and
 //! actions give bit-identical results.
 //!
 //! Layout, in the order data flows:
-//! - [`config`]: [`ScenarioConfig`], every SPEC parameter with its default; TOML/JSON; validation.
+//! - [`config`]: [`ScenarioConfig`], every model parameter with its default; TOML/JSON; validation.
 //! - [`map`]: the ITU-R P.1410 lattice or an explicit map, and the ground nodes.
 //! - [`los`]: exact segment/box line-of-sight with a uniform-grid index that stays exact.
 //! - [`channel`]: path loss, Rician/Rayleigh fading, SNR, coverage radius.

@@ -1,4 +1,4 @@
-//! Exact line-of-sight between the UAV and a ground node (SPEC §2): the segment
+//! Exact line-of-sight between the UAV and a ground node (MODEL §2): the segment
 //! `(x̄,ȳ,0) → (x,y,H)` is blocked iff it meets a closed building box.
 //!
 //! The accelerated test stays exact: a uniform grid over the area lists, per cell, every building

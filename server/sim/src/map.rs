@@ -1,5 +1,5 @@
 //! The urban map: the ITU-R P.1410 lattice of box buildings or a user's explicit map, and the
-//! ground nodes, all fixed by the scenario seed (SPEC §1).
+//! ground nodes, all fixed by the scenario seed (MODEL §1).
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -98,7 +98,7 @@ impl CityMap {
     }
 }
 
-/// ITU-R P.1410 lattice centred in the area, Rayleigh heights clipped to the range (SPEC §1).
+/// ITU-R P.1410 lattice centred in the area, Rayleigh heights clipped to the range (MODEL §1).
 fn lattice_buildings(cfg: &ScenarioConfig, rng: &mut ChaCha8Rng) -> Vec<Building> {
     if cfg.built_up_ratio == 0.0 {
         return Vec::new();
@@ -129,7 +129,7 @@ fn rayleigh(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
     sigma * (-2.0 * u.ln()).sqrt()
 }
 
-/// K nodes uniform in the area, rejection-sampled outside every footprint (SPEC §1, choice).
+/// K nodes uniform in the area, rejection-sampled outside every footprint (MODEL §1, choice).
 fn place_nodes(
     cfg: &ScenarioConfig,
     buildings: &[Building],

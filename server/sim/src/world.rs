@@ -27,11 +27,11 @@ pub struct World {
     pub(crate) node_y: Vec<f64>,
     /// H².
     pub(crate) altitude2: f64,
-    /// P(0), W: hover power (SPEC §3).
+    /// P(0), W: hover power (MODEL §3).
     pub(crate) hover_power: f64,
-    /// P_ob (SPEC §4).
+    /// P_ob (MODEL §4).
     pub(crate) boundary_penalty: f64,
-    /// 1 / (K·κ_cov): normalises ζ for the observation and the reward (SPEC §4).
+    /// 1 / (K·κ_cov): normalises ζ for the observation and the reward (MODEL §4).
     pub(crate) zeta_scale: f64,
 }
 
@@ -85,7 +85,7 @@ impl World {
         self.channel.los_coverage_radius(self.cfg.altitude)
     }
 
-    /// Names and bounds of the observation, in order (SPEC §4).
+    /// Names and bounds of the observation, in order (MODEL §4).
     pub fn observation_layout(&self) -> Vec<(String, f32, f32)> {
         let mut out = Vec::with_capacity(self.obs_dim());
         out.extend((0..self.k).map(|i| (format!("b_{}", i + 1), 0.0, 1.0)));

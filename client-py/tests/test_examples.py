@@ -35,10 +35,12 @@ def test_notebook_executes(address, monkeypatch, tmp_path):
     from nbclient import NotebookClient
 
     monkeypatch.setenv("UAVDC_ADDR", address)  # the kernel inherits the environment
+    monkeypatch.setenv("UAVDC_MODEL", str(CLIENT_PY.parent / "models" / "quickstart"))
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")  # figures as PNG outputs
     nb = nbformat.read(CLIENT_PY / "examples" / "remote_evaluation.ipynb", as_version=4)
     NotebookClient(nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "greedy" in text and "random" in text and "mean completion time" in text
+    assert "td3 (shipped)" in text and "completed 25/25" in text
     images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
     assert images, "the trajectory plot was not rendered"

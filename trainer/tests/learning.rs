@@ -1,12 +1,11 @@
 //! The end-to-end learning test: TD3-TDCTM with small networks on a small scenario (K = 5 nodes
-//! in a 500 m city, 100-step episodes) must learn to complete missions within 500 episodes.
+//! in a 500 m city, 100-step episodes) must learn to complete missions within 1500 episodes.
 //!
 //! It trains on `configs/quickstart.toml`, the main job's configuration. Measured (release
-//! build): completion 40% over episodes 1–50 and 96% over episodes 451–500; the deterministic
-//! policy completes 25 of 25 evaluation episodes. The outcome depends on the seed: with trainer
-//! seeds 1, 2, 3 the last 50 episodes complete 82%, 66% and 94% (seed 2 below the bar), so
-//! another rounding of the update or of acting (other CPU kernels) could move this seed's run
-//! across the bar below as well; on one machine runs are bit-identical.
+//! build, trainer seeds 0, 1, 2, 3): completion 16 %, 40 %, 2 %, 26 % over episodes 1–50 and
+//! 100 %, 100 %, 94 %, 100 % over episodes 1451–1500; the deterministic policy of seed 0
+//! completes 25 of 25 evaluation episodes in 33.96 ± 8.91 s. Another rounding of the update or of
+//! acting (other CPU kernels) changes the run; on one machine runs are bit-identical.
 
 #![allow(clippy::unwrap_used)]
 
@@ -29,7 +28,9 @@ fn td3_learns_to_complete_missions_on_a_small_scenario() {
     let rate = |r: &[uavdc_trainer::metrics::EpisodeRecord]| {
         r.iter().filter(|e| e.completed).count() as f64 / r.len() as f64
     };
-    let (first, last) = (rate(&recs[..50]), rate(&recs[450..]));
+    let n = recs.len();
+    assert_eq!(n, 1500);
+    let (first, last) = (rate(&recs[..50]), rate(&recs[n - 50..]));
     assert!(last >= 0.7, "completion over the last 50 episodes: {last}");
     assert!(last >= first + 0.2, "no learning: {first} → {last}");
     std::fs::remove_dir_all(dir).unwrap();

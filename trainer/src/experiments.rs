@@ -1027,6 +1027,30 @@ fn markdown(plan: &Plan, metric: Metric, rows: &[Row]) -> String {
         }
         s.push('\n');
     }
+    // How good the learned policy is: its gap to the Oracle, the full-information planner.
+    let at = |x: f64, p: &str| rows.iter().find(|r| r.x == x && r.policy == p);
+    if metric != Metric::Los && policies.contains(&"td3") && policies.contains(&"oracle") {
+        s.push_str(&format!(
+            "\nTD3-TDCTM against the Oracle ({}):\n\n| {} | td3 | oracle | gap |\n|---|---|---|---|\n",
+            metric.name(),
+            plan.x_name
+        ));
+        let mut seen: Vec<f64> = Vec::new();
+        for r in rows {
+            if seen.contains(&r.x) {
+                continue;
+            }
+            seen.push(r.x);
+            if let (Some(t), Some(o)) = (at(r.x, "td3"), at(r.x, "oracle")) {
+                let (t, o) = (metric.of(&t.eval).0, metric.of(&o.eval).0);
+                s.push_str(&format!(
+                    "| {} | {t:.2} | {o:.2} | {:+.1} % |\n",
+                    r.x,
+                    100.0 * (t / o - 1.0)
+                ));
+            }
+        }
+    }
     s
 }
 

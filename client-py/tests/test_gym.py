@@ -127,3 +127,58 @@ def test_evaluate_and_plot(address):
     with uavdc.Client(address) as c, c.create_group(num_lanes=2, num_nodes=6, max_steps=60, autoreset=False) as g:
         ms2 = uavdc.evaluate(g, uavdc.GreedyNearestPolicy(g.describe()), episodes=3, seed=3)
         assert [m["seed"] for m in ms2] == [3, uavdc.next_episode_seed(3), 4]
+
+
+def test_normalized_actions_pass_the_checker_without_warnings(address):
+    env = uavdc.UavdcEnv(address=address, num_nodes=6, max_steps=30, normalize_actions=True)
+    try:
+        assert env.action_space.shape == (2,)
+        np.testing.assert_array_equal(env.action_space.low, [-1, -1])
+        np.testing.assert_array_equal(env.action_space.high, [1, 1])
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            check_env(env, skip_render_check=True)
+    finally:
+        env.close()
+
+
+def test_normalized_actions_map_as_the_trainers_actor(address):
+    """The same episode flown with [θ, v] and with the normalised actions that map to them."""
+    rng = np.random.default_rng(0)
+    norm = rng.uniform(-1, 1, size=(12, 2)).astype(np.float32)
+    norm[0] = [-1, -1]
+    norm[1] = [1, 1]
+    phys = uavdc.to_env_action(norm, 20.0)
+    np.testing.assert_allclose(phys[0], [0.0, 0.0])
+    np.testing.assert_allclose(phys[1], [2 * math.pi, 20.0], rtol=1e-6)
+    # Outside the box: clipped to it.
+    np.testing.assert_array_equal(uavdc.to_env_action(np.array([3.0, -7.0], dtype=np.float32), 20.0), phys[1] * [1, 0])
+    with uavdc.Client(address) as c:
+        a = uavdc.UavdcEnv(client=c, num_nodes=5, max_steps=12)
+        b = uavdc.UavdcEnv(client=c, num_nodes=5, max_steps=12, normalize_actions=True)
+        oa, _ = a.reset(seed=3)
+        ob, _ = b.reset(seed=3)
+        for n, p in zip(norm, phys):
+            ra, rb = a.step(p), b.step(n)
+            np.testing.assert_array_equal(ra[0], rb[0])
+            assert ra[1:4] == rb[1:4]
+            if ra[2] or ra[3]:
+                break
+        a.close()
+        b.close()
+    v = uavdc.UavdcVectorEnv(3, address=address, num_nodes=5, max_steps=12, normalize_actions=True)
+    try:
+        assert v.single_action_space.shape == (2,) and float(v.single_action_space.high[0]) == 1.0
+        v.reset(seed=3)
+        obs, *_ = v.step(norm[:3])
+        assert obs.shape == (3, 13)
+    finally:
+        v.close()
+
+
+def test_gym_make_passes_normalize_actions(address):
+    env = gym.make("uavdc/Uavdc-v0", address=address, num_nodes=4, max_steps=5, normalize_actions=True)
+    try:
+        assert float(env.action_space.high[1]) == 1.0
+    finally:
+        env.close()

@@ -24,7 +24,7 @@ from .client import (
     StepResult,
     next_episode_seed,
 )
-from .env import UavdcEnv
+from .env import UavdcEnv, to_env_action
 from .errors import (
     DeadlineExceededError,
     EnvError,
@@ -67,6 +67,7 @@ __all__ = [
     "evaluate",
     "find_server_binary",
     "load_policy",
+    "to_env_action",
     "next_episode_seed",
     "plot_map",
     "register_envs",

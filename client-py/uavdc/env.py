@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -10,7 +11,7 @@ from gymnasium import spaces
 
 from .client import Client, Group, GroupSpec
 
-__all__ = ["UavdcEnv", "observation_space", "action_space"]
+__all__ = ["UavdcEnv", "observation_space", "action_space", "normalized_action_space", "to_env_action"]
 
 _SEED_HIGH = np.iinfo(np.int64).max  # seeds drawn from np_random lie in [0, 2^63)
 
@@ -25,6 +26,25 @@ def action_space(spec: GroupSpec) -> spaces.Box:
     return spaces.Box(low=spec.action_low, high=spec.action_high, dtype=np.float32)
 
 
+def normalized_action_space(shape: tuple[int, ...] = (2,)) -> spaces.Box:
+    """The normalised action box ``[-1, 1]²`` (what the trainer's actor outputs), float32."""
+    return spaces.Box(low=-1.0, high=1.0, shape=shape, dtype=np.float32)
+
+
+def to_env_action(a: np.ndarray, v_max: float) -> np.ndarray:
+    """Maps normalised actions in ``[-1, 1]²`` (last axis) to ``[θ, v]`` exactly as the trainer maps
+    its actor's tanh outputs: ``θ = π(a₀ + 1)``, ``v = v_max(a₁ + 1)/2``, in float32. Values
+    outside ``[-1, 1]`` are clipped first; non-finite ones pass through for the server to refuse."""
+    a = np.asarray(a, dtype=np.float32)
+    if a.shape[-1:] != (2,):
+        raise ValueError(f"normalised actions need 2 components on the last axis, got shape {a.shape}")
+    a = np.where(np.isfinite(a), np.clip(a, np.float32(-1.0), np.float32(1.0)), a).astype(np.float32)
+    out = np.empty_like(a)
+    out[..., 0] = np.float32(math.pi) * (a[..., 0] + np.float32(1.0))
+    out[..., 1] = np.float32(v_max) * (a[..., 1] + np.float32(1.0)) / np.float32(2.0)
+    return out
+
+
 class UavdcEnv(gym.Env):
     """One UAV data-collection environment, simulated by an ``env-server``.
 
@@ -32,6 +52,10 @@ class UavdcEnv(gym.Env):
         address: ``host:port`` of the server (ignored when ``client`` is given).
         client: an existing :class:`uavdc.Client` to use (not closed by :meth:`close`).
         timeout, credentials, use_session: passed to :class:`uavdc.Client`.
+        normalize_actions: act in ``Box([-1, -1], [1, 1])`` instead of ``[0, 2π] × [0, v_max]``,
+            mapped as the trainer's actor maps its outputs (:func:`uavdc.to_env_action`), so that a
+            policy trained here and the shipped TD3 policies speak the same actions. SB3 and
+            gymnasium's checkers recommend such a box for continuous control.
         **scenario: ``Scenario`` fields (``num_nodes=25``, ``max_steps=200``, ...).
 
     ``reset(seed=s)`` runs the episode with seed ``s`` and reseeds ``np_random``; ``reset()``
@@ -53,10 +77,12 @@ class UavdcEnv(gym.Env):
         credentials=None,
         use_session: bool = True,
         render_mode: str | None = None,
+        normalize_actions: bool = False,
         **scenario: Any,
     ):
         if render_mode is not None:
             raise ValueError(f"UavdcEnv has no render modes, got render_mode={render_mode!r}; use uavdc.plot_map")
+        self.normalize_actions = bool(normalize_actions)
         self._own_client = client is None
         self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session)
         try:
@@ -67,7 +93,8 @@ class UavdcEnv(gym.Env):
             raise
         self.spec_ = self.group.spec
         self.observation_space = observation_space(self.spec_)
-        self.action_space = action_space(self.spec_)
+        self.action_space = normalized_action_space() if self.normalize_actions else action_space(self.spec_)
+        self.v_max = float(self.spec_.action_high[1])
         self.episode_seed: int | None = None
 
     # gymnasium reserves `spec` for its EnvSpec; the server's is `server_spec`.
@@ -94,7 +121,10 @@ class UavdcEnv(gym.Env):
         return obs[0], info
 
     def step(self, action):
-        r = self.group.step(np.asarray(action, dtype=np.float32).reshape(1, 2), want_info=True)
+        a = np.asarray(action, dtype=np.float32).reshape(1, 2)
+        if self.normalize_actions:
+            a = to_env_action(a, self.v_max)
+        r = self.group.step(a, want_info=True)
         info = r.infos[0]
         if r.finished:
             end = r.finished[0]

@@ -10,13 +10,14 @@ deterministic policy does (to float32 rounding), for :func:`uavdc.evaluate` or a
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from safetensors import safe_open
+
+from .env import to_env_action
 
 __all__ = ["TD3Policy", "load_policy"]
 
@@ -103,11 +104,7 @@ class TD3Policy:
         return a[0] if single else a
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        a = self.normalized(obs)
-        out = np.empty_like(a)
-        out[..., 0] = np.float32(math.pi) * (a[..., 0] + np.float32(1.0))
-        out[..., 1] = np.float32(self.v_max) * (a[..., 1] + np.float32(1.0)) / np.float32(2.0)
-        return out
+        return to_env_action(self.normalized(obs), self.v_max)
 
 
 def load_policy(path: str | os.PathLike[str]) -> TD3Policy:

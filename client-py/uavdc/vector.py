@@ -9,7 +9,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .client import Client, Group, GroupSpec
-from .env import _SEED_HIGH, action_space, observation_space
+from .env import _SEED_HIGH, action_space, normalized_action_space, observation_space, to_env_action
 
 __all__ = ["UavdcVectorEnv"]
 
@@ -39,6 +39,7 @@ class UavdcVectorEnv(VectorEnv):
         num_envs: lanes of the group.
         address, client, timeout, credentials, use_session: as for :class:`uavdc.UavdcEnv`.
         want_info: also return the per-step details of every lane in ``info`` (bigger replies).
+        normalize_actions: act in ``[-1, 1]²`` per lane, as for :class:`uavdc.UavdcEnv`.
         **scenario: ``Scenario`` fields.
 
     ``reset(seed=s)`` gives lane ``i`` the seed ``s + i``; ``reset(seed=[s0, s1, ...])`` one seed per
@@ -59,10 +60,12 @@ class UavdcVectorEnv(VectorEnv):
         use_session: bool = True,
         want_info: bool = False,
         render_mode: str | None = None,
+        normalize_actions: bool = False,
         **scenario: Any,
     ):
         if render_mode is not None:
             raise ValueError(f"UavdcVectorEnv has no render modes, got render_mode={render_mode!r}")
+        self.normalize_actions = bool(normalize_actions)
         self._own_client = client is None
         self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session)
         try:
@@ -75,7 +78,8 @@ class UavdcVectorEnv(VectorEnv):
         self.num_envs = num_envs
         self.want_info = want_info
         self.single_observation_space = observation_space(self.server_spec)
-        self.single_action_space = action_space(self.server_spec)
+        self.single_action_space = normalized_action_space() if self.normalize_actions else action_space(self.server_spec)
+        self.v_max = float(self.server_spec.action_high[1])
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.episode_seeds = np.zeros(num_envs, dtype=np.uint64)
@@ -124,6 +128,8 @@ class UavdcVectorEnv(VectorEnv):
         return self._obs.copy(), infos
 
     def step(self, actions):
+        if self.normalize_actions:
+            actions = to_env_action(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 2), self.v_max)
         r = self.group.step(actions, want_info=self.want_info)
         self._obs = r.obs
         infos: dict[str, Any] = {}

@@ -153,6 +153,8 @@ pub struct TrainConfig {
     pub threads: i32,
     /// Environment servers; empty: an embedded server on 127.0.0.1:0.
     pub envs: Vec<String>,
+    /// Write TensorBoard event files into the run directory (`--no-tensorboard`: off).
+    pub tensorboard: bool,
     /// The scenario (MODEL §1–4).
     pub scenario: ScenarioConfig,
     /// TD3 hyper-parameters.
@@ -178,6 +180,7 @@ impl Default for TrainConfig {
             checkpoint_every: 100,
             threads: 0,
             envs: Vec::new(),
+            tensorboard: true,
             scenario: ScenarioConfig::default(),
             td3: Td3Config::default(),
             tricks: Tricks::default(),

@@ -146,6 +146,7 @@ fn normalised(c: &TrainConfig) -> TrainConfig {
         threads: 0,
         checkpoint_every: 0,
         baselines: Default::default(),
+        tensorboard: true,
         ..c.clone()
     }
 }

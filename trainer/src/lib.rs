@@ -17,6 +17,7 @@
 //! - [`convergence`]: the early-stop rule, a function of the episode history.
 //! - [`checkpoint`]: atomic safetensors checkpoints with JSON state.
 //! - [`metrics`]: per-episode JSONL/CSV.
+//! - [`tensorboard`]: the same, and the config, as TensorBoard event files.
 //! - [`eval`]: the 25-episode evaluation protocol and the [`eval::Policy`] trait.
 //! - [`baselines`]: Scan, ACO, RRT and the Oracle as policies.
 //! - [`experiments`]: the paper's experiments E1–E8 as resumable job lists.
@@ -40,6 +41,7 @@ pub mod plot;
 pub mod replay;
 pub mod shards;
 pub mod td3;
+pub mod tensorboard;
 pub mod train;
 
 pub use config::TrainConfig;

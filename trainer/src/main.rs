@@ -111,12 +111,15 @@ struct TrainArgs {
     #[arg(long)]
     checkpoint_every: Option<u64>,
     /// Continue the run in --run-dir from its checkpoint (its config is used; --episodes,
-    /// --env, --threads and --checkpoint-every may change).
+    /// --env, --threads, --checkpoint-every and --no-tensorboard may change).
     #[arg(long)]
     resume: bool,
     /// No progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// No TensorBoard event files in the run directory.
+    #[arg(long)]
+    no_tensorboard: bool,
 }
 
 #[derive(Debug, Args)]
@@ -193,6 +196,9 @@ fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
     }
     if let Some(v) = a.checkpoint_every {
         cfg.checkpoint_every = v;
+    }
+    if a.no_tensorboard {
+        cfg.tensorboard = false;
     }
     Ok(cfg)
 }

@@ -634,11 +634,12 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             convergence: Default::default(),
             eval: Default::default(),
             baselines: Default::default(),
+            tensorboard: true,
             ..c.clone()
         };
         if norm(&s.config) != norm(&cfg) {
             bail!(
-                "the config differs from the checkpoint's in more than episodes, convergence, eval, baselines, envs, threads, checkpoint_every or run_dir"
+                "the config differs from the checkpoint's in more than episodes, convergence, eval, baselines, envs, threads, checkpoint_every, tensorboard or run_dir"
             );
         }
         if cfg.episodes < s.episodes {
@@ -700,6 +701,23 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             .collect();
     }
     let metrics = MetricsWriter::open(&cfg.run_dir, rows)?;
+    let mut board = if cfg.tensorboard {
+        let mut b = crate::tensorboard::EventWriter::create(
+            &cfg.run_dir,
+            loaded.as_ref().map(|(_, s)| s.episodes),
+        )?;
+        let text = toml
+            .lines()
+            .map(|l| format!("    {l}\n"))
+            .collect::<String>();
+        b.text(episodes, "config", &text)?;
+        b.flush()?;
+        Some(b)
+    } else {
+        None
+    };
+    // The rates of the last episode's span, for TensorBoard.
+    let mut last_rate_point = (wall, agent.updates, env_steps);
     let envs = Envs::start(&cfg.envs)?;
     let stop = install_signal_flag(&envs.rt);
     let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
@@ -779,6 +797,44 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         }
         for r in &records {
             tr.metrics.write(r)?;
+            if let Some(b) = board.as_mut() {
+                let (w0, u0, e0) = last_rate_point;
+                let dt = (r.wall_s - w0).max(1e-9);
+                let mut v = vec![
+                    ("episode/return", r.episode_return),
+                    ("episode/steps", f64::from(r.steps)),
+                    ("episode/completed", f64::from(u8::from(r.completed))),
+                    ("episode/completion_time", r.completion_time),
+                    ("episode/energy_kj", r.energy / 1e3),
+                    ("episode/served", f64::from(r.served)),
+                    ("episode/los_ratio", r.los_ratio),
+                    ("episode/path_length", r.path_length),
+                    (
+                        "episode/boundary_violations",
+                        f64::from(r.boundary_violations),
+                    ),
+                    ("explore/sigma", r.sigma),
+                    (
+                        "speed/updates_per_s",
+                        r.updates.saturating_sub(u0) as f64 / dt,
+                    ),
+                    (
+                        "speed/env_steps_per_s",
+                        r.env_steps.saturating_sub(e0) as f64 / dt,
+                    ),
+                    ("train/updates", r.updates as f64),
+                    ("train/env_steps", r.env_steps as f64),
+                ];
+                if let Some(c) = r.critic_loss {
+                    v.push(("loss/critic", c));
+                }
+                if let Some(a) = r.actor_loss {
+                    v.push(("loss/actor", a));
+                }
+                b.scalars(r.episode, &v)?;
+                b.flush()?;
+                last_rate_point = (r.wall_s, r.updates, r.env_steps);
+            }
             tr.recent.push_back(r.completed);
             if tr.recent.len() > 100 {
                 tr.recent.pop_front();

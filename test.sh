@@ -17,6 +17,6 @@ cargo test --locked --workspace
 echo "== pytest client-py"
 (cd client-py && UAVDC_ENV_SERVER="$PWD/../target/release/env-server" ../.venv/bin/python -m pytest -q)
 echo "== docker: images, containers, compose and Kubernetes manifests"
-docker/build.sh
+docker/build.sh --trainer
 .venv/bin/python -m pip install --quiet -r docker/tests/requirements.txt
 UAVDC_IMAGE_PREBUILT=1 .venv/bin/python -m pytest -q docker/tests

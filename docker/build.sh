@@ -12,6 +12,9 @@
 # Either way it first runs docker/base-image.sh, which makes the base image tags locally when
 # they are missing (no registry needed). Other options:
 #   --tag TAG      image tag (default uavdc/env-server:latest; env UAVDC_IMAGE)
+#   --trainer      also build the trainer image (uavdc/trainer:latest; env UAVDC_TRAINER_IMAGE)
+#                  from the host's release build and the libtorch libraries it links (host
+#                  mode only: libtorch comes from the project venv, scripts/setup.sh)
 #   --no-base      do not run docker/base-image.sh
 # Environment: UAVDC_SRC (source tree to build, default this repository), CARGO (default cargo).
 # Staging happens under target/docker/ (ignored by git).
@@ -20,15 +23,17 @@ here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/.." && pwd)
 src=$(cd "${UAVDC_SRC:-$repo}" && pwd)
 tag=${UAVDC_IMAGE:-uavdc/env-server:latest}
+trainer_tag=${UAVDC_TRAINER_IMAGE:-uavdc/trainer:latest}
 cargo=${CARGO:-cargo}
-mode=host base=1
+mode=host base=1 trainer=0
 
 while [[ $# -gt 0 ]]; do
   case $1 in
     --in-docker) mode=docker ;;
     --tag) tag=$2; shift ;;
+    --trainer) trainer=1 ;;
     --no-base) base=0 ;;
-    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
     *) echo "build: unknown argument $1" >&2; exit 2 ;;
   esac
   shift
@@ -36,6 +41,10 @@ done
 
 log() { echo "build: $*" >&2; }
 t0=$SECONDS
+if [[ $trainer == 1 && $mode != host ]]; then
+  echo "build: --trainer builds from the host's release build only (not with --in-docker)" >&2
+  exit 2
+fi
 
 if [[ $base == 1 ]]; then
   if [[ $mode == docker ]]; then "$here/base-image.sh" --builder; else "$here/base-image.sh"; fi
@@ -101,3 +110,34 @@ docker build -q -f "$here/env-server.Dockerfile" --build-arg "UAVDC_VERSION=${ve
   -t "$tag" "$ctx" >/dev/null
 log "$tag built in $((SECONDS - t0)) s; $(docker image inspect -f '{{.Size}}' "$tag" |
   awk '{printf "%.1f MB", $1 / 1e6}')"
+
+if [[ $trainer == 1 ]]; then
+  t1=$SECONDS
+  tctx=$stage/trainer-context
+  rm -rf "$tctx"
+  mkdir -p "$tctx/bin" "$tctx/lib" "$tctx/configs"
+  log "cargo build (host, trainer) in $src"
+  (cd "$src" && "$cargo" build --release --locked -p uavdc-trainer --bin trainer)
+  bin=$src/target/release/trainer
+  if command -v objcopy >/dev/null 2>&1; then
+    objcopy --strip-debug "$bin" "$tctx/bin/trainer"
+  else
+    cp "$bin" "$tctx/bin/trainer"
+  fi
+  chmod 0755 "$tctx/bin/trainer"
+  # The libraries the loader resolves for it outside the system's own directories: libtorch's
+  # (from the project venv) and the CUDA runtime stubs libtorch_cpu links.
+  libs=$(ldd "$bin" | awk '$2 == "=>" && $3 ~ /^\// {print $3}' | grep -Ev '^/(usr/)?lib(64)?/' || true)
+  if ! grep -q libtorch_cpu <<<"$libs"; then
+    echo "build: ldd finds no libtorch_cpu for $bin (is the venv there? scripts/setup.sh)" >&2
+    exit 1
+  fi
+  for lib in $libs; do cp -L "$lib" "$tctx/lib/"; done
+  cp "$src"/configs/*.toml "$tctx/configs/"
+  tversion=$("$tctx/bin/trainer" --version 2>/dev/null | awk '{print $2}' || true)
+  log "docker build (trainer) -> $trainer_tag${tversion:+ (trainer $tversion)}"
+  docker build -q -f "$here/trainer.Dockerfile" --build-arg "UAVDC_VERSION=${tversion:-0.0.0}" \
+    -t "$trainer_tag" "$tctx" >/dev/null
+  log "$trainer_tag built in $((SECONDS - t1)) s; $(docker image inspect -f '{{.Size}}' "$trainer_tag" |
+    awk '{printf "%.1f MB", $1 / 1e6}')"
+fi

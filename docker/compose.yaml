@@ -50,8 +50,8 @@ services:
     hostname: env-server-3
     ports: ["127.0.0.1:${UAVDC_PORT_3:-50053}:50051"]
 
-  # Not started by `up` unless `--profile trainer` is given. The image comes with the trainer
-  # crate (not built by docker/build.sh yet).
+  # Not started by `up` unless `--profile trainer` is given. `docker/build.sh --trainer` builds
+  # the image.
   trainer:
     image: ${UAVDC_TRAINER_IMAGE:-uavdc/trainer:latest}
     profiles: [trainer]

@@ -1,6 +1,6 @@
 # A training run as a Kubernetes Job, spreading its lanes over the three env-servers of
 # env-server.yaml by their per-pod DNS names (StatefulSet + headless Service). The image
-# uavdc/trainer:latest comes with the trainer crate; it is not built by docker/build.sh yet.
+# uavdc/trainer:latest is built by `docker/build.sh --trainer`.
 #
 #   kubectl apply -f docker/k8s/env-server.yaml
 #   kubectl apply -f docker/k8s/trainer-job.yaml

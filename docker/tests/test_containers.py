@@ -13,6 +13,9 @@ Environment:
     UAVDC_SRC              passed on to docker/build.sh: the source tree to build
 Without a Docker engine the tests skip, except under CI=true, where they fail.
 
+The trainer image (UAVDC_TRAINER_IMAGE, default uavdc/trainer:latest, built by `docker/build.sh
+--trainer`) trains in a container on the compose network against two of the servers.
+
 The trainer test runs the host's `trainer` binary (UAVDC_TRAINER, default target/release/trainer,
 else target/debug/trainer) against the three containers: one is stopped mid-run, training goes on
 on the other two, the final checkpoint evaluates, and the stopped server is restarted and serves.
@@ -35,6 +38,7 @@ import pytest
 DOCKER = Path(__file__).resolve().parents[1]
 REPO = DOCKER.parent
 IMAGE = os.environ.get("UAVDC_IMAGE", "uavdc/env-server:latest")
+TRAINER_IMAGE = os.environ.get("UAVDC_TRAINER_IMAGE", "uavdc/trainer:latest")
 SERVERS = ["env-server-1", "env-server-2", "env-server-3"]
 GRACE_PERIOD_S = 5  # UAVDC_GRACE_PERIOD in compose.yaml
 STOP_TIMEOUT_S = 10  # docker stop -t: SIGKILL after this
@@ -199,7 +203,7 @@ def image() -> str:
         pytest.skip(why)
     if os.environ.get("UAVDC_IMAGE_PREBUILT") != "1":
         t0 = time.monotonic()
-        r = run(str(DOCKER / "build.sh"), "--tag", IMAGE, check=False, timeout=1500)
+        r = run(str(DOCKER / "build.sh"), "--tag", IMAGE, "--trainer", check=False, timeout=1500)
         assert r.returncode == 0, f"docker/build.sh failed:\n{r.stdout}\n{r.stderr}"
         print(f"\nimage {IMAGE} built in {time.monotonic() - t0:.1f} s")
     assert run("docker", "image", "inspect", IMAGE, check=False).returncode == 0, f"no image {IMAGE}"
@@ -442,3 +446,33 @@ def test_training_across_three_servers_survives_a_stopped_one(cluster: Cluster, 
     wait_serving(cluster.url(victim))
     wait_healthy([cid])
     episode(cluster.url(victim))
+
+
+@pytest.fixture(scope="module")
+def trainer_image(image: str) -> str:
+    r = run("docker", "image", "inspect", TRAINER_IMAGE, check=False)
+    assert r.returncode == 0, f"no image {TRAINER_IMAGE}: docker/build.sh --trainer builds it"
+    return TRAINER_IMAGE
+
+
+def test_trainer_image_trains_in_a_container_against_the_servers(cluster: Cluster, trainer_image: str) -> None:
+    cfg = json.loads(run("docker", "image", "inspect", trainer_image).stdout)[0]["Config"]
+    assert cfg["User"] == "10001:10001"
+    assert not cfg.get("Entrypoint"), "the command is the whole command line (compose, k8s args)"
+    # On the compose network, by service name, as the compose trainer service and k8s do it.
+    r = run("docker", "run", "--rm", "--network", f"{cluster.project}_uavdc", trainer_image,
+            "trainer", "--log", "warn", "train", "--config", "/opt/uavdc/configs/quickstart.toml",
+            "--episodes", "3", "--run-dir", "/runs/t", "--no-progress",
+            "--env", cluster.internal_url(SERVERS[0]), "--env", cluster.internal_url(SERVERS[2]),
+            check=False, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "trained 3 episodes" in r.stdout, r.stdout
+    # With no --env, the container starts its own env-server; an experiment lists its jobs, as
+    # docker/k8s/experiment-job.yaml's pods run them by index.
+    r = run("docker", "run", "--rm", trainer_image, "trainer", "experiment", "e2", "--preset", "paper",
+            "--list-jobs", "--out", "/results/e2-paper", check=False, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "7 jobs" in r.stdout and "k40" in r.stdout, r.stdout
+    r = run("docker", "run", "--rm", trainer_image, "trainer", "--log", "warn", "eval", "--policy", "greedy",
+            "--episodes", "2", "--out", "/runs/greedy.json", check=False, timeout=120)
+    assert r.returncode == 0 and "completion rate" in r.stdout, r.stdout + r.stderr

@@ -32,6 +32,7 @@ from .errors import (
     InvalidArgumentError,
     NotFoundError,
     ResourceExhaustedError,
+    UnauthenticatedError,
     UnavailableError,
 )
 from .helpers import GreedyNearestPolicy, RandomPolicy, evaluate, plot_map, rollout
@@ -62,6 +63,7 @@ __all__ = [
     "StepResult",
     "TD3Policy",
     "UavdcEnv",
+    "UnauthenticatedError",
     "UavdcVectorEnv",
     "UnavailableError",
     "evaluate",

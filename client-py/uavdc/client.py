@@ -367,6 +367,43 @@ class _Session:
             pass
 
 
+def _first_token(path: str) -> str:
+    """The first token of a token file (one a line; blank lines and ``#`` comments skipped)."""
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            line = line.strip()
+            if line and not line.startswith("#"):
+                return line
+    raise ValueError(f"token_file {path}: holds no token")
+
+
+class _BearerToken(grpc.UnaryUnaryClientInterceptor, grpc.StreamStreamClientInterceptor):
+    """Adds ``authorization: Bearer <token>`` to every call."""
+
+    def __init__(self, token: str):
+        self._header = ("authorization", f"Bearer {token}")
+
+    def _details(self, d):
+        md = list(d.metadata or ()) + [self._header]
+        return d._replace(metadata=md) if hasattr(d, "_replace") else _Details(d, md)
+
+    def intercept_unary_unary(self, continuation, client_call_details, request):
+        return continuation(self._details(client_call_details), request)
+
+    def intercept_stream_stream(self, continuation, client_call_details, request_iterator):
+        return continuation(self._details(client_call_details), request_iterator)
+
+
+class _Details(grpc.ClientCallDetails):
+    def __init__(self, d, metadata):
+        self.method = d.method
+        self.timeout = d.timeout
+        self.metadata = metadata
+        self.credentials = d.credentials
+        self.wait_for_ready = getattr(d, "wait_for_ready", None)
+        self.compression = getattr(d, "compression", None)
+
+
 class Client:
     """A connection to an ``env-server``.
 
@@ -377,6 +414,8 @@ class Client:
             connection does).
         credentials: a :class:`grpc.ChannelCredentials` for TLS (e.g.
             ``grpc.ssl_channel_credentials(root_pem)``); ``None`` for a plaintext channel.
+        token: sent as ``authorization: Bearer <token>`` on every call, for a server started
+            with ``--auth-token-file`` (``token_file=`` reads it from the file's first line).
         use_session: send calls over one ``Session`` stream (default) or as unary RPCs.
         wait_ready: fail fast in the constructor if the server cannot be reached within ``timeout``.
         options: extra gRPC channel options.
@@ -391,7 +430,15 @@ class Client:
         use_session: bool = True,
         wait_ready: bool = True,
         options: Sequence[tuple[str, Any]] = (),
+        token: str | None = None,
+        token_file: str | None = None,
     ):
+        if token is not None and token_file is not None:
+            raise ValueError("give token or token_file, not both")
+        if token_file is not None:
+            token = _first_token(token_file)
+        if token is not None and (not token or any(not 0x21 <= ord(c) <= 0x7E for c in token)):
+            raise ValueError("token: printable ASCII without spaces only (it travels in a header)")
         self.address = address
         self.timeout = timeout
         self.use_session = use_session
@@ -404,6 +451,8 @@ class Client:
             self._channel = grpc.insecure_channel(address, options=opts)
         else:
             self._channel = grpc.secure_channel(address, credentials, options=opts)
+        if token is not None:
+            self._channel = grpc.intercept_channel(self._channel, _BearerToken(token))
         self._stub = pb_grpc.EnvStub(self._channel)
         self._session: _Session | None = None
         self._session_lock = threading.Lock()

@@ -51,7 +51,7 @@ class UavdcEnv(gym.Env):
     Args:
         address: ``host:port`` of the server (ignored when ``client`` is given).
         client: an existing :class:`uavdc.Client` to use (not closed by :meth:`close`).
-        timeout, credentials, use_session: passed to :class:`uavdc.Client`.
+        timeout, credentials, token, use_session: passed to :class:`uavdc.Client`.
         normalize_actions: act in ``Box([-1, -1], [1, 1])`` instead of ``[0, 2π] × [0, v_max]``,
             mapped as the trainer's actor maps its outputs (:func:`uavdc.to_env_action`), so that a
             policy trained here and the shipped TD3 policies speak the same actions. SB3 and
@@ -75,6 +75,7 @@ class UavdcEnv(gym.Env):
         client: Client | None = None,
         timeout: float | None = 30.0,
         credentials=None,
+        token: str | None = None,
         use_session: bool = True,
         render_mode: str | None = None,
         normalize_actions: bool = False,
@@ -84,7 +85,7 @@ class UavdcEnv(gym.Env):
             raise ValueError(f"UavdcEnv has no render modes, got render_mode={render_mode!r}; use uavdc.plot_map")
         self.normalize_actions = bool(normalize_actions)
         self._own_client = client is None
-        self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session)
+        self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session, token=token)
         try:
             self.group: Group = self.client.create_group(num_lanes=1, autoreset=False, **scenario)
         except BaseException:

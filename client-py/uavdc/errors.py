@@ -96,6 +96,10 @@ class DeadlineExceededError(EnvError, TimeoutError):
     """``DEADLINE_EXCEEDED``: the call took longer than the client's timeout."""
 
 
+class UnauthenticatedError(EnvError, PermissionError):
+    """``UNAUTHENTICATED``: the server wants a token (``Client(token=...)``) and got none or a wrong one."""
+
+
 _SUBCLASS = {
     grpc.StatusCode.INVALID_ARGUMENT: InvalidArgumentError,
     grpc.StatusCode.NOT_FOUND: NotFoundError,
@@ -103,4 +107,5 @@ _SUBCLASS = {
     grpc.StatusCode.RESOURCE_EXHAUSTED: ResourceExhaustedError,
     grpc.StatusCode.UNAVAILABLE: UnavailableError,
     grpc.StatusCode.DEADLINE_EXCEEDED: DeadlineExceededError,
+    grpc.StatusCode.UNAUTHENTICATED: UnauthenticatedError,
 }

@@ -36,7 +36,7 @@ class UavdcVecEnv(VecEnv):
 
     Args:
         num_envs: lanes of the group.
-        address, client, timeout, credentials, use_session: as for :class:`uavdc.UavdcVectorEnv`.
+        address, client, timeout, credentials, token, use_session: as for :class:`uavdc.UavdcVectorEnv`.
         normalize_actions: act in ``[-1, 1]²`` per lane (SB3's recommendation for continuous
             control), mapped as the trainer's actor maps its outputs.
         **scenario: ``Scenario`` fields.
@@ -54,6 +54,7 @@ class UavdcVecEnv(VecEnv):
         client: Client | None = None,
         timeout: float | None = 30.0,
         credentials=None,
+        token: str | None = None,
         use_session: bool = True,
         normalize_actions: bool = False,
         **scenario: Any,
@@ -64,6 +65,7 @@ class UavdcVecEnv(VecEnv):
             client=client,
             timeout=timeout,
             credentials=credentials,
+            token=token,
             use_session=use_session,
             normalize_actions=normalize_actions,
             **scenario,

@@ -37,7 +37,7 @@ class UavdcVectorEnv(VectorEnv):
 
     Args:
         num_envs: lanes of the group.
-        address, client, timeout, credentials, use_session: as for :class:`uavdc.UavdcEnv`.
+        address, client, timeout, credentials, token, use_session: as for :class:`uavdc.UavdcEnv`.
         want_info: also return the per-step details of every lane in ``info`` (bigger replies).
         normalize_actions: act in ``[-1, 1]²`` per lane, as for :class:`uavdc.UavdcEnv`.
         **scenario: ``Scenario`` fields.
@@ -57,6 +57,7 @@ class UavdcVectorEnv(VectorEnv):
         client: Client | None = None,
         timeout: float | None = 30.0,
         credentials=None,
+        token: str | None = None,
         use_session: bool = True,
         want_info: bool = False,
         render_mode: str | None = None,
@@ -67,7 +68,7 @@ class UavdcVectorEnv(VectorEnv):
             raise ValueError(f"UavdcVectorEnv has no render modes, got render_mode={render_mode!r}")
         self.normalize_actions = bool(normalize_actions)
         self._own_client = client is None
-        self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session)
+        self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session, token=token)
         try:
             self.group: Group = self.client.create_group(num_lanes=num_envs, autoreset=True, **scenario)
         except BaseException:

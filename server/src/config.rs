@@ -2,6 +2,8 @@
 //! validated as a whole before the server starts.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
@@ -51,6 +53,8 @@ pub struct ServerConfig {
     pub idle_timeout: Duration,
     /// After a shutdown signal, how long open calls may take to finish.
     pub grace_period: Duration,
+    /// The tokens every `uavdc.v1.Env` call must carry (None: no authentication).
+    pub auth: Option<Arc<crate::auth::Tokens>>,
 }
 
 impl Default for ServerConfig {
@@ -59,6 +63,7 @@ impl Default for ServerConfig {
             limits: Limits::default(),
             idle_timeout: Duration::from_secs(600),
             grace_period: Duration::from_secs(5),
+            auth: None,
         }
     }
 }
@@ -113,6 +118,11 @@ pub struct ServerArgs {
     /// Seconds open calls get to finish after SIGINT/SIGTERM.
     #[arg(long, env = "UAVDC_GRACE_PERIOD", default_value_t = 5.0)]
     pub grace_period: f64,
+    /// A file of tokens, one a line: every uavdc.v1.Env call must then carry
+    /// `authorization: Bearer <token>` with one of them (health checks stay open). SIGHUP reads
+    /// the file again.
+    #[arg(long, env = "UAVDC_AUTH_TOKEN_FILE", value_name = "FILE")]
+    pub auth_token_file: Option<PathBuf>,
     /// Log format.
     #[arg(long, env = "UAVDC_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -159,6 +169,16 @@ impl ServerArgs {
         };
         let idle_timeout = secs("--idle-timeout", self.idle_timeout, &mut errs);
         let grace_period = secs("--grace-period", self.grace_period, &mut errs);
+        let auth = match &self.auth_token_file {
+            None => None,
+            Some(p) => match crate::auth::Tokens::load(p) {
+                Ok(t) => Some(t),
+                Err(e) => {
+                    errs.push(e);
+                    None
+                }
+            },
+        };
         if !errs.is_empty() {
             return Err(errs.join("; "));
         }
@@ -175,6 +195,7 @@ impl ServerArgs {
             },
             idle_timeout,
             grace_period,
+            auth,
         })
     }
 }

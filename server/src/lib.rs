@@ -4,6 +4,7 @@
 //!
 //! Layout, in the order a request flows:
 //! - [`config`]: the `env-server` flags ([`ServerArgs`]), [`Limits`] and [`ServerConfig`].
+//! - [`auth`]: token authentication of `uavdc.v1.Env` (`--auth-token-file`).
 //! - [`service`]: the tonic service; unary calls and the `Session` stream share its handlers.
 //! - [`convert`]: wire messages ↔ simulation types (scenario, spec, step batches, metrics).
 //! - [`registry`]: the live groups, the limits, and the idle reaper's sweep.
@@ -18,6 +19,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod auth;
 pub mod config;
 pub mod convert;
 pub mod error;
@@ -74,6 +76,9 @@ pub async fn run(
     let env = EnvServer::new(EnvService::new(shared.clone()))
         .max_decoding_message_size(max_msg)
         .max_encoding_message_size(max_msg);
+    // Only uavdc.v1.Env needs a token; health and reflection stay open for probes and tools.
+    let env =
+        tonic::service::interceptor::InterceptedService::new(env, auth::Auth(config.auth.clone()));
     let (health, health_service) = tonic_health::server::health_reporter();
     health.set_serving::<EnvServer<EnvService>>().await;
     let reflection = tonic_reflection::server::Builder::configure()

@@ -118,6 +118,32 @@ pub struct EnvPool {
     /// The spec of the groups (identical everywhere).
     pub spec: pb::EnvSpec,
     retry: RetryPolicy,
+    /// `Bearer <token>` for servers started with `--auth-token-file`.
+    token: Option<tonic::metadata::AsciiMetadataValue>,
+}
+
+/// The token the trainer sends to its servers (`--token-file`), set once for the process.
+static TOKEN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Reads the token the trainer sends as `authorization: Bearer <token>` from `path` (its first
+/// line that is neither blank nor a `#` comment) and uses it for every server of this process.
+pub fn use_token_file(path: &std::path::Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--token-file {}", path.display()))?;
+    let token = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .with_context(|| format!("--token-file {}: holds no token", path.display()))?;
+    if !token.bytes().all(|b| (0x21..=0x7e).contains(&b)) {
+        bail!(
+            "--token-file {}: the token has a character a header cannot carry (printable ASCII without spaces only)",
+            path.display()
+        );
+    }
+    TOKEN
+        .set(token.to_owned())
+        .map_err(|_| anyhow::anyhow!("a token is set already"))
 }
 
 /// Whether an error means "this server (or its group) is gone" rather than a bad request.
@@ -171,6 +197,11 @@ impl EnvPool {
             autoreset,
             spec: pb::EnvSpec::default(),
             retry,
+            token: TOKEN
+                .get()
+                .map(|t| format!("Bearer {t}").parse())
+                .transpose()
+                .context("--token-file: the token is not a valid header value")?,
         };
         let mut obs = vec![Vec::new(); n];
         // Contiguous blocks: server s first gets lanes [s·n/S, (s+1)·n/S).
@@ -306,6 +337,9 @@ impl EnvPool {
     fn request<T>(&self, msg: T) -> tonic::Request<T> {
         let mut r = tonic::Request::new(msg);
         r.set_timeout(self.retry.call_timeout);
+        if let Some(t) = &self.token {
+            r.metadata_mut().insert("authorization", t.clone());
+        }
         r
     }
 

@@ -24,6 +24,10 @@ struct Cli {
     /// Log filter (tracing-subscriber syntax); RUST_LOG wins if set.
     #[arg(long, global = true, default_value = "info")]
     log: String,
+    /// A file whose first line is the token to send to env-servers started with
+    /// --auth-token-file (as `authorization: Bearer <token>`).
+    #[arg(long, global = true, env = "UAVDC_TOKEN_FILE", value_name = "FILE")]
+    token_file: Option<PathBuf>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -204,6 +208,9 @@ fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
 }
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    if let Some(p) = &cli.token_file {
+        uavdc_trainer::envs::use_token_file(p)?;
+    }
     match cli.cmd {
         Cmd::Train(a) => {
             let cfg = train_config(&a)?;

@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use tracing::info;
+use tracing::{info, warn};
 use uavdc_server::{LogFormat, ServerArgs};
 
 fn main() -> ExitCode {
@@ -68,7 +68,24 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
         .await
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", args.addr))?;
     let addr = listener.local_addr()?;
-    info!(%addr, limits = ?config.limits, idle_timeout_s = config.idle_timeout.as_secs_f64(), "listening");
+    info!(%addr, limits = ?config.limits, idle_timeout_s = config.idle_timeout.as_secs_f64(), auth = config.auth.is_some(), "listening");
+    if !addr.ip().is_loopback() && config.auth.is_none() {
+        warn!(%addr, "listening beyond loopback without --auth-token-file: anyone who reaches this port can create, step and close groups");
+    }
+    #[cfg(unix)]
+    if let Some(tokens) = config.auth.clone() {
+        let mut hup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())?;
+        tokio::spawn(async move {
+            while hup.recv().await.is_some() {
+                match tokens.reload() {
+                    Ok(n) => {
+                        info!(file = %tokens.path().display(), tokens = n, "SIGHUP: tokens read again")
+                    }
+                    Err(e) => warn!(cause = %e, "SIGHUP: tokens not read again; the old ones stay"),
+                }
+            }
+        });
+    }
     // The one line on stdout: scripts and tests read the real port from it.
     println!("env-server listening on {addr}");
     uavdc_server::run(listener, config, shutdown_signal()).await?;

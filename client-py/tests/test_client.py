@@ -224,3 +224,11 @@ def test_step_subset_of_lanes(client):
             a.step(act, lanes=[0, 1])
         with pytest.raises(uavdc.InvalidArgumentError, match="lanes"):
             a.step(act[:2], lanes=[0, 0])
+
+
+def test_grpcio_reflections_v1alpha_client_lists_the_services(address):
+    from grpc_reflection.v1alpha.proto_reflection_descriptor_database import ProtoReflectionDescriptorDatabase
+
+    with grpc.insecure_channel(address) as ch:
+        services = ProtoReflectionDescriptorDatabase(ch).get_services()
+    assert "uavdc.v1.Env" in services and "grpc.health.v1.Health" in services

@@ -81,10 +81,14 @@ pub async fn run(
         tonic::service::interceptor::InterceptedService::new(env, auth::Auth(config.auth.clone()));
     let (health, health_service) = tonic_health::server::health_reporter();
     health.set_serving::<EnvServer<EnvService>>().await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(uavdc_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    // Reflection in both versions: v1, and v1alpha for grpcio-reflection's client and older tools.
+    let reflection_builder = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(uavdc_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection = reflection_builder().build_v1()?;
+    let reflection_v1alpha = reflection_builder().build_v1alpha()?;
 
     let reaper = tokio::spawn(reap_idle(
         shared.clone(),
@@ -118,6 +122,7 @@ pub async fn run(
         }))
         .add_service(health_service)
         .add_service(reflection)
+        .add_service(reflection_v1alpha)
         .add_service(env)
         .serve_with_incoming_shutdown(incoming, signal);
     let grace = config.grace_period;

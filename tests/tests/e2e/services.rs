@@ -62,6 +62,31 @@ async fn reflection_lists_the_env_service() {
 }
 
 #[tokio::test]
+async fn reflection_v1alpha_lists_the_env_service_too() {
+    use tonic_reflection::pb::v1alpha::ServerReflectionRequest;
+    use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1alpha::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1alpha::server_reflection_response::MessageResponse;
+    let s = TestServer::default_config().await;
+    let mut c = ServerReflectionClient::new(channel(&s).await);
+    let req = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
+    let mut stream = c
+        .server_reflection_info(tokio_stream::iter([req]))
+        .await
+        .unwrap()
+        .into_inner();
+    let r = stream.message().await.unwrap().unwrap();
+    let Some(MessageResponse::ListServicesResponse(list)) = r.message_response else {
+        panic!("{r:?}")
+    };
+    let names: Vec<_> = list.service.iter().map(|s| s.name.as_str()).collect();
+    assert!(names.contains(&"uavdc.v1.Env"), "{names:?}");
+}
+
+#[tokio::test]
 async fn idle_groups_are_reclaimed() {
     let mut s = TestServer::start(ServerConfig {
         idle_timeout: Duration::from_millis(200),

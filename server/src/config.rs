@@ -55,6 +55,30 @@ pub struct ServerConfig {
     pub grace_period: Duration,
     /// The tokens every `uavdc.v1.Env` call must carry (None: no authentication).
     pub auth: Option<Arc<crate::auth::Tokens>>,
+    /// TLS (None: plaintext).
+    pub tls: Option<TlsFiles>,
+}
+
+/// The PEM files of the server's TLS: its certificate chain and key, and for mutual TLS the CA
+/// that client certificates must chain to.
+#[derive(Clone, PartialEq)]
+pub struct TlsFiles {
+    /// Certificate chain, PEM.
+    pub cert: Vec<u8>,
+    /// Private key, PEM.
+    pub key: Vec<u8>,
+    /// CA of client certificates, PEM (None: clients need none).
+    pub client_ca: Option<Vec<u8>>,
+}
+
+impl std::fmt::Debug for TlsFiles {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Never the key.
+        f.debug_struct("TlsFiles")
+            .field("cert_bytes", &self.cert.len())
+            .field("mutual", &self.client_ca.is_some())
+            .finish()
+    }
 }
 
 impl Default for ServerConfig {
@@ -64,6 +88,7 @@ impl Default for ServerConfig {
             idle_timeout: Duration::from_secs(600),
             grace_period: Duration::from_secs(5),
             auth: None,
+            tls: None,
         }
     }
 }
@@ -123,6 +148,15 @@ pub struct ServerArgs {
     /// the file again.
     #[arg(long, env = "UAVDC_AUTH_TOKEN_FILE", value_name = "FILE")]
     pub auth_token_file: Option<PathBuf>,
+    /// TLS: the server's certificate chain (PEM); with --tls-key.
+    #[arg(long, env = "UAVDC_TLS_CERT", value_name = "FILE")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS: the server's private key (PEM); with --tls-cert.
+    #[arg(long, env = "UAVDC_TLS_KEY", value_name = "FILE")]
+    pub tls_key: Option<PathBuf>,
+    /// Mutual TLS: clients must present a certificate that chains to this CA (PEM).
+    #[arg(long, env = "UAVDC_TLS_CLIENT_CA", value_name = "FILE")]
+    pub tls_client_ca: Option<PathBuf>,
     /// Log format.
     #[arg(long, env = "UAVDC_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -179,6 +213,33 @@ impl ServerArgs {
                 }
             },
         };
+        let read = |flag: &str, p: &PathBuf, errs: &mut Vec<String>| match std::fs::read(p) {
+            Ok(b) => b,
+            Err(e) => {
+                errs.push(format!("{flag} {}: {e}", p.display()));
+                Vec::new()
+            }
+        };
+        let tls = match (&self.tls_cert, &self.tls_key) {
+            (Some(c), Some(k)) => Some(TlsFiles {
+                cert: read("--tls-cert", c, &mut errs),
+                key: read("--tls-key", k, &mut errs),
+                client_ca: self
+                    .tls_client_ca
+                    .as_ref()
+                    .map(|p| read("--tls-client-ca", p, &mut errs)),
+            }),
+            (None, None) => {
+                if self.tls_client_ca.is_some() {
+                    errs.push("--tls-client-ca needs --tls-cert and --tls-key".into());
+                }
+                None
+            }
+            _ => {
+                errs.push("--tls-cert and --tls-key go together".into());
+                None
+            }
+        };
         if !errs.is_empty() {
             return Err(errs.join("; "));
         }
@@ -196,6 +257,7 @@ impl ServerArgs {
             idle_timeout,
             grace_period,
             auth,
+            tls,
         })
     }
 }

@@ -36,7 +36,7 @@ use tokio_util::sync::CancellationToken;
 use tracing::{error, info, warn};
 use uavdc_proto::v1::env_server::EnvServer;
 
-pub use config::{Limits, LogFormat, ServerArgs, ServerConfig};
+pub use config::{Limits, LogFormat, ServerArgs, ServerConfig, TlsFiles};
 pub use error::ServiceError;
 pub use registry::Registry;
 pub use service::{EnvService, Shared};
@@ -116,7 +116,16 @@ pub async fn run(
             token.cancel();
         }
     };
-    let server = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(t) = &config.tls {
+        let mut tls = tonic::transport::ServerTlsConfig::new()
+            .identity(tonic::transport::Identity::from_pem(&t.cert, &t.key));
+        if let Some(ca) = &t.client_ca {
+            tls = tls.client_ca_root(tonic::transport::Certificate::from_pem(ca));
+        }
+        builder = builder.tls_config(tls)?;
+    }
+    let server = builder
         .layer(tower::util::MapResponseLayer::new(move |r| {
             oversized_to_exhausted(r, max_msg)
         }))
@@ -187,6 +196,7 @@ async fn reap_idle(shared: Arc<Shared>, timeout: std::time::Duration, token: Can
 #[derive(Debug)]
 pub struct RunningServer {
     addr: SocketAddr,
+    tls: bool,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     task: tokio::task::JoinHandle<Result<(), ServerError>>,
 }
@@ -197,9 +207,10 @@ impl RunningServer {
         self.addr
     }
 
-    /// The `http://` URL clients connect to.
+    /// The URL clients connect to: `http://ADDR`, or `https://ADDR` with TLS.
     pub fn url(&self) -> String {
-        format!("http://{}", self.addr)
+        let scheme = if self.tls { "https" } else { "http" };
+        format!("{scheme}://{}", self.addr)
     }
 
     /// Shuts down gracefully and waits until the server has stopped.
@@ -223,12 +234,14 @@ pub async fn start(addr: SocketAddr, config: ServerConfig) -> Result<RunningServ
         .local_addr()
         .map_err(|source| ServerError::Bind { addr, source })?;
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let tls = config.tls.is_some();
     let task = tokio::spawn(run(listener, config, async move {
         // A dropped handle stops the server too.
         let _ = stopped.await;
     }));
     Ok(RunningServer {
         addr,
+        tls,
         stop: Some(stop),
         task,
     })

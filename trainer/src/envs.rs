@@ -122,6 +122,19 @@ pub struct EnvPool {
     token: Option<tonic::metadata::AsciiMetadataValue>,
 }
 
+/// The CA the trainer trusts for `https://` servers (`--ca`; without it, the system's roots).
+static CA: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+
+/// Trusts the CA certificate(s) in `path` (PEM) for every `https://` server of this process.
+pub fn use_ca_file(path: &std::path::Path) -> anyhow::Result<()> {
+    let pem = std::fs::read(path).with_context(|| format!("--ca {}", path.display()))?;
+    if !String::from_utf8_lossy(&pem).contains("-----BEGIN CERTIFICATE-----") {
+        bail!("--ca {}: no PEM certificate in it", path.display());
+    }
+    CA.set(pem)
+        .map_err(|_| anyhow::anyhow!("a CA is set already"))
+}
+
 /// The token the trainer sends to its servers (`--token-file`), set once for the process.
 static TOKEN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
@@ -174,10 +187,18 @@ impl EnvPool {
         }
         let mut servers = Vec::with_capacity(urls.len());
         for u in urls {
-            let ep = Endpoint::from_shared(u.clone())
+            let mut ep = Endpoint::from_shared(u.clone())
                 .with_context(|| format!("invalid server URL {u:?}"))?
                 .connect_timeout(Duration::from_secs(5))
                 .tcp_nodelay(true);
+            if u.starts_with("https://") {
+                let tls = tonic::transport::ClientTlsConfig::new();
+                let tls = match CA.get() {
+                    Some(pem) => tls.ca_certificate(tonic::transport::Certificate::from_pem(pem)),
+                    None => tls.with_native_roots(),
+                };
+                ep = ep.tls_config(tls).with_context(|| format!("TLS for {u}"))?;
+            }
             servers.push(Server {
                 url: u.clone(),
                 client: EnvClient::new(ep.connect_lazy())

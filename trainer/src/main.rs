@@ -28,6 +28,9 @@ struct Cli {
     /// --auth-token-file (as `authorization: Bearer <token>`).
     #[arg(long, global = true, env = "UAVDC_TOKEN_FILE", value_name = "FILE")]
     token_file: Option<PathBuf>,
+    /// The CA certificate (PEM) to trust for https:// env-servers (default: the system's roots).
+    #[arg(long, global = true, env = "UAVDC_CA", value_name = "FILE")]
+    ca: Option<PathBuf>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -210,6 +213,9 @@ fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     if let Some(p) = &cli.token_file {
         uavdc_trainer::envs::use_token_file(p)?;
+    }
+    if let Some(p) = &cli.ca {
+        uavdc_trainer::envs::use_ca_file(p)?;
     }
     match cli.cmd {
         Cmd::Train(a) => {

@@ -1,5 +1,6 @@
 //! The trainer against a server that wants a token: refused without `--token-file` (the error
-//! says so), trains and evaluates with it.
+//! says so), trains and evaluates with it; and over TLS (`https://`, `--ca`) with certificates
+//! made here.
 
 #![allow(clippy::unwrap_used)]
 
@@ -67,6 +68,76 @@ fn the_trainer_sends_its_token_file_to_the_servers() {
         "{}",
         String::from_utf8_lossy(&eval.stderr)
     );
+    rt.block_on(server.shutdown()).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_trainer_trains_over_tls_trusting_the_ca_it_is_given() {
+    use rcgen::{BasicConstraints, CertificateParams, IsCa, Issuer, KeyPair};
+    let dir = std::env::temp_dir().join(format!("uavdc-trainer-tls-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut ca_params = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    let ca_key = KeyPair::generate().unwrap();
+    let ca_pem = ca_params.self_signed(&ca_key).unwrap().pem();
+    let issuer = Issuer::new(ca_params, ca_key);
+    let key = KeyPair::generate().unwrap();
+    let cert = CertificateParams::new(vec!["localhost".to_string()])
+        .unwrap()
+        .signed_by(&key, &issuer)
+        .unwrap();
+    let ca_file = dir.join("ca.pem");
+    std::fs::write(&ca_file, &ca_pem).unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let config = uavdc_server::ServerConfig {
+        tls: Some(uavdc_server::TlsFiles {
+            cert: cert.pem().into_bytes(),
+            key: key.serialize_pem().into_bytes(),
+            client_ca: None,
+        }),
+        ..Default::default()
+    };
+    let server = rt
+        .block_on(uavdc_server::start("127.0.0.1:0".parse().unwrap(), config))
+        .unwrap();
+    let url = format!("https://localhost:{}", server.addr().port());
+    let trainer = env!("CARGO_BIN_EXE_trainer");
+    let eval = |ca: Option<&std::path::Path>| {
+        let mut c = Command::new(trainer);
+        c.args(["--log", "warn"]);
+        if let Some(ca) = ca {
+            c.arg("--ca").arg(ca);
+        }
+        c.args([
+            "eval",
+            "--policy",
+            "greedy",
+            "--episodes",
+            "2",
+            "--env",
+            &url,
+            "--out",
+        ])
+        .arg(dir.join("greedy.json"))
+        .output()
+        .unwrap()
+    };
+    let ok = eval(Some(&ca_file));
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("completion rate"));
+    // Without the CA the system's roots do not trust this server.
+    let refused = eval(None);
+    assert!(!refused.status.success());
     rt.block_on(server.shutdown()).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -68,9 +68,9 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
         .await
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", args.addr))?;
     let addr = listener.local_addr()?;
-    info!(%addr, limits = ?config.limits, idle_timeout_s = config.idle_timeout.as_secs_f64(), auth = config.auth.is_some(), "listening");
-    if !addr.ip().is_loopback() && config.auth.is_none() {
-        warn!(%addr, "listening beyond loopback without --auth-token-file: anyone who reaches this port can create, step and close groups");
+    info!(%addr, limits = ?config.limits, idle_timeout_s = config.idle_timeout.as_secs_f64(), auth = config.auth.is_some(), tls = config.tls.is_some(), "listening");
+    if !addr.ip().is_loopback() && config.auth.is_none() && config.tls.is_none() {
+        warn!(%addr, "listening beyond loopback without --auth-token-file or TLS: anyone who reaches this port can create, step and close groups, in plaintext");
     }
     #[cfg(unix)]
     if let Some(tokens) = config.auth.clone() {

@@ -69,3 +69,31 @@ def test_bad_token_arguments(secured):
         uavdc.Client(address, token="a", token_file="b")
     with pytest.raises(ValueError, match="printable ASCII"):
         uavdc.Client(address, token="has space")
+
+
+def test_tls_with_a_ca_made_here_and_a_token(env_server_binary, tmp_path):
+    trustme = pytest.importorskip("trustme")
+    ca = trustme.CA()
+    cert = ca.issue_cert("localhost", "127.0.0.1")
+    chain, key = tmp_path / "chain.pem", tmp_path / "key.pem"
+    chain.write_bytes(b"".join(blob.bytes() for blob in cert.cert_chain_pems))
+    key.write_bytes(cert.private_key_pem.bytes())
+    tokens = tmp_path / "tokens"
+    tokens.write_text("tls-token\n")
+    srv = uavdc.LocalServer(
+        env_server_binary,
+        args=["--tls-cert", str(chain), "--tls-key", str(key), "--auth-token-file", str(tokens)],
+    ).start()
+    try:
+        port = srv.address.rsplit(":", 1)[1]
+        creds = grpc.ssl_channel_credentials(ca.cert_pem.bytes())
+        with uavdc.Client(f"localhost:{port}", credentials=creds, token="tls-token") as c:
+            with c.create_group(num_lanes=1, num_nodes=4) as g:
+                assert g.reset([3]).shape == (1, 11)
+        # A client that trusts another CA does not get through.
+        other = grpc.ssl_channel_credentials(trustme.CA().cert_pem.bytes())
+        with pytest.raises(uavdc.UnavailableError):
+            uavdc.Client(f"localhost:{port}", credentials=other, token="tls-token", timeout=3)
+    finally:
+        srv.stop()
+        srv.cleanup()

@@ -12,6 +12,8 @@ Rows (all against the same server, in one run):
   UavdcEnv.step                 the gymnasium env (want_info, 1 lane)
   raw unary Step, 64 lanes      a pre-built 64-lane StepRequest
   UavdcVectorEnv.step, 64 lanes the vector env (Session stream); lane-steps/s = 64 x calls/s
+  2 x UavdcVectorEnv.step       two vector envs on one stream, stepped one after the other
+  2 x step_async/step_wait      the same two, both steps in flight before either is awaited
 """
 
 from __future__ import annotations
@@ -122,6 +124,26 @@ def main(argv=None) -> int:
             venv.reset(seed=0)
             r = timed(lambda: venv.step(acts), nv, warm)
             rows.append((f"UavdcVectorEnv.step, {L} lanes", r, r * L))
+            # Two vector envs on one Session stream: one after the other, then pipelined (both
+            # steps in flight before either is awaited).
+            other = uavdc.UavdcVectorEnv(L, client=sess, num_nodes=k)
+            other.reset(seed=1)
+
+            def both_in_turn():
+                venv.step(acts)
+                other.step(acts)
+
+            def both_pipelined():
+                venv.step_async(acts)
+                other.step_async(acts)
+                venv.step_wait()
+                other.step_wait()
+
+            r = timed(both_in_turn, nv, warm)
+            rows.append((f"2 x UavdcVectorEnv.step, {L} lanes", 2 * r, 2 * r * L))
+            r = timed(both_pipelined, nv, warm)
+            rows.append((f"2 x step_async/step_wait, {L} lanes", 2 * r, 2 * r * L))
+            other.close()
             venv.close()
         channel.close()
     finally:

@@ -17,7 +17,8 @@ def test_benchmark_quick(env_server_binary):
     )
     assert r.returncode == 0, r.stdout + r.stderr
     for row in ("raw Ping (Session stream)", "raw unary Step, 1 lane", "Group.step, 1 lane (Session)",
-                "UavdcEnv.step", "raw unary Step, 16 lanes", "UavdcVectorEnv.step, 16 lanes"):
+                "UavdcEnv.step", "raw unary Step, 16 lanes", "UavdcVectorEnv.step, 16 lanes",
+                "2 x UavdcVectorEnv.step, 16 lanes", "2 x step_async/step_wait, 16 lanes"):
         assert row in r.stdout, r.stdout
 
 

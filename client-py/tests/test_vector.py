@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 import uavdc
 
@@ -76,3 +77,49 @@ def test_vector_seed_list_and_reset_mask(address):
         assert info == {}, "no per-step infos unless want_info"
     finally:
         venv.close()
+
+
+def test_pipelined_steps_equal_steps_in_turn(address):
+    """Two vector envs on one Session stream: both steps in flight and awaited in either order
+    give exactly what stepping them one after the other gives."""
+    rng = np.random.default_rng(5)
+    actions = [rng.uniform([0, 0], [6.28, 20], size=(3, 2)).astype(np.float32) for _ in range(25)]
+
+    def run(pipelined: bool):
+        with uavdc.Client(address) as c:
+            a = uavdc.UavdcVectorEnv(3, client=c, num_nodes=5, max_steps=10)
+            b = uavdc.UavdcVectorEnv(3, client=c, num_nodes=5, max_steps=10)
+            a.reset(seed=10)
+            b.reset(seed=20)
+            out = []
+            for i, act in enumerate(actions):
+                if pipelined:
+                    a.step_async(act)
+                    b.step_async(act[::-1].copy())
+                    first, second = (b, a) if i % 2 else (a, b)
+                    r1, r2 = first.step_wait(), second.step_wait()
+                    ra, rb = (r2, r1) if i % 2 else (r1, r2)
+                else:
+                    ra, rb = a.step(act), b.step(act[::-1].copy())
+                out.append((ra[0], ra[1], rb[0], rb[1]))
+            with pytest.raises(RuntimeError, match="without step_async"):
+                a.step_wait()
+            a.step_async(actions[0])
+            with pytest.raises(RuntimeError, match="twice"):
+                a.step_async(actions[0])
+            a.step_wait()
+            a.close()
+            b.close()
+            return out
+
+    for x, y in zip(run(False), run(True)):
+        for u, v in zip(x, y):
+            np.testing.assert_array_equal(u, v)
+
+
+def test_group_step_async_over_unary_calls_too(address):
+    with uavdc.Client(address, use_session=False) as c, c.create_group(num_lanes=2, num_nodes=4) as g:
+        g.reset([1, 2])
+        p = g.step_async(np.array([[0.5, 10.0], [1.0, 5.0]], dtype=np.float32))
+        r = p.wait()
+        assert r.obs.shape == (2, 11) and p.wait() is r

@@ -326,38 +326,55 @@ class _Session:
         self._address = address
         self._requests: queue.SimpleQueue = queue.SimpleQueue()
         self._responses = stub.Session(iter(self._requests.get, self._END))
-        self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._recv_lock = threading.Lock()
         self._next_id = 0
+        self._early: dict[int, Any] = {}
         self._broken: EnvError | None = None
 
-    def call(self, kind: str, msg, call: str):
-        with self._lock:
+    def send(self, kind: str, msg, call: str) -> int:
+        """Sends one request without waiting for its reply; returns its id for :meth:`receive`."""
+        with self._send_lock:
             if self._broken is not None:
                 raise self._broken
             self._next_id += 1
             rid = self._next_id
             self._requests.put(pb.SessionRequest(id=rid, **{kind: msg}))
-            try:
-                resp = next(self._responses)
-            except StopIteration:
-                self._broken = UnavailableError(
-                    grpc.StatusCode.UNAVAILABLE, f"the server at {self._address} ended the Session stream", call
-                )
-                raise self._broken from None
-            except grpc.RpcError as e:
-                self._broken = EnvError.from_rpc_error(e, call)
-                raise self._broken from None
-        if resp.id != rid:
-            self._broken = EnvError(
-                grpc.StatusCode.INTERNAL, f"Session stream out of order: sent request {rid}, got reply {resp.id}", call
-            )
-            raise self._broken
+            return rid
+
+    def receive(self, rid: int, kind: str, call: str):
+        """The reply to request ``rid``. Replies come in request order: those of earlier requests
+        that nobody has asked for yet are kept for their own :meth:`receive`."""
+        with self._recv_lock:
+            while rid not in self._early:
+                if self._broken is not None:
+                    raise self._broken
+                try:
+                    resp = next(self._responses)
+                except StopIteration:
+                    self._broken = UnavailableError(
+                        grpc.StatusCode.UNAVAILABLE, f"the server at {self._address} ended the Session stream", call
+                    )
+                    raise self._broken from None
+                except grpc.RpcError as e:
+                    self._broken = EnvError.from_rpc_error(e, call)
+                    raise self._broken from None
+                if resp.id > self._next_id or resp.id in self._early:
+                    self._broken = EnvError(
+                        grpc.StatusCode.INTERNAL, f"Session stream: an unexpected reply {resp.id}", call
+                    )
+                    raise self._broken
+                self._early[resp.id] = resp
+            resp = self._early.pop(rid)
         which = resp.WhichOneof("kind")
         if which == "error":
             raise EnvError(status_code_from_int(resp.error.code), resp.error.message, call)
         if which != kind.replace("ping", "pong"):
             raise EnvError(grpc.StatusCode.INTERNAL, f"Session stream: a {kind} request got a {which} reply", call)
         return getattr(resp, which)
+
+    def call(self, kind: str, msg, call: str):
+        return self.receive(self.send(kind, msg, call), kind, call)
 
     def close(self) -> None:
         self._requests.put(self._END)
@@ -402,6 +419,24 @@ class _Details(grpc.ClientCallDetails):
         self.credentials = d.credentials
         self.wait_for_ready = getattr(d, "wait_for_ready", None)
         self.compression = getattr(d, "compression", None)
+
+
+class PendingStep:
+    """A step sent by :meth:`Group.step_async`; :meth:`wait` returns its :class:`StepResult`."""
+
+    def __init__(self, group: "Group", rid: int | None, req, n: int, want_info: bool):
+        self._group, self._rid, self._req, self._n, self._want_info = group, rid, req, n, want_info
+        self._result: StepResult | None = None
+
+    def wait(self) -> StepResult:
+        if self._result is None:
+            g = self._group
+            if self._rid is not None:
+                r = g.client._get_session().receive(self._rid, "step", "Step")
+            else:
+                r = g._call("step", "Step", self._req)
+            self._result = g._step_result(r, self._n, self._want_info)
+        return self._result
 
 
 class Client:
@@ -606,13 +641,7 @@ class Group:
             return obs, [info_to_dict(i) for i in resp.infos]
         return obs
 
-    def step(self, actions: Any, want_info: bool = False, lanes: Iterable[int] | None = None) -> StepResult:
-        """Advances every lane (or only ``lanes``, in that order) by one action.
-
-        ``actions`` is ``(n, 2)`` of ``[theta, v]`` for the n stepped lanes (a ``(2,)`` vector is
-        accepted when one lane is stepped). The result's per-lane arrays follow the stepped lanes'
-        order; ``EpisodeEnd.lane`` is always the group's lane index.
-        """
+    def _step_request(self, actions: Any, want_info: bool, lanes: Iterable[int] | None):
         lane_list = None if lanes is None else [operator.index(x) for x in lanes]
         n = self.num_lanes if lane_list is None else len(lane_list)
         a = np.asarray(actions, dtype=np.float32)
@@ -627,7 +656,9 @@ class Group:
             if not 0 <= x < (1 << 32):
                 raise ValueError(f"lanes: a lane index must be a non-negative 32-bit integer, got {x}")
         req = pb.StepRequest(group_id=self.id, actions=a.ravel().tolist(), want_info=want_info, lanes=lane_list or ())
-        r = self._call("step", "Step", req)
+        return req, n
+
+    def _step_result(self, r, n: int, want_info: bool) -> StepResult:
         d = self.obs_dim
         finished = [
             EpisodeEnd(
@@ -648,6 +679,28 @@ class Group:
             finished=finished,
             infos=[info_to_dict(i) for i in r.infos] if want_info else None,
         )
+
+    def step(self, actions: Any, want_info: bool = False, lanes: Iterable[int] | None = None) -> StepResult:
+        """Advances every lane (or only ``lanes``, in that order) by one action.
+
+        ``actions`` is ``(n, 2)`` of ``[theta, v]`` for the n stepped lanes (a ``(2,)`` vector is
+        accepted when one lane is stepped). The result's per-lane arrays follow the stepped lanes'
+        order; ``EpisodeEnd.lane`` is always the group's lane index.
+        """
+        req, n = self._step_request(actions, want_info, lanes)
+        return self._step_result(self._call("step", "Step", req), n, want_info)
+
+    def step_async(self, actions: Any, want_info: bool = False, lanes: Iterable[int] | None = None) -> "PendingStep":
+        """Sends a :meth:`step` without waiting for the server: the returned handle's
+        :meth:`PendingStep.wait` gives its :class:`StepResult`. Over the Session stream, several
+        steps (of this group or others of the client) can be in flight at once, so the network and
+        the server work while the caller does; over unary calls the step is made at ``wait()``."""
+        req, n = self._step_request(actions, want_info, lanes)
+        self.client._check_open()
+        if self._via_session:
+            rid = self.client._get_session().send("step", req, "Step")
+            return PendingStep(self, rid, None, n, want_info)
+        return PendingStep(self, None, req, n, want_info)
 
     def describe(self) -> Description:
         """The resolved scenario, buildings, nodes, coverage radius and each lane's state."""

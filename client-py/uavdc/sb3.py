@@ -71,7 +71,7 @@ class UavdcVecEnv(VecEnv):
             **scenario,
         )
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
-        self._actions: np.ndarray | None = None
+        self._actions: bool | None = None
         self._started = time.monotonic()
         self._returns = np.zeros(num_envs, dtype=np.float64)
 
@@ -96,13 +96,15 @@ class UavdcVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        # Sent now: the server steps while SB3 does whatever it does before step_wait().
+        self.venv.step_async(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1))
+        self._actions = True
 
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
-        actions, self._actions = self._actions, None
-        obs, rewards, terminated, truncated, info = self.venv.step(actions)
+        self._actions = None
+        obs, rewards, terminated, truncated, info = self.venv.step_wait()
         self._returns += rewards
         dones = np.logical_or(terminated, truncated)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]

@@ -129,9 +129,25 @@ class UavdcVectorEnv(VectorEnv):
         return self._obs.copy(), infos
 
     def step(self, actions):
+        self.step_async(actions)
+        return self.step_wait()
+
+    def step_async(self, actions) -> None:
+        """Sends the step of every lane without waiting (over the Session stream): the server
+        steps while the caller does something else, e.g. steps another vector env of the same
+        client. :meth:`step_wait` returns what :meth:`step` would."""
+        if getattr(self, "_pending", None) is not None:
+            raise RuntimeError("step_async() twice without step_wait()")
         if self.normalize_actions:
             actions = to_env_action(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 2), self.v_max)
-        r = self.group.step(actions, want_info=self.want_info)
+        self._pending = self.group.step_async(actions, want_info=self.want_info)
+
+    def step_wait(self):
+        pending = getattr(self, "_pending", None)
+        if pending is None:
+            raise RuntimeError("step_wait() without step_async()")
+        self._pending = None
+        r = pending.wait()
         self._obs = r.obs
         infos: dict[str, Any] = {}
         if r.infos is not None:

@@ -16,4 +16,4 @@ echo "== evaluation: 25 episodes, deterministic policy, next to the baselines on
 "$trainer" eval --checkpoint "$run_dir" --baselines
 echo "== plots"
 "$trainer" plot --run-dir "$run_dir"
-echo "done: $run_dir holds config.toml, checkpoint.safetensors, metrics.{jsonl,csv}, eval.json, eval-baselines.json and the PNGs"
+echo "done: $run_dir holds config.toml, checkpoint.safetensors, metrics.{jsonl,csv}, TensorBoard event files, eval.json, eval-baselines.json and the PNGs"

@@ -476,3 +476,36 @@ def test_trainer_image_trains_in_a_container_against_the_servers(cluster: Cluste
     r = run("docker", "run", "--rm", trainer_image, "trainer", "--log", "warn", "eval", "--policy", "greedy",
             "--episodes", "2", "--out", "/runs/greedy.json", check=False, timeout=120)
     assert r.returncode == 0 and "completion rate" in r.stdout, r.stdout + r.stderr
+
+
+def test_tokens_from_a_mounted_secret_file(image: str, trainer_image: str, tmp_path: Path) -> None:
+    """An env-server reading its tokens from a file mounted like a compose secret: healthy without
+    a token, UNAUTHENTICATED without one, serving with one; the trainer image sends it."""
+    import uavdc
+
+    tokens = tmp_path / "tokens.txt"
+    tokens.write_text("secret-token-1\n")
+    tokens.chmod(0o644)
+    (port,) = free_ports(1)
+    name = f"uavdc-test-auth-{os.getpid()}"
+    r = run("docker", "run", "-d", "--name", name, "-p", f"127.0.0.1:{port}:50051",
+            "-v", f"{tokens}:/run/secrets/uavdc_tokens:ro",
+            "-e", "UAVDC_AUTH_TOKEN_FILE=/run/secrets/uavdc_tokens", image)
+    cid = r.stdout.strip()
+    try:
+        wait_healthy([cid])
+        addr = f"127.0.0.1:{port}"
+        with uavdc.Client(addr) as c:
+            with pytest.raises(uavdc.UnauthenticatedError, match="missing token"):
+                c.create_group(num_lanes=1, num_nodes=4)
+        with uavdc.Client(addr, token_file=str(tokens)) as c:
+            with c.create_group(num_lanes=1, num_nodes=4) as g:
+                assert g.reset([1]).shape == (1, 11)
+        ip = run("docker", "inspect", "-f", "{{.NetworkSettings.IPAddress}}", cid).stdout.strip()
+        r = run("docker", "run", "--rm", "-v", f"{tokens}:/run/secrets/uavdc_tokens:ro",
+                "-e", "UAVDC_TOKEN_FILE=/run/secrets/uavdc_tokens", trainer_image,
+                "trainer", "--log", "warn", "eval", "--policy", "greedy", "--episodes", "2",
+                "--env", f"http://{ip}:50051", "--out", "/runs/g.json", check=False, timeout=120)
+        assert r.returncode == 0 and "completion rate" in r.stdout, r.stdout + r.stderr
+    finally:
+        run("docker", "rm", "-f", cid, check=False)

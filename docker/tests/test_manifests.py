@@ -195,6 +195,20 @@ def test_compose_tool_accepts_file() -> None:
         # (docker-compose 1.x lists profiled services here too; v2 only with --profile.)
         want = {"env-server-1", "env-server-2", "env-server-3"} | ({"trainer"} if extra else set())
         assert want <= set(r.stdout.split()), r.stdout
+    # The auth override: every server reads the secret, the trainer sends it, health stays open.
+    r = subprocess.run(
+        [*tool, "-f", str(DOCKER / "compose.yaml"), *auth, "-p", "uavdc-config-check", "--profile", "trainer", "config"],
+        capture_output=True, text=True, timeout=60, env=dict(os.environ, UAVDC_TOKENS=tokens.name),
+    )
+    assert r.returncode == 0, r.stderr
+    merged = yaml.safe_load(r.stdout)["services"]
+    for name in ("env-server-1", "env-server-2", "env-server-3"):
+        env = merged[name]["environment"]
+        assert env["UAVDC_AUTH_TOKEN_FILE"] == "/run/secrets/uavdc_tokens", name
+        assert env["UAVDC_ADDR"] == "0.0.0.0:50051", name  # the base environment is kept
+        assert merged[name]["healthcheck"]["test"][1] == "/usr/local/bin/health-probe"
+    assert merged["trainer"]["environment"]["UAVDC_TOKEN_FILE"] == "/run/secrets/uavdc_tokens"
+    os.unlink(tokens.name)
 
 
 def test_experiment_job_runs_one_training_run_per_completion_index() -> None:
@@ -223,17 +237,3 @@ def test_experiment_job_runs_one_training_run_per_completion_index() -> None:
     pvc = res[("PersistentVolumeClaim", claim)]
     assert pvc["spec"]["accessModes"] == ["ReadWriteMany"]
     assert pod["securityContext"]["runAsNonRoot"] is True
-    # The auth override: every server reads the secret, the trainer sends it, health stays open.
-    r = subprocess.run(
-        [*tool, "-f", str(DOCKER / "compose.yaml"), *auth, "-p", "uavdc-config-check", "--profile", "trainer", "config"],
-        capture_output=True, text=True, timeout=60, env=dict(os.environ, UAVDC_TOKENS=tokens.name),
-    )
-    assert r.returncode == 0, r.stderr
-    merged = yaml.safe_load(r.stdout)["services"]
-    for name in ("env-server-1", "env-server-2", "env-server-3"):
-        env = merged[name]["environment"]
-        assert env["UAVDC_AUTH_TOKEN_FILE"] == "/run/secrets/uavdc_tokens", name
-        assert env["UAVDC_ADDR"] == "0.0.0.0:50051", name  # the base environment is kept
-        assert merged[name]["healthcheck"]["test"][1] == "/usr/local/bin/health-probe"
-    assert merged["trainer"]["environment"]["UAVDC_TOKEN_FILE"] == "/run/secrets/uavdc_tokens"
-    os.unlink(tokens.name)

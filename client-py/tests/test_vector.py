@@ -123,3 +123,18 @@ def test_group_step_async_over_unary_calls_too(address):
         p = g.step_async(np.array([[0.5, 10.0], [1.0, 5.0]], dtype=np.float32))
         r = p.wait()
         assert r.obs.shape == (2, 11) and p.wait() is r
+
+
+def test_a_step_sent_and_not_awaited_is_awaited_by_reset(address):
+    with uavdc.Client(address) as c:
+        v = uavdc.UavdcVectorEnv(2, client=c, num_nodes=4, max_steps=5)
+        v.reset(seed=1)
+        v.step_async(np.array([[0.5, 10.0], [1.0, 5.0]], dtype=np.float32))
+        obs, _ = v.reset(seed=1)
+        # The stream is in step again: a fresh step after the reset works and matches a clean run.
+        r = v.step(np.array([[0.5, 10.0], [1.0, 5.0]], dtype=np.float32))
+        w = uavdc.UavdcVectorEnv(2, client=c, num_nodes=4, max_steps=5)
+        np.testing.assert_array_equal(w.reset(seed=1)[0], obs)
+        np.testing.assert_array_equal(w.step(np.array([[0.5, 10.0], [1.0, 5.0]], dtype=np.float32))[0], r[0])
+        v.close()
+        w.close()

@@ -431,6 +431,7 @@ class PendingStep:
     def wait(self) -> StepResult:
         if self._result is None:
             g = self._group
+            g.client._check_open()
             if self._rid is not None:
                 r = g.client._get_session().receive(self._rid, "step", "Step")
             else:

@@ -96,6 +96,10 @@ class UavdcVectorEnv(VectorEnv):
         return infos
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        # A step sent and never awaited is awaited now, so its reply does not linger on the stream.
+        pending, self._pending = getattr(self, "_pending", None), None
+        if pending is not None:
+            pending.wait()
         if isinstance(seed, (int, np.integer)):
             super().reset(seed=int(seed))
             seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]

@@ -705,9 +705,10 @@ impl Oracle {
         ]
     }
 
-    /// The nodes a UAV at `p` covers for sure: those every grid point around `p` covers (the
+    /// The nodes a UAV at `p` is taken to cover: those every grid point around `p` covers (the
     /// grid point itself when `p` is one). A coverage region is a disk cut by building shadows,
-    /// so a node covered at the four corners of a grid cell is covered inside it.
+    /// so a node covered at the four corners of a 10 m cell is nearly always covered inside it
+    /// (a shadow edge could still cut a corner; the margin and the re-planning absorb that).
     fn covered_at(&self, p: P2, out: &mut [bool]) {
         let lo = |x: f64| ((x / self.spacing).floor().max(0.0) as usize).min(self.n - 1);
         let hi = |x: f64| ((x / self.spacing).ceil().max(0.0) as usize).min(self.n - 1);
@@ -776,7 +777,10 @@ impl Oracle {
         for e in self.endpoints(start, &pts) {
             self.covered_at(e, &mut seen);
         }
-        todo.iter().all(|&k| seen[k])
+        // A node no grid point covers (out of reach with the margin) cannot be planned for: it is
+        // left to the end of the flight, and must not stop the plan of the others.
+        todo.iter()
+            .all(|&k| seen[k] || self.candidates[k].is_empty())
     }
 
     /// The best candidate point of every node for a fixed order (dynamic programming).
@@ -907,7 +911,8 @@ impl Oracle {
                 next = plan.clone();
             }
             let c = self.tour_cost(start, &next.iter().map(|e| e.1).collect::<Vec<_>>());
-            if c + 1e-9 >= best && next.len() == plan.len() {
+            // A round that no longer shortens the tour ends the search.
+            if c + 1e-9 >= best {
                 plan = next;
                 break;
             }

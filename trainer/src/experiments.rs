@@ -280,6 +280,29 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, threads: Option<i32>) -> anyho
         info!(job = %dir.display(), "done already: skipped");
         return Ok(dir);
     }
+    // One process trains a run at a time: experiments share runs, and a cluster may start two
+    // that need the same one. The lock goes with the process (and with it, if it dies).
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let lock_path = dir.join(".lock");
+    let lock = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&lock_path)
+        .with_context(|| format!("cannot open {}", lock_path.display()))?;
+    if let Err(std::fs::TryLockError::WouldBlock) = lock.try_lock() {
+        println!(
+            "job {}: another process is training it; waiting for it to finish",
+            job.name
+        );
+        lock.lock()
+            .with_context(|| format!("cannot lock {}", lock_path.display()))?;
+    }
+    if dir.join("done.json").exists() {
+        check_same_run(&dir, &cfg)?;
+        info!(job = %dir.display(), "done by another process: skipped");
+        return Ok(dir);
+    }
     check_same_run(&dir, &cfg)?;
     let resume = checkpoint_path(&dir).exists();
     println!(

@@ -7,8 +7,8 @@
 //! protobuf. The few messages needed are declared here with prost, field numbers as in
 //! TensorFlow's `event.proto`, `summary.proto`, `tensor.proto` and `tensor_shape.proto`; the
 //! checksums are the `crc32c` crate's. A resumed run starts its new file with a `SessionLog START`
-//! at the episode it resumes from, which tells TensorBoard to drop what an earlier file wrote after
-//! it (the episodes the checkpoint had not kept).
+//! at the first episode it will write, which tells TensorBoard to drop what an earlier file wrote
+//! from there on (the episodes the checkpoint had not kept).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -109,8 +109,8 @@ pub struct EventWriter {
 }
 
 impl EventWriter {
-    /// Creates a new event file in `dir`. `resumed_at`: the episode a resumed run continues from
-    /// (TensorBoard then drops later points of earlier files).
+    /// Creates a new event file in `dir`. `resumed_at`: the first episode a resumed run will write
+    /// (TensorBoard then drops the points of earlier files from that episode on).
     pub fn create(dir: &Path, resumed_at: Option<u64>) -> anyhow::Result<Self> {
         let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
             .map(|h| h.trim().to_owned())

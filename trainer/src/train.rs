@@ -702,9 +702,11 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     }
     let metrics = MetricsWriter::open(&cfg.run_dir, rows)?;
     let mut board = if cfg.tensorboard {
+        // A resume continues with the episode after the checkpoint's: TensorBoard drops what
+        // earlier files wrote from there on (episodes the checkpoint did not keep).
         let mut b = crate::tensorboard::EventWriter::create(
             &cfg.run_dir,
-            loaded.as_ref().map(|(_, s)| s.episodes),
+            loaded.as_ref().map(|(_, s)| s.episodes + 1),
         )?;
         let text = toml
             .lines()
@@ -788,11 +790,15 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             break;
         }
         let records = tr.step(&envs, &mut pool, &mut obs)?;
-        history.extend(records.iter().map(|r| (r.completed, r.completion_time)));
-        if !records.is_empty() {
-            converged = crate::convergence::converged(&cfg.convergence, &history);
-            if let Some(why) = &converged {
-                info!(episode = tr.episodes, "{why}");
+        // After every episode (several may end in one step of many lanes); the run stops at the
+        // end of the step.
+        for r in &records {
+            history.push((r.completed, r.completion_time));
+            if converged.is_none() {
+                converged = crate::convergence::converged(&cfg.convergence, &history);
+                if let Some(why) = &converged {
+                    info!(episode = r.episode, "{why}");
+                }
             }
         }
         for r in &records {

@@ -122,9 +122,33 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
                 .unwrap()
         })
         .collect();
-    for mut c in children {
+    // E3 shares E2's runs: its job 0 (K = 4) started at the same time waits for E2's and skips it.
+    let shared = std::process::Command::new(trainer)
+        .args([
+            "--log",
+            "warn",
+            "experiment",
+            "e3",
+            "--preset",
+            "quick",
+            "--job",
+            "0",
+            "--out",
+        ])
+        .arg(par.join("e3"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    for mut c in children.into_iter().chain([shared]) {
         assert!(c.wait().unwrap().success());
     }
+    let k4 = par.join("jobs/quick/k4");
+    let invocations = std::fs::read_to_string(k4.join("invocations.jsonl")).unwrap();
+    assert_eq!(
+        invocations.lines().count(),
+        1,
+        "k4 trained twice: {invocations}"
+    );
     for m in ["k4", "k6"] {
         for f in [
             "config.toml",

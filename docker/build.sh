@@ -55,14 +55,25 @@ ctx=$stage/context
 rm -rf "$ctx"
 mkdir -p "$ctx/bin"
 
-# Copies a binary into the context without debug info (keeps symbol names for backtraces).
+# Copies binary $1 to $2 without debug info (keeps symbol names for backtraces).
 put() {
   if command -v objcopy >/dev/null 2>&1; then
-    objcopy --strip-debug "$1" "$ctx/bin/$2"
+    objcopy --strip-debug "$1" "$2"
   else
-    cp "$1" "$ctx/bin/$2"
+    cp "$1" "$2"
   fi
-  chmod 0755 "$ctx/bin/$2"
+  chmod 0755 "$2"
+}
+
+# Builds image $2 from Dockerfile $1 and staged context $3, labelled with the version binary $4
+# reports; logs the time since $5 and the size.
+image() {
+  local version
+  version=$("$4" --version 2>/dev/null | awk '{print $2}' || true)
+  log "docker build ($(basename "$1" .Dockerfile)) -> $2${version:+ ($version)}"
+  docker build -q -f "$1" --build-arg "UAVDC_VERSION=${version:-0.0.0}" -t "$2" "$3" >/dev/null
+  log "$2 built in $((SECONDS - $5)) s; $(docker image inspect -f '{{.Size}}' "$2" |
+    awk '{printf "%.1f MB", $1 / 1e6}')"
 }
 
 if [[ $mode == host ]]; then
@@ -70,8 +81,8 @@ if [[ $mode == host ]]; then
   (cd "$src" && "$cargo" build --release --locked -p uavdc-server --bin env-server)
   "$cargo" build --release --locked --manifest-path "$here/health-probe/Cargo.toml" \
     --target-dir "$src/target/docker-health-probe"
-  put "$src/target/release/env-server" env-server
-  put "$src/target/docker-health-probe/release/health-probe" health-probe
+  put "$src/target/release/env-server" "$ctx/bin/env-server"
+  put "$src/target/docker-health-probe/release/health-probe" "$ctx/bin/health-probe"
 else
   bctx=$stage/builder-context
   log "staging sources and vendored crates in $bctx"
@@ -104,12 +115,7 @@ else
   chmod 0755 "$ctx/bin/"*
 fi
 
-version=$("$ctx/bin/env-server" --version 2>/dev/null | awk '{print $2}' || true)
-log "docker build (runtime) -> $tag${version:+ (env-server $version)}"
-docker build -q -f "$here/env-server.Dockerfile" --build-arg "UAVDC_VERSION=${version:-0.0.0}" \
-  -t "$tag" "$ctx" >/dev/null
-log "$tag built in $((SECONDS - t0)) s; $(docker image inspect -f '{{.Size}}' "$tag" |
-  awk '{printf "%.1f MB", $1 / 1e6}')"
+image "$here/env-server.Dockerfile" "$tag" "$ctx" "$ctx/bin/env-server" "$t0"
 
 if [[ $trainer == 1 ]]; then
   t1=$SECONDS
@@ -119,12 +125,7 @@ if [[ $trainer == 1 ]]; then
   log "cargo build (host, trainer) in $src"
   (cd "$src" && "$cargo" build --release --locked -p uavdc-trainer --bin trainer)
   bin=$src/target/release/trainer
-  if command -v objcopy >/dev/null 2>&1; then
-    objcopy --strip-debug "$bin" "$tctx/bin/trainer"
-  else
-    cp "$bin" "$tctx/bin/trainer"
-  fi
-  chmod 0755 "$tctx/bin/trainer"
+  put "$bin" "$tctx/bin/trainer"
   # The libraries the loader resolves for it outside the system's own directories: libtorch's
   # (from the project venv) and the CUDA runtime stubs libtorch_cpu links.
   libs=$(ldd "$bin" | awk '$2 == "=>" && $3 ~ /^\// {print $3}' | grep -Ev '^/(usr/)?lib(64)?/' || true)
@@ -134,10 +135,5 @@ if [[ $trainer == 1 ]]; then
   fi
   for lib in $libs; do cp -L "$lib" "$tctx/lib/"; done
   cp "$src"/configs/*.toml "$tctx/configs/"
-  tversion=$("$tctx/bin/trainer" --version 2>/dev/null | awk '{print $2}' || true)
-  log "docker build (trainer) -> $trainer_tag${tversion:+ (trainer $tversion)}"
-  docker build -q -f "$here/trainer.Dockerfile" --build-arg "UAVDC_VERSION=${tversion:-0.0.0}" \
-    -t "$trainer_tag" "$tctx" >/dev/null
-  log "$trainer_tag built in $((SECONDS - t1)) s; $(docker image inspect -f '{{.Size}}' "$trainer_tag" |
-    awk '{printf "%.1f MB", $1 / 1e6}')"
+  image "$here/trainer.Dockerfile" "$trainer_tag" "$tctx" "$tctx/bin/trainer" "$t1"
 fi

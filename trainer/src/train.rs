@@ -504,15 +504,7 @@ struct PolicyState {
 /// optimiser state or replay buffer. `probe.obs` and `probe.actions` hold 16 observations and
 /// the actor's outputs on them (in `[-1, 1]²`), for checking another implementation.
 pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
-    let (agent, cfg) = load_actor(checkpoint)?;
-    let (_, state) = checkpoint::read(checkpoint)?;
-    let (episodes, updates) = match serde_json::from_str::<State>(&state) {
-        Ok(s) => (s.episodes, s.updates),
-        Err(_) => {
-            let p: PolicyState = serde_json::from_str(&state).context("checkpoint state")?;
-            (p.episodes, p.updates)
-        }
-    };
+    let (agent, cfg, episodes) = read_actor(checkpoint)?;
     let mut t = Tensors::new();
     for (name, view) in agent
         .actor
@@ -546,7 +538,7 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
         dimension_spread: l.dimension_spread,
         v_max: cfg.scenario.max_speed,
         episodes,
-        updates,
+        updates: agent.updates,
         commit: crate::COMMIT.into(),
     };
     checkpoint::write(out, &t, &serde_json::to_string(&meta)?)
@@ -555,6 +547,12 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
 /// Loads the actor of a checkpoint (for evaluation), with its config: a full training
 /// checkpoint or a policy-only one ([`write_policy`]; its critics stay as initialised).
 pub fn load_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig)> {
+    let (agent, cfg, _) = read_actor(path)?;
+    Ok((agent, cfg))
+}
+
+/// [`load_actor`], and the episodes the checkpoint's run had trained.
+fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64)> {
     let (t, state) = checkpoint::read(path)?;
     if let Ok(p) = serde_json::from_str::<PolicyState>(&state)
         && p.format == "uavdc.policy"
@@ -587,7 +585,7 @@ pub fn load_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig)> {
             .load(&flat)
             .map_err(|e| anyhow::anyhow!("{}: actor: {e}", path.display()))?;
         agent.updates = p.updates;
-        return Ok((agent, cfg));
+        return Ok((agent, cfg, p.episodes));
     }
     let s: State = serde_json::from_str(&state).context("checkpoint state")?;
     let k = s.config.scenario.k() as usize;
@@ -598,7 +596,7 @@ pub fn load_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig)> {
         &mut rng(s.config.seed, STREAM_INIT),
     );
     restore_agent(&mut agent, &t, &s)?;
-    Ok((agent, s.config))
+    Ok((agent, s.config, s.episodes))
 }
 
 /// Trains per `cfg` (or continues the run in `cfg.run_dir` when `resume`).

@@ -35,25 +35,30 @@ impl PartialEq for Tokens {
     }
 }
 
+/// The tokens of a token file's text: its lines, trimmed, without blank lines and `#` comments
+/// (the format of `--auth-token-file`, and of the token files clients read).
+pub fn token_lines(text: &str) -> impl Iterator<Item = &str> {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+}
+
+/// Whether `token` can travel in an `authorization` header: printable ASCII without spaces.
+pub fn is_header_safe(token: &[u8]) -> bool {
+    token.iter().all(|&b| (0x21..=0x7e).contains(&b))
+}
+
 fn read(path: &Path) -> Result<Vec<Vec<u8>>, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("--auth-token-file {}: {e}", path.display()))?;
-    let tokens: Vec<Vec<u8>> = text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .map(|l| l.as_bytes().to_vec())
-        .collect();
+    let tokens: Vec<Vec<u8>> = token_lines(&text).map(|l| l.as_bytes().to_vec()).collect();
     if tokens.is_empty() {
         return Err(format!(
             "--auth-token-file {}: holds no token (one a line)",
             path.display()
         ));
     }
-    if let Some(bad) = tokens
-        .iter()
-        .position(|t| t.iter().any(|&b| !(0x21..=0x7e).contains(&b)))
-    {
+    if let Some(bad) = tokens.iter().position(|t| !is_header_safe(t)) {
         return Err(format!(
             "--auth-token-file {}: token {} has a character a header cannot carry (printable ASCII without spaces only)",
             path.display(),

@@ -143,12 +143,10 @@ static TOKEN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 pub fn use_token_file(path: &std::path::Path) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("--token-file {}", path.display()))?;
-    let token = text
-        .lines()
-        .map(str::trim)
-        .find(|l| !l.is_empty() && !l.starts_with('#'))
+    let token = uavdc_server::auth::token_lines(&text)
+        .next()
         .with_context(|| format!("--token-file {}: holds no token", path.display()))?;
-    if !token.bytes().all(|b| (0x21..=0x7e).contains(&b)) {
+    if !uavdc_server::auth::is_header_safe(token.as_bytes()) {
         bail!(
             "--token-file {}: the token has a character a header cannot carry (printable ASCII without spaces only)",
             path.display()

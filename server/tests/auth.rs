@@ -5,7 +5,6 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -16,7 +15,8 @@ use uavdc_proto::v1::env_client::EnvClient;
 use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
-const BIN: &str = env!("CARGO_BIN_EXE_env-server");
+mod common;
+use common::BIN;
 
 struct Server {
     child: Child,
@@ -31,22 +31,15 @@ impl Drop for Server {
 }
 
 fn start(tokens: &std::path::Path) -> Server {
-    let mut child = Command::new(BIN)
-        .args(["--addr", "127.0.0.1:0", "--auth-token-file"])
-        .arg(tokens)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("env-server listening on ")
-        .expect(&line)
-        .to_owned();
+    let (child, addr) = common::spawn(
+        [
+            std::ffi::OsStr::new("--addr"),
+            "127.0.0.1:0".as_ref(),
+            "--auth-token-file".as_ref(),
+            tokens.as_os_str(),
+        ],
+        Stdio::null(),
+    );
     Server {
         child,
         url: format!("http://{addr}"),

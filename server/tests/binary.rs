@@ -3,11 +3,11 @@
 #![allow(clippy::unwrap_used)]
 //! port, and a clean exit on SIGTERM; bad flags exit 64.
 
-use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_env-server");
+mod common;
+use common::BIN;
 
 #[test]
 fn bad_flags_exit_64_with_a_message() {
@@ -30,28 +30,17 @@ fn bad_flags_exit_64_with_a_message() {
 
 #[test]
 fn serves_on_port_0_and_exits_cleanly_on_sigterm() {
-    let mut child = Command::new(BIN)
-        .args([
+    let (mut child, addr) = common::spawn(
+        [
             "--addr",
             "127.0.0.1:0",
             "--log-format",
             "json",
             "--grace-period",
             "2",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("env-server listening on ")
-        .expect(&line)
-        .to_owned();
+        ],
+        Stdio::piped(),
+    );
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

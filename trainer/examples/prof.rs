@@ -3,15 +3,17 @@
 //! First the phases of one shard's work as each of the update's threads runs it (256 / threads
 //! rows, one BLAS thread; the actor phase every update), the best of several rounds; then
 //! the whole update on that many threads; then the raw matmuls for reference.
-//! `cargo run --release -p uavdc-trainer --example prof` (`PROF_THREADS`, default 2).
+//! `cargo run --release -p uavdc-trainer --example prof` (`PROF_THREADS`, default 2;
+//! `PROF_PRECISION`, `f32` or `bf16`, default `f32`).
 use rand::RngExt;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 use tch::{Kind, Tensor};
-use uavdc_trainer::config::{Td3Config, Tricks};
+use uavdc_trainer::blas::{Mat, gemm_bf16};
+use uavdc_trainer::config::{Precision, Td3Config, Tricks};
 use uavdc_trainer::kernels::{adam_step, with_memory};
-use uavdc_trainer::passes::{self, Dims, TargetRule, Workspace};
+use uavdc_trainer::passes::{self, CriticSlices, Dims, Flat, TargetRule, Workspace};
 use uavdc_trainer::replay::Replay;
 use uavdc_trainer::shards::Shards;
 use uavdc_trainer::td3::Agent;
@@ -39,7 +41,17 @@ fn main() {
         .unwrap_or(2);
     let (k, batch) = (25, 256usize);
     let rows = batch / threads;
-    let cfg = Td3Config::default();
+    let precision: Precision = std::env::var("PROF_PRECISION")
+        .unwrap_or_else(|_| "f32".into())
+        .parse()
+        .unwrap_or_else(|e| panic!("PROF_PRECISION: {e}"));
+    precision
+        .check_supported()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let cfg = Td3Config {
+        precision,
+        ..Td3Config::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut agent = Agent::new(k, &cfg, Tricks::default(), &mut rng);
     let dim = 2 * k + 3;
@@ -97,8 +109,13 @@ fn main() {
                 &noise,
             ];
             let step = agent.critic_opt.next_step();
+            let (ta_h, tc_h) = (
+                agent.actor_target.params.half(),
+                agent.critic_target.params.half(),
+            );
+            let (critic, critic_h) = agent.critic.params.flat_and_half();
             let writes = [
-                agent.critic.params.flat(),
+                critic,
                 &agent.critic_opt.m,
                 &agent.critic_opt.v,
                 &critic_grad,
@@ -109,18 +126,23 @@ fn main() {
                 let mut w = w.into_iter();
                 let mut a2 = vec![0.0f32; 2 * batch];
                 let shard = (&r[5][..rows * dim], &r[6][..2 * rows]);
-                passes::target_actions(&d, rule, r[0], shard, &mut ws, &mut a2[..2 * rows]);
+                let ta = Flat { f: r[0], h: ta_h };
+                passes::target_actions(&d, rule, ta, shard, &mut ws, &mut a2[..2 * rows]);
                 ts.push(Instant::now());
                 let mut q = vec![0.0f32; batch];
-                let targets = passes::critic_layers(&d, r[1]);
+                let targets = passes::critic_nets(&d, Flat { f: r[1], h: tc_h });
                 for &c in &critics {
                     passes::target_q(&d, &targets[c], (r[5], &a2), &mut ws, &mut q);
                 }
                 ts.push(Instant::now());
                 let mut next = || passes::critic_layers(&d, w.next().expect("writes"));
                 let (ps, ms, vs, gs) = (next(), next(), next(), next());
-                let each = ps.into_iter().zip(ms).zip(vs).zip(gs).enumerate();
-                for (c, (((p, m), v), g)) in each {
+                let hs: Vec<_> = match critic_h.map(|h| passes::critic_layers(&d, h)) {
+                    Some([a, b]) => vec![Some(a), Some(b)],
+                    None => vec![None, None],
+                };
+                let each = ps.into_iter().zip(ms).zip(vs).zip(gs).zip(hs).enumerate();
+                for (c, ((((p, m), v), g), h)) in each {
                     if critics.contains(&c) {
                         let mut state: Vec<_> = m.parts().into_iter().zip(v.parts()).collect();
                         let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
@@ -130,7 +152,7 @@ fn main() {
                         let input = (r[3], r[4], &q[..]);
                         passes::critic_loss_and_gradient(
                             &d,
-                            (p, g),
+                            CriticSlices { p, h, g },
                             input,
                             batch,
                             &mut ws,
@@ -146,9 +168,11 @@ fn main() {
                 agent.critic.params.flat(),
                 &b.obs,
             ];
+            let (ah, ch) = (agent.actor.params.half(), agent.critic.params.half());
             with_memory(&reads, &[&actor_grad], |r, mut g| {
                 let obs = &r[2][..rows * dim];
-                passes::actor_loss_and_gradient(&d, (r[0], r[1]), obs, batch, &mut *g[0], &mut ws);
+                let nets = (Flat { f: r[0], h: ah }, Flat { f: r[1], h: ch });
+                passes::actor_loss_and_gradient(&d, nets, obs, batch, &mut *g[0], &mut ws);
             });
             ts.push(Instant::now());
             a_opt.update(&one, &a_share, &ags, None);
@@ -163,6 +187,7 @@ fn main() {
             }
         }
     }
+    println!("precision {precision}");
     println!(
         "thread 0 of {threads}: {rows} rows, critics {critics:?} on all {batch}, one BLAS thread:"
     );
@@ -201,4 +226,18 @@ fn main() {
         "mm {rows}x400x400 on one thread: {ms:.3} ms, {:.1} GFLOP/s",
         2.0 * rows as f64 * 400.0 * 400.0 / ms / 1e6
     );
+    if precision == Precision::Bf16 {
+        let (xh, wh) = (vec![0x3f80u16; rows * 400], vec![0x3c00u16; 400 * 400]);
+        let c = std::cell::RefCell::new(vec![0.0f32; rows * 400]);
+        let prev = uavdc_trainer::blas::set_local_threads(1);
+        let ms = best(&|| {
+            let (x, w) = (Mat::new(&xh[..], 400), Mat::new(&wh[..], 400));
+            gemm_bf16(rows, 400, 400, 1.0, x, w, 0.0, &mut c.borrow_mut(), 400);
+        });
+        uavdc_trainer::blas::set_local_threads(prev);
+        println!(
+            "bf16 gemm {rows}x400x400 on one thread: {ms:.3} ms, {:.1} GFLOP/s",
+            2.0 * rows as f64 * 400.0 * 400.0 / ms / 1e6
+        );
+    }
 }

@@ -1,8 +1,11 @@
-//! Single-precision matrix products by the BLAS that libtorch carries (MKL's `sgemm_`, exported
-//! by `libtorch_cpu`), called on Rust slices: the update's passes ([`crate::passes`]) run on their
-//! own buffers and need neither a tensor per product nor libtorch's dispatch around it.
+//! Matrix products by the BLAS that libtorch carries (MKL, exported by `libtorch_cpu`), called on
+//! Rust slices: the update's passes ([`crate::passes`]) run on their own buffers and need neither
+//! a tensor per product nor libtorch's dispatch around it. Two products: single precision
+//! ([`gemm`], MKL's `sgemm_`), and bf16 operands with `f32` accumulation and output
+//! ([`gemm_bf16`], MKL's `cblas_gemm_bf16bf16f32`, which runs on the AMX tiles or the
+//! `avx512_bf16` dot products where the CPU has them).
 //!
-//! Matrices are row-major. [`gemm`] checks that every slice covers the elements the product
+//! Matrices are row-major. Both products check that every slice covers the elements the product
 //! reads or writes before handing raw pointers to the BLAS, which is what makes the call sound.
 #![allow(unsafe_code)]
 
@@ -24,6 +27,24 @@ unsafe extern "C" {
         beta: *const f32,
         c: *mut f32,
         ldc: *const i32,
+    );
+    /// MKL's mixed-precision product: `C ← α·op(A)·op(B) + β·C` with bf16 `A` and `B` (as their
+    /// bit patterns) and `f32` `C`, accumulated in `f32`. CBLAS enums as C `int`s, LP64 integers.
+    fn cblas_gemm_bf16bf16f32(
+        layout: i32,
+        transa: i32,
+        transb: i32,
+        m: i32,
+        n: i32,
+        k: i32,
+        alpha: f32,
+        a: *const u16,
+        lda: i32,
+        b: *const u16,
+        ldb: i32,
+        beta: f32,
+        c: *mut f32,
+        ldc: i32,
     );
     /// MKL's thread count for the calling thread only (0: back to the global setting); returns
     /// the previous local value. The C interface: the lower-case symbol is Fortran's, which
@@ -48,21 +69,29 @@ pub fn local_threads() -> usize {
     usize::try_from(unsafe { MKL_Get_Max_Threads() }).unwrap_or(1)
 }
 
-/// A row-major matrix operand: its elements, leading dimension (row stride) and whether the
-/// product uses its transpose.
-#[derive(Clone, Copy, Debug)]
-pub struct Mat<'a> {
+/// A row-major matrix operand: its elements (`f32`, or bf16 bit patterns as `u16`), leading
+/// dimension (row stride) and whether the product uses its transpose.
+#[derive(Debug)]
+pub struct Mat<'a, T = f32> {
     /// The elements, from the matrix's first one.
-    pub data: &'a [f32],
+    pub data: &'a [T],
     /// Row stride.
     pub ld: usize,
     /// Use the transpose.
     pub t: bool,
 }
 
-impl<'a> Mat<'a> {
+impl<T> Clone for Mat<'_, T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for Mat<'_, T> {}
+
+impl<'a, T> Mat<'a, T> {
     /// `data` as a matrix with row stride `ld`.
-    pub fn new(data: &'a [f32], ld: usize) -> Self {
+    pub fn new(data: &'a [T], ld: usize) -> Self {
         Self { data, ld, t: false }
     }
 
@@ -95,6 +124,28 @@ fn int(v: usize, what: &str) -> i32 {
     i32::try_from(v).unwrap_or_else(|_| panic!("{what} = {v} exceeds the BLAS's 32-bit range"))
 }
 
+/// Checks a product's operands (see [`Mat::check`]) and `C`; false when the product is empty.
+fn checked<T>(
+    (m, n, k): (usize, usize, usize),
+    a: Mat<'_, T>,
+    b: Mat<'_, T>,
+    (c, ldc): (&[f32], usize),
+) -> bool {
+    if m == 0 || n == 0 {
+        return false;
+    }
+    a.check(m, k, "gemm A");
+    b.check(k, n, "gemm B");
+    assert!(ldc >= n, "gemm C: row stride {ldc} < {n} columns");
+    assert!(
+        c.len() >= (m - 1) * ldc + n,
+        "gemm C: {} elements < {}",
+        c.len(),
+        (m - 1) * ldc + n
+    );
+    true
+}
+
 /// `C ← α·op(A)·op(B) + β·C` for row-major `C` of `m × n` with row stride `ldc`, `op(A)` of
 /// `m × k` and `op(B)` of `k × n`. With `β = 0`, `C` is only written (its old values, even NaN,
 /// do not matter).
@@ -110,18 +161,9 @@ pub fn gemm(
     c: &mut [f32],
     ldc: usize,
 ) {
-    if m == 0 || n == 0 {
+    if !checked((m, n, k), a, b, (c, ldc)) {
         return;
     }
-    a.check(m, k, "gemm A");
-    b.check(k, n, "gemm B");
-    assert!(ldc >= n, "gemm C: row stride {ldc} < {n} columns");
-    assert!(
-        c.len() >= (m - 1) * ldc + n,
-        "gemm C: {} elements < {}",
-        c.len(),
-        (m - 1) * ldc + n
-    );
     // Row-major C = op(A)·op(B) is column-major Cᵀ = op(B)ᵀ·op(A)ᵀ: the BLAS's first operand is
     // B, with the roles of m and n swapped.
     let tr = |t: bool| if t { b'T' as c_char } else { b'N' as c_char };
@@ -146,6 +188,48 @@ pub fn gemm(
             &beta,
             c.as_mut_ptr(),
             &ldc,
+        );
+    }
+}
+
+/// [`gemm`] with bf16 operands (bit patterns, see [`crate::bf16`]): each product of two bf16
+/// values is exact in `f32`, and the sums are accumulated in `f32`.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_bf16(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f32,
+    a: Mat<'_, u16>,
+    b: Mat<'_, u16>,
+    beta: f32,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    if !checked((m, n, k), a, b, (c, ldc)) {
+        return;
+    }
+    const ROW_MAJOR: i32 = 101;
+    let tr = |t: bool| if t { 112 } else { 111 };
+    let alpha = if k == 0 { 0.0 } else { alpha };
+    // SAFETY: every operand's accessed elements lie in its slice (checked above) and C is a
+    // unique borrow; the call reads and writes nothing else.
+    unsafe {
+        cblas_gemm_bf16bf16f32(
+            ROW_MAJOR,
+            tr(a.t),
+            tr(b.t),
+            int(m, "m"),
+            int(n, "n"),
+            int(k.max(1), "k"),
+            alpha,
+            a.data.as_ptr(),
+            int(a.ld, "lda"),
+            b.data.as_ptr(),
+            int(b.ld, "ldb"),
+            beta,
+            c.as_mut_ptr(),
+            int(ldc, "ldc"),
         );
     }
 }

@@ -6,6 +6,8 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use uavdc_sim::ScenarioConfig;
 
+pub use crate::bf16::Precision;
+
 /// TD3 hyper-parameters (MODEL §5 defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -36,6 +38,9 @@ pub struct Td3Config {
     pub target_noise_clip: f64,
     /// Critic updates per actor (and target) update.
     pub policy_delay: u64,
+    /// The precision of the networks' matrix products: `f32`, or `bf16` operands with `f32`
+    /// accumulation (on CPUs with native bf16; see [`Precision`]).
+    pub precision: Precision,
 }
 
 impl Default for Td3Config {
@@ -54,6 +59,7 @@ impl Default for Td3Config {
             target_noise: 0.2,
             target_noise_clip: 0.5,
             policy_delay: 2,
+            precision: Precision::F32,
         }
     }
 }
@@ -281,6 +287,9 @@ impl TrainConfig {
             "must be >= 0",
         );
         need(t.policy_delay >= 1, "td3.policy_delay", "must be >= 1");
+        if let Err(e) = t.precision.check_supported() {
+            need(false, "td3.precision", &e);
+        }
         need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
         let cv = &self.convergence;
         need(cv.window >= 1, "convergence.window", "must be >= 1");

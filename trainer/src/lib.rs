@@ -26,6 +26,7 @@
 pub mod adam;
 pub mod baselines;
 pub mod bench;
+pub mod bf16;
 pub mod blas;
 pub mod checkpoint;
 pub mod config;

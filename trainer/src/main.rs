@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use uavdc_trainer::baselines;
+use uavdc_trainer::config::Precision;
 use uavdc_trainer::eval::{EvalReport, Policy, Td3Policy, evaluate};
 use uavdc_trainer::train::{
     Envs, checkpoint_config, checkpoint_path, load_actor, resolve_checkpoint, train,
@@ -127,6 +128,11 @@ struct TrainArgs {
     /// No TensorBoard event files in the run directory.
     #[arg(long)]
     no_tensorboard: bool,
+    /// Precision of the networks' matrix products: f32, or bf16 (bf16 operands, f32
+    /// accumulation; needs avx512_bf16 or amx_bf16). Sets [td3] precision; recorded in the
+    /// run, which keeps it when resumed.
+    #[arg(long)]
+    precision: Option<Precision>,
 }
 
 #[derive(Debug, Args)]
@@ -159,6 +165,9 @@ struct EvalArgs {
     /// runs/baselines/eval-<name>.json).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Precision of the policy's products while it acts (default: the run's [td3] precision).
+    #[arg(long)]
+    precision: Option<Precision>,
 }
 
 #[derive(Debug, Args)]
@@ -178,10 +187,15 @@ fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
             None => TrainConfig::default(),
         }
     };
-    if a.resume && (a.config.is_some() || a.lanes.is_some() || a.seed.is_some()) {
+    if a.resume
+        && (a.config.is_some() || a.lanes.is_some() || a.seed.is_some() || a.precision.is_some())
+    {
         anyhow::bail!(
-            "--resume continues the run as configured: --config, --lanes and --seed cannot change"
+            "--resume continues the run as configured: --config, --lanes, --seed and --precision cannot change"
         );
+    }
+    if let Some(p) = a.precision {
+        cfg.td3.precision = p;
     }
     if let Some(v) = &a.run_dir {
         cfg.run_dir = v.clone();
@@ -267,6 +281,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
                 return Ok(ExitCode::from(64));
             }
+            if a.precision.is_some() && checkpoint.is_none() {
+                eprintln!("trainer: --precision goes with a checkpoint (a TD3 policy)");
+                return Ok(ExitCode::from(64));
+            }
             if a.config.is_some() && checkpoint.is_some() {
                 eprintln!(
                     "trainer: --config goes with a baseline; a checkpoint carries its own config"
@@ -277,7 +295,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 match (&checkpoint, &a.policy) {
                     (Some(c), _) => {
                         let ckpt = resolve_checkpoint(c);
-                        let (agent, cfg) = load_actor(&ckpt)?;
+                        let (mut agent, cfg) = load_actor(&ckpt)?;
+                        let p = a.precision.unwrap_or(agent.cfg.precision);
+                        if let Err(e) = p.check_supported() {
+                            let flag = if a.precision.is_some() {
+                                "--precision"
+                            } else {
+                                "the run's [td3] precision (--precision f32 evaluates it in f32)"
+                            };
+                            eprintln!("trainer: {flag}: {e}");
+                            return Ok(ExitCode::from(64));
+                        }
+                        agent.set_precision(p);
                         let v_max = cfg.scenario.max_speed as f32;
                         (
                             Box::new(Td3Policy { agent, v_max }),

@@ -14,6 +14,8 @@
 //! `[-1/sqrt(fan_in), 1/sqrt(fan_in)]`, drawn from the trainer's seeded generator.
 
 use rand::RngExt;
+
+use crate::passes::Aligned;
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
@@ -73,6 +75,10 @@ pub struct ParamSet {
     views: Vec<Tensor>,
     /// Names, in spec order (checkpoint keys).
     names: Vec<String>,
+    /// The values' bf16 copy for bf16 products ([`crate::bf16`]), when enabled: refreshed by
+    /// [`load`](Self::load), [`refresh_half`](Self::refresh_half) and the update's optimiser
+    /// steps.
+    half: Option<Aligned<u16>>,
 }
 
 impl ParamSet {
@@ -100,6 +106,40 @@ impl ParamSet {
             flat,
             views,
             names: specs.iter().map(|s| s.name.clone()).collect(),
+            half: None,
+        }
+    }
+
+    /// Keeps a bf16 copy of the values beside them (`true`, filled now), or none.
+    pub fn keep_half(&mut self, on: bool) {
+        self.half = on.then(|| {
+            let mut h = Aligned::default();
+            h.fit(self.numel() as usize);
+            h
+        });
+        self.refresh_half();
+    }
+
+    /// The bf16 copy, when kept.
+    pub fn half(&self) -> Option<&[u16]> {
+        self.half.as_deref()
+    }
+
+    /// The flat storage and the bf16 copy, which the update writes together.
+    pub fn flat_and_half(&mut self) -> (&Tensor, Option<&mut [u16]>) {
+        (&self.flat, self.half.as_deref_mut())
+    }
+
+    /// Converts the values into the bf16 copy, when kept (after anything but the update's
+    /// steps has written them).
+    pub fn refresh_half(&mut self) {
+        if let Some(h) = self.half.as_deref_mut() {
+            crate::kernels::with_memory(&[&self.flat], &[], |r, _| {
+                crate::kernels::simd(
+                    #[inline(always)]
+                    || crate::bf16::convert(r[0], h),
+                );
+            });
         }
     }
 
@@ -124,9 +164,12 @@ impl ParamSet {
         &self.views
     }
 
-    /// A deep copy with its own storage (targets start as copies of their online networks).
+    /// A deep copy with its own storage (targets start as copies of their online networks),
+    /// with a bf16 copy if this one keeps one.
     fn deep_clone(&self, specs: &[ParamSpec]) -> Self {
-        Self::from_values(specs, &to_vec(&self.flat))
+        let mut p = Self::from_values(specs, &to_vec(&self.flat));
+        p.keep_half(self.half.is_some());
+        p
     }
 
     /// Overwrites the values (a checkpoint load); the shape must match.
@@ -139,6 +182,7 @@ impl ParamSet {
             ));
         }
         tch::no_grad(|| self.flat.copy_(&Tensor::from_slice(values)));
+        self.refresh_half();
         Ok(())
     }
 

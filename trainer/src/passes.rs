@@ -20,7 +20,8 @@
 //! [`Actor::forward`]: crate::nets::Actor::forward
 //! [`TwinCritic::forward`]: crate::nets::TwinCritic::forward
 
-use crate::blas::{Mat, gemm};
+use crate::bf16;
+use crate::blas::{Mat, gemm, gemm_bf16};
 use crate::kernels;
 use crate::nets::InputLayout;
 
@@ -107,9 +108,9 @@ pub struct Layers<T> {
     b3: T,
 }
 
-impl Layers<&mut [f32]> {
+impl<T> Layers<&mut [T]> {
     /// A shorter-lived handle on the same slices.
-    pub fn reborrow(&mut self) -> Layers<&mut [f32]> {
+    pub fn reborrow(&mut self) -> Layers<&mut [T]> {
         Layers {
             spread: self.spread.as_mut().map(|(w, b)| (&mut **w, &mut **b)),
             w1: &mut *self.w1,
@@ -122,7 +123,7 @@ impl Layers<&mut [f32]> {
     }
 
     /// A shared view.
-    pub fn as_ref(&self) -> Layers<&[f32]> {
+    pub fn as_ref(&self) -> Layers<&[T]> {
         Layers {
             spread: self.spread.as_ref().map(|(w, b)| (&**w, &**b)),
             w1: &*self.w1,
@@ -168,8 +169,8 @@ impl<T> Layers<T> {
     }
 }
 
-/// A slice that splits into two of its kind: `&[f32]` and `&mut [f32]`, so that one function
-/// cuts flat storage into parameters for reading and for writing.
+/// A slice that splits into two of its kind: `&[T]` and `&mut [T]`, so that one function cuts
+/// flat storage (parameters or their bf16 copies) into parameters for reading and for writing.
 pub trait Split: Sized {
     /// Its number of values.
     fn count(&self) -> usize;
@@ -177,7 +178,7 @@ pub trait Split: Sized {
     fn split(self, n: usize) -> (Self, Self);
 }
 
-impl Split for &[f32] {
+impl<T> Split for &[T] {
     fn count(&self) -> usize {
         self.len()
     }
@@ -186,7 +187,7 @@ impl Split for &[f32] {
     }
 }
 
-impl Split for &mut [f32] {
+impl<T> Split for &mut [T] {
     fn count(&self) -> usize {
         self.len()
     }
@@ -213,13 +214,13 @@ fn cut<T: Split>(flat: T, sizes: &[usize], copies: usize) -> Vec<T> {
     parts
 }
 
-/// The actor's parameters (or gradient) in its flat storage.
+/// The actor's parameters (or gradient, or their bf16 copy) in its flat storage.
 fn actor_layers<T: Split>(d: &Dims, flat: T) -> Layers<T> {
     Layers::new(cut(flat, &d.sizes(false), 1), d.spread)
 }
 
-/// Both critics' parameters (or gradients, or moments) in their flat storage, where each
-/// parameter holds Q1's block, then Q2's.
+/// Both critics' parameters (or gradients, or moments, or bf16 copies) in their flat storage,
+/// where each parameter holds Q1's block, then Q2's.
 pub fn critic_layers<T: Split>(d: &Dims, flat: T) -> [Layers<T>; 2] {
     let (mut q1, mut q2) = (Vec::new(), Vec::new());
     let mut parts = cut(flat, &d.sizes(true), 2).into_iter();
@@ -230,37 +231,118 @@ pub fn critic_layers<T: Split>(d: &Dims, flat: T) -> [Layers<T>; 2] {
     [Layers::new(q1, d.spread), Layers::new(q2, d.spread)]
 }
 
+/// One parameter as a pass reads it: its `f32` values and, when the products run in bf16, its
+/// bf16 copy (refreshed by the optimiser after each step, see [`crate::td3`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Param<'a> {
+    /// The values.
+    pub f: &'a [f32],
+    /// Their bf16 bit patterns, for bf16 products.
+    pub h: Option<&'a [u16]>,
+}
+
+impl<'a> Param<'a> {
+    /// The parameter as a product's operand of row stride `ld`, in the pass's precision.
+    fn op(self, ld: usize) -> Op<'a> {
+        match self.h {
+            Some(h) => Op::Bf16(Mat::new(h, ld)),
+            None => Op::F32(Mat::new(self.f, ld)),
+        }
+    }
+
+    /// From element `n` on.
+    fn skip(self, n: usize) -> Self {
+        Self {
+            f: &self.f[n..],
+            h: self.h.map(|h| &h[n..]),
+        }
+    }
+}
+
+/// A network's parameters as a pass reads them.
+pub type Net<'a> = Layers<Param<'a>>;
+
+/// A network's (or both critics') flat parameters and, for bf16 products, their flat bf16 copy.
+#[derive(Clone, Copy, Debug)]
+pub struct Flat<'a> {
+    /// The values, in storage order.
+    pub f: &'a [f32],
+    /// Their bf16 copy in the same order: the products run in bf16 when it is there.
+    pub h: Option<&'a [u16]>,
+}
+
+impl<'a> Flat<'a> {
+    /// `f32` parameters only (products in `f32`).
+    pub fn f32(f: &'a [f32]) -> Self {
+        Self { f, h: None }
+    }
+}
+
+/// The parameters of `f` with their bf16 copies `h` beside them.
+fn net<'a>(f: Layers<&'a [f32]>, h: Option<Layers<&'a [u16]>>, spread: bool) -> Net<'a> {
+    let hs: Vec<Option<&[u16]>> = match h {
+        Some(h) => h.parts().into_iter().map(Some).collect(),
+        None => vec![None; 8],
+    };
+    let parts = f
+        .parts()
+        .into_iter()
+        .zip(hs)
+        .map(|(f, h)| Param { f, h })
+        .collect();
+    Layers::new(parts, spread)
+}
+
+/// The actor of flat parameters `p`.
+fn actor_net<'a>(d: &Dims, p: Flat<'a>) -> Net<'a> {
+    net(
+        actor_layers(d, p.f),
+        p.h.map(|h| actor_layers(d, h)),
+        d.spread,
+    )
+}
+
+/// Q1 and Q2 of both critics' flat parameters `p`.
+pub fn critic_nets<'a>(d: &Dims, p: Flat<'a>) -> [Net<'a>; 2] {
+    let [f1, f2] = critic_layers(d, p.f);
+    let (h1, h2) = match p.h.map(|h| critic_layers(d, h)) {
+        Some([h1, h2]) => (Some(h1), Some(h2)),
+        None => (None, None),
+    };
+    [net(f1, h1, d.spread), net(f2, h2, d.spread)]
+}
+
 /// A buffer whose first element is 64-byte aligned wherever the allocator puts it: MKL may
 /// round a product differently with other alignments of its operands, and runs must not
 /// depend on where a buffer landed.
 #[derive(Debug, Default)]
-struct Buf {
-    v: Vec<f32>,
+pub struct Aligned<T = f32> {
+    v: Vec<T>,
     off: usize,
     len: usize,
 }
 
-impl Buf {
+impl<T: Copy + Default> Aligned<T> {
     /// Resizes to `n` zeros.
-    fn fit(&mut self, n: usize) {
-        const LANES: usize = 64 / size_of::<f32>();
+    pub fn fit(&mut self, n: usize) {
+        let lanes = 64 / size_of::<T>();
         self.v.clear();
-        self.v.resize(n + LANES, 0.0);
-        let misalign = (self.v.as_ptr() as usize / size_of::<f32>()) % LANES;
-        self.off = (LANES - misalign) % LANES;
+        self.v.resize(n + lanes, T::default());
+        let misalign = (self.v.as_ptr() as usize / size_of::<T>()) % lanes;
+        self.off = (lanes - misalign) % lanes;
         self.len = n;
     }
 }
 
-impl std::ops::Deref for Buf {
-    type Target = [f32];
-    fn deref(&self) -> &[f32] {
+impl<T> std::ops::Deref for Aligned<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
         &self.v[self.off..self.off + self.len]
     }
 }
 
-impl std::ops::DerefMut for Buf {
-    fn deref_mut(&mut self) -> &mut [f32] {
+impl<T> std::ops::DerefMut for Aligned<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
         &mut self.v[self.off..self.off + self.len]
     }
 }
@@ -268,32 +350,46 @@ impl std::ops::DerefMut for Buf {
 /// One update thread's buffers, sized for a shard's rows and reused from update to update.
 #[derive(Debug, Default)]
 pub struct Workspace {
-    dims: Option<(Dims, usize)>,
+    /// The shapes, rows and precision (bf16: true) the buffers are sized for.
+    dims: Option<(Dims, usize, bool)>,
     /// The actor's input `[rows, f]` (with the spread layer), hidden outputs and output `[rows, 2]`.
-    x: Buf,
-    h1: Buf,
-    h2: Buf,
-    a: Buf,
+    x: Aligned,
+    h1: Aligned,
+    h2: Aligned,
+    a: Aligned,
     /// A critic's input `[rows, f + 2]`, hidden outputs and output `[rows]`.
-    cx: Buf,
-    ch1: Buf,
-    ch2: Buf,
-    q: Buf,
+    cx: Aligned,
+    ch1: Aligned,
+    ch2: Aligned,
+    q: Aligned,
     /// Gradients of hidden outputs, `[rows, h]`, of the spread output `[rows, 2K]`, of Q or of
     /// the action `[rows, 2]`.
-    d1: Buf,
-    d2: Buf,
-    dsp: Buf,
-    dout: Buf,
+    d1: Aligned,
+    d2: Aligned,
+    dsp: Aligned,
+    dout: Aligned,
     /// The actor's output weights by column, and their gradient's, `[2, h]`.
-    wt: Buf,
-    gwt: Buf,
+    wt: Aligned,
+    gwt: Aligned,
+    /// With bf16 products, the bf16 copies of the matrices that enter one: the actor's and a
+    /// critic's inputs and first hidden outputs, the low part of the state `[rows, lo]`, and
+    /// the gradients above (empty with `f32` products). Each is written once, by the pass that
+    /// makes the `f32` values, and read by every product that takes them.
+    x_h: Aligned<u16>,
+    h1_h: Aligned<u16>,
+    cx_h: Aligned<u16>,
+    ch1_h: Aligned<u16>,
+    low_h: Aligned<u16>,
+    d1_h: Aligned<u16>,
+    d2_h: Aligned<u16>,
+    dsp_h: Aligned<u16>,
 }
 
 impl Workspace {
-    /// Sizes the buffers for at least `rows` rows (a no-op when they already are).
-    fn fit(&mut self, d: &Dims, rows: usize) {
-        if matches!(self.dims, Some((dims, cap)) if dims == *d && cap >= rows) {
+    /// Sizes the buffers for at least `rows` rows, with the bf16 copies when `half` (a no-op
+    /// when they already are).
+    fn fit(&mut self, d: &Dims, rows: usize, half: bool) {
+        if matches!(self.dims, Some((dims, cap, h)) if dims == *d && cap >= rows && h == half) {
             return;
         }
         let (h, cf) = (d.h, d.f + 2);
@@ -316,54 +412,126 @@ impl Workspace {
         for (buf, n) in sizes {
             buf.fit(n);
         }
-        self.dims = Some((*d, rows));
+        let r = if half { rows } else { 0 };
+        let halves = [
+            (&mut self.x_h, r * d.f),
+            (&mut self.h1_h, r * h),
+            (&mut self.cx_h, r * cf),
+            (&mut self.ch1_h, r * h),
+            (&mut self.low_h, r * d.lo),
+            (&mut self.d1_h, r * h),
+            (&mut self.d2_h, r * h),
+            (&mut self.dsp_h, r * d.k2),
+        ];
+        for (buf, n) in halves {
+            buf.fit(n);
+        }
+        self.dims = Some((*d, rows, half));
+    }
+}
+
+/// A product's operand: an `f32` matrix, or a bf16 one (bit patterns).
+#[derive(Clone, Copy, Debug)]
+enum Op<'a> {
+    F32(Mat<'a>),
+    Bf16(Mat<'a, u16>),
+}
+
+impl<'a> Op<'a> {
+    /// The transpose.
+    fn t(self) -> Self {
+        match self {
+            Self::F32(m) => Self::F32(m.t()),
+            Self::Bf16(m) => Self::Bf16(m.t()),
+        }
+    }
+
+    /// The buffer `f` (row stride `ld`) as an operand, or its bf16 copy `h` (same stride) when
+    /// the pass runs bf16 products.
+    fn of(f: &'a [f32], h: Option<&'a [u16]>, ld: usize) -> Self {
+        Param { f, h }.op(ld)
+    }
+}
+
+/// `c ← op(a)·op(b)` (`c` of `m × n`, row stride `ldc`), in the operands' precision.
+#[inline(always)]
+fn product(m: usize, n: usize, k: usize, a: Op<'_>, b: Op<'_>, c: &mut [f32], ldc: usize) {
+    match (a, b) {
+        (Op::F32(a), Op::F32(b)) => gemm(m, n, k, 1.0, a, b, 0.0, c, ldc),
+        (Op::Bf16(a), Op::Bf16(b)) => gemm_bf16(m, n, k, 1.0, a, b, 0.0, c, ldc),
+        _ => panic!("a product of an f32 and a bf16 operand"),
+    }
+}
+
+/// `b` when the pass runs bf16 products.
+#[inline(always)]
+fn half_of(half: bool, b: &[u16]) -> Option<&[u16]> {
+    half.then_some(b)
+}
+
+/// `h ← bf16(v)` when there is an `h`.
+#[inline(always)]
+fn mirror(h: Option<&mut [u16]>, v: &[f32]) {
+    if let Some(h) = h {
+        bf16::convert(v, h);
     }
 }
 
 /// `v ← max(v + b, 0)` on the first `b.len()` columns of `rows` rows of stride `ld` (NaN stays
-/// NaN, like libtorch's ReLU).
+/// NaN, like libtorch's ReLU); with `half`, also its bf16 copy `[rows, b.len()]` in the same pass.
 #[inline(always)]
-fn bias_relu(out: &mut [f32], ld: usize, rows: usize, b: &[f32]) {
-    for r in 0..rows {
-        for (o, bb) in out[r * ld..r * ld + b.len()].iter_mut().zip(b) {
-            let v = *o + bb;
-            *o = if v < 0.0 { 0.0 } else { v };
+fn bias_relu(out: &mut [f32], ld: usize, rows: usize, b: &[f32], half: Option<&mut [u16]>) {
+    let n = b.len();
+    let relu = |o: &mut f32, bb: &f32| {
+        let v = *o + bb;
+        *o = if v < 0.0 { 0.0 } else { v };
+        *o
+    };
+    match half {
+        Some(hh) => {
+            for r in 0..rows {
+                let hr = &mut hh[r * n..(r + 1) * n];
+                for ((o, bb), hv) in out[r * ld..r * ld + n].iter_mut().zip(b).zip(hr) {
+                    *hv = bf16::from_f32(relu(o, bb));
+                }
+            }
+        }
+        None => {
+            for r in 0..rows {
+                for (o, bb) in out[r * ld..r * ld + n].iter_mut().zip(b) {
+                    relu(o, bb);
+                }
+            }
         }
     }
 }
 
-/// ReLU backward in place (`g ← 0` where the ReLU's output is ≤ 0) on `sum.len()` columns of
-/// `rows` rows, with the column sums of the result (the bias gradient) into `sum`.
+/// ReLU backward in place (`g ← 0` where the ReLU's output is ≤ 0) on `n` columns of `rows`
+/// rows; with `sum`, the column sums of the result (the bias gradient) into it; with `half`, the
+/// result's bf16 copy `[rows, n]`, in the same pass.
 #[inline(always)]
-fn relu_backward_sum(
+fn relu_back(
     (g, ldg): (&mut [f32], usize),
     (out, ldo): (&[f32], usize),
-    rows: usize,
-    sum: &mut [f32],
+    (rows, n): (usize, usize),
+    mut sum: Option<&mut [f32]>,
+    mut half: Option<&mut [u16]>,
 ) {
-    let n = sum.len();
-    sum.fill(0.0);
-    for r in 0..rows {
-        let (g, o) = (&mut g[r * ldg..r * ldg + n], &out[r * ldo..r * ldo + n]);
-        for ((g, o), s) in g.iter_mut().zip(o).zip(sum.iter_mut()) {
-            *g = if *o <= 0.0 { 0.0 } else { *g };
-            *s += *g;
-        }
+    if let Some(s) = sum.as_deref_mut() {
+        s.fill(0.0);
     }
-}
-
-/// ReLU backward in place on `n` columns of `rows` rows: `g ← 0` where the output is ≤ 0.
-#[inline(always)]
-fn relu_backward(
-    (g, ldg): (&mut [f32], usize),
-    (out, ldo): (&[f32], usize),
-    rows: usize,
-    n: usize,
-) {
     for r in 0..rows {
         let (g, o) = (&mut g[r * ldg..r * ldg + n], &out[r * ldo..r * ldo + n]);
         for (g, o) in g.iter_mut().zip(o) {
             *g = if *o <= 0.0 { 0.0 } else { *g };
+        }
+        if let Some(s) = sum.as_deref_mut() {
+            for (s, g) in s.iter_mut().zip(g.iter()) {
+                *s += *g;
+            }
+        }
+        if let Some(h) = half.as_deref_mut() {
+            bf16::convert(g, &mut h[r * n..(r + 1) * n]);
         }
     }
 }
@@ -395,60 +563,71 @@ fn axpy(y: &mut [f32], alpha: f32, x: &[f32]) {
     }
 }
 
-/// `out ← relu(x·w + b)` for `rows` rows, `x` of `k` columns, `out` of `b.len()` columns.
+/// `out ← relu(x·w + b)` for `rows` rows, `x` of `k` columns, `out` of `b.len()` columns, and
+/// with `half` its bf16 copy.
 #[inline(always)]
-fn dense_relu(rows: usize, (x, k): (Mat<'_>, usize), w: &[f32], b: &[f32], out: &mut [f32]) {
+fn dense_relu(
+    rows: usize,
+    (x, k): (Op<'_>, usize),
+    (w, b): (Param<'_>, &[f32]),
+    out: &mut [f32],
+    half: Option<&mut [u16]>,
+) {
     let n = b.len();
-    gemm(rows, n, k, 1.0, x, Mat::new(w, n), 0.0, out, n);
-    bias_relu(out, n, rows, b);
+    product(rows, n, k, x, w.op(n), out, n);
+    bias_relu(out, n, rows, b, half);
 }
 
 /// `dx ← dout·wᵀ` for a layer `x·w`: `dout` `[rows, n]`, `w` `[k, n]` (its first `k` rows), `dx`
 /// `[rows, k]`.
 #[inline(always)]
-fn input_grad(rows: usize, (dout, n): (&[f32], usize), (w, k): (&[f32], usize), dx: &mut [f32]) {
-    gemm(
-        rows,
-        k,
-        n,
-        1.0,
-        Mat::new(dout, n),
-        Mat::new(w, n).t(),
-        0.0,
-        dx,
-        k,
-    );
+fn input_grad(rows: usize, (dout, n): (Op<'_>, usize), (w, k): (Param<'_>, usize), dx: &mut [f32]) {
+    product(rows, k, n, dout, w.op(n).t(), dx, k);
 }
 
 /// `gw ← xᵀ·dout` for a layer `x·w`: `x` `[rows, k]`, `dout` `[rows, n]`, `gw` `[k, n]`.
 #[inline(always)]
-fn weight_grad(rows: usize, (x, k): (Mat<'_>, usize), (dout, n): (&[f32], usize), gw: &mut [f32]) {
-    gemm(k, n, rows, 1.0, x.t(), Mat::new(dout, n), 0.0, gw, n);
+fn weight_grad(rows: usize, (x, k): (Op<'_>, usize), (dout, n): (Op<'_>, usize), gw: &mut [f32]) {
+    product(k, n, rows, x.t(), dout, gw, n);
+}
+
+/// The low part of the states `s` (`rows` rows) as an operand: the columns of `s` itself, or
+/// with bf16 products their copy in `low_h`.
+#[inline(always)]
+fn low_part<'a>(
+    d: &Dims,
+    s: &'a [f32],
+    rows: usize,
+    low_h: Option<&'a mut [u16]>,
+) -> (Op<'a>, usize) {
+    match low_h {
+        Some(lh) => {
+            bf16::convert_rows((&s[d.k2..], d.obs), (lh, d.lo), rows, d.lo);
+            (Op::Bf16(Mat::new(lh, d.lo)), d.lo)
+        }
+        None => (Op::F32(Mat::new(&s[d.k2..], d.obs)), d.lo),
+    }
 }
 
 /// The spread layer `relu(low·w + b)` into columns `[2K, 4K)` of `x` (row stride `ldx`).
 #[inline(always)]
 fn spread_forward(
     d: &Dims,
-    (w, b): (&[f32], &[f32]),
+    (w, b): (Param<'_>, Param<'_>),
     s: &[f32],
     rows: usize,
-    x: &mut [f32],
-    ldx: usize,
+    (x, ldx): (&mut [f32], usize),
+    low_h: Option<&mut [u16]>,
 ) {
-    let low = Mat::new(&s[d.k2..], d.obs);
-    gemm(
-        rows,
-        d.k2,
-        d.lo,
-        1.0,
-        low,
-        Mat::new(w, d.k2),
-        0.0,
-        &mut x[d.k2..],
-        ldx,
-    );
-    bias_relu(&mut x[d.k2..], ldx, rows, b);
+    let (low, lo) = low_part(d, s, rows, low_h);
+    product(rows, d.k2, lo, low, w.op(d.k2), &mut x[d.k2..], ldx);
+    bias_relu(&mut x[d.k2..], ldx, rows, b.f, None);
+}
+
+/// The bf16 buffers of the spread layer's backward pass.
+struct SpreadHalves<'a> {
+    dsp: Option<&'a mut [u16]>,
+    low: Option<&'a mut [u16]>,
 }
 
 /// The spread layer's gradients from `d1`, the gradient of the first hidden layer's
@@ -458,70 +637,108 @@ fn spread_forward(
 #[inline(always)]
 fn spread_backward(
     d: &Dims,
-    w1: &[f32],
+    w1: Param<'_>,
     (x, ldx): (&[f32], usize),
     s: &[f32],
     rows: usize,
-    d1: &[f32],
-    dsp: &mut [f32],
+    d1: Op<'_>,
+    (dsp, halves): (&mut [f32], SpreadHalves<'_>),
     (gw, gb): (&mut [f32], &mut [f32]),
 ) {
     let (k2, h) = (d.k2, d.h);
-    input_grad(rows, (d1, h), (&w1[k2 * h..], k2), dsp);
-    relu_backward_sum((dsp, k2), (&x[k2..], ldx), rows, gb);
-    let low = Mat::new(&s[k2..], d.obs);
-    weight_grad(rows, (low, d.lo), (dsp, k2), gw);
+    input_grad(rows, (d1, h), (w1.skip(k2 * h), k2), dsp);
+    let SpreadHalves {
+        dsp: mut dsp_h,
+        low,
+    } = halves;
+    relu_back(
+        (dsp, k2),
+        (&x[k2..], ldx),
+        (rows, k2),
+        Some(gb),
+        dsp_h.as_deref_mut(),
+    );
+    let low = low_part(d, s, rows, low);
+    weight_grad(rows, low, (Op::of(dsp, dsp_h.as_deref(), k2), k2), gw);
 }
 
-/// π(s) for `rows` states into `ws.a` `[rows, 2]`, keeping the activations.
+/// π(s) for `rows` states into `ws.a` `[rows, 2]`, keeping the activations (and, with bf16
+/// products, the bf16 copies of the input and the first hidden output).
 #[inline(always)]
-fn actor_forward(d: &Dims, p: &Layers<&[f32]>, s: &[f32], rows: usize, ws: &mut Workspace) {
+fn actor_forward(d: &Dims, p: &Net<'_>, s: &[f32], rows: usize, ws: &mut Workspace) {
     let (k2, f, h) = (d.k2, d.f, d.h);
+    let half = p.w1.h.is_some();
     let Workspace {
-        x, h1, h2, a, wt, ..
+        x,
+        h1,
+        h2,
+        a,
+        wt,
+        x_h,
+        h1_h,
+        low_h,
+        ..
     } = ws;
     let input = if let Some(spread) = p.spread {
         for r in 0..rows {
             x[r * f..r * f + k2].copy_from_slice(&s[r * d.obs..r * d.obs + k2]);
         }
-        spread_forward(d, spread, s, rows, x, f);
-        Mat::new(x, f)
+        spread_forward(d, spread, s, rows, (x, f), half.then_some(&mut **low_h));
+        (&x[..], f)
     } else {
-        Mat::new(s, d.obs)
+        (s, d.obs)
     };
-    dense_relu(rows, (input, f), p.w1, p.b1, h1);
-    dense_relu(rows, (Mat::new(h1, h), h), p.w2, p.b2, h2);
+    let input = if half {
+        bf16::convert_rows(input, (x_h, f), rows, f);
+        Op::Bf16(Mat::new(x_h, f))
+    } else {
+        Op::F32(Mat::new(input.0, input.1))
+    };
+    dense_relu(
+        rows,
+        (input, f),
+        (p.w1, p.b1.f),
+        h1,
+        half.then_some(&mut **h1_h),
+    );
+    let h1 = Op::of(h1, half.then_some(&**h1_h), h);
+    dense_relu(rows, (h1, h), (p.w2, p.b2.f), h2, None);
     // The output layer's two columns as two dot products per row.
     for i in 0..h {
-        wt[i] = p.w3[2 * i];
-        wt[h + i] = p.w3[2 * i + 1];
+        wt[i] = p.w3.f[2 * i];
+        wt[h + i] = p.w3.f[2 * i + 1];
     }
     for r in 0..rows {
         let row = &h2[r * h..(r + 1) * h];
         for j in 0..2 {
-            a[2 * r + j] = (p.b3[j] + dot(row, &wt[j * h..(j + 1) * h])).tanh();
+            a[2 * r + j] = (p.b3.f[j] + dot(row, &wt[j * h..(j + 1) * h])).tanh();
         }
     }
 }
 
-/// One critic's `Q(s, a)` for `rows` rows into `ws.q`, keeping the activations; the actions are
-/// `a` `[rows, 2]` (`None`: `ws.a`).
+/// One critic's `Q(s, a)` for `rows` rows into `ws.q`, keeping the activations (and the bf16
+/// copies of the input and the first hidden output); the actions are `a` `[rows, 2]` (`None`:
+/// `ws.a`).
 #[inline(always)]
 fn critic_forward(
     d: &Dims,
-    p: &Layers<&[f32]>,
+    p: &Net<'_>,
     s: &[f32],
     a: Option<&[f32]>,
     rows: usize,
     ws: &mut Workspace,
 ) {
     let (k2, f, h, cf) = (d.k2, d.f, d.h, d.f + 2);
+    let half = p.w1.h.is_some();
     let Workspace {
         cx,
         ch1,
         ch2,
         q,
         a: own,
+        cx_h,
+        ch1_h,
+        low_h,
         ..
     } = ws;
     let a = a.unwrap_or(&own[..]);
@@ -533,24 +750,35 @@ fn critic_forward(
         row[f..].copy_from_slice(&a[2 * r..2 * r + 2]);
     }
     if let Some(spread) = p.spread {
-        spread_forward(d, spread, s, rows, cx, cf);
+        spread_forward(d, spread, s, rows, (cx, cf), half.then_some(&mut **low_h));
     }
-    dense_relu(rows, (Mat::new(cx, cf), cf), p.w1, p.b1, ch1);
-    dense_relu(rows, (Mat::new(ch1, h), h), p.w2, p.b2, ch2);
+    if half {
+        bf16::convert(cx, cx_h);
+    }
+    let input = Op::of(cx, half.then_some(&**cx_h), cf);
+    dense_relu(
+        rows,
+        (input, cf),
+        (p.w1, p.b1.f),
+        ch1,
+        half.then_some(&mut **ch1_h),
+    );
+    let ch1 = Op::of(ch1, half.then_some(&**ch1_h), h);
+    dense_relu(rows, (ch1, h), (p.w2, p.b2.f), ch2, None);
     for r in 0..rows {
-        q[r] = p.b3[0] + dot(&ch2[r * h..(r + 1) * h], p.w3);
+        q[r] = p.b3.f[0] + dot(&ch2[r * h..(r + 1) * h], p.w3.f);
     }
 }
 
 /// π(s) in `[-1, 1]²` for the states of `obs` (`rows` rows) into `out` `[rows, 2]`, from the
 /// actor's flat parameters.
-pub fn act(d: &Dims, actor: &[f32], obs: &[f32], ws: &mut Workspace, out: &mut [f32]) {
+pub fn act(d: &Dims, actor: Flat<'_>, obs: &[f32], ws: &mut Workspace, out: &mut [f32]) {
     kernels::simd(
         #[inline(always)]
         move || {
             let rows = out.len() / 2;
-            ws.fit(d, rows);
-            actor_forward(d, &actor_layers(d, actor), obs, rows, ws);
+            ws.fit(d, rows, actor.h.is_some());
+            actor_forward(d, &actor_net(d, actor), obs, rows, ws);
             out.copy_from_slice(&ws.a[..2 * rows]);
         },
     )
@@ -562,7 +790,7 @@ pub fn act(d: &Dims, actor: &[f32], obs: &[f32], ws: &mut Workspace, out: &mut [
 pub fn target_actions(
     d: &Dims,
     rule: TargetRule,
-    actor: &[f32],
+    actor: Flat<'_>,
     (next_obs, noise): (&[f32], &[f32]),
     ws: &mut Workspace,
     a2: &mut [f32],
@@ -571,8 +799,8 @@ pub fn target_actions(
         #[inline(always)]
         move || {
             let rows = a2.len() / 2;
-            ws.fit(d, rows);
-            actor_forward(d, &actor_layers(d, actor), next_obs, rows, ws);
+            ws.fit(d, rows, actor.h.is_some());
+            actor_forward(d, &actor_net(d, actor), next_obs, rows, ws);
             let c = rule.noise_clip;
             for ((out, a), e) in a2.iter_mut().zip(ws.a.iter()).zip(&noise[..2 * rows]) {
                 *out = (*a + e.clamp(-c, c)).clamp(-1.0, 1.0);
@@ -584,7 +812,7 @@ pub fn target_actions(
 /// One target critic's `Q'(s', a')` for the rows of `next_obs` and `a2` into `q` `[rows]`.
 pub fn target_q(
     d: &Dims,
-    critic: &Layers<&[f32]>,
+    critic: &Net<'_>,
     (next_obs, a2): (&[f32], &[f32]),
     ws: &mut Workspace,
     q: &mut [f32],
@@ -593,7 +821,7 @@ pub fn target_q(
         #[inline(always)]
         move || {
             let rows = q.len();
-            ws.fit(d, rows);
+            ws.fit(d, rows, critic.w1.h.is_some());
             critic_forward(d, critic, next_obs, Some(a2), rows, ws);
             q.copy_from_slice(&ws.q[..rows]);
         },
@@ -631,7 +859,7 @@ pub fn td_target(
 pub fn target(
     d: &Dims,
     rule: TargetRule,
-    (actor, critics): (&[f32], &[f32]),
+    (actor, critics): (Flat<'_>, Flat<'_>),
     next_obs: &[f32],
     noise: &[f32],
     flags: (&[f32], &[f32], &[f32]),
@@ -645,7 +873,7 @@ pub fn target(
             let mut a2 = vec![0.0f32; 2 * rows];
             target_actions(d, rule, actor, (next_obs, noise), ws, &mut a2);
             let mut q = [vec![0.0f32; rows], vec![0.0f32; rows]];
-            for (p, q) in critic_layers(d, critics).iter().zip(&mut q) {
+            for (p, q) in critic_nets(d, critics).iter().zip(&mut q) {
                 target_q(d, p, (next_obs, &a2), ws, q);
             }
             td_target(rule, flags, (&q[0], &q[1]), y);
@@ -657,16 +885,29 @@ pub fn target(
 /// gradient.
 pub type ParamStep<'a> = dyn FnMut(usize, &mut [f32], &[f32]) + 'a;
 
+/// One critic's parameters for [`critic_loss_and_gradient`]: the values (stepped in the pass),
+/// with bf16 products their bf16 copy (refreshed after each step), and the gradient.
+#[derive(Debug)]
+pub struct CriticSlices<'a> {
+    /// The parameters.
+    pub p: Layers<&'a mut [f32]>,
+    /// Their bf16 copy, for bf16 products.
+    pub h: Option<Layers<&'a mut [u16]>>,
+    /// The gradient, written by the pass.
+    pub g: Layers<&'a mut [f32]>,
+}
+
 /// One critic's loss `mean((Q − y)²)` over a minibatch of `batch` rows, the part of it from the
 /// rows of `obs` returned and its gradient written into `g` (that critic's part of the flat
 /// gradient), for states (in `obs`), actions `act` `[rows, 2]` and targets `y` `[rows]`.
 ///
 /// `step(i, p, g)` is called once for each parameter (`i` its place in [`Layers::parts`] order)
 /// as soon as its gradient is final and the pass no longer needs its value: the optimiser can
-/// update it there, while the gradient and the weights are still in cache.
+/// update it there, while the gradient and the weights are still in cache. The parameter's
+/// bf16 copy, if any, is refreshed from the stepped values right after.
 pub fn critic_loss_and_gradient(
     d: &Dims,
-    (mut p, mut g): (Layers<&mut [f32]>, Layers<&mut [f32]>),
+    c: CriticSlices<'_>,
     (obs, act, y): (&[f32], &[f32], &[f32]),
     batch: usize,
     ws: &mut Workspace,
@@ -675,11 +916,20 @@ pub fn critic_loss_and_gradient(
     kernels::simd(
         #[inline(always)]
         move || {
+            let CriticSlices {
+                mut p,
+                h: mut ph,
+                mut g,
+            } = c;
             let (rows, h, cf) = (y.len(), d.h, d.f + 2);
-            ws.fit(d, rows);
+            let half = ph.is_some();
+            ws.fit(d, rows, half);
             let scale = (2.0 / batch as f64) as f32;
             let mut loss = 0.0f64;
-            critic_forward(d, &p.as_ref(), obs, Some(act), rows, ws);
+            {
+                let read = net(p.as_ref(), ph.as_ref().map(|h| h.as_ref()), d.spread);
+                critic_forward(d, &read, obs, Some(act), rows, ws);
+            }
             let Workspace {
                 cx,
                 ch1,
@@ -689,6 +939,12 @@ pub fn critic_loss_and_gradient(
                 d2,
                 dsp,
                 dout: dq,
+                cx_h,
+                ch1_h,
+                low_h,
+                d1_h,
+                d2_h,
+                dsp_h,
                 ..
             } = ws;
             for r in 0..rows {
@@ -710,23 +966,68 @@ pub fn critic_loss_and_gradient(
                     *o = s * w;
                 }
             }
-            step(at + 4, p.w3, g.w3);
-            step(at + 5, p.b3, g.b3);
-            relu_backward_sum((d2, h), (ch2, h), rows, g.b2);
-            input_grad(rows, (d2, h), (p.w2, h), d1);
-            weight_grad(rows, (Mat::new(ch1, h), h), (d2, h), g.w2);
-            step(at + 2, p.w2, g.w2);
-            step(at + 3, p.b2, g.b2);
-            relu_backward_sum((d1, h), (ch1, h), rows, g.b1);
-            weight_grad(rows, (Mat::new(cx, cf), cf), (d1, h), g.w1);
+            // Each parameter is stepped (and its bf16 copy refreshed) once the pass is done with it.
+            let mut stepped = |i: usize, p: &mut [f32], h: Option<&mut [u16]>, g: &[f32]| {
+                step(i, p, g);
+                mirror(h, p);
+            };
+            stepped(at + 4, p.w3, ph.as_mut().map(|h| &mut *h.w3), g.w3);
+            stepped(at + 5, p.b3, ph.as_mut().map(|h| &mut *h.b3), g.b3);
+            relu_back(
+                (d2, h),
+                (ch2, h),
+                (rows, h),
+                Some(g.b2),
+                half.then_some(&mut **d2_h),
+            );
+            let w2 = Param {
+                f: &*p.w2,
+                h: ph.as_ref().map(|h| &*h.w2),
+            };
+            let d2 = Op::of(d2, half_of(half, d2_h), h);
+            input_grad(rows, (d2, h), (w2, h), d1);
+            weight_grad(
+                rows,
+                (Op::of(ch1, half_of(half, ch1_h), h), h),
+                (d2, h),
+                g.w2,
+            );
+            stepped(at + 2, p.w2, ph.as_mut().map(|h| &mut *h.w2), g.w2);
+            stepped(at + 3, p.b2, ph.as_mut().map(|h| &mut *h.b2), g.b2);
+            relu_back(
+                (d1, h),
+                (ch1, h),
+                (rows, h),
+                Some(g.b1),
+                half.then_some(&mut **d1_h),
+            );
+            let d1 = Op::of(d1, half_of(half, d1_h), h);
+            weight_grad(
+                rows,
+                (Op::of(cx, half_of(half, cx_h), cf), cf),
+                (d1, h),
+                g.w1,
+            );
             if let Some((gw, gb)) = g.spread.as_mut() {
-                spread_backward(d, p.w1, (&cx[..], cf), obs, rows, d1, dsp, (gw, gb));
+                let w1 = Param {
+                    f: &*p.w1,
+                    h: ph.as_ref().map(|h| &*h.w1),
+                };
+                let halves = SpreadHalves {
+                    dsp: half.then_some(&mut **dsp_h),
+                    low: half.then_some(&mut **low_h),
+                };
+                spread_backward(d, w1, (&cx[..], cf), obs, rows, d1, (dsp, halves), (gw, gb));
             }
-            step(at, p.w1, g.w1);
-            step(at + 1, p.b1, g.b1);
+            stepped(at, p.w1, ph.as_mut().map(|h| &mut *h.w1), g.w1);
+            stepped(at + 1, p.b1, ph.as_mut().map(|h| &mut *h.b1), g.b1);
             if let (Some((pw, pb)), Some((gw, gb))) = (p.spread.as_mut(), g.spread.as_ref()) {
-                step(0, pw, gw);
-                step(1, pb, gb);
+                let (hw, hb) = match ph.as_mut().and_then(|h| h.spread.as_mut()) {
+                    Some((hw, hb)) => (Some(&mut **hw), Some(&mut **hb)),
+                    None => (None, None),
+                };
+                stepped(0, pw, hw, gw);
+                stepped(1, pb, hb, gb);
             }
             loss / batch as f64
         },
@@ -739,7 +1040,7 @@ pub fn critic_loss_and_gradient(
 /// only the gradient of the action, which enters Q1's first layer through its own two rows.
 pub fn actor_loss_and_gradient(
     d: &Dims,
-    (actor, critics): (&[f32], &[f32]),
+    (actor, critics): (Flat<'_>, Flat<'_>),
     obs: &[f32],
     batch: usize,
     grad: &mut [f32],
@@ -750,8 +1051,14 @@ pub fn actor_loss_and_gradient(
         move || {
             let (f, h) = (d.f, d.h);
             let rows = obs.len() / d.obs;
-            ws.fit(d, rows);
-            let (p, [q1, _]) = (actor_layers(d, actor), critic_layers(d, critics));
+            let half = actor.h.is_some();
+            assert_eq!(
+                half,
+                critics.h.is_some(),
+                "the actor and the critics in one precision"
+            );
+            ws.fit(d, rows, half);
+            let (p, [q1, _]) = (actor_net(d, actor), critic_nets(d, critics));
             let g = actor_layers(d, grad);
             actor_forward(d, &p, obs, rows, ws);
             critic_forward(d, &q1, obs, None, rows, ws);
@@ -769,6 +1076,12 @@ pub fn actor_loss_and_gradient(
                 dout: da,
                 wt,
                 gwt,
+                x_h,
+                h1_h,
+                low_h,
+                d1_h,
+                d2_h,
+                dsp_h,
                 ..
             } = ws;
             let scale = -1.0 / batch as f64;
@@ -776,16 +1089,27 @@ pub fn actor_loss_and_gradient(
             // Back through Q1 to the action: d loss / d Q1 is the same on every row.
             let scale = scale as f32;
             for r in 0..rows {
-                for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(q1.w3.iter()) {
+                for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(q1.w3.f.iter()) {
                     *o = w * scale;
                 }
             }
-            relu_backward((d2, h), (ch2, h), rows, h);
-            input_grad(rows, (d2, h), (q1.w2, h), d1);
-            relu_backward((d1, h), (ch1, h), rows, h);
+            relu_back(
+                (d2, h),
+                (ch2, h),
+                (rows, h),
+                None,
+                half.then_some(&mut **d2_h),
+            );
+            input_grad(
+                rows,
+                (Op::of(d2, half_of(half, d2_h), h), h),
+                (q1.w2, h),
+                d1,
+            );
+            relu_back((d1, h), (ch1, h), (rows, h), None, None);
             for r in 0..rows {
                 for j in 0..2 {
-                    let w = &q1.w1[(f + j) * h..(f + j + 1) * h];
+                    let w = &q1.w1.f[(f + j) * h..(f + j + 1) * h];
                     let out = a[2 * r + j];
                     da[2 * r + j] = dot(&d1[r * h..(r + 1) * h], w) * (1.0 - out * out);
                 }
@@ -815,14 +1139,36 @@ pub fn actor_loss_and_gradient(
                     *o = a0 * w0 + a1 * w1;
                 }
             }
-            relu_backward_sum((d2, h), (h2, h), rows, g.b2);
-            weight_grad(rows, (Mat::new(h1, h), h), (d2, h), g.w2);
+            relu_back(
+                (d2, h),
+                (h2, h),
+                (rows, h),
+                Some(g.b2),
+                half.then_some(&mut **d2_h),
+            );
+            let d2 = Op::of(d2, half_of(half, d2_h), h);
+            weight_grad(rows, (Op::of(h1, half_of(half, h1_h), h), h), (d2, h), g.w2);
             input_grad(rows, (d2, h), (p.w2, h), d1);
-            relu_backward_sum((d1, h), (h1, h), rows, g.b1);
-            let input = if d.spread { (&x[..], f) } else { (obs, d.obs) };
-            weight_grad(rows, (Mat::new(input.0, input.1), f), (d1, h), g.w1);
+            relu_back(
+                (d1, h),
+                (h1, h),
+                (rows, h),
+                Some(g.b1),
+                half.then_some(&mut **d1_h),
+            );
+            let d1 = Op::of(d1, half_of(half, d1_h), h);
+            let input = match (half, d.spread) {
+                (true, _) => Op::Bf16(Mat::new(x_h, f)),
+                (false, true) => Op::F32(Mat::new(x, f)),
+                (false, false) => Op::F32(Mat::new(obs, d.obs)),
+            };
+            weight_grad(rows, (input, f), (d1, h), g.w1);
             if let Some(spread) = g.spread {
-                spread_backward(d, p.w1, (&x[..], f), obs, rows, d1, dsp, spread);
+                let halves = SpreadHalves {
+                    dsp: half.then_some(&mut **dsp_h),
+                    low: half.then_some(&mut **low_h),
+                };
+                spread_backward(d, p.w1, (&x[..], f), obs, rows, d1, (dsp, halves), spread);
             }
             loss
         },
@@ -874,13 +1220,17 @@ mod tests {
     }
 
     fn case(layout: InputLayout, rows: i64, seed: u64) -> Case {
+        case_sized(layout, HIDDEN, rows, seed)
+    }
+
+    fn case_sized(layout: InputLayout, hidden: i64, rows: i64, seed: u64) -> Case {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let obs_dim = 2 * layout.k as i64 + 3;
         Case {
             layout,
-            dims: Dims::new(&layout, HIDDEN as usize, obs_dim as usize),
-            actor: Actor::new(layout, HIDDEN, &mut rng),
-            critic: TwinCritic::new(layout, HIDDEN, &mut rng),
+            dims: Dims::new(&layout, hidden as usize, obs_dim as usize),
+            actor: Actor::new(layout, hidden, &mut rng),
+            critic: TwinCritic::new(layout, hidden, &mut rng),
             obs: wave(rows, obs_dim, 0.37),
             act: wave(rows, 2, 1.3),
             y: wave(rows, 1, 0.9) + 0.5,
@@ -905,10 +1255,12 @@ mod tests {
             }
         }
 
-        /// The critics' pass, with a step that leaves the parameters as they are.
-        fn critic_pass(&self, batch: usize) -> (f64, Tensor) {
+        /// The critics' pass, with a step that leaves the parameters as they are (`half`: with
+        /// bf16 products).
+        fn critic_pass(&self, batch: usize, half: bool) -> (f64, Tensor) {
             let grad = self.critic.params.flat().zeros_like();
             let before = to_vec(self.critic.params.flat());
+            let mut h = half.then(|| half_copy(self.critic.params.flat()));
             let reads = [&self.obs, &self.act, &self.y];
             let loss = with_memory(&reads, &[self.critic.params.flat(), &grad], |r, w| {
                 let ws = &mut Workspace::default();
@@ -916,16 +1268,22 @@ mod tests {
                 let mut w = w.into_iter();
                 let ps = critic_layers(d, w.next().expect("params"));
                 let gs = critic_layers(d, w.next().expect("grad"));
+                let hs = match h.as_deref_mut().map(|h| critic_layers(d, h)) {
+                    Some([a, b]) => [Some(a), Some(b)],
+                    None => [None, None],
+                };
                 let mut seen = Vec::new();
                 let loss = ps
                     .into_iter()
                     .zip(gs)
-                    .map(|pg| {
+                    .zip(hs)
+                    .map(|((p, g), h)| {
                         let mut step = |i: usize, p: &mut [f32], g: &[f32]| {
                             assert_eq!(p.len(), g.len());
                             seen.push(i);
                         };
-                        critic_loss_and_gradient(d, pg, (r[0], r[1], r[2]), batch, ws, &mut step)
+                        let c = CriticSlices { p, h, g };
+                        critic_loss_and_gradient(d, c, (r[0], r[1], r[2]), batch, ws, &mut step)
                     })
                     .sum();
                 // Every parameter of each critic is offered to the optimiser once.
@@ -935,11 +1293,16 @@ mod tests {
                 loss
             });
             assert_eq!(to_vec(self.critic.params.flat()), before);
+            // The bf16 copy is refreshed from the (unchanged) parameters after each step.
+            if let Some(h) = h {
+                assert_eq!(*h, *half_copy(self.critic.params.flat()));
+            }
             (loss, grad)
         }
 
-        fn actor_pass(&self, batch: usize) -> (f64, Tensor) {
+        fn actor_pass(&self, batch: usize, half: bool) -> (f64, Tensor) {
             let grad = self.actor.params.flat().zeros_like();
+            let (ha, hc) = self.halves(half);
             let reads = [
                 self.actor.params.flat(),
                 self.critic.params.flat(),
@@ -947,10 +1310,82 @@ mod tests {
             ];
             let loss = with_memory(&reads, &[&grad], |r, mut g| {
                 let ws = &mut Workspace::default();
-                actor_loss_and_gradient(&self.dims, (r[0], r[1]), r[2], batch, g[0], ws)
+                let nets = (
+                    Flat {
+                        f: r[0],
+                        h: ha.as_deref(),
+                    },
+                    Flat {
+                        f: r[1],
+                        h: hc.as_deref(),
+                    },
+                );
+                actor_loss_and_gradient(&self.dims, nets, r[2], batch, g[0], ws)
             });
             (loss, grad)
         }
+
+        /// The actor's and the critics' bf16 copies, for bf16 products.
+        fn halves(&self, half: bool) -> (Option<Aligned<u16>>, Option<Aligned<u16>>) {
+            (
+                half.then(|| half_copy(self.actor.params.flat())),
+                half.then(|| half_copy(self.critic.params.flat())),
+            )
+        }
+
+        /// `act` and `target` on the rows (with `noise` and `flags` for the target), `half`:
+        /// with bf16 products.
+        fn act_and_target(
+            &self,
+            (noise, flags): (&Tensor, &Tensor),
+            rule: TargetRule,
+            half: bool,
+        ) -> (Vec<f32>, Vec<f32>) {
+            let rows = self.obs.size()[0] as usize;
+            let (mut out, mut y) = (vec![0.0f32; 2 * rows], vec![0.0f32; rows]);
+            let (ha, hc) = self.halves(half);
+            let reads = [
+                self.actor.params.flat(),
+                self.critic.params.flat(),
+                &self.obs,
+                noise,
+                &self.y,
+                flags,
+            ];
+            with_memory(&reads, &[], |r, _| {
+                let ws = &mut Workspace::default();
+                let actor = Flat {
+                    f: r[0],
+                    h: ha.as_deref(),
+                };
+                let critics = Flat {
+                    f: r[1],
+                    h: hc.as_deref(),
+                };
+                act(&self.dims, actor, r[2], ws, &mut out);
+                let input = (r[4], r[5], r[5]);
+                target(
+                    &self.dims,
+                    rule,
+                    (actor, critics),
+                    r[2],
+                    r[3],
+                    input,
+                    ws,
+                    &mut y,
+                );
+            });
+            (out, y)
+        }
+    }
+
+    /// A flat tensor's bf16 copy.
+    fn half_copy(t: &Tensor) -> Aligned<u16> {
+        let v = to_vec(t);
+        let mut h = Aligned::default();
+        h.fit(v.len());
+        bf16::convert(&v, &mut h);
+        h
     }
 
     /// `|got − want| ≤ 1e-5 · max |want|`.
@@ -974,7 +1409,7 @@ mod tests {
     fn the_critic_pass_equals_autograd() {
         for layout in layouts() {
             let c = case(layout, 6, 3);
-            let (loss, grad) = c.critic_pass(6);
+            let (loss, grad) = c.critic_pass(6, false);
             let taped = (c.critic.forward(&c.state(), &c.act) - c.y.unsqueeze(0))
                 .square()
                 .mean(Kind::Float)
@@ -987,7 +1422,7 @@ mod tests {
     fn the_actor_pass_equals_autograd_through_q1_only() {
         for layout in layouts() {
             let c = case(layout, 6, 4);
-            let (loss, grad) = c.actor_pass(6);
+            let (loss, grad) = c.actor_pass(6, false);
             let s = c.state();
             let taped = -c
                 .critic
@@ -1004,7 +1439,13 @@ mod tests {
             let c = case(layout, 5, 7);
             let mut out = vec![0.0f32; 10];
             with_memory(&[c.actor.params.flat(), &c.obs], &[], |r, _| {
-                act(&c.dims, r[0], r[1], &mut Workspace::default(), &mut out);
+                act(
+                    &c.dims,
+                    Flat::f32(r[0]),
+                    r[1],
+                    &mut Workspace::default(),
+                    &mut out,
+                );
             });
             let want = c.actor.forward(&c.state());
             assert_close(&Tensor::from_slice(&out).view([5, 2]), &want);
@@ -1015,11 +1456,11 @@ mod tests {
     fn shard_parts_add_up_to_the_minibatch() {
         let c = case(layouts()[0], 7, 5);
         let parts = [c.rows(0, 3), c.rows(3, 4)];
-        type Pass = fn(&Case, usize) -> (f64, Tensor);
+        type Pass = fn(&Case, usize, bool) -> (f64, Tensor);
         for pass in [Case::critic_pass as Pass, Case::actor_pass] {
-            let (loss, grad) = pass(&c, 7);
-            let (l0, g0) = pass(&parts[0], 7);
-            let (l1, g1) = pass(&parts[1], 7);
+            let (loss, grad) = pass(&c, 7, false);
+            let (l0, g0) = pass(&parts[0], 7, false);
+            let (l1, g1) = pass(&parts[1], 7, false);
             assert!((l0 + l1 - loss).abs() < 1e-6, "{l0} + {l1} vs {loss}");
             assert_close(&(g0 + g1), &grad);
         }
@@ -1054,7 +1495,7 @@ mod tests {
                     target(
                         &c.dims,
                         rule,
-                        (r[0], r[1]),
+                        (Flat::f32(r[0]), Flat::f32(r[1])),
                         r[2],
                         r[3],
                         (r[4], r[5], r[6]),
@@ -1084,49 +1525,113 @@ mod tests {
     #[test]
     fn every_vector_extension_computes_the_same_bits() {
         use crate::kernels::{Simd, limit_simd};
+        let rule = TargetRule {
+            gamma: 0.9,
+            noise_clip: 0.1,
+            done_or_terminated: true,
+        };
         for layout in layouts() {
             // 21 rows: full vectors and a remainder in both directions.
             let c = case(layout, 21, 8);
-            let run = |s: Simd| {
-                let prev = limit_simd(s);
-                let (cl, cg) = c.critic_pass(21);
-                let (al, ag) = c.actor_pass(21);
-                let mut out = vec![0.0f32; 42];
-                let mut y = vec![0.0f32; 21];
-                let rule = TargetRule {
-                    gamma: 0.9,
-                    noise_clip: 0.1,
-                    done_or_terminated: true,
+            let noise = wave(21, 2, 2.1) * 0.6;
+            let flags = wave(21, 1, 0.2).gt(0.0).to_kind(Kind::Float);
+            for half in [false, true] {
+                let run = |s: Simd| {
+                    let prev = limit_simd(s);
+                    let (cl, cg) = c.critic_pass(21, half);
+                    let (al, ag) = c.actor_pass(21, half);
+                    let (out, y) = c.act_and_target((&noise, &flags), rule, half);
+                    limit_simd(prev);
+                    (cl, to_vec(&cg), al, to_vec(&ag), out, y)
                 };
-                let noise = wave(21, 2, 2.1) * 0.6;
-                let flags = wave(21, 1, 0.2).gt(0.0).to_kind(Kind::Float);
-                let reads = [
-                    c.actor.params.flat(),
-                    c.critic.params.flat(),
-                    &c.obs,
-                    &noise,
-                ];
-                with_memory(&[&reads[..], &[&c.y, &flags]].concat(), &[], |r, _| {
-                    let ws = &mut Workspace::default();
-                    act(&c.dims, r[0], r[2], ws, &mut out);
-                    let input = (r[4], r[5], r[5]);
-                    target(&c.dims, rule, (r[0], r[1]), r[2], r[3], input, ws, &mut y);
-                });
-                limit_simd(prev);
-                (cl, to_vec(&cg), al, to_vec(&ag), out, y)
-            };
-            let base = run(Simd::Baseline);
-            assert!(base.1.iter().any(|g| *g != 0.0) && base.3.iter().any(|g| *g != 0.0));
-            for s in [Simd::Avx2, Simd::Avx512] {
-                let got = run(s);
-                assert!(got == base, "{s:?} differs from the baseline ({layout:?})");
+                let base = run(Simd::Baseline);
+                assert!(base.1.iter().any(|g| *g != 0.0) && base.3.iter().any(|g| *g != 0.0));
+                for s in [Simd::Avx2, Simd::Avx512] {
+                    let got = run(s);
+                    assert!(
+                        got == base,
+                        "{s:?} differs from the baseline ({layout:?}, bf16 {half})"
+                    );
+                }
             }
+        }
+    }
+
+    /// `|got − want| ≤ tol · max |want|`, elementwise over two vectors.
+    fn assert_near(got: &[f32], want: &[f32], tol: f32, what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}");
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let err = got
+            .iter()
+            .zip(want)
+            .fold(0.0f32, |m, (g, w)| m.max((g - w).abs()));
+        assert!(
+            err <= tol * scale,
+            "{what}: error {err:e} > {tol} x {scale:e}"
+        );
+    }
+
+    /// The bf16 passes compute the f32 passes' values to bf16's rounding: every input of a
+    /// product rounded to 8 significant bits (a relative error of at most 2⁻⁹ each), the sums
+    /// in `f32`. On the trainer's shapes (K = 25, 400 units, a shard of 128 rows and a whole
+    /// minibatch of 256) and the test's small ones, every value is compared with the f32
+    /// pass's, the error relative to the largest of those: the forward outputs (actions, the
+    /// TD target) and the losses within 1 % (measured: at most 0.42 %), the gradients within
+    /// 5 % (measured: the critics' at most 0.86 %, the actor's, through six rounded products,
+    /// 1.3 % at the trainer's shapes and 3.6 % at the smallest).
+    #[test]
+    fn bf16_passes_equal_the_f32_passes_within_bf16_rounding() {
+        const TOL: f32 = 0.01;
+        const TOL_GRAD: f32 = 0.05;
+        let rule = TargetRule {
+            gamma: 0.99,
+            noise_clip: 0.5,
+            done_or_terminated: true,
+        };
+        let mut cases: Vec<Case> = layouts().into_iter().map(|l| case(l, 21, 9)).collect();
+        for rows in [128, 256] {
+            let layout = InputLayout {
+                k: 25,
+                information_enhancement: true,
+                dimension_spread: true,
+            };
+            cases.push(case_sized(layout, 400, rows, 10));
+        }
+        for c in &cases {
+            let rows = c.obs.size()[0] as usize;
+            let what = |s: &str| format!("{s} ({:?}, {} units, {rows} rows)", c.layout, c.dims.h);
+            let (cl, cg) = c.critic_pass(rows, false);
+            let (hl, hg) = c.critic_pass(rows, true);
+            assert_near(
+                &to_vec(&hg),
+                &to_vec(&cg),
+                TOL_GRAD,
+                &what("critic gradient"),
+            );
+            assert_near(&[hl as f32], &[cl as f32], TOL, &what("critic loss"));
+            let (al, ag) = c.actor_pass(rows, false);
+            let (hl, hg) = c.actor_pass(rows, true);
+            assert_near(
+                &to_vec(&hg),
+                &to_vec(&ag),
+                TOL_GRAD,
+                &what("actor gradient"),
+            );
+            assert_near(&[hl as f32], &[al as f32], TOL, &what("actor loss"));
+            let noise = wave(rows as i64, 2, 2.1) * 0.3;
+            let flags = wave(rows as i64, 1, 0.2).gt(0.3).to_kind(Kind::Float);
+            let (out, y) = c.act_and_target((&noise, &flags), rule, false);
+            let (hout, hy) = c.act_and_target((&noise, &flags), rule, true);
+            assert_near(&hout, &out, TOL, &what("actions"));
+            assert_near(&hy, &y, TOL, &what("TD target"));
+            // Not the same bits: the products did run in bf16.
+            assert!(hg != cg && hout != out, "{}", what("bf16 changed nothing"));
         }
     }
 
     #[test]
     fn buffers_start_on_a_cache_line_whatever_their_size() {
-        let mut b = Buf::default();
+        let mut b: Aligned = Aligned::default();
         for n in [0, 1, 7, 100, 51_200] {
             b.fit(n);
             assert_eq!(b.len(), n);

@@ -17,10 +17,11 @@ use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
 use crate::adam::Adam;
+use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
 use crate::kernels;
 use crate::nets::{Actor, InputLayout, TwinCritic};
-use crate::passes::{self, Dims, TargetRule, Workspace};
+use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
 
@@ -85,8 +86,13 @@ impl Agent {
             information_enhancement: tricks.information_enhancement,
             dimension_spread: tricks.dimension_spread,
         };
-        let actor = Actor::new(layout, cfg.hidden, rng);
-        let critic = TwinCritic::new(layout, cfg.hidden, rng);
+        let mut actor = Actor::new(layout, cfg.hidden, rng);
+        let mut critic = TwinCritic::new(layout, cfg.hidden, rng);
+        // With bf16 products every network keeps a bf16 copy of its weights (the targets too,
+        // as copies of these).
+        let half = cfg.precision == Precision::Bf16;
+        actor.params.keep_half(half);
+        critic.params.keep_half(half);
         let actor_target = actor.deep_clone();
         let critic_target = critic.deep_clone();
         let dims = Dims::new(&layout, cfg.hidden as usize, 2 * k + 3);
@@ -133,6 +139,22 @@ impl Agent {
             .collect();
     }
 
+    /// Switches the precision of the networks' products (`cfg.precision`): with bf16, every
+    /// network keeps a bf16 copy of its weights from now on. The caller checks that the CPU
+    /// supports it ([`Precision::check_supported`]).
+    pub fn set_precision(&mut self, p: Precision) {
+        self.cfg.precision = p;
+        let half = p == Precision::Bf16;
+        for n in [
+            &mut self.actor.params,
+            &mut self.actor_target.params,
+            &mut self.critic.params,
+            &mut self.critic_target.params,
+        ] {
+            n.keep_half(half);
+        }
+    }
+
     /// Threads an update runs on.
     pub fn threads(&self) -> usize {
         self.shards.len()
@@ -153,8 +175,9 @@ impl Agent {
         );
         let mut out = vec![0.0f32; 2 * n];
         let mut ws = lock(&self.workspaces[0]);
+        let h = self.actor.params.half();
         kernels::with_memory(&[self.actor.params.flat()], &[], |r, _| {
-            passes::act(&self.dims, r[0], obs, &mut ws, &mut out);
+            passes::act(&self.dims, Flat { f: r[0], h }, obs, &mut ws, &mut out);
         });
         out
     }
@@ -175,11 +198,15 @@ impl Agent {
             &b.truncated,
         ];
         let mut ws = lock(&self.workspaces[0]);
+        let (ha, hc) = (
+            self.actor_target.params.half(),
+            self.critic_target.params.half(),
+        );
         kernels::with_memory(&reads, &[], |r, _| {
             passes::target(
                 &self.dims,
                 self.target_rule(),
-                (r[0], r[1]),
+                (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
                 r[2],
                 r[3],
                 (r[4], r[5], r[6]),
@@ -208,20 +235,23 @@ impl Agent {
         // The target policy's actions, rows split over the threads.
         let mut a2 = vec![0.0f32; 2 * batch];
         let reads = [self.actor_target.params.flat(), &b.next_obs, noise];
+        let h = self.actor_target.params.half();
         kernels::with_memory(&reads, &[], |r, _| {
             let out = shard_parts(&mut a2, &ranges, 2);
+            let actor = Flat { f: r[0], h };
             self.shards.each(&|i| {
                 let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
                 let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], 2));
-                passes::target_actions(d, rule, r[0], input, &mut ws, &mut out);
+                passes::target_actions(d, rule, actor, input, &mut ws, &mut out);
                 Some(())
             });
         });
         // Each target critic on the whole minibatch, one critic per thread.
         let mut q = [vec![0.0f32; batch], vec![0.0f32; batch]];
         let reads = [self.critic_target.params.flat(), &b.next_obs];
+        let h = self.critic_target.params.half();
         kernels::with_memory(&reads, &[], |r, _| {
-            let critics = passes::critic_layers(d, r[0]);
+            let critics = passes::critic_nets(d, Flat { f: r[0], h });
             let q: Vec<Mutex<&mut Vec<f32>>> = q.iter_mut().map(Mutex::new).collect();
             self.shards.each(&|i| {
                 let mut ws = lock(ws.get(i)?);
@@ -244,49 +274,66 @@ impl Agent {
         let delayed = self.updates.is_multiple_of(self.cfg.policy_delay);
         let tau = self.cfg.tau as f32;
         let step = self.critic_opt.next_step();
+        let (critic, critic_h) = self.critic.params.flat_and_half();
+        let (target, target_h) = self.critic_target.params.flat_and_half();
         let writes = [
-            self.critic.params.flat(),
+            critic,
             &self.critic_opt.m,
             &self.critic_opt.v,
-            self.critic_target.params.flat(),
+            target,
             &self.critic_grad,
         ];
         let critic_loss = kernels::with_memory(&[&b.obs, &b.act], &writes, |r, w| {
             let mut w = w.into_iter().map(|w| passes::critic_layers(d, w));
             let mut next = || w.next().expect("five flat tensors");
             let (p, m, v, t, g) = (next(), next(), next(), next(), next());
-            let per_critic: Vec<Mutex<Option<_>>> = p
+            let (ph, th) = (halves(d, critic_h), halves(d, target_h));
+            let per_critic: Vec<Mutex<Option<CriticJob<'_>>>> = p
                 .into_iter()
                 .zip(m)
                 .zip(v)
                 .zip(t)
                 .zip(g)
-                .map(|x| Mutex::new(Some(x)))
+                .zip(ph.into_iter().zip(th))
+                .map(|(((((p, m), v), t), g), (ph, th))| {
+                    Mutex::new(Some(CriticJob {
+                        c: CriticSlices { p, h: ph, g },
+                        m,
+                        v,
+                        t,
+                        th,
+                    }))
+                })
                 .collect();
             let out = self.shards.each(&|i| {
                 let mut ws = lock(ws.get(i)?);
                 let losses: Vec<(usize, f64)> = critics_of(i, n)
                     .filter_map(|c| {
-                        let ((((p, m), v), t), g) = lock(&per_critic[c]).take()?;
-                        let mut state: Vec<_> = m
+                        let job = lock(&per_critic[c]).take()?;
+                        let th: Vec<Option<&mut [u16]>> = match job.th {
+                            Some(th) => th.parts().into_iter().map(Some).collect(),
+                            None => (0..8).map(|_| None).collect(),
+                        };
+                        let mut state: Vec<_> = job
+                            .m
                             .parts()
                             .into_iter()
-                            .zip(v.parts())
-                            .zip(t.parts())
+                            .zip(job.v.parts())
+                            .zip(job.t.parts())
+                            .zip(th)
                             .collect();
                         let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
-                            let ((m, v), t) = &mut state[i];
+                            let (((m, v), t), th) = &mut state[i];
                             let target = delayed.then_some((&mut **t, tau));
                             kernels::adam_step(step, (p, m, v), &[g], target);
+                            // The target critic's bf16 copy follows its Polyak step.
+                            if let (true, Some(th)) = (delayed, th.as_deref_mut()) {
+                                crate::bf16::convert(t, th);
+                            }
                         };
                         let input = (r[0], r[1], &y[..]);
                         let loss = passes::critic_loss_and_gradient(
-                            d,
-                            (p, g),
-                            input,
-                            batch,
-                            &mut ws,
-                            &mut adam,
+                            d, job.c, input, batch, &mut ws, &mut adam,
                         );
                         Some((c, loss))
                     })
@@ -304,6 +351,7 @@ impl Agent {
         };
         if delayed {
             let reads = [self.actor.params.flat(), self.critic.params.flat(), &b.obs];
+            let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
             let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
             let actor_loss = kernels::with_memory(&reads, &grads, |r, grads| {
                 let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
@@ -314,7 +362,7 @@ impl Agent {
                     let obs = shard(r[2], range, d.obs);
                     let loss = passes::actor_loss_and_gradient(
                         d,
-                        (r[0], r[1]),
+                        (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
                         obs,
                         batch,
                         &mut g,
@@ -330,9 +378,29 @@ impl Agent {
                 &self.actor_grads[..ranges.len()],
                 Some((self.actor_target.params.flat(), self.cfg.tau)),
             );
+            self.actor.params.refresh_half();
+            self.actor_target.params.refresh_half();
             stats.actor_loss = Some(actor_loss);
         }
         stats
+    }
+}
+
+/// What one critic's loss, gradient and Adam step write: its parameters, bf16 copy and gradient
+/// (for the pass), its Adam moments, its target's parameters and their bf16 copy.
+struct CriticJob<'a> {
+    c: CriticSlices<'a>,
+    m: Layers<&'a mut [f32]>,
+    v: Layers<&'a mut [f32]>,
+    t: Layers<&'a mut [f32]>,
+    th: Option<Layers<&'a mut [u16]>>,
+}
+
+/// Q1's and Q2's parts of both critics' flat bf16 copy, when there is one.
+fn halves<'a>(d: &Dims, flat: Option<&'a mut [u16]>) -> [Option<Layers<&'a mut [u16]>>; 2] {
+    match flat.map(|h| passes::critic_layers(d, h)) {
+        Some([a, b]) => [Some(a), Some(b)],
+        None => [None, None],
     }
 }
 
@@ -555,6 +623,84 @@ mod tests {
                 "batch {batch} on {threads} threads differs by {err}"
             );
         }
+    }
+
+    /// bf16 updates: the same bits run to run on two threads, one thread or two, at the
+    /// trainer's widths; the weights' bf16 copies follow every optimiser and Polyak step; and
+    /// six updates (three of the actor) stay within bf16's rounding of the f32 updates.
+    #[test]
+    fn bf16_updates_are_bit_identical_run_to_run_and_track_the_f32_updates() {
+        let f32_cfg = Td3Config {
+            hidden: 64,
+            batch_size: 32,
+            ..Td3Config::default()
+        };
+        let cfg = Td3Config {
+            precision: Precision::Bf16,
+            ..f32_cfg.clone()
+        };
+        for threads in [1, 2] {
+            let a = trained(&cfg, threads, 6);
+            assert_eq!(a, trained(&cfg, threads, 6), "bf16 on {threads} threads");
+        }
+        let (half, full) = (trained(&cfg, 2, 6), trained(&f32_cfg, 2, 6));
+        assert!(half != full, "bf16 products changed nothing");
+        // Adam's steps are normalised (a weight moves by about lr each step, whatever its
+        // gradient), so where a gradient is near zero its rounding decides the step: compare
+        // the whole move of each network instead, which the bf16 updates make in the f32
+        // updates' direction (measured: cosines above 0.998).
+        let start = trained(&cfg, 2, 0);
+        for (i, ((h, f), s)) in half.0.iter().zip(&full.0).zip(&start.0).enumerate() {
+            let (dh, df): (Vec<f64>, Vec<f64>) = h
+                .iter()
+                .zip(f)
+                .zip(s)
+                .map(|((h, f), s)| (f64::from(h - s), f64::from(f - s)))
+                .unzip();
+            let dot: f64 = dh.iter().zip(&df).map(|(a, b)| a * b).sum();
+            let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+            let cos = dot / (norm(&dh) * norm(&df));
+            assert!(
+                cos > 0.99,
+                "network {i}: the bf16 move is at {cos} cosine of the f32 one"
+            );
+        }
+        for (h, f) in half.1.iter().zip(&full.1) {
+            assert!((h.0 - f.0).abs() <= 0.02 * f.0.abs(), "{h:?} vs {f:?}");
+        }
+        // The copies hold the bf16 of the stepped weights, the targets' included.
+        let replay = varied_replay(3, 11);
+        let mut a = Agent::new(
+            3,
+            &cfg,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(9),
+        );
+        let noise = Tensor::zeros([32, 2], (Kind::Float, tch::Device::Cpu));
+        let mut g = ChaCha8Rng::seed_from_u64(2);
+        for _ in 0..4 {
+            a.update(&replay.sample(32, &mut g), &noise);
+        }
+        for p in [
+            &a.actor.params,
+            &a.critic.params,
+            &a.actor_target.params,
+            &a.critic_target.params,
+        ] {
+            let want: Vec<u16> = to_vec(p.flat())
+                .iter()
+                .map(|v| crate::bf16::from_f32(*v))
+                .collect();
+            assert_eq!(p.half().expect("a bf16 copy"), &want[..]);
+        }
+        // f32 agents keep no copies.
+        let a = Agent::new(
+            3,
+            &f32_cfg,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(9),
+        );
+        assert!(a.actor.params.half().is_none() && a.critic_target.params.half().is_none());
     }
 
     #[test]

@@ -27,6 +27,9 @@ pub struct Limits {
     pub max_area_side: f64,
     /// Largest gRPC message, either direction, bytes.
     pub max_message_bytes: usize,
+    /// Memory budget of all live groups together, bytes, as estimated before each is built
+    /// (`registry::estimate_group`); None: no budget.
+    pub max_memory: Option<u64>,
 }
 
 impl Default for Limits {
@@ -40,6 +43,7 @@ impl Default for Limits {
             max_steps: 100_000,
             max_area_side: 50_000.0,
             max_message_bytes: 64 << 20,
+            max_memory: None,
         }
     }
 }
@@ -93,6 +97,62 @@ impl Default for ServerConfig {
     }
 }
 
+/// Parses a size: a whole number of bytes, optionally followed by a binary unit (`KiB`, `MiB`,
+/// `GiB`, `TiB`; 1 KiB = 1024 bytes), e.g. `2147483648`, `2GiB` or `512 MiB`. Anything else (a
+/// decimal unit such as `GB`, a fraction, 0, more than 2^64 − 1 bytes) is refused, saying why;
+/// clap puts the flag's name in front.
+pub fn parse_size(text: &str) -> Result<u64, String> {
+    const UNITS: [(&str, u32); 5] = [("", 0), ("KiB", 10), ("MiB", 20), ("GiB", 30), ("TiB", 40)];
+    let form = "expected bytes or a whole number with a binary unit (KiB, MiB, GiB, TiB), e.g. 2147483648 or 2GiB";
+    let t = text.trim();
+    let digits = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (number, unit) = (&t[..digits], t[digits..].trim_start());
+    if number.is_empty() {
+        return Err(format!("{form}, got {text:?}"));
+    }
+    if unit.starts_with(['.', ',']) {
+        return Err(format!(
+            "{form}, got the fraction {text:?}: use a smaller unit (1.5GiB is 1536MiB)"
+        ));
+    }
+    let Some(&(_, shift)) = UNITS.iter().find(|(u, _)| *u == unit) else {
+        return Err(format!(
+            "unknown unit {unit:?} in {text:?}: {form} (binary units only: 1 GiB = 2^30 bytes)"
+        ));
+    };
+    let n: u64 = number
+        .parse()
+        .map_err(|_| format!("{text:?} exceeds 2^64 - 1 bytes"))?;
+    let bytes = n
+        .checked_mul(1u64 << shift)
+        .ok_or_else(|| format!("{text:?} exceeds 2^64 - 1 bytes"))?;
+    if bytes == 0 {
+        return Err(format!(
+            "must be at least 1 byte, got {text:?} (a budget of 0 would refuse every group; leave the flag out for no budget)"
+        ));
+    }
+    Ok(bytes)
+}
+
+/// `bytes` for people: `23612345 bytes (22.5 MiB)`.
+pub fn show_bytes(bytes: u64) -> String {
+    const UNITS: [&str; 5] = ["KiB", "MiB", "GiB", "TiB", "PiB"];
+    let mut v = bytes as f64;
+    let mut unit = "";
+    for u in UNITS {
+        if v < 1024.0 {
+            break;
+        }
+        v /= 1024.0;
+        unit = u;
+    }
+    if unit.is_empty() {
+        format!("{bytes} bytes")
+    } else {
+        format!("{bytes} bytes ({v:.1} {unit})")
+    }
+}
+
 /// Log output format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum LogFormat {
@@ -137,6 +197,11 @@ pub struct ServerArgs {
     /// Largest gRPC message, bytes.
     #[arg(long, env = "UAVDC_MAX_MESSAGE_BYTES", default_value_t = Limits::default().max_message_bytes)]
     pub max_message_bytes: usize,
+    /// Memory budget of all live groups, estimated before each is built: bytes or a binary
+    /// suffix (KiB, MiB, GiB, TiB), e.g. 2147483648 or 2GiB. A group whose estimate would take
+    /// the live total over it is refused (RESOURCE_EXHAUSTED). Default: no budget.
+    #[arg(long, env = "UAVDC_MAX_MEMORY", value_name = "SIZE", value_parser = parse_size)]
+    pub max_memory: Option<u64>,
     /// Seconds after which an untouched group is closed.
     #[arg(long, env = "UAVDC_IDLE_TIMEOUT", default_value_t = 600.0)]
     pub idle_timeout: f64,
@@ -253,6 +318,7 @@ impl ServerArgs {
                 max_steps: self.max_steps,
                 max_area_side: self.max_area_side,
                 max_message_bytes: self.max_message_bytes,
+                max_memory: self.max_memory,
             },
             idle_timeout,
             grace_period,
@@ -277,5 +343,42 @@ mod tests {
             e.contains("--max-lanes") && e.contains("--idle-timeout"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn sizes_take_bytes_and_binary_units_only() {
+        for (text, bytes) in [
+            ("2147483648", 2_147_483_648),
+            ("2GiB", 2 << 30),
+            ("512 MiB", 512 << 20),
+            ("1KiB", 1024),
+            ("3TiB", 3 << 40),
+            ("1", 1),
+            ("16383TiB", 16383 << 40),
+        ] {
+            assert_eq!(parse_size(text), Ok(bytes), "{text}");
+        }
+        for (text, why) in [
+            ("2GB", "unknown unit \"GB\""),
+            ("2 gib", "unknown unit \"gib\""),
+            ("2K", "unknown unit \"K\""),
+            ("1.5GiB", "fraction"),
+            ("0", "at least 1 byte"),
+            ("0GiB", "at least 1 byte"),
+            ("", "expected bytes"),
+            ("GiB", "expected bytes"),
+            ("-1", "expected bytes"),
+            ("16384TiB", "exceeds 2^64 - 1"),
+            ("99999999999999999999", "exceeds 2^64 - 1"),
+        ] {
+            let e = parse_size(text).unwrap_err();
+            assert!(e.contains(why), "{text}: {e}");
+        }
+        let a = ServerArgs::try_parse_from(["env-server", "--max-memory", "2GiB"]).unwrap();
+        assert_eq!(a.to_config().unwrap().limits.max_memory, Some(2 << 30));
+        let e = ServerArgs::try_parse_from(["env-server", "--max-memory", "2GB"]).unwrap_err();
+        assert!(e.to_string().contains("--max-memory"), "{e}");
+        assert_eq!(show_bytes(1000), "1000 bytes");
+        assert_eq!(show_bytes(3 << 29), "1610612736 bytes (1.5 GiB)");
     }
 }

@@ -2,8 +2,17 @@
 
 The same computation as `trainer/src/td3.rs`, written the straightforward eager way: nn.Linear
 layers, two separate critics, torch.optim.Adam. Spread layer (trick 3) on, the paper's sizes: hidden 400,
-batch 256, K nodes, policy delay 2. Prints one JSON line: {"updates_per_s": ...}.
+batch 256, K nodes, policy delay 2. Two modes:
+
+- `eager`: everything in float32, `torch.optim.Adam` (its default, the foreach implementation);
+- `autocast-fused`: the forward passes under `torch.autocast("cpu", dtype=torch.bfloat16)` (bf16
+  matrix products, float32 weights, losses and optimiser), and `torch.optim.Adam(fused=True)`: what a
+  PyTorch user picks for bf16 training on a CPU.
+
+Prints one JSON line: {"updates_per_s": ..., "mode": ...}.
 """
+
+import contextlib
 
 import argparse
 import json
@@ -54,7 +63,15 @@ def main():
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--hidden", type=int, default=400)
     p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--mode", choices=["eager", "autocast-fused"], default="eager")
     a = p.parse_args()
+    fused = a.mode == "autocast-fused"
+
+    def amp():
+        if fused:
+            return torch.autocast("cpu", dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     k, h, b = a.k, a.hidden, a.batch
@@ -62,8 +79,10 @@ def main():
     actor_t, q1_t, q2_t = Actor(k, h), Critic(k, h), Critic(k, h)
     for t, s in [(actor_t, actor), (q1_t, q1), (q2_t, q2)]:
         t.load_state_dict(s.state_dict())
-    opt_a = torch.optim.Adam(actor.parameters(), lr=1e-4)
-    opt_c = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=1e-4)
+    opt_a = torch.optim.Adam(actor.parameters(), lr=1e-4, fused=fused or None)
+    opt_c = torch.optim.Adam(
+        list(q1.parameters()) + list(q2.parameters()), lr=1e-4, fused=fused or None
+    )
     n = 4096
     dim = 2 * k + 3
     obs, nxt = torch.rand(n, dim), torch.rand(n, dim)
@@ -76,17 +95,21 @@ def main():
         nonlocal it
         idx = torch.randint(0, n, (b,))
         s, a_, r, s2, d = obs[idx], act[idx], rew[idx], nxt[idx], term[idx]
-        with torch.no_grad():
+        with torch.no_grad(), amp():
             noise = (torch.randn(b, 2) * 0.2).clamp(-0.5, 0.5)
             a2 = (actor_t(s2) + noise).clamp(-1, 1)
-            y = r + (1 - d) * gamma * torch.min(q1_t(s2, a2), q2_t(s2, a2))
-        loss = F.mse_loss(q1(s, a_), y) + F.mse_loss(q2(s, a_), y)
+            y = r + (1 - d) * gamma * torch.min(q1_t(s2, a2), q2_t(s2, a2)).float()
+        with amp():
+            q1v, q2v = q1(s, a_), q2(s, a_)
+        loss = F.mse_loss(q1v.float(), y) + F.mse_loss(q2v.float(), y)
         opt_c.zero_grad()
         loss.backward()
         opt_c.step()
         it += 1
         if it % 2 == 0:
-            al = -q1(s, actor(s)).mean()
+            with amp():
+                qa = q1(s, actor(s))
+            al = -qa.float().mean()
             opt_a.zero_grad()
             al.backward()
             opt_a.step()
@@ -102,7 +125,7 @@ def main():
     while time.perf_counter() - start < a.seconds:
         update()
         count += 1
-    print(json.dumps({"updates_per_s": count / (time.perf_counter() - start)}))
+    print(json.dumps({"updates_per_s": count / (time.perf_counter() - start), "mode": a.mode}))
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 //! `trainer bench`: TD3 updates per second of the paper's networks (hidden 400, batch 256) at the
-//! given K, next to a PyTorch eager implementation of the identical update run in the same
-//! invocation (`trainer/bench/td3_update.py` with the venv's torch), the achieved GFLOP/s next to
-//! a large single-precision matmul on the same threads, and the share of a short real training
-//! run's wall-clock spent outside updates.
+//! given K, in each precision of the learner's products (f32, bf16), next to PyTorch
+//! implementations of the identical update run in the same invocation
+//! (`trainer/bench/td3_update.py` with the venv's torch: eager f32, and autocast bf16 with fused
+//! Adam); the achieved GFLOP/s next to a 2048² matmul of the same precision on the same threads;
+//! and the share of a short real training run's wall-clock spent outside updates.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -14,7 +15,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
-use crate::config::{Td3Config, TrainConfig, Tricks};
+use crate::blas::{self, Mat};
+use crate::config::{Precision, Td3Config, TrainConfig, Tricks};
 use crate::nets::forward_macs;
 use crate::replay::{Batch, Replay};
 use crate::td3::Agent;
@@ -41,6 +43,10 @@ pub struct BenchArgs {
     /// Episodes of the short training run that measures time outside updates (0: skip).
     #[arg(long, default_value_t = 12)]
     pub train_episodes: u64,
+    /// Precisions of our update to measure (default: f32, and bf16 where the CPU has native
+    /// bf16 products).
+    #[arg(long, value_delimiter = ',')]
+    pub precision: Vec<Precision>,
 }
 
 /// FLOPs of one TD3 update, averaged over the policy delay: target (π' + 2 critics), critic
@@ -138,31 +144,66 @@ pub fn updates_per_second(
     UpdateLoop::new(k, cfg, tricks, threads).measure(seconds)
 }
 
-/// A 2048² single-precision matmul.
+/// A 2048² matmul through the BLAS the update calls ([`crate::blas`]), in one precision, on
+/// `threads` BLAS threads.
 struct Matmul {
-    a: Tensor,
-    b: Tensor,
+    precision: Precision,
+    threads: usize,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    ah: Vec<u16>,
+    bh: Vec<u16>,
+    c: Vec<f32>,
 }
 
 impl Matmul {
-    const N: i64 = 2048;
+    const N: usize = 2048;
 
-    fn new() -> Self {
+    fn new(precision: Precision, threads: usize) -> Self {
         let n = Self::N;
-        let m = Self {
-            a: Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu)),
-            b: Tensor::rand([n, n], (Kind::Float, tch::Device::Cpu)),
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut vals = || -> Vec<f32> { (0..n * n).map(|_| rng.random::<f32>()).collect() };
+        let (a, b) = (vals(), vals());
+        let half = |v: &[f32]| v.iter().map(|x| crate::bf16::from_f32(*x)).collect();
+        let (ah, bh) = match precision {
+            Precision::Bf16 => (half(&a), half(&b)),
+            Precision::F32 => (Vec::new(), Vec::new()),
         };
-        let _ = m.a.mm(&m.b);
+        let mut m = Self {
+            precision,
+            threads,
+            a,
+            b,
+            ah,
+            bh,
+            c: vec![0.0; n * n],
+        };
+        m.once();
         m
     }
 
+    fn once(&mut self) {
+        let n = Self::N;
+        let prev = blas::set_local_threads(self.threads);
+        match self.precision {
+            Precision::F32 => {
+                let (a, b) = (Mat::new(&self.a[..], n), Mat::new(&self.b[..], n));
+                blas::gemm(n, n, n, 1.0, a, b, 0.0, &mut self.c, n);
+            }
+            Precision::Bf16 => {
+                let (a, b) = (Mat::new(&self.ah[..], n), Mat::new(&self.bh[..], n));
+                blas::gemm_bf16(n, n, n, 1.0, a, b, 0.0, &mut self.c, n);
+            }
+        }
+        blas::set_local_threads(prev);
+    }
+
     /// GFLOP/s over about `seconds`.
-    fn measure(&self, seconds: f64) -> f64 {
+    fn measure(&mut self, seconds: f64) -> f64 {
         let start = Instant::now();
         let mut reps = 0u64;
         while start.elapsed().as_secs_f64() < seconds {
-            let _ = self.a.mm(&self.b);
+            self.once();
             reps += 1;
         }
         2.0 * (Self::N as f64).powi(3) * reps as f64 / start.elapsed().as_secs_f64() / 1e9
@@ -180,7 +221,14 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn pytorch(python: &PathBuf, k: usize, threads: i32, seconds: f64) -> anyhow::Result<f64> {
+/// Updates per second of the PyTorch reference in `mode` (`eager` or `autocast-fused`).
+fn pytorch(
+    python: &PathBuf,
+    mode: &str,
+    k: usize,
+    threads: i32,
+    seconds: f64,
+) -> anyhow::Result<f64> {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench/td3_update.py");
     let out = Command::new(python)
         .arg(&script)
@@ -191,6 +239,8 @@ fn pytorch(python: &PathBuf, k: usize, threads: i32, seconds: f64) -> anyhow::Re
             &threads.to_string(),
             "--seconds",
             &seconds.to_string(),
+            "--mode",
+            mode,
         ])
         .output()
         .with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
@@ -208,7 +258,11 @@ fn pytorch(python: &PathBuf, k: usize, threads: i32, seconds: f64) -> anyhow::Re
 }
 
 /// Share of wall-clock outside updates in a short real training run (embedded server, K = 25).
-fn outside_updates(episodes: u64, threads: i32) -> anyhow::Result<(f64, f64, u64)> {
+fn outside_updates(
+    episodes: u64,
+    threads: i32,
+    precision: Precision,
+) -> anyhow::Result<(f64, f64, u64)> {
     let dir = std::env::temp_dir().join(format!("uavdc-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut cfg = TrainConfig {
@@ -220,9 +274,53 @@ fn outside_updates(episodes: u64, threads: i32) -> anyhow::Result<(f64, f64, u64
     };
     // Warm the buffer quickly so most of the run is spent training.
     cfg.td3.learning_starts = 256;
+    cfg.td3.precision = precision;
     let s = crate::train::train(cfg, false, false)?;
     let _ = std::fs::remove_dir_all(&dir);
     Ok((1.0 - s.update_s / s.wall_s, s.wall_s, s.updates))
+}
+
+/// One precision's figures at one K: updates/s, their GFLOP/s, the matmul's, and the share of
+/// it the update reaches (median over the rounds, with the rounds' range).
+struct Figures {
+    updates: f64,
+    gflops: f64,
+    matmul: f64,
+    share: f64,
+    range: (f64, f64),
+}
+
+/// Measures `precision`'s update at K in rounds between runs of the matmul of that precision.
+fn measure(k: usize, precision: Precision, a: &BenchArgs, mm: &mut Matmul) -> Figures {
+    let cfg = Td3Config {
+        precision,
+        ..Td3Config::default()
+    };
+    let mut lp = UpdateLoop::new(k, &cfg, Tricks::default(), a.threads as usize);
+    let flops = update_flops(k, 400, 256, 2);
+    let (us, ms) = (a.seconds / ROUNDS as f64, a.seconds / ROUNDS as f64 / 2.0);
+    let mut before = mm.measure(ms);
+    let rounds: Vec<(f64, f64)> = (0..ROUNDS)
+        .map(|_| {
+            let u = lp.measure(us);
+            let after = mm.measure(ms);
+            let m = (before + after) / 2.0;
+            before = after;
+            (u, m)
+        })
+        .collect();
+    let shares: Vec<f64> = rounds.iter().map(|(u, m)| u * flops / 1e9 / m).collect();
+    let range = shares
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(l, h), s| (l.min(*s), h.max(*s)));
+    let updates = median(rounds.iter().map(|r| r.0).collect());
+    Figures {
+        updates,
+        gflops: updates * flops / 1e9,
+        matmul: median(rounds.iter().map(|r| r.1).collect()),
+        share: median(shares),
+        range,
+    }
 }
 
 /// Runs the benchmark and prints its figures.
@@ -235,59 +333,112 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         .python
         .clone()
         .unwrap_or_else(|| PathBuf::from(".venv/bin/python"));
-    let mm = Matmul::new();
+    let precisions = if a.precision.is_empty() {
+        let mut v = vec![Precision::F32];
+        match Precision::Bf16.check_supported() {
+            Ok(()) => v.push(Precision::Bf16),
+            Err(e) => println!("trainer bench: not measuring bf16: {e}"),
+        }
+        v
+    } else {
+        for p in &a.precision {
+            p.check_supported()
+                .map_err(|e| anyhow::anyhow!("--precision: {e}"))?;
+        }
+        a.precision.clone()
+    };
+    let mut mms: Vec<Matmul> = precisions
+        .iter()
+        .map(|p| Matmul::new(*p, a.threads as usize))
+        .collect();
     println!(
-        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2; {ROUNDS} rounds of {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 f32 matmul",
+        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2; per precision {ROUNDS} rounds of {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 matmul of that precision",
         a.threads,
         a.seconds / ROUNDS as f64,
         a.seconds / ROUNDS as f64 / 2.0
     );
+    let modes = [
+        ("eager", "PyTorch eager f32"),
+        ("autocast-fused", "PyTorch autocast bf16 + fused Adam"),
+    ];
+    let mut table = Vec::new();
     for &k in &a.k {
-        let mut lp = UpdateLoop::new(
-            k,
-            &Td3Config::default(),
-            Tricks::default(),
-            a.threads as usize,
-        );
-        let flops = update_flops(k, 400, 256, 2);
-        let (us, ms) = (a.seconds / ROUNDS as f64, a.seconds / ROUNDS as f64 / 2.0);
-        let mut before = mm.measure(ms);
-        let rounds: Vec<(f64, f64)> = (0..ROUNDS)
-            .map(|_| {
-                let u = lp.measure(us);
-                let after = mm.measure(ms);
-                let m = (before + after) / 2.0;
-                before = after;
-                (u, m)
-            })
-            .collect();
-        let shares: Vec<f64> = rounds.iter().map(|(u, m)| u * flops / 1e9 / m).collect();
-        let (lo, hi) = shares
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(l, h), s| (l.min(*s), h.max(*s)));
-        let u = median(rounds.iter().map(|r| r.0).collect());
-        let m = median(rounds.iter().map(|r| r.1).collect());
-        print!(
-            "  K = {k:>3}: ours {u:7.1} updates/s, {:6.1} GFLOP/s; matmul {m:6.1} GFLOP/s; share {:4.1}% (rounds {:4.1}-{:4.1}%)",
-            u * flops / 1e9,
-            100.0 * median(shares),
-            100.0 * lo,
-            100.0 * hi
-        );
-        if a.no_pytorch {
-            println!();
-        } else {
-            let p = pytorch(&python, k, a.threads, a.seconds)?;
-            println!("; pytorch eager {p:7.1} updates/s; ratio {:.2}x", u / p);
+        let mut ours = Vec::new();
+        for (p, mm) in precisions.iter().zip(&mut mms) {
+            let f = measure(k, *p, a, mm);
+            println!(
+                "  K = {k:>3} {p:>4}: ours {:7.1} updates/s, {:6.1} GFLOP/s; {p} matmul {:6.1} GFLOP/s; share {:4.1}% (rounds {:4.1}-{:4.1}%)",
+                f.updates,
+                f.gflops,
+                f.matmul,
+                100.0 * f.share,
+                100.0 * f.range.0,
+                100.0 * f.range.1
+            );
+            ours.push((*p, f));
+        }
+        let mut theirs = Vec::new();
+        if !a.no_pytorch {
+            for (mode, name) in modes {
+                let v = pytorch(&python, mode, k, a.threads, a.seconds)?;
+                println!("  K = {k:>3}: {name} {v:7.1} updates/s");
+                theirs.push(v);
+            }
+        }
+        table.push((k, ours, theirs));
+    }
+    // One table of every figure measured above.
+    println!();
+    let mut head = String::from("| K |");
+    for p in &precisions {
+        head += &format!(" ours {p} (updates/s) | share of the {p} matmul |");
+    }
+    if !a.no_pytorch {
+        for (_, name) in modes {
+            head += &format!(" {name} |");
         }
     }
+    let best = *precisions.last().expect("at least f32");
+    if best != Precision::F32 {
+        head += &format!(" ours {best} / ours f32 |");
+    }
+    if !a.no_pytorch {
+        head += &format!(" ours {best} / PyTorch eager | ours {best} / PyTorch autocast + fused |");
+    }
+    println!("{head}");
+    let columns = head.matches('|').count() - 1;
+    println!("|{}", " --- |".repeat(columns));
+    for (k, ours, theirs) in &table {
+        let mut row = format!("| {k} |");
+        for (_, f) in ours {
+            row += &format!(
+                " {:.1} | {:.0} % of {:.0} GFLOP/s |",
+                f.updates,
+                100.0 * f.share,
+                f.matmul
+            );
+        }
+        for v in theirs {
+            row += &format!(" {v:.1} |");
+        }
+        let top = ours.last().map_or(0.0, |(_, f)| f.updates);
+        if best != Precision::F32 {
+            row += &format!(" {:.2}× |", top / ours[0].1.updates);
+        }
+        if let [eager, fused] = theirs[..] {
+            row += &format!(" {:.2}× | {:.2}× |", top / eager, top / fused);
+        }
+        println!("{row}");
+    }
     if a.train_episodes > 0 {
-        let (share, wall, updates) = outside_updates(a.train_episodes, a.threads)?;
-        println!(
-            "  training run (K = 25, 1 lane, embedded server, {} episodes, {updates} updates, {wall:.1} s): {:.1}% of wall-clock outside updates",
-            a.train_episodes,
-            100.0 * share
-        );
+        for p in &precisions {
+            let (share, wall, updates) = outside_updates(a.train_episodes, a.threads, *p)?;
+            println!(
+                "  training run ({p}, K = 25, 1 lane, embedded server, {} episodes, {updates} updates, {wall:.1} s): {:.1}% of wall-clock outside updates",
+                a.train_episodes,
+                100.0 * share
+            );
+        }
     }
     Ok(())
 }

@@ -172,9 +172,12 @@ struct EvalArgs {
 
 #[derive(Debug, Args)]
 struct PlotArgs {
-    /// The run directory.
+    /// The run directory; repeated, the runs' learning curves in one figure (needs --out).
+    #[arg(long, required = true)]
+    run_dir: Vec<PathBuf>,
+    /// The figure comparing several runs (PNG); each run is labelled by its folder's name.
     #[arg(long)]
-    run_dir: PathBuf,
+    out: Option<PathBuf>,
 }
 
 fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
@@ -390,9 +393,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Plot(a) => {
-            for p in plot::run_plots(&a.run_dir)? {
-                println!("wrote {}", p.display());
+            if let ([dir], None) = (&a.run_dir[..], &a.out) {
+                for p in plot::run_plots(dir)? {
+                    println!("wrote {}", p.display());
+                }
+                return Ok(ExitCode::SUCCESS);
             }
+            let Some(out) = &a.out else {
+                eprintln!("trainer: plot with several --run-dir needs --out FILE.png");
+                return Ok(ExitCode::from(64));
+            };
+            let mut runs = Vec::new();
+            for dir in &a.run_dir {
+                let recs = uavdc_trainer::metrics::read(dir)
+                    .with_context(|| format!("{}: metrics", dir.display()))?;
+                let name = dir
+                    .file_name()
+                    .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
+                runs.push((name, recs));
+            }
+            plot::curves(&runs, "learning curves", out)?;
+            println!("wrote {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Experiment(a) => {

@@ -334,7 +334,8 @@ pub fn sweep(
     draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
 }
 
-/// Moving averages (10 episodes) of the return of several runs, and of their critic loss.
+/// Moving averages (10 episodes) of the return of several runs, their completion rate and their
+/// critic loss.
 pub fn curves(
     runs: &[(String, Vec<EpisodeRecord>)],
     title: &str,
@@ -342,14 +343,17 @@ pub fn curves(
 ) -> anyhow::Result<()> {
     font();
     let draw = || -> Result<(), Err> {
-        let root = BitMapBackend::new(out, (900, 800)).into_drawing_area();
+        let root = BitMapBackend::new(out, (900, 1100)).into_drawing_area();
         root.fill(&WHITE)?;
-        let panels = root.split_evenly((2, 1));
+        let panels = root.split_evenly((3, 1));
         for (panel, (what, get)) in panels.iter().zip([
             (
                 "return",
                 (|e: &EpisodeRecord| e.episode_return) as fn(&EpisodeRecord) -> f64,
             ),
+            ("completion rate", |e: &EpisodeRecord| {
+                f64::from(u8::from(e.completed))
+            }),
             ("critic loss", |e: &EpisodeRecord| {
                 e.critic_loss.unwrap_or(f64::NAN)
             }),

@@ -660,8 +660,19 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
 
     let k = cfg.scenario.k() as usize;
     let dim = 2 * k + 3;
+    cfg.td3
+        .precision
+        .check_supported()
+        .map_err(|e| anyhow::anyhow!("td3.precision: {e}"))?;
     let mut agent = Agent::new(k, &cfg.td3, cfg.tricks, &mut rng(cfg.seed, STREAM_INIT));
     agent.set_threads(threads as usize);
+    info!(
+        threads,
+        precision = %cfg.td3.precision,
+        k,
+        hidden = cfg.td3.hidden,
+        "training"
+    );
     if threads > 1 {
         // The update runs on its own threads; what is left on this one (acting on one
         // observation, sampling) is too small to split, and an idle libtorch thread team would

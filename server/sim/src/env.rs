@@ -163,6 +163,22 @@ impl Lane {
         }
     }
 
+    /// The bytes one lane of a world with `k` nodes holds, the struct included: three flags and
+    /// one SNR per node, and two scratch lists of node indices with room for every node. Equals
+    /// [`Lane::heap_bytes`] of a lane before and after any number of steps (tested).
+    pub fn estimated_bytes(k: usize) -> u64 {
+        let per_node = 3 * size_of::<bool>() + size_of::<f64>() + 2 * size_of::<u32>();
+        (size_of::<Self>() + k * per_node) as u64
+    }
+
+    /// The bytes this lane holds: the struct and its buffers' capacities.
+    pub fn heap_bytes(&self) -> u64 {
+        let flags = (self.served.capacity() + self.covered.capacity() + self.los.capacity())
+            * size_of::<bool>();
+        let lists = (self.served_now.capacity() + self.candidates.capacity()) * size_of::<u32>();
+        (size_of::<Self>() + flags + self.snr.capacity() * size_of::<f64>() + lists) as u64
+    }
+
     /// The life-cycle state.
     pub fn status(&self) -> LaneStatus {
         self.status

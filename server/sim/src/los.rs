@@ -47,6 +47,23 @@ pub fn los_brute_force(buildings: &[Building], nx: f64, ny: f64, ux: f64, uy: f6
         .any(|b| segment_hits_box(nx, ny, ux, uy, h, b))
 }
 
+/// Cells per side (1 to 4096) and the exact cell edge of a grid over `[0, side]²` asked for cells
+/// of about `cell` metres.
+fn grid_dims(side: f64, cell: f64) -> (usize, f64) {
+    let n = ((side / cell).ceil() as usize).clamp(1, 4096);
+    (n, side / n as f64)
+}
+
+/// The cells `(i0, i1, j0, j1)` that `b`'s footprint touches, or None when the box can block
+/// nothing: entirely outside the area (it can never meet a segment that lies inside it) or flat.
+fn cell_span(b: &Building, side: f64, cell: f64, n: usize) -> Option<(usize, usize, usize, usize)> {
+    if b.x1 < 0.0 || b.y1 < 0.0 || b.x0 > side || b.y0 > side || b.height <= 0.0 {
+        return None;
+    }
+    let clamp = |v: f64| ((v / cell).floor().max(0.0) as usize).min(n - 1);
+    Some((clamp(b.x0), clamp(b.x1), clamp(b.y0), clamp(b.y1)))
+}
+
 /// A uniform grid over `[0, side]²` listing the buildings that touch each cell.
 #[derive(Clone, Debug)]
 pub struct LosGrid {
@@ -67,18 +84,14 @@ pub struct LosGrid {
 impl LosGrid {
     /// Indexes `buildings` over `[0, side]²` with cells of about `cell` metres.
     pub fn new(buildings: &[Building], side: f64, cell: f64) -> Self {
-        let n = ((side / cell).ceil() as usize).clamp(1, 4096);
-        let cell = side / n as f64;
-        let clamp = |v: f64| ((v / cell).floor().max(0.0) as usize).min(n - 1);
+        let (n, cell) = grid_dims(side, cell);
         let mut counts = vec![0u32; n * n + 1];
         let mut spans = Vec::with_capacity(buildings.len());
         for b in buildings {
-            // A box entirely outside the area can never meet a segment that lies inside it.
-            if b.x1 < 0.0 || b.y1 < 0.0 || b.x0 > side || b.y0 > side || b.height <= 0.0 {
+            let Some(span) = cell_span(b, side, cell, n) else {
                 spans.push(None);
                 continue;
-            }
-            let span = (clamp(b.x0), clamp(b.x1), clamp(b.y0), clamp(b.y1));
+            };
             for j in span.2..=span.3 {
                 for i in span.0..=span.1 {
                     counts[j * n + i + 1] += 1;
@@ -113,6 +126,27 @@ impl LosGrid {
             items,
             max_height,
         }
+    }
+
+    /// What [`LosGrid::new`] would allocate for `boxes` over `[0, side]²` with cells of about
+    /// `cell` metres, in bytes, without building it: the copied boxes, the `n² + 1` offsets and one
+    /// index per (box, cell) pair. Only the footprints and the sign of each height matter, so the
+    /// boxes may be placeholders with the real footprints. Equals [`LosGrid::heap_bytes`] of the
+    /// grid built from the same boxes (tested).
+    pub fn estimated_bytes(boxes: impl ExactSizeIterator<Item = Building>, side: f64, cell: f64) -> u64 {
+        let (n, cell) = grid_dims(side, cell);
+        let count = boxes.len() as u64;
+        let items: u64 = boxes
+            .filter_map(|b| cell_span(&b, side, cell, n))
+            .map(|(i0, i1, j0, j1)| ((i1 - i0 + 1) * (j1 - j0 + 1)) as u64)
+            .sum();
+        count * size_of::<Building>() as u64 + ((n * n + 1) as u64 + items) * size_of::<u32>() as u64
+    }
+
+    /// The bytes this grid's buffers hold (their capacities).
+    pub fn heap_bytes(&self) -> u64 {
+        (self.boxes.capacity() * size_of::<Building>()
+            + (self.start.capacity() + self.items.capacity()) * size_of::<u32>()) as u64
     }
 
     /// Whether the node `(nx, ny, 0)` sees the UAV `(ux, uy, h)`; both must lie in `[0, side]²`.

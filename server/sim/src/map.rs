@@ -100,27 +100,41 @@ impl CityMap {
 
 /// ITU-R P.1410 lattice centred in the area, Rayleigh heights clipped to the range (MODEL §1).
 fn lattice_buildings(cfg: &ScenarioConfig, rng: &mut ChaCha8Rng) -> Vec<Building> {
-    if cfg.built_up_ratio == 0.0 {
-        return Vec::new();
-    }
-    let l = cfg.lattice();
-    let n = l.per_side as usize;
-    let offset = (cfg.area_side - l.pitch * n as f64) / 2.0 + l.street / 2.0;
-    let mut out = Vec::with_capacity(n * n);
-    for j in 0..n {
-        for i in 0..n {
-            let x0 = offset + l.pitch * i as f64;
-            let y0 = offset + l.pitch * j as f64;
-            out.push(Building {
-                x0,
-                y0,
-                x1: x0 + l.width,
-                y1: y0 + l.width,
-                height: rayleigh(rng, cfg.height_scale).clamp(cfg.height_min, cfg.height_max),
-            });
-        }
+    let footprints = lattice_footprints(cfg);
+    let mut out = Vec::with_capacity(footprints.len());
+    for b in footprints {
+        out.push(Building {
+            height: rayleigh(rng, cfg.height_scale).clamp(cfg.height_min, cfg.height_max),
+            ..b
+        });
     }
     out
+}
+
+/// The lattice's buildings in their order (row-major: y outer, x inner) with their footprints and
+/// the height `height_max` in place of the drawn one (which is at most that). The map and the
+/// memory estimate both take the footprints from here.
+pub(crate) fn lattice_footprints(cfg: &ScenarioConfig) -> impl ExactSizeIterator<Item = Building> {
+    let l = cfg.lattice();
+    let n = if cfg.built_up_ratio == 0.0 {
+        0
+    } else {
+        l.per_side as usize
+    };
+    let offset = (cfg.area_side - l.pitch * n as f64) / 2.0 + l.street / 2.0;
+    let height = cfg.height_max;
+    (0..n * n).map(move |idx| {
+        let (j, i) = (idx / n, idx % n);
+        let x0 = offset + l.pitch * i as f64;
+        let y0 = offset + l.pitch * j as f64;
+        Building {
+            x0,
+            y0,
+            x1: x0 + l.width,
+            y1: y0 + l.width,
+            height,
+        }
+    })
 }
 
 /// A Rayleigh draw with scale σ by inversion: σ·sqrt(−2 ln U), U ∈ (0, 1].

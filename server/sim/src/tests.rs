@@ -502,3 +502,69 @@ fn stepping_a_subset_leaves_the_other_lanes_untouched() {
         .unwrap_err();
     assert!(e.to_string().contains("per stepped lane"), "{e}");
 }
+
+#[test]
+fn memory_estimates_equal_what_worlds_and_lanes_hold() {
+    let b = |x0: f64, y0: f64, x1: f64, y1: f64, height: f64| Building {
+        x0,
+        y0,
+        x1,
+        y1,
+        height,
+    };
+    let explicit = ScenarioConfig {
+        map: Some(ExplicitMap {
+            buildings: vec![
+                b(100.0, 100.0, 400.0, 180.0, 30.0), // spans several cells
+                b(-50.0, -50.0, -10.0, -10.0, 20.0), // outside the area: not indexed
+                b(600.0, 600.0, 620.0, 620.0, 0.0),  // flat: not indexed
+                b(900.0, 0.0, 1000.0, 1000.0, 60.0), // the whole height of the area
+            ],
+            nodes: vec![Point { x: 50.0, y: 50.0 }, Point { x: 500.0, y: 500.0 }],
+        }),
+        ..Default::default()
+    };
+    let cases = [
+        ScenarioConfig::default(),
+        ScenarioConfig {
+            area_side: 5000.0,
+            num_nodes: Some(300),
+            buildings_per_km2: 500.0,
+            built_up_ratio: 0.6,
+            ..Default::default()
+        },
+        // No buildings, but a fine grid: the offsets alone are 4 MiB.
+        ScenarioConfig {
+            area_side: 1000.0,
+            built_up_ratio: 0.0,
+            buildings_per_km2: 1e6,
+            ..Default::default()
+        },
+        explicit,
+        field(vec![Point { x: 1.0, y: 2.0 }]),
+    ];
+    for cfg in cases {
+        let w = World::new(cfg.clone()).unwrap();
+        assert_eq!(World::estimated_bytes(&cfg), w.heap_bytes(), "{cfg:?}");
+        let mut env = VecEnv::new(Arc::new(w), 3, Autoreset::SameStep);
+        let k = env.world().num_nodes();
+        let lane_bytes = |env: &VecEnv| env.lanes().iter().map(Lane::heap_bytes).collect::<Vec<_>>();
+        assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k); 3]);
+        let mut obs = Vec::new();
+        env.reset(None, &[1, 2, 3], &mut obs, None).unwrap();
+        let mut out = StepBatch::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..50 {
+            env.step(&random_actions(&mut rng, 3), &mut out, true).unwrap();
+        }
+        assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k); 3]);
+    }
+    // The estimate is computed, not a constant: it grows with the map and with K.
+    let big = ScenarioConfig {
+        area_side: 4000.0,
+        num_nodes: Some(1000),
+        ..Default::default()
+    };
+    assert!(World::estimated_bytes(&big) > 16 * World::estimated_bytes(&ScenarioConfig::default()));
+    assert!(Lane::estimated_bytes(1000) > 10 * Lane::estimated_bytes(25));
+}

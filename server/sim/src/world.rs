@@ -6,7 +6,17 @@ use crate::config::ScenarioConfig;
 use crate::energy::propulsion_power;
 use crate::error::ConfigError;
 use crate::los::LosGrid;
-use crate::map::CityMap;
+use crate::map::{Building, CityMap, Point, lattice_footprints};
+
+/// The LoS grid's cell edge for a validated scenario: the lattice pitch, or for an explicit map
+/// about one building per cell on average, never finer than side/1024.
+fn grid_cell(cfg: &ScenarioConfig) -> f64 {
+    match &cfg.map {
+        None => cfg.lattice().pitch,
+        Some(m) => (cfg.area_side / (m.buildings.len().max(1) as f64).sqrt())
+            .max(cfg.area_side / 1024.0),
+    }
+}
 
 /// An immutable scenario, ready to be stepped.
 #[derive(Clone, Debug)]
@@ -46,13 +56,7 @@ impl World {
     pub fn new(cfg: ScenarioConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let map = CityMap::generate(&cfg)?;
-        let cell = match &cfg.map {
-            None => cfg.lattice().pitch,
-            // About one building per cell on average, never finer than side/1024.
-            Some(m) => (cfg.area_side / (m.buildings.len().max(1) as f64).sqrt())
-                .max(cfg.area_side / 1024.0),
-        };
-        let grid = LosGrid::new(&map.buildings, cfg.area_side, cell);
+        let grid = LosGrid::new(&map.buildings, cfg.area_side, grid_cell(&cfg));
         let channel = Channel::new(&cfg);
         let k = map.nodes.len();
         Ok(Self {
@@ -68,6 +72,47 @@ impl World {
             map,
             cfg,
         })
+    }
+
+    /// The bytes a world built from the validated `cfg` will hold, computed from the scenario
+    /// without building it: the buildings (the map's and the LoS grid's copies, and the explicit
+    /// map kept in the configuration), the grid's offsets (one per cell) and indices (one per
+    /// building and cell it touches), the nodes (map, configuration, coordinate arrays) and the
+    /// struct itself. Equals [`World::heap_bytes`] of the built world, except that a lattice
+    /// building whose drawn height is exactly 0 would be counted in the grid though it is left out
+    /// (tested). Temporary buffers of the build are not counted.
+    pub fn estimated_bytes(cfg: &ScenarioConfig) -> u64 {
+        let b = size_of::<Building>() as u64;
+        let p = size_of::<Point>() as u64;
+        let k = u64::from(cfg.k());
+        let side = cfg.area_side;
+        let (buildings, grid) = match &cfg.map {
+            Some(m) => (
+                // The configuration's copy and the map's.
+                2 * (m.buildings.len() as u64 * b + k * p),
+                LosGrid::estimated_bytes(m.buildings.iter().copied(), side, grid_cell(cfg)),
+            ),
+            None => (
+                cfg.building_count() * b + k * p,
+                LosGrid::estimated_bytes(lattice_footprints(cfg), side, grid_cell(cfg)),
+            ),
+        };
+        size_of::<Self>() as u64 + buildings + grid + 2 * k * size_of::<f64>() as u64
+    }
+
+    /// The bytes this world holds: its buffers' capacities and the struct itself (what
+    /// [`World::estimated_bytes`] predicts).
+    pub fn heap_bytes(&self) -> u64 {
+        let b = size_of::<Building>();
+        let p = size_of::<Point>();
+        let cfg_map = self
+            .cfg
+            .map
+            .as_ref()
+            .map_or(0, |m| m.buildings.capacity() * b + m.nodes.capacity() * p);
+        let map = self.map.buildings.capacity() * b + self.map.nodes.capacity() * p;
+        let nodes = (self.node_x.capacity() + self.node_y.capacity()) * size_of::<f64>();
+        (size_of::<Self>() + cfg_map + map + nodes) as u64 + self.grid.heap_bytes()
     }
 
     /// K, the number of nodes.

@@ -267,11 +267,14 @@ fn check_same_run(dir: &Path, cfg: &TrainConfig) -> anyhow::Result<()> {
 
 /// Trains (or resumes, or reuses) `job` under `root`, writes its policy-only checkpoint, evaluates
 /// it into the run's `eval.json` and plots the run; returns its run directory.
-fn train_job(root: &Path, envs: &Envs, job: &Job, threads: Option<i32>) -> anyhow::Result<PathBuf> {
+fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Result<PathBuf> {
     let dir = job_dir(root, job);
     let mut cfg = job.cfg.clone();
-    if let Some(t) = threads {
+    if let Some(t) = opts.threads {
         cfg.threads = t;
+    }
+    if let Some(p) = opts.precision {
+        cfg.td3.precision = p;
     }
     cfg.run_dir = dir.clone();
     cfg.envs = envs.urls.clone();
@@ -748,6 +751,9 @@ pub struct Options {
     pub models: Option<PathBuf>,
     /// Threads of the training runs (None: the preset's).
     pub threads: Option<i32>,
+    /// Precision of the training runs' products (None: the preset's, f32). A run keeps the
+    /// precision it started with: a job folder holding a run of the other one is refused.
+    pub precision: Option<crate::config::Precision>,
 }
 
 /// Runs experiment `id` with `preset`, writing into `out`; returns the files written.
@@ -804,7 +810,7 @@ pub fn run_with(
     );
     let envs = Envs::start(envs_urls)?;
     for job in &chosen {
-        let dir = train_job(&root, &envs, job, opts.threads)?;
+        let dir = train_job(&root, &envs, job, opts)?;
         if plan.baselines {
             for b in BASELINES {
                 eval_baseline(&root, &envs, &job.cfg, b)?;

@@ -80,6 +80,10 @@ struct ExperimentArgs {
     /// resumed with another count continues correctly but not bit for bit.
     #[arg(long)]
     threads: Option<i32>,
+    /// Precision of each training run's products (f32 or bf16; default: the preset's, f32). A
+    /// job that started in one precision is not continued in the other.
+    #[arg(long)]
+    precision: Option<Precision>,
 }
 
 #[derive(Debug, Args)]
@@ -451,7 +455,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 job: a.job,
                 models: a.models.clone(),
                 threads: a.threads,
+                precision: a.precision,
             };
+            if let Some(Err(e)) = a.precision.map(Precision::check_supported) {
+                eprintln!("trainer: --precision: {e}");
+                return Ok(ExitCode::from(64));
+            }
             for p in experiments::run_with(&id, a.preset, &out, &a.envs, &opts)? {
                 println!("wrote {}", p.display());
             }

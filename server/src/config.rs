@@ -112,7 +112,7 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
     }
     if unit.starts_with(['.', ',']) {
         return Err(format!(
-            "{form}, got the fraction {text:?}: use a smaller unit (1.5GiB is 1536MiB)"
+            "{form}, got the fraction {text:?}: use a smaller unit (e.g. 1536MiB for 1.5GiB)"
         ));
     }
     let Some(&(_, shift)) = UNITS.iter().find(|(u, _)| *u == unit) else {
@@ -354,7 +354,7 @@ mod tests {
             ("1KiB", 1024),
             ("3TiB", 3 << 40),
             ("1", 1),
-            ("16383TiB", 16383 << 40),
+            ("16777215TiB", 16_777_215 << 40),
         ] {
             assert_eq!(parse_size(text), Ok(bytes), "{text}");
         }
@@ -368,7 +368,7 @@ mod tests {
             ("", "expected bytes"),
             ("GiB", "expected bytes"),
             ("-1", "expected bytes"),
-            ("16384TiB", "exceeds 2^64 - 1"),
+            ("16777216TiB", "exceeds 2^64 - 1"),
             ("99999999999999999999", "exceeds 2^64 - 1"),
         ] {
             let e = parse_size(text).unwrap_err();

@@ -220,10 +220,11 @@ pub fn spec(env: &VecEnv) -> pb::EnvSpec {
     }
 }
 
-/// The Describe reply of a group.
-pub fn describe(env: &VecEnv) -> pb::DescribeResponse {
+/// The Describe reply of a group; `estimated_bytes` is its share of the memory budget.
+pub fn describe(env: &VecEnv, estimated_bytes: u64) -> pb::DescribeResponse {
     let w = env.world();
     pb::DescribeResponse {
+        estimated_bytes,
         spec: Some(spec(env)),
         scenario: Some(scenario_to_proto(&w.cfg, false)),
         buildings: w.map.buildings.iter().map(building_to_proto).collect(),

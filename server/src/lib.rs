@@ -7,7 +7,8 @@
 //! - [`auth`]: token authentication of `uavdc.v1.Env` (`--auth-token-file`).
 //! - [`service`]: the tonic service; unary calls and the `Session` stream share its handlers.
 //! - [`convert`]: wire messages ↔ simulation types (scenario, spec, step batches, metrics).
-//! - [`registry`]: the live groups, the limits, and the idle reaper's sweep.
+//! - [`registry`]: the live groups, the limits, the memory budget and its estimate, and the idle
+//!   reaper's sweep.
 //! - [`error`]: [`ServiceError`] and its one conversion into a gRPC status.
 //! - [`run`] / [`start`]: serve on a listener until a shutdown future resolves.
 //!

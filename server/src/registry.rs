@@ -1,5 +1,6 @@
 //! The groups a server holds: creation under the limits, lookup, close, and reclamation of idle
-//! groups. All state that a request can change lives here.
+//! groups, and the memory budget (`--max-memory`) with the estimate it counts. All state that a
+//! request can change lives here.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -7,9 +8,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use parking_lot::Mutex;
-use uavdc_sim::{Autoreset, ScenarioConfig, StepBatch, VecEnv, World};
+use uavdc_sim::{Autoreset, Finished, Lane, ScenarioConfig, StepBatch, VecEnv, World};
 
-use crate::config::Limits;
+use crate::config::{Limits, show_bytes};
 use crate::error::ServiceError;
 
 /// An upper bound on the encoded size of a step reply: observations twice (every lane may finish
@@ -24,6 +25,96 @@ pub fn step_reply_bytes(lanes: usize, k: usize, with_info: bool) -> usize {
         0
     };
     base + info + 64
+}
+
+/// The bytes a group of `num_lanes` lanes on the validated scenario `cfg` will hold, computed
+/// before anything is built; what the memory budget (`--max-memory`) counts.
+///
+/// - the world ([`World::estimated_bytes`]): every copy of the buildings (40 bytes each, twice
+///   for a lattice, three times for an explicit map), the LoS grid's offsets (4 bytes per cell)
+///   and indices (4 bytes per building and cell it touches), the nodes;
+/// - the lanes ([`Lane::estimated_bytes`]): about 19 bytes per node and lane plus the lane's
+///   struct;
+/// - the buffers a step and a reset keep: two observation arrays (reset and step, 4 bytes per
+///   value, 2K + 3 values per lane), rewards and flags, and room for every lane's episode end
+///   (lanes reset together also end together);
+/// - one step reply being sent ([`step_reply_bytes`] without infos).
+///
+/// Buffers of steps with infos (`want_info`) are not counted; they are bounded by
+/// `--max-message-bytes`. Neither are the temporaries of the build. The world and lane parts equal,
+/// byte for byte, what the built group's buffers hold (tested in the core).
+///
+/// Calibration against the VmRSS of a real `env-server` (debug build, glibc malloc; the test
+/// `the_estimate_tracks_the_measured_rss_of_large_groups` in `tests/memory.rs`, three groups per
+/// shape, each reset and stepped once): on the 41 km city (242 064 buildings) with K = 1000 and 64
+/// lanes the estimate is 25.2 MB (world 21.3 MB) and the RSS grew by 1.14 times that per group
+/// (glibc keeps part of the build's freed temporaries); with 256 lanes at K = 1000 on 1 km it is
+/// 15.4 MB and the RSS grew by 0.73–0.78 times that (the estimate counts every lane ending in one
+/// step and a reply in flight). The test holds the ratio within [0.5, 2].
+pub fn estimate_group(cfg: &ScenarioConfig, num_lanes: u32) -> GroupEstimate {
+    let lanes = u64::from(num_lanes);
+    let k = cfg.k() as usize;
+    let obs = (cfg.obs_dim() * size_of::<f32>()) as u64;
+    let world = World::estimated_bytes(cfg) + ARC_HEADER;
+    let lane_state = lanes * Lane::estimated_bytes(k);
+    // Per lane: the reset and the step observations; reward, terminated, truncated; an episode
+    // end with its final observation.
+    let per_lane_buffers = 2 * obs
+        + (size_of::<f64>() + 2 * size_of::<bool>()) as u64
+        + size_of::<Finished>() as u64
+        + obs;
+    let buffers = lanes * per_lane_buffers + (size_of::<Slot>() as u64 + ARC_HEADER);
+    let reply = step_reply_bytes(num_lanes as usize, k, false) as u64;
+    GroupEstimate {
+        world,
+        lanes: lane_state,
+        buffers,
+        reply,
+    }
+}
+
+/// The two reference counts in front of an `Arc`'s value.
+const ARC_HEADER: u64 = 2 * size_of::<usize>() as u64;
+
+/// What [`estimate_group`] counts, in bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GroupEstimate {
+    /// The world: map, LoS grid, nodes.
+    pub world: u64,
+    /// The lanes' states.
+    pub lanes: u64,
+    /// Observation, reward and episode-end buffers kept between calls, and the group's slot.
+    pub buffers: u64,
+    /// One step reply being encoded and sent.
+    pub reply: u64,
+}
+
+impl GroupEstimate {
+    /// The whole estimate.
+    pub fn total(&self) -> u64 {
+        self.world + self.lanes + self.buffers + self.reply
+    }
+}
+
+/// A group's share of the memory budget: taken before the group is built, given back when the
+/// group is dropped (closed, reclaimed, its stream ended, or its creation failed).
+#[derive(Debug)]
+pub struct Reservation {
+    bytes: u64,
+    live: Arc<AtomicU64>,
+}
+
+impl Reservation {
+    /// The bytes reserved.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+}
+
+impl Drop for Reservation {
+    fn drop(&mut self) {
+        self.live.fetch_sub(self.bytes, Ordering::AcqRel);
+    }
 }
 
 /// One group and the buffers reused by its steps.
@@ -48,6 +139,9 @@ pub struct Slot {
     lanes: usize,
     /// K, readable without the group lock (to size work before taking it).
     pub num_nodes: usize,
+    /// Its share of the memory budget, given back when the slot is dropped: when it is closed
+    /// and no call still uses it.
+    pub memory: Reservation,
 }
 
 /// All groups of one server.
@@ -61,6 +155,8 @@ pub struct Registry {
     limits: Limits,
     /// Origin of `Slot::last_used_ms`.
     epoch: Instant,
+    /// The estimated bytes of every group built or being built (see [`estimate_group`]).
+    live_bytes: Arc<AtomicU64>,
 }
 
 impl Registry {
@@ -71,6 +167,44 @@ impl Registry {
             next_id: AtomicU64::new(1),
             limits,
             epoch: Instant::now(),
+            live_bytes: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    /// The estimated bytes all live groups (and those being built) hold.
+    pub fn live_bytes(&self) -> u64 {
+        self.live_bytes.load(Ordering::Acquire)
+    }
+
+    /// Takes `estimate`'s bytes from the budget (`--max-memory`), atomically with every other
+    /// creation, or says how far over the budget it would go. Nothing changes on refusal.
+    fn reserve(&self, estimate: &GroupEstimate) -> Result<Reservation, ServiceError> {
+        let bytes = estimate.total();
+        let budget = self.limits.max_memory.unwrap_or(u64::MAX);
+        let taken = self
+            .live_bytes
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |live| {
+                live.checked_add(bytes).filter(|&total| total <= budget)
+            });
+        match taken {
+            Ok(_) => Ok(Reservation {
+                bytes,
+                live: self.live_bytes.clone(),
+            }),
+            Err(live) => Err(ServiceError::exhausted(
+                "group",
+                format!(
+                    "the group would hold an estimated {} (world {}, lanes {}, buffers {}, reply {}); with the {} the live groups hold that exceeds the memory budget of {}",
+                    show_bytes(bytes),
+                    estimate.world,
+                    estimate.lanes,
+                    estimate.buffers,
+                    estimate.reply,
+                    show_bytes(live),
+                    show_bytes(budget),
+                ),
+                "--max-memory",
+            )),
         }
     }
 
@@ -154,6 +288,9 @@ impl Registry {
         cfg.validate()?;
         // Cheap checks against the current population before the (possibly costly) build.
         self.check_population(num_lanes as usize)?;
+        // The budget is taken before the build (which is where the memory goes) and given back
+        // if anything below fails.
+        let memory = self.reserve(&estimate_group(&cfg, num_lanes))?;
         let world = Arc::new(World::new(cfg)?);
         let num_nodes = world.num_nodes();
         let env = VecEnv::new(world, num_lanes as usize, autoreset);
@@ -166,6 +303,7 @@ impl Registry {
             last_used_ms: AtomicU64::new(self.now_ms()),
             lanes: num_lanes as usize,
             num_nodes,
+            memory,
         });
         let mut groups = self.groups.lock();
         // Re-check under the lock: another creation may have raced this one.
@@ -284,6 +422,69 @@ mod tests {
         assert!(matches!(r.close(a), Err(ServiceError::NotFound(_))));
         r.create(cfg, 1, Autoreset::SameStep).unwrap();
         assert_eq!(r.len(), 2);
+    }
+
+    #[test]
+    fn the_memory_budget_is_taken_before_the_build_and_given_back_when_the_group_goes() {
+        let cfg = ScenarioConfig {
+            num_nodes: Some(40),
+            ..ScenarioConfig::default()
+        };
+        let e = estimate_group(&cfg, 4).total();
+        let r = Registry::new(Limits {
+            max_memory: Some(2 * e + e / 2),
+            ..Limits::default()
+        });
+        let (a, slot_a) = r.create(cfg.clone(), 4, Autoreset::SameStep).unwrap();
+        assert_eq!(slot_a.memory.bytes(), e);
+        r.create(cfg.clone(), 4, Autoreset::SameStep).unwrap();
+        assert_eq!(r.live_bytes(), 2 * e);
+        let err = r.create(cfg.clone(), 4, Autoreset::SameStep).unwrap_err();
+        assert!(matches!(err, ServiceError::Exhausted(_)), "{err}");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("--max-memory") && msg.contains(&format!("estimated {e} bytes")),
+            "{msg}"
+        );
+        assert_eq!((r.len(), r.live_bytes()), (2, 2 * e));
+        // A scenario refused before the build takes nothing.
+        let bad = ScenarioConfig {
+            altitude: -1.0,
+            ..cfg.clone()
+        };
+        r.create(bad, 1, Autoreset::SameStep).unwrap_err();
+        assert_eq!(r.live_bytes(), 2 * e);
+        // A closed group that a call still uses keeps its share until that call lets it go.
+        r.close(a).unwrap();
+        assert_eq!(r.live_bytes(), 2 * e);
+        drop(slot_a);
+        assert_eq!(r.live_bytes(), e);
+        r.create(cfg, 4, Autoreset::SameStep).unwrap();
+        assert_eq!(r.live_bytes(), 2 * e);
+        std::thread::sleep(Duration::from_millis(30));
+        assert_eq!(r.reap_idle(Duration::from_millis(10)).len(), 2);
+        assert_eq!(r.live_bytes(), 0);
+    }
+
+    #[test]
+    fn estimates_grow_with_the_map_the_nodes_and_the_lanes() {
+        let base = ScenarioConfig::default();
+        let e = |cfg: &ScenarioConfig, lanes| estimate_group(cfg, lanes).total();
+        let wider = ScenarioConfig {
+            area_side: 4000.0,
+            ..base.clone()
+        };
+        let more_nodes = ScenarioConfig {
+            num_nodes: Some(500),
+            ..base.clone()
+        };
+        assert!(e(&wider, 1) > 10 * e(&base, 1));
+        assert!(e(&more_nodes, 1) > 2 * e(&base, 1));
+        let one = estimate_group(&more_nodes, 1);
+        let many = estimate_group(&more_nodes, 100);
+        assert_eq!(one.world, many.world);
+        assert_eq!(many.lanes, 100 * one.lanes);
+        assert!(many.buffers > 99 * one.buffers / 2 && many.reply > 99 * one.reply / 2);
     }
 
     #[test]

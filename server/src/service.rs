@@ -68,10 +68,19 @@ impl EnvService {
         .await
         .map_err(|e| ServiceError::Internal(format!("create task: {e}")))??;
         let spec = convert::spec(&slot.group.lock().env);
-        info!(group = id, lanes, k = spec.num_nodes, "group created");
+        let estimated_bytes = slot.memory.bytes();
+        info!(
+            group = id,
+            lanes,
+            k = spec.num_nodes,
+            estimated_bytes,
+            live_bytes = self.shared.registry.live_bytes(),
+            "group created"
+        );
         Ok(pb::CreateGroupResponse {
             group_id: id,
             spec: Some(spec),
+            estimated_bytes,
         })
     }
 
@@ -151,7 +160,7 @@ impl EnvService {
     fn describe(&self, req: &pb::DescribeRequest) -> Result<pb::DescribeResponse, ServiceError> {
         let slot = self.shared.registry.get(req.group_id)?;
         let g = slot.group.lock();
-        Ok(convert::describe(&g.env))
+        Ok(convert::describe(&g.env, slot.memory.bytes()))
     }
 
     fn close(&self, req: &pb::CloseRequest) -> Result<pb::CloseResponse, ServiceError> {

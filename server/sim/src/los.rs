@@ -133,14 +133,19 @@ impl LosGrid {
     /// index per (box, cell) pair. Only the footprints and the sign of each height matter, so the
     /// boxes may be placeholders with the real footprints. Equals [`LosGrid::heap_bytes`] of the
     /// grid built from the same boxes (tested).
-    pub fn estimated_bytes(boxes: impl ExactSizeIterator<Item = Building>, side: f64, cell: f64) -> u64 {
+    pub fn estimated_bytes(
+        boxes: impl ExactSizeIterator<Item = Building>,
+        side: f64,
+        cell: f64,
+    ) -> u64 {
         let (n, cell) = grid_dims(side, cell);
         let count = boxes.len() as u64;
         let items: u64 = boxes
             .filter_map(|b| cell_span(&b, side, cell, n))
             .map(|(i0, i1, j0, j1)| ((i1 - i0 + 1) * (j1 - j0 + 1)) as u64)
             .sum();
-        count * size_of::<Building>() as u64 + ((n * n + 1) as u64 + items) * size_of::<u32>() as u64
+        count * size_of::<Building>() as u64
+            + ((n * n + 1) as u64 + items) * size_of::<u32>() as u64
     }
 
     /// The bytes this grid's buffers hold (their capacities).

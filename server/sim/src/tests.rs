@@ -548,14 +548,16 @@ fn memory_estimates_equal_what_worlds_and_lanes_hold() {
         assert_eq!(World::estimated_bytes(&cfg), w.heap_bytes(), "{cfg:?}");
         let mut env = VecEnv::new(Arc::new(w), 3, Autoreset::SameStep);
         let k = env.world().num_nodes();
-        let lane_bytes = |env: &VecEnv| env.lanes().iter().map(Lane::heap_bytes).collect::<Vec<_>>();
+        let lane_bytes =
+            |env: &VecEnv| env.lanes().iter().map(Lane::heap_bytes).collect::<Vec<_>>();
         assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k); 3]);
         let mut obs = Vec::new();
         env.reset(None, &[1, 2, 3], &mut obs, None).unwrap();
         let mut out = StepBatch::default();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for _ in 0..50 {
-            env.step(&random_actions(&mut rng, 3), &mut out, true).unwrap();
+            env.step(&random_actions(&mut rng, 3), &mut out, true)
+                .unwrap();
         }
         assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k); 3]);
     }

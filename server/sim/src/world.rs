@@ -13,8 +13,9 @@ use crate::map::{Building, CityMap, Point, lattice_footprints};
 fn grid_cell(cfg: &ScenarioConfig) -> f64 {
     match &cfg.map {
         None => cfg.lattice().pitch,
-        Some(m) => (cfg.area_side / (m.buildings.len().max(1) as f64).sqrt())
-            .max(cfg.area_side / 1024.0),
+        Some(m) => {
+            (cfg.area_side / (m.buildings.len().max(1) as f64).sqrt()).max(cfg.area_side / 1024.0)
+        }
     }
 }
 

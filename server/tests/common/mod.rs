@@ -16,8 +16,21 @@ where
     I: IntoIterator<Item = S>,
     S: AsRef<OsStr>,
 {
+    spawn_with_env(args, std::iter::empty::<(&str, &str)>(), stderr)
+}
+
+/// [`spawn`] with environment variables set for the server.
+pub fn spawn_with_env<I, S, E, K, V>(args: I, env: E, stderr: Stdio) -> (Child, String)
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+    E: IntoIterator<Item = (K, V)>,
+    K: AsRef<OsStr>,
+    V: AsRef<OsStr>,
+{
     let mut child = Command::new(BIN)
         .args(args)
+        .envs(env)
         .stdout(Stdio::piped())
         .stderr(stderr)
         .spawn()

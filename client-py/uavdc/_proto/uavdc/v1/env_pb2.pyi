@@ -171,12 +171,14 @@ class CreateGroupRequest(_message.Message):
     def __init__(self, scenario: _Optional[_Union[Scenario, _Mapping]] = ..., num_lanes: _Optional[int] = ..., autoreset: _Optional[_Union[AutoresetMode, str]] = ...) -> None: ...
 
 class CreateGroupResponse(_message.Message):
-    __slots__ = ("group_id", "spec")
+    __slots__ = ("group_id", "spec", "estimated_bytes")
     GROUP_ID_FIELD_NUMBER: _ClassVar[int]
     SPEC_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATED_BYTES_FIELD_NUMBER: _ClassVar[int]
     group_id: int
     spec: EnvSpec
-    def __init__(self, group_id: _Optional[int] = ..., spec: _Optional[_Union[EnvSpec, _Mapping]] = ...) -> None: ...
+    estimated_bytes: int
+    def __init__(self, group_id: _Optional[int] = ..., spec: _Optional[_Union[EnvSpec, _Mapping]] = ..., estimated_bytes: _Optional[int] = ...) -> None: ...
 
 class ResetRequest(_message.Message):
     __slots__ = ("group_id", "lanes", "seeds", "want_info")
@@ -303,20 +305,22 @@ class DescribeRequest(_message.Message):
     def __init__(self, group_id: _Optional[int] = ...) -> None: ...
 
 class DescribeResponse(_message.Message):
-    __slots__ = ("spec", "scenario", "buildings", "nodes", "coverage_radius", "lanes")
+    __slots__ = ("spec", "scenario", "buildings", "nodes", "coverage_radius", "lanes", "estimated_bytes")
     SPEC_FIELD_NUMBER: _ClassVar[int]
     SCENARIO_FIELD_NUMBER: _ClassVar[int]
     BUILDINGS_FIELD_NUMBER: _ClassVar[int]
     NODES_FIELD_NUMBER: _ClassVar[int]
     COVERAGE_RADIUS_FIELD_NUMBER: _ClassVar[int]
     LANES_FIELD_NUMBER: _ClassVar[int]
+    ESTIMATED_BYTES_FIELD_NUMBER: _ClassVar[int]
     spec: EnvSpec
     scenario: Scenario
     buildings: _containers.RepeatedCompositeFieldContainer[Building]
     nodes: _containers.RepeatedCompositeFieldContainer[Point]
     coverage_radius: float
     lanes: _containers.RepeatedCompositeFieldContainer[LaneState]
-    def __init__(self, spec: _Optional[_Union[EnvSpec, _Mapping]] = ..., scenario: _Optional[_Union[Scenario, _Mapping]] = ..., buildings: _Optional[_Iterable[_Union[Building, _Mapping]]] = ..., nodes: _Optional[_Iterable[_Union[Point, _Mapping]]] = ..., coverage_radius: _Optional[float] = ..., lanes: _Optional[_Iterable[_Union[LaneState, _Mapping]]] = ...) -> None: ...
+    estimated_bytes: int
+    def __init__(self, spec: _Optional[_Union[EnvSpec, _Mapping]] = ..., scenario: _Optional[_Union[Scenario, _Mapping]] = ..., buildings: _Optional[_Iterable[_Union[Building, _Mapping]]] = ..., nodes: _Optional[_Iterable[_Union[Point, _Mapping]]] = ..., coverage_radius: _Optional[float] = ..., lanes: _Optional[_Iterable[_Union[LaneState, _Mapping]]] = ..., estimated_bytes: _Optional[int] = ...) -> None: ...
 
 class LaneState(_message.Message):
     __slots__ = ("active", "x", "y", "steps", "seed")

@@ -101,38 +101,80 @@ impl Tokens {
 
     /// Checks a request's `authorization` metadata.
     pub fn check<T>(&self, req: &Request<T>) -> Result<(), Status> {
+        self.verify(req).map_err(Refusal::status)
+    }
+
+    /// Checks a request's `authorization` metadata, saying why it is refused.
+    pub fn verify<T>(&self, req: &Request<T>) -> Result<(), Refusal> {
         let Some(value) = req.metadata().get("authorization") else {
-            return Err(Status::unauthenticated(
-                "missing token: this server needs `authorization: Bearer <token>` on every uavdc.v1.Env call",
-            ));
+            return Err(Refusal::Missing);
         };
-        let token = value.as_bytes().strip_prefix(b"Bearer ").ok_or_else(|| {
-            Status::unauthenticated(
-                "authorization: expected `Bearer <token>` (the scheme Bearer, a space, the token)",
-            )
-        })?;
+        let token = value
+            .as_bytes()
+            .strip_prefix(b"Bearer ")
+            .ok_or(Refusal::Malformed)?;
         if self.accepts(token) {
             Ok(())
         } else {
-            Err(Status::unauthenticated(
-                "wrong token: not one this server accepts",
-            ))
+            Err(Refusal::Wrong)
         }
     }
 }
 
+/// Why the token check refused a call.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refusal {
+    /// No `authorization` metadata.
+    Missing,
+    /// `authorization` is not `Bearer <token>`.
+    Malformed,
+    /// A token that is not in the file.
+    Wrong,
+}
+
+impl Refusal {
+    /// The `reason` label of `uavdc_auth_failures_total`: `missing`, `malformed`, `wrong`.
+    pub fn reason(self) -> &'static str {
+        match self {
+            Self::Missing => "missing",
+            Self::Malformed => "malformed",
+            Self::Wrong => "wrong",
+        }
+    }
+
+    /// The `UNAUTHENTICATED` status the client gets, saying which (never the token).
+    pub fn status(self) -> Status {
+        Status::unauthenticated(match self {
+            Self::Missing => {
+                "missing token: this server needs `authorization: Bearer <token>` on every uavdc.v1.Env call"
+            }
+            Self::Malformed => {
+                "authorization: expected `Bearer <token>` (the scheme Bearer, a space, the token)"
+            }
+            Self::Wrong => "wrong token: not one this server accepts",
+        })
+    }
+}
+
 /// The interceptor in front of `uavdc.v1.Env`: lets every call through without tokens, checks
-/// them with.
-#[derive(Clone, Debug, Default)]
-pub struct Auth(pub Option<Arc<Tokens>>);
+/// them with, and counts refusals by reason.
+#[derive(Clone, Debug)]
+pub struct Auth {
+    /// The tokens (None: no authentication).
+    pub tokens: Option<Arc<Tokens>>,
+    /// Where refusals are counted.
+    pub metrics: Arc<crate::metrics::Metrics>,
+}
 
 impl tonic::service::Interceptor for Auth {
     fn call(&mut self, req: Request<()>) -> Result<Request<()>, Status> {
-        match &self.0 {
+        match &self.tokens {
             None => Ok(req),
-            Some(t) => match t.check(&req) {
+            Some(t) => match t.verify(&req) {
                 Ok(()) => Ok(req),
-                Err(s) => {
+                Err(r) => {
+                    self.metrics.auth_failure(r.reason());
+                    let s = r.status();
                     tracing::warn!(reason = s.message(), "call refused: authentication");
                     Err(s)
                 }

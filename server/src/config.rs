@@ -222,6 +222,11 @@ pub struct ServerArgs {
     /// Mutual TLS: clients must present a certificate that chains to this CA (PEM).
     #[arg(long, env = "UAVDC_TLS_CLIENT_CA", value_name = "FILE")]
     pub tls_client_ca: Option<PathBuf>,
+    /// Serve Prometheus metrics (OpenMetrics text) at http://ADDR/metrics: plain HTTP on its own
+    /// port, no token (like health). Port 0 picks a free port (printed on stdout after the
+    /// listening line). Default: off.
+    #[arg(long, env = "UAVDC_METRICS_ADDR", value_name = "ADDR")]
+    pub metrics_addr: Option<SocketAddr>,
     /// Log format.
     #[arg(long, env = "UAVDC_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,

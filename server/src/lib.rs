@@ -4,13 +4,16 @@
 //!
 //! Layout, in the order a request flows:
 //! - [`config`]: the `env-server` flags ([`ServerArgs`]), [`Limits`] and [`ServerConfig`].
+//! - [`metrics`]: the tower layer that counts every call, and the Prometheus endpoint
+//!   (`--metrics-addr`).
 //! - [`auth`]: token authentication of `uavdc.v1.Env` (`--auth-token-file`).
 //! - [`service`]: the tonic service; unary calls and the `Session` stream share its handlers.
 //! - [`convert`]: wire messages ↔ simulation types (scenario, spec, step batches, metrics).
 //! - [`registry`]: the live groups, the limits, the memory budget and its estimate, and the idle
 //!   reaper's sweep.
 //! - [`error`]: [`ServiceError`] and its one conversion into a gRPC status.
-//! - [`run`] / [`start`]: serve on a listener until a shutdown future resolves.
+//! - [`run`] / [`serve`] / [`start`]: serve on a listener (and metrics on another) until a
+//!   shutdown future resolves.
 //!
 //! ```no_run
 //! # async fn demo() -> anyhow::Result<()> {
@@ -24,6 +27,7 @@ pub mod auth;
 pub mod config;
 pub mod convert;
 pub mod error;
+pub mod metrics;
 pub mod registry;
 pub mod service;
 
@@ -68,18 +72,43 @@ pub async fn run(
     config: ServerConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServerError> {
+    serve(listener, None, config, shutdown).await
+}
+
+/// [`run`], and with `metrics` the Prometheus endpoint `GET /metrics` on that listener (plain
+/// HTTP, no token), until the server stops.
+pub async fn serve(
+    listener: TcpListener,
+    metrics: Option<TcpListener>,
+    config: ServerConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), ServerError> {
     let token = CancellationToken::new();
     let shared = Arc::new(Shared {
         registry: Registry::new(config.limits.clone()),
         shutdown: token.clone(),
+        metrics: Arc::new(metrics::Metrics::new(config.limits.max_memory)),
+    });
+    let metrics_task = metrics.map(|l| {
+        let (shared, token) = (shared.clone(), token.clone());
+        tokio::spawn(async move {
+            if let Err(e) = metrics::serve(l, shared, token).await {
+                error!(cause = %e, "metrics endpoint failed");
+            }
+        })
     });
     let max_msg = config.limits.max_message_bytes;
     let env = EnvServer::new(EnvService::new(shared.clone()))
         .max_decoding_message_size(max_msg)
         .max_encoding_message_size(max_msg);
     // Only uavdc.v1.Env needs a token; health and reflection stay open for probes and tools.
-    let env =
-        tonic::service::interceptor::InterceptedService::new(env, auth::Auth(config.auth.clone()));
+    let env = tonic::service::interceptor::InterceptedService::new(
+        env,
+        auth::Auth {
+            tokens: config.auth.clone(),
+            metrics: shared.metrics.clone(),
+        },
+    );
     let (health, health_service) = tonic_health::server::health_reporter();
     health.set_serving::<EnvServer<EnvService>>().await;
     // Reflection in both versions: v1, and v1alpha for grpcio-reflection's client and older tools.
@@ -126,7 +155,9 @@ pub async fn run(
         }
         builder = builder.tls_config(tls)?;
     }
+    // Outermost, the counting: it sees the status the client gets, rewritten below or not.
     let server = builder
+        .layer(metrics::MetricsLayer(shared.metrics.clone()))
         .layer(tower::util::MapResponseLayer::new(move |r| {
             oversized_to_exhausted(r, max_msg)
         }))
@@ -145,6 +176,10 @@ pub async fn run(
     };
     token.cancel();
     let _ = reaper.await;
+    if let Some(t) = metrics_task {
+        // A scraper's keep-alive connection must not hold the exit.
+        t.abort();
+    }
     if let Err(e) = &result {
         error!(cause = %e, "server failed");
     }

@@ -380,6 +380,11 @@ impl Registry {
         idle
     }
 
+    /// Lanes of the live groups.
+    pub fn live_lanes(&self) -> usize {
+        self.groups.lock().values().map(|s| s.lanes).sum()
+    }
+
     /// Number of live groups.
     pub fn len(&self) -> usize {
         self.groups.lock().len()

@@ -5,6 +5,7 @@ use std::collections::HashSet;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::pin::Pin;
 use std::sync::Arc;
+use std::time::Instant;
 
 use futures::Stream;
 use tokio_util::sync::CancellationToken;
@@ -15,6 +16,7 @@ use uavdc_proto::v1::env_server::Env;
 
 use crate::convert;
 use crate::error::ServiceError;
+use crate::metrics::Metrics;
 use crate::registry::{Group, Registry, step_reply_bytes};
 
 /// State shared by every call and stream.
@@ -24,6 +26,8 @@ pub struct Shared {
     pub registry: Registry,
     /// Cancelled when the server begins shutting down; ends open streams.
     pub shutdown: CancellationToken,
+    /// What the server counts (`--metrics-addr` serves it).
+    pub metrics: Arc<Metrics>,
 }
 
 /// The tonic service.
@@ -154,6 +158,7 @@ impl EnvService {
             env.step_lanes(lanes, &req.actions, batch, req.want_info)
                 .map_err(ServiceError::from)
         })?;
+        self.shared.metrics.lane_steps(stepped);
         Ok(convert::step_response(batch))
     }
 
@@ -228,6 +233,7 @@ impl Env for EnvService {
     ) -> Result<Response<Self::SessionStream>, Status> {
         let peer = request.remote_addr();
         let inbound = request.into_inner();
+        self.shared.metrics.session_opened();
         let session = Session {
             svc: self.clone(),
             owned: HashSet::new(),
@@ -292,6 +298,16 @@ impl Session {
     async fn handle(&mut self, req: pb::SessionRequest) -> pb::SessionResponse {
         use pb::session_request::Kind as Rq;
         use pb::session_response::Kind as Rs;
+        let start = Instant::now();
+        let method = match &req.kind {
+            Some(Rq::CreateGroup(_)) => "Session/CreateGroup",
+            Some(Rq::Reset(_)) => "Session/Reset",
+            Some(Rq::Step(_)) => "Session/Step",
+            Some(Rq::Describe(_)) => "Session/Describe",
+            Some(Rq::Close(_)) => "Session/Close",
+            Some(Rq::Ping(_)) => "Session/Ping",
+            None => "Session/Empty",
+        };
         let result = match req.kind {
             Some(Rq::CreateGroup(r)) => self.svc.create(r).await.map(|v| {
                 self.owned.insert(v.group_id);
@@ -307,6 +323,11 @@ impl Session {
             Some(Rq::Ping(p)) => Ok(Rs::Pong(pb::Pong { payload: p.payload })),
             None => Err(ServiceError::invalid("kind", "the request carries no call")),
         };
+        let code = result.as_ref().map_or_else(ServiceError::code, |_| tonic::Code::Ok);
+        self.svc
+            .shared
+            .metrics
+            .call(method, code, Some(start.elapsed().as_secs_f64()));
         let kind = result.unwrap_or_else(|e| {
             debug!(id = req.id, code = ?e.code(), error = %e, "session request refused");
             Rs::Error(pb::Error {
@@ -323,6 +344,7 @@ impl Session {
 
 impl Drop for Session {
     fn drop(&mut self) {
+        self.svc.shared.metrics.session_closed();
         for id in self.owned.drain() {
             if self.svc.shared.registry.close(id).is_ok() {
                 info!(group = id, "session ended: closed the group it held");

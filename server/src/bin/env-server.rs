@@ -72,6 +72,17 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
     if !addr.ip().is_loopback() && config.auth.is_none() && config.tls.is_none() {
         warn!(%addr, "listening beyond loopback without --auth-token-file or TLS: anyone who reaches this port can create, step and close groups, in plaintext");
     }
+    let metrics = match args.metrics_addr {
+        None => None,
+        Some(a) => {
+            let l = uavdc_server::metrics::bind(a)
+                .await
+                .map_err(|e| anyhow::anyhow!(e))?;
+            let metrics_addr = l.local_addr()?;
+            info!(%metrics_addr, path = "/metrics", "serving Prometheus metrics (plain HTTP, no token)");
+            Some((l, metrics_addr))
+        }
+    };
     #[cfg(unix)]
     if let Some(tokens) = config.auth.clone() {
         let mut hup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())?;
@@ -86,9 +97,14 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
             }
         });
     }
-    // The one line on stdout: scripts and tests read the real port from it.
+    // The first line on stdout: scripts and tests read the real port from it; with
+    // --metrics-addr a second one says where the metrics are.
     println!("env-server listening on {addr}");
-    uavdc_server::run(listener, config, shutdown_signal()).await?;
+    let metrics = metrics.map(|(l, a)| {
+        println!("env-server metrics on http://{a}/metrics");
+        l
+    });
+    uavdc_server::serve(listener, metrics, config, shutdown_signal()).await?;
     Ok(())
 }
 

@@ -28,6 +28,46 @@ where
     K: AsRef<OsStr>,
     V: AsRef<OsStr>,
 {
+    let (child, mut lines) = spawn_reading(args, env, stderr, 1);
+    (child, address(&lines.remove(0)))
+}
+
+/// [`spawn_with_env`] for a server started with `--metrics-addr` (or `UAVDC_METRICS_ADDR`):
+/// returns it with its gRPC address and the metrics URL it printed on its second stdout line.
+pub fn spawn_with_metrics<I, S, E, K, V>(args: I, env: E, stderr: Stdio) -> (Child, String, String)
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+    E: IntoIterator<Item = (K, V)>,
+    K: AsRef<OsStr>,
+    V: AsRef<OsStr>,
+{
+    let (child, lines) = spawn_reading(args, env, stderr, 2);
+    let url = lines[1]
+        .trim()
+        .strip_prefix("env-server metrics on ")
+        .expect(&lines[1])
+        .to_owned();
+    (child, address(&lines[0]), url)
+}
+
+fn address(line: &str) -> String {
+    line.trim()
+        .strip_prefix("env-server listening on ")
+        .expect(line)
+        .to_owned()
+}
+
+/// Starts the binary and reads the first `n` lines of its stdout (with one reader: a second one
+/// would lose what the first buffered).
+fn spawn_reading<I, S, E, K, V>(args: I, env: E, stderr: Stdio, n: usize) -> (Child, Vec<String>)
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<OsStr>,
+    E: IntoIterator<Item = (K, V)>,
+    K: AsRef<OsStr>,
+    V: AsRef<OsStr>,
+{
     let mut child = Command::new(BIN)
         .args(args)
         .envs(env)
@@ -35,14 +75,13 @@ where
         .stderr(stderr)
         .spawn()
         .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("env-server listening on ")
-        .expect(&line)
-        .to_owned();
-    (child, addr)
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let lines = (0..n)
+        .map(|_| {
+            let mut line = String::new();
+            out.read_line(&mut line).unwrap();
+            line
+        })
+        .collect();
+    (child, lines)
 }

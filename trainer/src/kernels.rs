@@ -198,6 +198,27 @@ pub enum Simd {
     Avx512,
 }
 
+impl Simd {
+    /// Whether this CPU has the extension.
+    pub fn available(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            match self {
+                Self::Baseline => true,
+                Self::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+                Self::Avx512 => {
+                    std::arch::is_x86_feature_detected!("avx512f")
+                        && std::arch::is_x86_feature_detected!("avx512vl")
+                }
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            self == Self::Baseline
+        }
+    }
+}
+
 thread_local! {
     static SIMD_LIMIT: std::cell::Cell<Simd> = const { std::cell::Cell::new(Simd::Avx512) };
 }
@@ -220,14 +241,11 @@ pub fn simd<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
     {
         let limit = SIMD_LIMIT.with(std::cell::Cell::get);
-        if limit >= Simd::Avx512
-            && std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-        {
+        if limit >= Simd::Avx512 && Simd::Avx512.available() {
             // SAFETY: the CPU has the features the function is compiled for.
             return unsafe { simd_avx512(f) };
         }
-        if limit >= Simd::Avx2 && std::arch::is_x86_feature_detected!("avx2") {
+        if limit >= Simd::Avx2 && Simd::Avx2.available() {
             // SAFETY: as above.
             return unsafe { simd_avx2(f) };
         }

@@ -1547,6 +1547,12 @@ mod tests {
                 let base = run(Simd::Baseline);
                 assert!(base.1.iter().any(|g| *g != 0.0) && base.3.iter().any(|g| *g != 0.0));
                 for s in [Simd::Avx2, Simd::Avx512] {
+                    if !s.available() {
+                        // Limited to an extension it lacks, the CPU would run a narrower one:
+                        // the comparison would be with itself.
+                        eprintln!("skipped {s:?}: this CPU does not have it");
+                        continue;
+                    }
                     let got = run(s);
                     assert!(
                         got == base,

@@ -26,13 +26,17 @@ COPY --chown=root:root bin/env-server bin/health-probe /usr/local/bin/
 # Every flag of env-server has an environment variable (`env-server --help`); these are the
 # container defaults. UAVDC_GRACE_PERIOD must stay below the engine's stop timeout (docker stop
 # -t, default 10 s; Kubernetes terminationGracePeriodSeconds, default 30 s).
+# UAVDC_METRICS_ADDR: Prometheus metrics, plain HTTP at :9090/metrics without a token (publish
+# or scrape it only inside the cluster's network).
 ENV UAVDC_ADDR=0.0.0.0:50051 \
+    UAVDC_METRICS_ADDR=0.0.0.0:9090 \
     UAVDC_LOG_FORMAT=json \
     UAVDC_LOG=info \
     UAVDC_GRACE_PERIOD=5
 
 USER 10001:10001
-EXPOSE 50051/tcp
+# gRPC; Prometheus metrics (GET /metrics).
+EXPOSE 50051/tcp 9090/tcp
 
 # grpc.health.v1 Check on the server's own port (health-probe derives it from UAVDC_ADDR).
 # Kubernetes ignores HEALTHCHECK and uses its native gRPC probes (docker/k8s/).

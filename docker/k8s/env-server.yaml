@@ -55,6 +55,12 @@ spec:
       labels:
         app.kubernetes.io/name: env-server
         app.kubernetes.io/part-of: uavdc
+      # Prometheus' kubernetes_sd pod discovery (the common relabelling of these annotations)
+      # scrapes every pod's metrics port: plain HTTP, no token.
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9090"
+        prometheus.io/path: /metrics
     spec:
       # > UAVDC_GRACE_PERIOD: env-server drains open calls for 5 s after SIGTERM, then exits 0.
       terminationGracePeriodSeconds: 15
@@ -84,9 +90,14 @@ spec:
             - name: grpc
               containerPort: 50051
               protocol: TCP
+            - name: metrics
+              containerPort: 9090
+              protocol: TCP
           env:
             - name: UAVDC_ADDR
               value: "0.0.0.0:50051"
+            - name: UAVDC_METRICS_ADDR
+              value: "0.0.0.0:9090"
             - name: UAVDC_LOG_FORMAT
               value: json
             - name: UAVDC_LOG

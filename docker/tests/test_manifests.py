@@ -106,6 +106,32 @@ def test_env_server_statefulset() -> None:
     assert pod["terminationGracePeriodSeconds"] > int(env["UAVDC_GRACE_PERIOD"])
 
 
+def test_env_server_metrics_are_scraped_where_they_are_served() -> None:
+    """The pod's Prometheus annotations name the container port called `metrics`, which is where
+    UAVDC_METRICS_ADDR makes the server listen, and the image exposes and sets the same port."""
+    sts = resources()[("StatefulSet", "env-server")]
+    template = sts["spec"]["template"]
+    notes = template["metadata"]["annotations"]
+    (c,) = template["spec"]["containers"]
+    ports = {p["name"]: p for p in c["ports"]}
+    metrics = ports["metrics"]
+    assert metrics["protocol"] == "TCP"
+    assert metrics["containerPort"] != ports["grpc"]["containerPort"]
+    assert notes["prometheus.io/scrape"] == "true"
+    # Annotation values are strings.
+    assert notes["prometheus.io/port"] == str(metrics["containerPort"])
+    assert notes["prometheus.io/path"] == "/metrics"
+    env = {e["name"]: e["value"] for e in c["env"]}
+    assert env["UAVDC_METRICS_ADDR"] == f"0.0.0.0:{metrics['containerPort']}"
+    # The probes stay on gRPC, not on the metrics port.
+    for probe in ("readinessProbe", "livenessProbe"):
+        assert c[probe]["grpc"]["port"] == ports["grpc"]["containerPort"], probe
+    text = (DOCKER / "env-server.Dockerfile").read_text()
+    (expose,) = re.findall(r"^EXPOSE (.+)$", text, re.M)
+    assert f"{metrics['containerPort']}/tcp" in expose.split()
+    assert f"UAVDC_METRICS_ADDR=0.0.0.0:{metrics['containerPort']}" in text
+
+
 def test_trainer_job_reaches_every_env_server_pod() -> None:
     res = resources()
     sts = res[("StatefulSet", "env-server")]
@@ -197,7 +223,8 @@ def test_compose_tool_accepts_file() -> None:
         assert want <= set(r.stdout.split()), r.stdout
     # The auth override: every server reads the secret, the trainer sends it, health stays open.
     r = subprocess.run(
-        [*tool, "-f", str(DOCKER / "compose.yaml"), *auth, "-p", "uavdc-config-check", "--profile", "trainer", "config"],
+        [*tool, "-f", str(DOCKER / "compose.yaml"), *auth, "-p", "uavdc-config-check",
+         "--profile", "trainer", "config"],
         capture_output=True, text=True, timeout=60, env=dict(os.environ, UAVDC_TOKENS=tokens.name),
     )
     assert r.returncode == 0, r.stderr

@@ -133,6 +133,9 @@ pub enum Refusal {
 }
 
 impl Refusal {
+    /// Every reason.
+    pub const ALL: [Self; 3] = [Self::Missing, Self::Malformed, Self::Wrong];
+
     /// The `reason` label of `uavdc_auth_failures_total`: `missing`, `malformed`, `wrong`.
     pub fn reason(self) -> &'static str {
         match self {
@@ -218,6 +221,14 @@ mod tests {
         assert!(wrong.message().contains("wrong token") && !wrong.message().contains("alph"));
         let scheme = t.check(&with(Some("Basic alpha"))).unwrap_err();
         assert!(scheme.message().contains("Bearer"));
+        // The reasons the metrics count.
+        assert_eq!(t.verify(&with(None)), Err(Refusal::Missing));
+        assert_eq!(
+            t.verify(&with(Some("Basic alpha"))),
+            Err(Refusal::Malformed)
+        );
+        assert_eq!(t.verify(&with(Some("Bearer alph"))), Err(Refusal::Wrong));
+        assert_eq!(t.verify(&with(Some("Bearer alpha"))), Ok(()));
         assert!(!format!("{t:?}").contains("alpha"));
         // Reload swaps them; a bad file keeps the old ones.
         std::fs::write(&p, "gamma\n").unwrap();

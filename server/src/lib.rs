@@ -89,6 +89,9 @@ pub async fn serve(
         shutdown: token.clone(),
         metrics: Arc::new(metrics::Metrics::new(config.limits.max_memory)),
     });
+    if config.auth.is_some() {
+        shared.metrics.expect_auth();
+    }
     let metrics_task = metrics.map(|l| {
         let (shared, token) = (shared.clone(), token.clone());
         tokio::spawn(async move {

@@ -323,7 +323,9 @@ impl Session {
             Some(Rq::Ping(p)) => Ok(Rs::Pong(pb::Pong { payload: p.payload })),
             None => Err(ServiceError::invalid("kind", "the request carries no call")),
         };
-        let code = result.as_ref().map_or_else(ServiceError::code, |_| tonic::Code::Ok);
+        let code = result
+            .as_ref()
+            .map_or_else(ServiceError::code, |_| tonic::Code::Ok);
         self.svc
             .shared
             .metrics

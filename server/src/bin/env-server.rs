@@ -99,11 +99,17 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
     }
     // The first line on stdout: scripts and tests read the real port from it; with
     // --metrics-addr a second one says where the metrics are.
-    println!("env-server listening on {addr}");
-    let metrics = metrics.map(|(l, a)| {
-        println!("env-server metrics on http://{a}/metrics");
-        l
-    });
+    let mut lines = format!("env-server listening on {addr}\n");
+    if let Some((_, a)) = &metrics {
+        lines += &format!("env-server metrics on http://{a}/metrics\n");
+    }
+    // One write: a reader that stops after the first line must not break the second.
+    {
+        use std::io::Write;
+        let mut out = std::io::stdout().lock();
+        let _ = out.write_all(lines.as_bytes()).and_then(|()| out.flush());
+    }
+    let metrics = metrics.map(|(l, _)| l);
     uavdc_server::serve(listener, metrics, config, shutdown_signal()).await?;
     Ok(())
 }

@@ -14,6 +14,8 @@ echo "== cargo build -p uavdc-server (no libtorch needed)"
 cargo build --locked --release -p uavdc-server --bins
 echo "== cargo test"
 cargo test --locked --workspace
+echo "== ruff check (client-py, docker/tests, scripts)"
+(cd client-py && ../.venv/bin/ruff check . ../docker/tests ../scripts)
 echo "== pytest client-py"
 (cd client-py && UAVDC_ENV_SERVER="$PWD/../target/release/env-server" ../.venv/bin/python -m pytest -q)
 echo "== docker: images, containers, compose and Kubernetes manifests"

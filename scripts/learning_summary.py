@@ -23,7 +23,7 @@ def summary(run: Path) -> dict:
     if not recs:
         sys.exit(f"learning_summary: {path}: no episodes")
     done = [bool(r["completed"]) for r in recs]
-    first = next((r["episode"] for r, d in zip(recs, done) if d), None)
+    first = next((r["episode"] for r, d in zip(recs, done, strict=True) if d), None)
     to90 = None
     for i in range(WINDOW, len(recs) + 1):
         if sum(done[i - WINDOW : i]) >= 0.9 * WINDOW:

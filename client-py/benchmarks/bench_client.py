@@ -152,7 +152,10 @@ def main(argv=None) -> int:
             srv.cleanup()
 
     print(f"uavdc client benchmark: K = {args.num_nodes}, server {addr}, {'quick' if args.quick else 'full'} run")
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, grpcio {grpc.__version__}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"grpcio {grpc.__version__}"
+    )
     print(f"{'path':<36} {'calls/s':>10} {'us/call':>9} {'lane-steps/s':>13}")
     for name, cps, lps in rows:
         lane = "" if lps != lps else f"{lps:13.0f}"  # NaN: not a step

@@ -94,7 +94,8 @@ def main() -> int:
             with tempfile.TemporaryDirectory() as d:
                 run = Path(d) / "run"
                 t0 = time.monotonic()
-                subprocess.run([str(trainer), "--log", "warn", "train", "--config", str(ROOT / "configs/quickstart.toml"),
+                subprocess.run([str(trainer), "--log", "warn", "train",
+                                "--config", str(ROOT / "configs/quickstart.toml"),
                                 "--run-dir", str(run), "--episodes", str(args.episodes), "--seed", str(args.seed),
                                 "--no-progress", "--env", f"http://{address}"], check=True, stdout=subprocess.DEVNULL)
                 t_wall = time.monotonic() - t0

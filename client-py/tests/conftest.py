@@ -23,7 +23,7 @@ def server_binary() -> Path:
         if not (p.is_file() and os.access(p, os.X_OK)):
             pytest.fail(f"UAVDC_ENV_SERVER={explicit!r} is not an executable file", pytrace=False)
         return p
-    tried = [CLIENT_PY.parent / "target" / "release" / "env-server", CLIENT_PY.parent / "target" / "debug" / "env-server"]
+    tried = [CLIENT_PY.parent / "target" / profile / "env-server" for profile in ("release", "debug")]
     for p in tried:
         if p.is_file() and os.access(p, os.X_OK):
             return p

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +11,8 @@ CLIENT_PY = Path(__file__).resolve().parent.parent
 
 def test_benchmark_quick(env_server_binary):
     r = subprocess.run(
-        [sys.executable, str(CLIENT_PY / "benchmarks" / "bench_client.py"), "--quick", "--server", str(env_server_binary), "--lanes", "16"],
+        [sys.executable, str(CLIENT_PY / "benchmarks" / "bench_client.py"), "--quick",
+         "--server", str(env_server_binary), "--lanes", "16"],
         capture_output=True, text=True, timeout=120,
     )
     assert r.returncode == 0, r.stdout + r.stderr
@@ -24,7 +24,8 @@ def test_benchmark_quick(env_server_binary):
 
 def test_benchmark_against_address(address):
     r = subprocess.run(
-        [sys.executable, str(CLIENT_PY / "benchmarks" / "bench_client.py"), "--quick", "--addr", address, "--lanes", "4", "--num-nodes", "5"],
+        [sys.executable, str(CLIENT_PY / "benchmarks" / "bench_client.py"), "--quick",
+         "--addr", address, "--lanes", "4", "--num-nodes", "5"],
         capture_output=True, text=True, timeout=120,
     )
     assert r.returncode == 0, r.stdout + r.stderr

@@ -158,7 +158,7 @@ def test_normalized_actions_map_as_the_trainers_actor(address):
         b = uavdc.UavdcEnv(client=c, num_nodes=5, max_steps=12, normalize_actions=True)
         oa, _ = a.reset(seed=3)
         ob, _ = b.reset(seed=3)
-        for n, p in zip(norm, phys):
+        for n, p in zip(norm, phys, strict=True):
             ra, rb = a.step(p), b.step(n)
             np.testing.assert_array_equal(ra[0], rb[0])
             assert ra[1:4] == rb[1:4]

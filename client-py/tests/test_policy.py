@@ -51,7 +51,7 @@ def test_flies_the_trainers_evaluation(client):
         results = uavdc.evaluate(group, policy, episodes=n, seed=proto["seed"], vectorized=True)
     finally:
         group.close()
-    for got, want in zip(results, report["per_episode"][:n]):
+    for got, want in zip(results, report["per_episode"][:n], strict=True):
         assert got["seed"] == want["seed"]
         assert got["completed"] == want["completed"]
         assert got["steps"] == want["steps"]
@@ -63,7 +63,7 @@ def test_refuses_what_is_not_a_policy(tmp_path):
         uavdc.load_policy(tmp_path)
     bad = tmp_path / "policy.safetensors"
     bad.write_bytes(b"\x08\x00\x00\x00\x00\x00\x00\x00{}      ")
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError, match="not a uavdc policy file"):
         uavdc.load_policy(bad)
     policy = uavdc.load_policy(smallest())
     with pytest.raises(ValueError, match="reads"):

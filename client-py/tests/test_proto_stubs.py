@@ -33,7 +33,9 @@ def regenerated(tmp_path_factory) -> Path:
     pytest.importorskip("grpc_tools", reason="the drift test needs grpcio-tools (pip install 'uavdc[test]')")
     out = tmp_path_factory.mktemp("stubs")
     env = dict(os.environ, PYTHON=sys.executable)
-    r = subprocess.run(["bash", str(CLIENT_PY / "scripts" / "gen_proto.sh"), str(out)], env=env, capture_output=True, text=True)
+    r = subprocess.run(
+        ["bash", str(CLIENT_PY / "scripts" / "gen_proto.sh"), str(out)], env=env, capture_output=True, text=True
+    )
     assert r.returncode == 0, f"gen_proto.sh failed:\n{r.stdout}\n{r.stderr}"
     return out / "uavdc" / "v1"
 

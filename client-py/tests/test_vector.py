@@ -112,8 +112,8 @@ def test_pipelined_steps_equal_steps_in_turn(address):
             b.close()
             return out
 
-    for x, y in zip(run(False), run(True)):
-        for u, v in zip(x, y):
+    for x, y in zip(run(False), run(True), strict=True):
+        for u, v in zip(x, y, strict=True):
             np.testing.assert_array_equal(u, v)
 
 

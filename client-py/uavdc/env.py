@@ -45,7 +45,74 @@ def to_env_action(a: np.ndarray, v_max: float) -> np.ndarray:
     return out
 
 
-class UavdcEnv(gym.Env):
+class _GroupEnv:
+    """What :class:`UavdcEnv` and :class:`uavdc.UavdcVectorEnv` (and through it
+    ``uavdc.sb3.UavdcVecEnv``) share: the client (made from the connection arguments, or the one
+    given, which they do not close), the server-side group, the action mapping and the closing."""
+
+    #: The error for a render mode (they have none), formatted with the one asked for.
+    _no_render_modes = "this env has no render modes, got render_mode={!r}"
+
+    client: Client
+    group: Group
+    normalize_actions: bool
+    v_max: float
+
+    def _open_group(
+        self,
+        *,
+        num_lanes: int,
+        autoreset: bool,
+        address: str,
+        client: Client | None,
+        timeout: float | None,
+        credentials,
+        token: str | None,
+        use_session: bool,
+        render_mode: str | None,
+        normalize_actions: bool,
+        scenario: dict[str, Any],
+    ) -> tuple[GroupSpec, spaces.Box, spaces.Box]:
+        """Connects (unless ``client`` is given) and creates the group; returns the group's spec
+        and one lane's observation and action spaces. A failure closes the client it made."""
+        if render_mode is not None:
+            raise ValueError(self._no_render_modes.format(render_mode))
+        self.normalize_actions = bool(normalize_actions)
+        self._own_client = client is None
+        self.client = (
+            client
+            if client is not None
+            else Client(address, timeout=timeout, credentials=credentials, use_session=use_session, token=token)
+        )
+        try:
+            self.group = self.client.create_group(num_lanes=num_lanes, autoreset=autoreset, **scenario)
+        except BaseException:
+            if self._own_client:
+                self.client.close()
+            raise
+        spec = self.group.spec
+        self.v_max = float(spec.action_high[1])
+        act_space = normalized_action_space() if self.normalize_actions else action_space(spec)
+        return spec, observation_space(spec), act_space
+
+    def describe(self):
+        """The group's :class:`uavdc.Description` (map, nodes, coverage radius, lane state)."""
+        return self.group.describe()
+
+    def _close_group(self) -> None:
+        """Frees the group (if the server still has it) and the client this env made. Idempotent,
+        and safe on an env whose construction failed."""
+        group = getattr(self, "group", None)
+        if group is not None and not group.closed and not self.client._closed:
+            try:
+                group.close()
+            except Exception:  # noqa: BLE001 - the server may already have dropped it
+                pass
+        if getattr(self, "_own_client", False):
+            self.client.close()
+
+
+class UavdcEnv(_GroupEnv, gym.Env):
     """One UAV data-collection environment, simulated by an ``env-server``.
 
     Args:
@@ -67,6 +134,7 @@ class UavdcEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    _no_render_modes = "UavdcEnv has no render modes, got render_mode={!r}; use uavdc.plot_map"
 
     def __init__(
         self,
@@ -81,31 +149,25 @@ class UavdcEnv(gym.Env):
         normalize_actions: bool = False,
         **scenario: Any,
     ):
-        if render_mode is not None:
-            raise ValueError(f"UavdcEnv has no render modes, got render_mode={render_mode!r}; use uavdc.plot_map")
-        self.normalize_actions = bool(normalize_actions)
-        self._own_client = client is None
-        self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session, token=token)
-        try:
-            self.group: Group = self.client.create_group(num_lanes=1, autoreset=False, **scenario)
-        except BaseException:
-            if self._own_client:
-                self.client.close()
-            raise
-        self.spec_ = self.group.spec
-        self.observation_space = observation_space(self.spec_)
-        self.action_space = normalized_action_space() if self.normalize_actions else action_space(self.spec_)
-        self.v_max = float(self.spec_.action_high[1])
+        self.spec_, self.observation_space, self.action_space = self._open_group(
+            num_lanes=1,
+            autoreset=False,
+            address=address,
+            client=client,
+            timeout=timeout,
+            credentials=credentials,
+            token=token,
+            use_session=use_session,
+            render_mode=render_mode,
+            normalize_actions=normalize_actions,
+            scenario=scenario,
+        )
         self.episode_seed: int | None = None
 
     # gymnasium reserves `spec` for its EnvSpec; the server's is `server_spec`.
     @property
     def server_spec(self) -> GroupSpec:
         return self.spec_
-
-    def describe(self):
-        """The group's :class:`uavdc.Description` (map, nodes, coverage radius, lane state)."""
-        return self.group.describe()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -134,12 +196,5 @@ class UavdcEnv(gym.Env):
         return r.obs[0], float(r.rewards[0]), bool(r.terminated[0]), bool(r.truncated[0]), info
 
     def close(self):
-        group = getattr(self, "group", None)
-        if group is not None and not group.closed and not self.client._closed:
-            try:
-                group.close()
-            except Exception:  # noqa: BLE001 - the server may already have dropped it
-                pass
-        if getattr(self, "_own_client", False):
-            self.client.close()
+        self._close_group()
         super().close()

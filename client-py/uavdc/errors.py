@@ -65,7 +65,7 @@ class EnvError(Exception):
         return (EnvError, (self.code, self.message, self.call))
 
     @classmethod
-    def from_rpc_error(cls, err: grpc.RpcError, call: str | None = None) -> "EnvError":
+    def from_rpc_error(cls, err: grpc.RpcError, call: str | None = None) -> EnvError:
         """Converts a :class:`grpc.RpcError` raised by a call or a stream."""
         code = err.code() if hasattr(err, "code") else grpc.StatusCode.UNKNOWN
         details = err.details() if hasattr(err, "details") else str(err)

@@ -103,7 +103,9 @@ def rollout(env, policy: Policy, seed: int | None = None) -> dict[str, Any]:
     }
 
 
-def evaluate(env_or_group, policy: Policy, episodes: int = 10, seed: int = 0, vectorized: bool = False) -> list[dict[str, Any]]:
+def evaluate(
+    env_or_group, policy: Policy, episodes: int = 10, seed: int = 0, vectorized: bool = False
+) -> list[dict[str, Any]]:
     """Runs ``episodes`` episodes and returns one metrics dict per episode (the server's
     ``EpisodeMetrics`` fields plus ``seed``, and ``lane`` for a group).
 
@@ -193,7 +195,9 @@ def plot_map(
     else:
         s = np.asarray(served, dtype=bool)
         ax.scatter(nodes[s, 0], nodes[s, 1], c="tab:green", s=28, zorder=3, label=f"served ({s.sum()})")
-        ax.scatter(nodes[~s, 0], nodes[~s, 1], c="tab:red", marker="x", s=36, zorder=3, label=f"unserved ({(~s).sum()})")
+        ax.scatter(
+            nodes[~s, 0], nodes[~s, 1], c="tab:red", marker="x", s=36, zorder=3, label=f"unserved ({(~s).sum()})"
+        )
     if show_coverage:
         for x, y in nodes:
             ax.add_patch(Circle((x, y), description.coverage_radius, fill=False, lw=0.5, ls=":", color="tab:blue"))

@@ -43,7 +43,9 @@ def find_server_binary(explicit: str | os.PathLike | None = None) -> Path:
     if explicit is not None:
         p = Path(explicit)
         if not (p.is_file() and os.access(p, os.X_OK)):
-            raise ServerBinaryNotFound(f"env-server binary {str(p)!r} (from UAVDC_ENV_SERVER or argument) is not an executable file")
+            raise ServerBinaryNotFound(
+                f"env-server binary {str(p)!r} (from UAVDC_ENV_SERVER or argument) is not an executable file"
+            )
         return p
     tried = _candidates()
     for p in tried:
@@ -83,7 +85,7 @@ class LocalServer:
         self.port: int | None = None
         self._log = None
 
-    def start(self) -> "LocalServer":
+    def start(self) -> LocalServer:
         self._log = tempfile.NamedTemporaryFile(prefix="env-server-", suffix=".log", delete=False)
         self.proc = subprocess.Popen(
             [str(self.binary), "--addr", f"{self.host}:0", *self.args],
@@ -99,7 +101,9 @@ class LocalServer:
             left = deadline - time.monotonic()
             if left <= 0:
                 self.stop()
-                raise RuntimeError(f"{self.binary} printed no 'listening' line within {self.startup_timeout} s; log:\n{self.log()}")
+                raise RuntimeError(
+                    f"{self.binary} printed no 'listening' line within {self.startup_timeout} s; log:\n{self.log()}"
+                )
             ready, _, _ = select.select([self.proc.stdout], [], [], min(left, 0.5))
             if ready:
                 line = self.proc.stdout.readline()
@@ -150,7 +154,7 @@ class LocalServer:
             except OSError:
                 pass
 
-    def __enter__(self) -> "LocalServer":
+    def __enter__(self) -> LocalServer:
         return self.start()
 
     def __exit__(self, *exc) -> None:

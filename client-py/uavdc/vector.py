@@ -8,8 +8,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .client import Client, Group, GroupSpec
-from .env import _SEED_HIGH, action_space, normalized_action_space, observation_space, to_env_action
+from .client import Client, GroupSpec
+from .env import _SEED_HIGH, _GroupEnv, to_env_action
 
 __all__ = ["UavdcVectorEnv"]
 
@@ -22,7 +22,7 @@ def _vector_info(info: dict[str, Any]) -> dict[str, Any]:
     return info
 
 
-class UavdcVectorEnv(VectorEnv):
+class UavdcVectorEnv(_GroupEnv, VectorEnv):
     """N lanes stepped by one server call per step.
 
     Autoreset is gymnasium's ``SAME_STEP`` mode (the server's ``AUTORESET_SAME_STEP``): when lane
@@ -48,6 +48,7 @@ class UavdcVectorEnv(VectorEnv):
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    _no_render_modes = "UavdcVectorEnv has no render modes, got render_mode={!r}"
 
     def __init__(
         self,
@@ -64,34 +65,29 @@ class UavdcVectorEnv(VectorEnv):
         normalize_actions: bool = False,
         **scenario: Any,
     ):
-        if render_mode is not None:
-            raise ValueError(f"UavdcVectorEnv has no render modes, got render_mode={render_mode!r}")
-        self.normalize_actions = bool(normalize_actions)
-        self._own_client = client is None
-        self.client = client if client is not None else Client(address, timeout=timeout, credentials=credentials, use_session=use_session, token=token)
-        try:
-            self.group: Group = self.client.create_group(num_lanes=num_envs, autoreset=True, **scenario)
-        except BaseException:
-            if self._own_client:
-                self.client.close()
-            raise
-        self.server_spec: GroupSpec = self.group.spec
+        self.server_spec: GroupSpec
+        self.server_spec, self.single_observation_space, self.single_action_space = self._open_group(
+            num_lanes=num_envs,
+            autoreset=True,
+            address=address,
+            client=client,
+            timeout=timeout,
+            credentials=credentials,
+            token=token,
+            use_session=use_session,
+            render_mode=render_mode,
+            normalize_actions=normalize_actions,
+            scenario=scenario,
+        )
         self.num_envs = num_envs
         self.want_info = want_info
-        self.single_observation_space = observation_space(self.server_spec)
-        self.single_action_space = normalized_action_space() if self.normalize_actions else action_space(self.server_spec)
-        self.v_max = float(self.server_spec.action_high[1])
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.episode_seeds = np.zeros(num_envs, dtype=np.uint64)
         self._obs = np.zeros((num_envs, self.server_spec.obs_dim), dtype=np.float32)
 
-    def describe(self):
-        """The group's :class:`uavdc.Description`."""
-        return self.group.describe()
-
     def _lane_infos(self, infos: dict[str, Any], per_lane: list[dict[str, Any]], lanes: list[int]) -> dict[str, Any]:
-        for lane, info in zip(lanes, per_lane):
+        for lane, info in zip(lanes, per_lane, strict=False):
             infos = self._add_info(infos, _vector_info(info), lane)
         return infos
 
@@ -166,11 +162,4 @@ class UavdcVectorEnv(VectorEnv):
         return r.obs.copy(), r.rewards, r.terminated, r.truncated, infos
 
     def close_extras(self, **kwargs: Any) -> None:
-        group = getattr(self, "group", None)
-        if group is not None and not group.closed and not self.client._closed:
-            try:
-                group.close()
-            except Exception:  # noqa: BLE001 - the server may already have dropped it
-                pass
-        if getattr(self, "_own_client", False):
-            self.client.close()
+        self._close_group()

@@ -214,7 +214,7 @@ def image() -> str:
 def cluster(image: str):
     remove_stale_projects()
     project = f"uavdc-test-{os.getpid()}"
-    ports = dict(zip(SERVERS, free_ports(len(SERVERS))))
+    ports = dict(zip(SERVERS, free_ports(len(SERVERS)), strict=True))
     env = dict(os.environ, UAVDC_IMAGE=image,
                **{f"UAVDC_PORT_{i}": str(p) for i, p in enumerate(ports.values(), 1)})
     c = Cluster(project, [*compose_command(), "-f", str(DOCKER / "compose.yaml"), "-p", project],
@@ -238,11 +238,13 @@ def test_image_config(image: str) -> None:
     cfg = info["Config"]
     assert cfg["User"] == "10001:10001"
     assert "50051/tcp" in cfg["ExposedPorts"]
+    assert "9090/tcp" in cfg["ExposedPorts"]  # Prometheus metrics
     assert cfg["Entrypoint"] == ["/usr/local/bin/env-server"]
     assert cfg["StopSignal"] == "SIGTERM"
     assert cfg["Healthcheck"]["Test"][:2] == ["CMD", "/usr/local/bin/health-probe"]
     env = dict(e.split("=", 1) for e in cfg["Env"])
     assert env["UAVDC_ADDR"] == "0.0.0.0:50051"
+    assert env["UAVDC_METRICS_ADDR"] == "0.0.0.0:9090"
     assert env["UAVDC_LOG_FORMAT"] == "json"
     size_mb = info["Size"] / 1e6
     print(f"\nimage size {size_mb:.1f} MB")

@@ -34,6 +34,8 @@ fn best(f: &dyn Fn()) -> f64 {
     b * 1e3
 }
 
+// The profiler lends tensors to the passes as the agent does (`kernels::with_memory`).
+#[allow(unsafe_code)]
 fn main() {
     let threads: usize = std::env::var("PROF_THREADS")
         .ok()
@@ -122,46 +124,49 @@ fn main() {
                 &actor_grad,
             ];
             let mut ts = vec![Instant::now()];
-            with_memory(&reads, &writes, |r, w| {
-                let mut w = w.into_iter();
-                let mut a2 = vec![0.0f32; 2 * batch];
-                let shard = (&r[5][..rows * dim], &r[6][..2 * rows]);
-                let ta = Flat { f: r[0], h: ta_h };
-                passes::target_actions(&d, rule, ta, shard, &mut ws, &mut a2[..2 * rows]);
-                ts.push(Instant::now());
-                let mut q = vec![0.0f32; batch];
-                let targets = passes::critic_nets(&d, Flat { f: r[1], h: tc_h });
-                for &c in &critics {
-                    passes::target_q(&d, &targets[c], (r[5], &a2), &mut ws, &mut q);
-                }
-                ts.push(Instant::now());
-                let mut next = || passes::critic_layers(&d, w.next().expect("writes"));
-                let (ps, ms, vs, gs) = (next(), next(), next(), next());
-                let hs: Vec<_> = match critic_h.map(|h| passes::critic_layers(&d, h)) {
-                    Some([a, b]) => vec![Some(a), Some(b)],
-                    None => vec![None, None],
-                };
-                let each = ps.into_iter().zip(ms).zip(vs).zip(gs).zip(hs).enumerate();
-                for (c, ((((p, m), v), g), h)) in each {
-                    if critics.contains(&c) {
-                        let mut state: Vec<_> = m.parts().into_iter().zip(v.parts()).collect();
-                        let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
-                            let (m, v) = &mut state[i];
-                            adam_step(step, (p, m, v), &[g], None);
-                        };
-                        let input = (r[3], r[4], &q[..]);
-                        passes::critic_loss_and_gradient(
-                            &d,
-                            CriticSlices { p, h, g },
-                            input,
-                            batch,
-                            &mut ws,
-                            &mut adam,
-                        );
+            // SAFETY: the profiled agent's and buffers' tensors, used by nothing else meanwhile.
+            unsafe {
+                with_memory(&reads, &writes, |r, w| {
+                    let mut w = w.into_iter();
+                    let mut a2 = vec![0.0f32; 2 * batch];
+                    let shard = (&r[5][..rows * dim], &r[6][..2 * rows]);
+                    let ta = Flat { f: r[0], h: ta_h };
+                    passes::target_actions(&d, rule, ta, shard, &mut ws, &mut a2[..2 * rows]);
+                    ts.push(Instant::now());
+                    let mut q = vec![0.0f32; batch];
+                    let targets = passes::critic_nets(&d, Flat { f: r[1], h: tc_h });
+                    for &c in &critics {
+                        passes::target_q(&d, &targets[c], (r[5], &a2), &mut ws, &mut q);
                     }
-                }
-                ts.push(Instant::now());
-            });
+                    ts.push(Instant::now());
+                    let mut next = || passes::critic_layers(&d, w.next().expect("writes"));
+                    let (ps, ms, vs, gs) = (next(), next(), next(), next());
+                    let hs: Vec<_> = match critic_h.map(|h| passes::critic_layers(&d, h)) {
+                        Some([a, b]) => vec![Some(a), Some(b)],
+                        None => vec![None, None],
+                    };
+                    let each = ps.into_iter().zip(ms).zip(vs).zip(gs).zip(hs).enumerate();
+                    for (c, ((((p, m), v), g), h)) in each {
+                        if critics.contains(&c) {
+                            let mut state: Vec<_> = m.parts().into_iter().zip(v.parts()).collect();
+                            let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
+                                let (m, v) = &mut state[i];
+                                adam_step(step, (p, m, v), &[g], None);
+                            };
+                            let input = (r[3], r[4], &q[..]);
+                            passes::critic_loss_and_gradient(
+                                &d,
+                                CriticSlices { p, h, g },
+                                input,
+                                batch,
+                                &mut ws,
+                                &mut adam,
+                            );
+                        }
+                    }
+                    ts.push(Instant::now());
+                })
+            };
             // The actor reads Q1, which the critic phase wrote: a scope of its own.
             let reads = [
                 agent.actor.params.flat(),
@@ -169,13 +174,17 @@ fn main() {
                 &b.obs,
             ];
             let (ah, ch) = (agent.actor.params.half(), agent.critic.params.half());
-            with_memory(&reads, &[&actor_grad], |r, mut g| {
-                let obs = &r[2][..rows * dim];
-                let nets = (Flat { f: r[0], h: ah }, Flat { f: r[1], h: ch });
-                passes::actor_loss_and_gradient(&d, nets, obs, batch, &mut *g[0], &mut ws);
-            });
+            // SAFETY: the profiled agent's and buffers' tensors, used by nothing else meanwhile.
+            unsafe {
+                with_memory(&reads, &[&actor_grad], |r, mut g| {
+                    let obs = &r[2][..rows * dim];
+                    let nets = (Flat { f: r[0], h: ah }, Flat { f: r[1], h: ch });
+                    passes::actor_loss_and_gradient(&d, nets, obs, batch, &mut *g[0], &mut ws);
+                })
+            };
             ts.push(Instant::now());
-            a_opt.update(&one, &a_share, &ags, None);
+            // SAFETY: the profiler's own tensors.
+            unsafe { a_opt.update(&one, &a_share, &ags, None) };
             ts.push(Instant::now());
             for (j, tj) in t.iter_mut().enumerate() {
                 *tj += (ts[j + 1] - ts[j]).as_secs_f64();

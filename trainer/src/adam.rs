@@ -52,7 +52,13 @@ impl Adam {
     /// τ)` on the new parameters in the same pass. PyTorch's arithmetic in `f32`, with the bias
     /// correction multiplied through ([`crate::kernels`]): `m ← lerp(m, g, 1−β₁)`,
     /// `v ← β₂v + (1−β₂)g²`, `p ← p − (lr/(1−β₁ᵗ))·m / (sqrt(v)/sqrt(1−β₂ᵗ) + ε)`.
-    pub fn update(
+    ///
+    /// # Safety
+    ///
+    /// As [`kernels::adam`]: `params` and the target are written through these shared handles,
+    /// so nothing else may touch their memory (or write the gradients') during the call.
+    #[allow(unsafe_code)]
+    pub unsafe fn update(
         &mut self,
         shards: &Shards,
         params: &Tensor,
@@ -61,17 +67,21 @@ impl Adam {
     ) {
         let c = self.next_step();
         let mut target = target.map(|(t, tau)| (t.shallow_clone(), tau));
-        kernels::adam(
-            shards,
-            c,
-            (params, &mut self.m, &mut self.v),
-            grads,
-            target.as_mut().map(|(t, tau)| (t, *tau)),
-        );
+        // SAFETY: the caller's contract is this function's.
+        unsafe {
+            kernels::adam(
+                shards,
+                c,
+                (params, &mut self.m, &mut self.v),
+                grads,
+                target.as_mut().map(|(t, tau)| (t, *tau)),
+            );
+        }
     }
 }
 
 #[cfg(test)]
+#[allow(unsafe_code)]
 mod tests {
     use super::*;
     use tch::Kind;
@@ -85,7 +95,8 @@ mod tests {
             let shards = Shards::new(1);
             for _ in 0..steps {
                 let g = Tensor::run_backward(&[f(&p)], &[&p], false, false).remove(0);
-                opt.update(&shards, &p, &[g], None);
+                // SAFETY: p, g and the moments are this test's alone.
+                unsafe { opt.update(&shards, &p, &[g], None) };
             }
             crate::nets::to_vec(&p)
         };
@@ -116,7 +127,8 @@ mod tests {
             let mut opt = Adam::new(&p, 0.01);
             let shards = Shards::new(threads);
             for _ in 0..3 {
-                opt.update(&shards, &p, &grads, Some((&t, 0.005)));
+                // SAFETY: the tensors are this test's alone.
+                unsafe { opt.update(&shards, &p, &grads, Some((&t, 0.005))) };
             }
             [&p, &t, &opt.m, &opt.v].map(crate::nets::to_vec)
         };

@@ -293,7 +293,13 @@ impl Ptr {
 /// over the shard threads; with `target` `(t, τ)`, also `t ← lerp(t, params, τ)` (PyTorch's
 /// `lerp_`) with the new parameters. Panics unless all are contiguous CPU `f32` tensors of one
 /// length with disjoint memory.
-pub fn adam(
+///
+/// # Safety
+///
+/// `params` (and the target) are written through shared handles: during the call nothing may
+/// read or write their memory, or write the gradients', through any other handle (as for
+/// [`with_memory`]).
+pub unsafe fn adam(
     shards: &Shards,
     c: AdamStep,
     (params, m, v): (&Tensor, &mut Tensor, &mut Tensor),
@@ -363,9 +369,15 @@ pub fn adam_step(
 /// Lends the memory of `reads` (shared) and `writes` (unique) as slices for the duration of `f`,
 /// for the update's passes ([`crate::passes`]). Panics unless every tensor is defined,
 /// contiguous, CPU and `f32`, and every write is disjoint from every other tensor (reads may
-/// share memory). The caller guarantees that no libtorch op writes any of these tensors, or reads
-/// the written ones, while `f` runs.
-pub fn with_memory<R>(
+/// share memory).
+///
+/// # Safety
+///
+/// A `Tensor` is a shared handle: other handles (clones, views, the parameter leaves aliasing
+/// a network's flat storage) may reach the same memory. While `f` runs, nothing may write any
+/// of these tensors' memory through another handle, or read a written one's, on this thread or
+/// another: no libtorch op on them, and no other `with_memory` or [`adam`] over them.
+pub unsafe fn with_memory<R>(
     reads: &[&Tensor],
     writes: &[&Tensor],
     f: impl FnOnce(&[&[f32]], Vec<&mut [f32]>) -> R,
@@ -379,8 +391,8 @@ pub fn with_memory<R>(
         }
     }
     // SAFETY: each memory is a live tensor's (checked above; the tensors outlive `f` because
-    // the caller's borrows of them do), writes overlap nothing else, and per the contract no
-    // libtorch op touches them meanwhile.
+    // the caller's borrows of them do), writes overlap nothing else, and per the function's
+    // contract nothing else touches them meanwhile.
     let (r, w) = unsafe {
         (
             r.iter()
@@ -464,13 +476,17 @@ mod tests {
         let zeros = || Tensor::zeros([8], (Kind::Float, Device::Cpu));
         let (p, mut m, mut v) = (zeros(), zeros(), zeros());
         let mut target = p.shallow_clone();
-        adam(
-            &shards,
-            c,
-            (&p, &mut m, &mut v),
-            &[zeros()],
-            Some((&mut target, 0.5)),
-        );
+        // SAFETY: no other handle is used during the call, which refuses the overlap (the
+        // target aliases the parameters) before it touches any memory.
+        unsafe {
+            adam(
+                &shards,
+                c,
+                (&p, &mut m, &mut v),
+                &[zeros()],
+                Some((&mut target, 0.5)),
+            );
+        }
     }
 
     #[test]
@@ -479,6 +495,7 @@ mod tests {
         let (shards, c) = (Shards::new(1), AdamStep::new(0.1, (0.9, 0.999), 1e-8, 1));
         let zeros = || Tensor::zeros([8], (Kind::Double, Device::Cpu));
         let (p, mut m, mut v) = (zeros(), zeros(), zeros());
-        adam(&shards, c, (&p, &mut m, &mut v), &[zeros()], None);
+        // SAFETY: the tensors are this test's alone, and refused before any access.
+        unsafe { adam(&shards, c, (&p, &mut m, &mut v), &[zeros()], None) };
     }
 }

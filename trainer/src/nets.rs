@@ -132,14 +132,18 @@ impl ParamSet {
 
     /// Converts the values into the bf16 copy, when kept (after anything but the update's
     /// steps has written them).
+    #[allow(unsafe_code)]
     pub fn refresh_half(&mut self) {
         if let Some(h) = self.half.as_deref_mut() {
-            crate::kernels::with_memory(&[&self.flat], &[], |r, _| {
-                crate::kernels::simd(
-                    #[inline(always)]
-                    || crate::bf16::convert(r[0], h),
-                );
-            });
+            // SAFETY: only read, under a unique borrow of the set, and the bf16 copy is a Rust buffer.
+            unsafe {
+                crate::kernels::with_memory(&[&self.flat], &[], |r, _| {
+                    crate::kernels::simd(
+                        #[inline(always)]
+                        || crate::bf16::convert(r[0], h),
+                    );
+                })
+            };
         }
     }
 

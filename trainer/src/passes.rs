@@ -1176,6 +1176,7 @@ pub fn actor_loss_and_gradient(
 }
 
 #[cfg(test)]
+#[allow(unsafe_code)]
 mod tests {
     use super::*;
     use crate::kernels::with_memory;
@@ -1262,36 +1263,39 @@ mod tests {
             let before = to_vec(self.critic.params.flat());
             let mut h = half.then(|| half_copy(self.critic.params.flat()));
             let reads = [&self.obs, &self.act, &self.y];
-            let loss = with_memory(&reads, &[self.critic.params.flat(), &grad], |r, w| {
-                let ws = &mut Workspace::default();
-                let d = &self.dims;
-                let mut w = w.into_iter();
-                let ps = critic_layers(d, w.next().expect("params"));
-                let gs = critic_layers(d, w.next().expect("grad"));
-                let hs = match h.as_deref_mut().map(|h| critic_layers(d, h)) {
-                    Some([a, b]) => [Some(a), Some(b)],
-                    None => [None, None],
-                };
-                let mut seen = Vec::new();
-                let loss = ps
-                    .into_iter()
-                    .zip(gs)
-                    .zip(hs)
-                    .map(|((p, g), h)| {
-                        let mut step = |i: usize, p: &mut [f32], g: &[f32]| {
-                            assert_eq!(p.len(), g.len());
-                            seen.push(i);
-                        };
-                        let c = CriticSlices { p, h, g };
-                        critic_loss_and_gradient(d, c, (r[0], r[1], r[2]), batch, ws, &mut step)
-                    })
-                    .sum();
-                // Every parameter of each critic is offered to the optimiser once.
-                seen.sort_unstable();
-                let n = d.sizes(true).len();
-                assert_eq!(seen, (0..n).flat_map(|i| [i, i]).collect::<Vec<_>>());
-                loss
-            });
+            // SAFETY: the case's tensors are this test's alone.
+            let loss = unsafe {
+                with_memory(&reads, &[self.critic.params.flat(), &grad], |r, w| {
+                    let ws = &mut Workspace::default();
+                    let d = &self.dims;
+                    let mut w = w.into_iter();
+                    let ps = critic_layers(d, w.next().expect("params"));
+                    let gs = critic_layers(d, w.next().expect("grad"));
+                    let hs = match h.as_deref_mut().map(|h| critic_layers(d, h)) {
+                        Some([a, b]) => [Some(a), Some(b)],
+                        None => [None, None],
+                    };
+                    let mut seen = Vec::new();
+                    let loss = ps
+                        .into_iter()
+                        .zip(gs)
+                        .zip(hs)
+                        .map(|((p, g), h)| {
+                            let mut step = |i: usize, p: &mut [f32], g: &[f32]| {
+                                assert_eq!(p.len(), g.len());
+                                seen.push(i);
+                            };
+                            let c = CriticSlices { p, h, g };
+                            critic_loss_and_gradient(d, c, (r[0], r[1], r[2]), batch, ws, &mut step)
+                        })
+                        .sum();
+                    // Every parameter of each critic is offered to the optimiser once.
+                    seen.sort_unstable();
+                    let n = d.sizes(true).len();
+                    assert_eq!(seen, (0..n).flat_map(|i| [i, i]).collect::<Vec<_>>());
+                    loss
+                })
+            };
             assert_eq!(to_vec(self.critic.params.flat()), before);
             // The bf16 copy is refreshed from the (unchanged) parameters after each step.
             if let Some(h) = h {
@@ -1308,20 +1312,23 @@ mod tests {
                 self.critic.params.flat(),
                 &self.obs,
             ];
-            let loss = with_memory(&reads, &[&grad], |r, mut g| {
-                let ws = &mut Workspace::default();
-                let nets = (
-                    Flat {
-                        f: r[0],
-                        h: ha.as_deref(),
-                    },
-                    Flat {
-                        f: r[1],
-                        h: hc.as_deref(),
-                    },
-                );
-                actor_loss_and_gradient(&self.dims, nets, r[2], batch, g[0], ws)
-            });
+            // SAFETY: the case's tensors are this test's alone.
+            let loss = unsafe {
+                with_memory(&reads, &[&grad], |r, mut g| {
+                    let ws = &mut Workspace::default();
+                    let nets = (
+                        Flat {
+                            f: r[0],
+                            h: ha.as_deref(),
+                        },
+                        Flat {
+                            f: r[1],
+                            h: hc.as_deref(),
+                        },
+                    );
+                    actor_loss_and_gradient(&self.dims, nets, r[2], batch, g[0], ws)
+                })
+            };
             (loss, grad)
         }
 
@@ -1352,29 +1359,32 @@ mod tests {
                 &self.y,
                 flags,
             ];
-            with_memory(&reads, &[], |r, _| {
-                let ws = &mut Workspace::default();
-                let actor = Flat {
-                    f: r[0],
-                    h: ha.as_deref(),
-                };
-                let critics = Flat {
-                    f: r[1],
-                    h: hc.as_deref(),
-                };
-                act(&self.dims, actor, r[2], ws, &mut out);
-                let input = (r[4], r[5], r[5]);
-                target(
-                    &self.dims,
-                    rule,
-                    (actor, critics),
-                    r[2],
-                    r[3],
-                    input,
-                    ws,
-                    &mut y,
-                );
-            });
+            // SAFETY: the case's tensors are this test's alone.
+            unsafe {
+                with_memory(&reads, &[], |r, _| {
+                    let ws = &mut Workspace::default();
+                    let actor = Flat {
+                        f: r[0],
+                        h: ha.as_deref(),
+                    };
+                    let critics = Flat {
+                        f: r[1],
+                        h: hc.as_deref(),
+                    };
+                    act(&self.dims, actor, r[2], ws, &mut out);
+                    let input = (r[4], r[5], r[5]);
+                    target(
+                        &self.dims,
+                        rule,
+                        (actor, critics),
+                        r[2],
+                        r[3],
+                        input,
+                        ws,
+                        &mut y,
+                    );
+                })
+            };
             (out, y)
         }
     }
@@ -1438,15 +1448,18 @@ mod tests {
         for layout in layouts() {
             let c = case(layout, 5, 7);
             let mut out = vec![0.0f32; 10];
-            with_memory(&[c.actor.params.flat(), &c.obs], &[], |r, _| {
-                act(
-                    &c.dims,
-                    Flat::f32(r[0]),
-                    r[1],
-                    &mut Workspace::default(),
-                    &mut out,
-                );
-            });
+            // SAFETY: the case's tensors are this test's alone.
+            unsafe {
+                with_memory(&[c.actor.params.flat(), &c.obs], &[], |r, _| {
+                    act(
+                        &c.dims,
+                        Flat::f32(r[0]),
+                        r[1],
+                        &mut Workspace::default(),
+                        &mut out,
+                    );
+                })
+            };
             let want = c.actor.forward(&c.state());
             assert_close(&Tensor::from_slice(&out).view([5, 2]), &want);
         }
@@ -1490,19 +1503,22 @@ mod tests {
                     &term,
                     &trunc,
                 ];
-                with_memory(&reads, &[], |r, _| {
-                    let ws = &mut Workspace::default();
-                    target(
-                        &c.dims,
-                        rule,
-                        (Flat::f32(r[0]), Flat::f32(r[1])),
-                        r[2],
-                        r[3],
-                        (r[4], r[5], r[6]),
-                        ws,
-                        &mut y,
-                    );
-                });
+                // SAFETY: the case's tensors are this test's alone.
+                unsafe {
+                    with_memory(&reads, &[], |r, _| {
+                        let ws = &mut Workspace::default();
+                        target(
+                            &c.dims,
+                            rule,
+                            (Flat::f32(r[0]), Flat::f32(r[1])),
+                            r[2],
+                            r[3],
+                            (r[4], r[5], r[6]),
+                            ws,
+                            &mut y,
+                        );
+                    })
+                };
                 let s = c.state();
                 let a = (c.actor.forward(&s) + noise.clamp(-0.1, 0.1)).clamp(-1.0, 1.0);
                 let q = c.critic.forward(&s, &a).amin(0, false);

@@ -97,6 +97,7 @@ impl Replay {
     /// As many transitions as `b` has rows, drawn as [`sample`](Self::sample) draws them, into
     /// `b`'s tensors: the update loop's path, which allocates nothing. Panics unless `b` was
     /// made for this buffer's observation length, or when the buffer is empty.
+    #[allow(unsafe_code)]
     pub fn sample_into(&self, b: &mut Batch, rng: &mut ChaCha8Rng) {
         let (n, d) = (b.rows(), self.dim);
         assert!(self.len > 0, "sampling an empty replay buffer");
@@ -105,19 +106,23 @@ impl Replay {
             [n as i64, d as i64],
             "a batch for observations of another length"
         );
-        kernels::with_memory(&[], &b.fields(), |_, w| {
-            let [obs, act, rew, next_obs, term, trunc]: [&mut [f32]; 6] =
-                w.try_into().expect("six fields");
-            for r in 0..n {
-                let i = rng.random_range(0..self.len);
-                obs[r * d..(r + 1) * d].copy_from_slice(&self.obs[i * d..(i + 1) * d]);
-                next_obs[r * d..(r + 1) * d].copy_from_slice(&self.next_obs[i * d..(i + 1) * d]);
-                act[r * 2..r * 2 + 2].copy_from_slice(&self.act[i * 2..i * 2 + 2]);
-                rew[r] = self.rew[i];
-                term[r] = self.terminated[i];
-                trunc[r] = self.truncated[i];
-            }
-        });
+        // SAFETY: the batch's fields are written under a unique borrow of the batch, and nothing else holds them.
+        unsafe {
+            kernels::with_memory(&[], &b.fields(), |_, w| {
+                let [obs, act, rew, next_obs, term, trunc]: [&mut [f32]; 6] =
+                    w.try_into().expect("six fields");
+                for r in 0..n {
+                    let i = rng.random_range(0..self.len);
+                    obs[r * d..(r + 1) * d].copy_from_slice(&self.obs[i * d..(i + 1) * d]);
+                    next_obs[r * d..(r + 1) * d]
+                        .copy_from_slice(&self.next_obs[i * d..(i + 1) * d]);
+                    act[r * 2..r * 2 + 2].copy_from_slice(&self.act[i * 2..i * 2 + 2]);
+                    rew[r] = self.rew[i];
+                    term[r] = self.terminated[i];
+                    trunc[r] = self.truncated[i];
+                }
+            })
+        };
     }
 }
 

@@ -77,6 +77,8 @@ pub struct Agent {
     actor_grads: Vec<Tensor>,
 }
 
+// The update lends the agent's tensors to the passes (`kernels::with_memory`).
+#[allow(unsafe_code)]
 impl Agent {
     /// A fresh agent; initial weights drawn from `rng` (actor first, then the critics); the targets
     /// start as exact copies.
@@ -176,9 +178,12 @@ impl Agent {
         let mut out = vec![0.0f32; 2 * n];
         let mut ws = lock(&self.workspaces[0]);
         let h = self.actor.params.half();
-        kernels::with_memory(&[self.actor.params.flat()], &[], |r, _| {
-            passes::act(&self.dims, Flat { f: r[0], h }, obs, &mut ws, &mut out);
-        });
+        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
+        unsafe {
+            kernels::with_memory(&[self.actor.params.flat()], &[], |r, _| {
+                passes::act(&self.dims, Flat { f: r[0], h }, obs, &mut ws, &mut out);
+            })
+        };
         out
     }
 
@@ -202,18 +207,21 @@ impl Agent {
             self.actor_target.params.half(),
             self.critic_target.params.half(),
         );
-        kernels::with_memory(&reads, &[], |r, _| {
-            passes::target(
-                &self.dims,
-                self.target_rule(),
-                (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
-                r[2],
-                r[3],
-                (r[4], r[5], r[6]),
-                &mut ws,
-                &mut y,
-            );
-        });
+        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
+        unsafe {
+            kernels::with_memory(&reads, &[], |r, _| {
+                passes::target(
+                    &self.dims,
+                    self.target_rule(),
+                    (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
+                    r[2],
+                    r[3],
+                    (r[4], r[5], r[6]),
+                    &mut ws,
+                    &mut y,
+                );
+            })
+        };
         Tensor::from_slice(&y).view([rows as i64, 1])
     }
 
@@ -236,36 +244,45 @@ impl Agent {
         let mut a2 = vec![0.0f32; 2 * batch];
         let reads = [self.actor_target.params.flat(), &b.next_obs, noise];
         let h = self.actor_target.params.half();
-        kernels::with_memory(&reads, &[], |r, _| {
-            let out = shard_parts(&mut a2, &ranges, 2);
-            let actor = Flat { f: r[0], h };
-            self.shards.each(&|i| {
-                let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
-                let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], 2));
-                passes::target_actions(d, rule, actor, input, &mut ws, &mut out);
-                Some(())
-            });
-        });
+        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
+        unsafe {
+            kernels::with_memory(&reads, &[], |r, _| {
+                let out = shard_parts(&mut a2, &ranges, 2);
+                let actor = Flat { f: r[0], h };
+                self.shards.each(&|i| {
+                    let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
+                    let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], 2));
+                    passes::target_actions(d, rule, actor, input, &mut ws, &mut out);
+                    Some(())
+                });
+            })
+        };
         // Each target critic on the whole minibatch, one critic per thread.
         let mut q = [vec![0.0f32; batch], vec![0.0f32; batch]];
         let reads = [self.critic_target.params.flat(), &b.next_obs];
         let h = self.critic_target.params.half();
-        kernels::with_memory(&reads, &[], |r, _| {
-            let critics = passes::critic_nets(d, Flat { f: r[0], h });
-            let q: Vec<Mutex<&mut Vec<f32>>> = q.iter_mut().map(Mutex::new).collect();
-            self.shards.each(&|i| {
-                let mut ws = lock(ws.get(i)?);
-                for c in critics_of(i, n) {
-                    passes::target_q(d, &critics[c], (r[1], &a2), &mut ws, &mut lock(&q[c]));
-                }
-                Some(())
-            });
-        });
+        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
+        unsafe {
+            kernels::with_memory(&reads, &[], |r, _| {
+                let critics = passes::critic_nets(d, Flat { f: r[0], h });
+                let q: Vec<Mutex<&mut Vec<f32>>> = q.iter_mut().map(Mutex::new).collect();
+                self.shards.each(&|i| {
+                    let mut ws = lock(ws.get(i)?);
+                    for c in critics_of(i, n) {
+                        passes::target_q(d, &critics[c], (r[1], &a2), &mut ws, &mut lock(&q[c]));
+                    }
+                    Some(())
+                });
+            })
+        };
         let mut y = vec![0.0f32; batch];
         let flags = [&b.rew, &b.terminated, &b.truncated];
-        kernels::with_memory(&flags, &[], |r, _| {
-            passes::td_target(rule, (r[0], r[1], r[2]), (&q[0], &q[1]), &mut y);
-        });
+        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
+        unsafe {
+            kernels::with_memory(&flags, &[], |r, _| {
+                passes::td_target(rule, (r[0], r[1], r[2]), (&q[0], &q[1]), &mut y);
+            })
+        };
         // Each critic's loss, whole-minibatch gradient and Adam step, one critic per thread: the
         // step reads the gradient on the thread that wrote it. On policy-delay steps the target
         // critics move too, in the same pass: the critics do not change between their step and
@@ -283,68 +300,71 @@ impl Agent {
             target,
             &self.critic_grad,
         ];
-        let critic_loss = kernels::with_memory(&[&b.obs, &b.act], &writes, |r, w| {
-            let mut w = w.into_iter().map(|w| passes::critic_layers(d, w));
-            let mut next = || w.next().expect("five flat tensors");
-            let (p, m, v, t, g) = (next(), next(), next(), next(), next());
-            let (ph, th) = (halves(d, critic_h), halves(d, target_h));
-            let per_critic: Vec<Mutex<Option<CriticJob<'_>>>> = p
-                .into_iter()
-                .zip(m)
-                .zip(v)
-                .zip(t)
-                .zip(g)
-                .zip(ph.into_iter().zip(th))
-                .map(|(((((p, m), v), t), g), (ph, th))| {
-                    Mutex::new(Some(CriticJob {
-                        c: CriticSlices { p, h: ph, g },
-                        m,
-                        v,
-                        t,
-                        th,
-                    }))
-                })
-                .collect();
-            let out = self.shards.each(&|i| {
-                let mut ws = lock(ws.get(i)?);
-                let losses: Vec<(usize, f64)> = critics_of(i, n)
-                    .filter_map(|c| {
-                        let job = lock(&per_critic[c]).take()?;
-                        let th: Vec<Option<&mut [u16]>> = match job.th {
-                            Some(th) => th.parts().into_iter().map(Some).collect(),
-                            None => (0..8).map(|_| None).collect(),
-                        };
-                        let mut state: Vec<_> = job
-                            .m
-                            .parts()
-                            .into_iter()
-                            .zip(job.v.parts())
-                            .zip(job.t.parts())
-                            .zip(th)
-                            .collect();
-                        let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
-                            let (((m, v), t), th) = &mut state[i];
-                            let target = delayed.then_some((&mut **t, tau));
-                            kernels::adam_step(step, (p, m, v), &[g], target);
-                            // The target critic's bf16 copy follows its Polyak step.
-                            if let (true, Some(th)) = (delayed, th.as_deref_mut()) {
-                                crate::bf16::convert(t, th);
-                            }
-                        };
-                        let input = (r[0], r[1], &y[..]);
-                        let loss = passes::critic_loss_and_gradient(
-                            d, job.c, input, batch, &mut ws, &mut adam,
-                        );
-                        Some((c, loss))
+        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
+        let critic_loss = unsafe {
+            kernels::with_memory(&[&b.obs, &b.act], &writes, |r, w| {
+                let mut w = w.into_iter().map(|w| passes::critic_layers(d, w));
+                let mut next = || w.next().expect("five flat tensors");
+                let (p, m, v, t, g) = (next(), next(), next(), next(), next());
+                let (ph, th) = (halves(d, critic_h), halves(d, target_h));
+                let per_critic: Vec<Mutex<Option<CriticJob<'_>>>> = p
+                    .into_iter()
+                    .zip(m)
+                    .zip(v)
+                    .zip(t)
+                    .zip(g)
+                    .zip(ph.into_iter().zip(th))
+                    .map(|(((((p, m), v), t), g), (ph, th))| {
+                        Mutex::new(Some(CriticJob {
+                            c: CriticSlices { p, h: ph, g },
+                            m,
+                            v,
+                            t,
+                            th,
+                        }))
                     })
                     .collect();
-                Some(losses)
-            });
-            // Summed in critic order, whatever thread ran which.
-            let mut losses: Vec<(usize, f64)> = out.into_iter().flatten().flatten().collect();
-            losses.sort_by_key(|l| l.0);
-            losses.iter().map(|l| l.1).sum::<f64>()
-        });
+                let out = self.shards.each(&|i| {
+                    let mut ws = lock(ws.get(i)?);
+                    let losses: Vec<(usize, f64)> = critics_of(i, n)
+                        .filter_map(|c| {
+                            let job = lock(&per_critic[c]).take()?;
+                            let th: Vec<Option<&mut [u16]>> = match job.th {
+                                Some(th) => th.parts().into_iter().map(Some).collect(),
+                                None => (0..8).map(|_| None).collect(),
+                            };
+                            let mut state: Vec<_> = job
+                                .m
+                                .parts()
+                                .into_iter()
+                                .zip(job.v.parts())
+                                .zip(job.t.parts())
+                                .zip(th)
+                                .collect();
+                            let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
+                                let (((m, v), t), th) = &mut state[i];
+                                let target = delayed.then_some((&mut **t, tau));
+                                kernels::adam_step(step, (p, m, v), &[g], target);
+                                // The target critic's bf16 copy follows its Polyak step.
+                                if let (true, Some(th)) = (delayed, th.as_deref_mut()) {
+                                    crate::bf16::convert(t, th);
+                                }
+                            };
+                            let input = (r[0], r[1], &y[..]);
+                            let loss = passes::critic_loss_and_gradient(
+                                d, job.c, input, batch, &mut ws, &mut adam,
+                            );
+                            Some((c, loss))
+                        })
+                        .collect();
+                    Some(losses)
+                });
+                // Summed in critic order, whatever thread ran which.
+                let mut losses: Vec<(usize, f64)> = out.into_iter().flatten().flatten().collect();
+                losses.sort_by_key(|l| l.0);
+                losses.iter().map(|l| l.1).sum::<f64>()
+            })
+        };
         let mut stats = UpdateStats {
             critic_loss,
             actor_loss: None,
@@ -353,31 +373,38 @@ impl Agent {
             let reads = [self.actor.params.flat(), self.critic.params.flat(), &b.obs];
             let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
             let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
-            let actor_loss = kernels::with_memory(&reads, &grads, |r, grads| {
-                let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
-                let out = self.shards.each(&|i| {
-                    // A minibatch smaller than the thread count leaves some threads no rows.
-                    let range = *ranges.get(i)?;
-                    let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
-                    let obs = shard(r[2], range, d.obs);
-                    let loss = passes::actor_loss_and_gradient(
-                        d,
-                        (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
-                        obs,
-                        batch,
-                        &mut g,
-                        &mut ws,
-                    );
-                    Some(loss)
-                });
-                out.into_iter().flatten().sum::<f64>()
-            });
-            self.actor_opt.update(
-                &self.shards,
-                self.actor.params.flat(),
-                &self.actor_grads[..ranges.len()],
-                Some((self.actor_target.params.flat(), self.cfg.tau)),
-            );
+            // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
+            let actor_loss = unsafe {
+                kernels::with_memory(&reads, &grads, |r, grads| {
+                    let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
+                    let out = self.shards.each(&|i| {
+                        // A minibatch smaller than the thread count leaves some threads no rows.
+                        let range = *ranges.get(i)?;
+                        let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
+                        let obs = shard(r[2], range, d.obs);
+                        let loss = passes::actor_loss_and_gradient(
+                            d,
+                            (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
+                            obs,
+                            batch,
+                            &mut g,
+                            &mut ws,
+                        );
+                        Some(loss)
+                    });
+                    out.into_iter().flatten().sum::<f64>()
+                })
+            };
+            // SAFETY: the actor, its target and the gradients are the agent's own, and no
+            // other handle touches them during the step.
+            unsafe {
+                self.actor_opt.update(
+                    &self.shards,
+                    self.actor.params.flat(),
+                    &self.actor_grads[..ranges.len()],
+                    Some((self.actor_target.params.flat(), self.cfg.tau)),
+                );
+            }
             self.actor.params.refresh_half();
             self.actor_target.params.refresh_half();
             stats.actor_loss = Some(actor_loss);

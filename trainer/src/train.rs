@@ -502,9 +502,12 @@ struct PolicyState {
 /// one tensor per parameter (`actor.l1.w`, …, weights `[in, out]`) and, in the metadata, the
 /// config and the input layout: enough to act and evaluate, a few hundred KB, no critics,
 /// optimiser state or replay buffer. `probe.obs` and `probe.actions` hold 16 observations and
-/// the actor's outputs on them (in `[-1, 1]²`), for checking another implementation.
+/// the actor's outputs on them (in `[-1, 1]²`), for checking another implementation: computed
+/// in `f32`, whatever precision the run trained in (the weights are `f32` either way; a bf16
+/// run acts with bf16 products, which round differently by up to about 1 %).
 pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
-    let (agent, cfg, episodes) = read_actor(checkpoint)?;
+    let (mut agent, cfg, episodes) = read_actor(checkpoint)?;
+    agent.set_precision(crate::config::Precision::F32);
     let mut t = Tensors::new();
     for (name, view) in agent
         .actor

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use tokio::sync::mpsc;
@@ -16,19 +16,7 @@ use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
 mod common;
-use common::BIN;
-
-struct Server {
-    child: Child,
-    url: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use common::{BIN, Server};
 
 fn start(tokens: &std::path::Path) -> Server {
     let (child, addr) = common::spawn(
@@ -43,6 +31,7 @@ fn start(tokens: &std::path::Path) -> Server {
     Server {
         child,
         url: format!("http://{addr}"),
+        metrics: None,
     }
 }
 

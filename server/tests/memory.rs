@@ -6,7 +6,7 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
@@ -18,20 +18,7 @@ use uavdc_proto::v1::session_response::Kind as Rs;
 use uavdc_server::registry::estimate_group;
 
 mod common;
-use common::BIN;
-
-/// A spawned `env-server`, killed when dropped.
-struct Server {
-    child: Child,
-    url: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use common::{BIN, Server};
 
 fn start(args: &[&str], env: &[(&str, String)]) -> Server {
     let mut all = vec!["--addr", "127.0.0.1:0", "--log", "warn"];
@@ -44,6 +31,7 @@ fn start(args: &[&str], env: &[(&str, String)]) -> Server {
     Server {
         child,
         url: format!("http://{addr}"),
+        metrics: None,
     }
 }
 

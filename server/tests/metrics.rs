@@ -9,7 +9,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -19,21 +19,7 @@ use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
 mod common;
-use common::BIN;
-
-/// A spawned `env-server`, killed when dropped.
-struct Server {
-    child: Child,
-    url: String,
-    metrics: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use common::{BIN, Server};
 
 fn start(args: &[&str], env: &[(&str, &str)]) -> Server {
     let mut all = vec!["--addr", "127.0.0.1:0", "--log", "warn"];
@@ -43,7 +29,7 @@ fn start(args: &[&str], env: &[(&str, &str)]) -> Server {
     Server {
         child,
         url: format!("http://{addr}"),
-        metrics,
+        metrics: Some(metrics),
     }
 }
 
@@ -296,7 +282,7 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         ("uavdc_memory_estimate_bytes", "gauge", Some("bytes")),
         ("uavdc_memory_budget_bytes", "gauge", Some("bytes")),
     ];
-    let m = scrape(&server.metrics);
+    let m = scrape(server.metrics_url());
     // Families without a sample yet (no call made) are left out.
     let mut names: Vec<&str> = m.families.keys().map(String::as_str).collect();
     names.sort_unstable();
@@ -327,7 +313,7 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
             .unwrap_err();
         assert_eq!(e.code(), tonic::Code::NotFound, "{e}");
 
-        let m = scrape(&server.metrics);
+        let m = scrape(server.metrics_url());
         assert_eq!(m.scalar("uavdc_groups"), 1.0);
         assert_eq!(m.scalar("uavdc_lanes"), 2.0);
         assert_eq!(m.scalar("uavdc_sessions"), 0.0);
@@ -380,7 +366,7 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         };
         assert_eq!(e.code, tonic::Code::InvalidArgument as i32, "{e:?}");
 
-        let m = scrape(&server.metrics);
+        let m = scrape(server.metrics_url());
         assert_eq!(m.scalar("uavdc_sessions"), 1.0);
         assert_eq!(m.scalar("uavdc_groups"), 2.0);
         assert_eq!(m.scalar("uavdc_lanes"), 5.0);
@@ -402,7 +388,7 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         assert!(replies.message().await.unwrap().is_none());
     });
 
-    let m = scrape(&server.metrics);
+    let m = scrape(server.metrics_url());
     // Every family now, each with its type and unit; no token check, so no auth failures.
     assert_eq!(m.families.len(), kinds.len(), "{:?}", m.families.keys());
     for (name, kind, unit) in kinds {
@@ -495,7 +481,7 @@ fn refused_tokens_are_counted_by_reason_and_the_endpoint_needs_none() {
             .collect::<BTreeMap<_, _>>()
     };
     // With tokens, every reason is there from the start, at 0.
-    let m = scrape(&server.metrics);
+    let m = scrape(server.metrics_url());
     assert_eq!(failures(&m), reasons([0.0; 3]));
     assert!(m.calls().is_empty());
     runtime().block_on(async {
@@ -546,7 +532,7 @@ fn refused_tokens_are_counted_by_reason_and_the_endpoint_needs_none() {
             .into_inner();
         assert_eq!(h.status, 1, "SERVING");
     });
-    let m = scrape(&server.metrics);
+    let m = scrape(server.metrics_url());
     assert_eq!(
         m.calls(),
         calls(&[
@@ -565,7 +551,7 @@ fn refused_tokens_are_counted_by_reason_and_the_endpoint_needs_none() {
             .all(|(n, _)| n != "uavdc_memory_budget_bytes")
     );
     // Only /metrics is served.
-    let other = server.metrics.replace("/metrics", "/other");
+    let other = server.metrics_url().replace("/metrics", "/other");
     assert_eq!(get(&other).0, 404);
     std::fs::remove_dir_all(&dir).unwrap();
 }

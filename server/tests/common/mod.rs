@@ -9,6 +9,31 @@ use std::process::{Child, Command, Stdio};
 /// The binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_env-server");
 
+/// A spawned `env-server`, killed (and reaped) when dropped.
+pub struct Server {
+    pub child: Child,
+    /// Its gRPC URL, `http://ADDR`.
+    pub url: String,
+    /// Its metrics URL, when started with `--metrics-addr`.
+    pub metrics: Option<String>,
+}
+
+impl Server {
+    /// The metrics URL; panics for a server started without `--metrics-addr`.
+    pub fn metrics_url(&self) -> &str {
+        self.metrics
+            .as_deref()
+            .expect("a server started with --metrics-addr")
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 /// Starts `env-server` with `args` (and `stderr` as given) and returns it with the address it
 /// printed on its one stdout line.
 pub fn spawn<I, S>(args: I, stderr: Stdio) -> (Child, String)

@@ -141,10 +141,7 @@ fn main() {
                     ts.push(Instant::now());
                     let mut next = || passes::critic_layers(&d, w.next().expect("writes"));
                     let (ps, ms, vs, gs) = (next(), next(), next(), next());
-                    let hs: Vec<_> = match critic_h.map(|h| passes::critic_layers(&d, h)) {
-                        Some([a, b]) => vec![Some(a), Some(b)],
-                        None => vec![None, None],
-                    };
+                    let hs = passes::critic_halves(&d, critic_h);
                     let each = ps.into_iter().zip(ms).zip(vs).zip(gs).zip(hs).enumerate();
                     for (c, ((((p, m), v), g), h)) in each {
                         if critics.contains(&c) {

@@ -231,6 +231,17 @@ pub fn critic_layers<T: Split>(d: &Dims, flat: T) -> [Layers<T>; 2] {
     [Layers::new(q1, d.spread), Layers::new(q2, d.spread)]
 }
 
+/// Q1's and Q2's parts of both critics' flat bf16 copy, when there is one (else none for either).
+pub fn critic_halves<'a>(
+    d: &Dims,
+    flat: Option<&'a mut [u16]>,
+) -> [Option<Layers<&'a mut [u16]>>; 2] {
+    match flat.map(|h| critic_layers(d, h)) {
+        Some([a, b]) => [Some(a), Some(b)],
+        None => [None, None],
+    }
+}
+
 /// One parameter as a pass reads it: its `f32` values and, when the products run in bf16, its
 /// bf16 copy (refreshed by the optimiser after each step, see [`crate::td3`]).
 #[derive(Clone, Copy, Debug)]
@@ -1271,10 +1282,7 @@ mod tests {
                     let mut w = w.into_iter();
                     let ps = critic_layers(d, w.next().expect("params"));
                     let gs = critic_layers(d, w.next().expect("grad"));
-                    let hs = match h.as_deref_mut().map(|h| critic_layers(d, h)) {
-                        Some([a, b]) => [Some(a), Some(b)],
-                        None => [None, None],
-                    };
+                    let hs = critic_halves(d, h.as_deref_mut());
                     let mut seen = Vec::new();
                     let loss = ps
                         .into_iter()

@@ -306,7 +306,10 @@ impl Agent {
                 let mut w = w.into_iter().map(|w| passes::critic_layers(d, w));
                 let mut next = || w.next().expect("five flat tensors");
                 let (p, m, v, t, g) = (next(), next(), next(), next(), next());
-                let (ph, th) = (halves(d, critic_h), halves(d, target_h));
+                let (ph, th) = (
+                    passes::critic_halves(d, critic_h),
+                    passes::critic_halves(d, target_h),
+                );
                 let per_critic: Vec<Mutex<Option<CriticJob<'_>>>> = p
                     .into_iter()
                     .zip(m)
@@ -421,14 +424,6 @@ struct CriticJob<'a> {
     v: Layers<&'a mut [f32]>,
     t: Layers<&'a mut [f32]>,
     th: Option<Layers<&'a mut [u16]>>,
-}
-
-/// Q1's and Q2's parts of both critics' flat bf16 copy, when there is one.
-fn halves<'a>(d: &Dims, flat: Option<&'a mut [u16]>) -> [Option<Layers<&'a mut [u16]>>; 2] {
-    match flat.map(|h| passes::critic_layers(d, h)) {
-        Some([a, b]) => [Some(a), Some(b)],
-        None => [None, None],
-    }
 }
 
 /// The critics (0: Q1, 1: Q2) that thread `i` of `n` runs.

@@ -10,12 +10,18 @@ echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy"
 cargo clippy --locked --workspace --all-targets -- -D warnings
-echo "== cargo build -p uavdc-server (no libtorch needed)"
+echo "== cargo build -p uavdc-server, and the client's env-demo (no libtorch needed)"
 cargo build --locked --release -p uavdc-server --bins
+cargo build --locked --release -p uavdc-client --features embedded --example env-demo
+echo "== the Rust client depends on neither the server crate nor libtorch"
+if cargo tree --locked -p uavdc-client -e normal --prefix none | grep -E '^(uavdc-server|uavdc-sim|tch|torch-sys) '; then
+  echo "uavdc-client (without its embedded feature) must not depend on the crates above" >&2
+  exit 1
+fi
 echo "== cargo test"
 cargo test --locked --workspace
-echo "== ruff check (client-py, docker/tests, scripts)"
-(cd client-py && ../.venv/bin/ruff check . ../docker/tests ../scripts)
+echo "== ruff check (client-py, docker/tests, scripts, trainer/bench)"
+(cd client-py && ../.venv/bin/ruff check . ../docker/tests ../scripts ../trainer/bench)
 echo "== pytest client-py"
 (cd client-py && UAVDC_ENV_SERVER="$PWD/../target/release/env-server" ../.venv/bin/python -m pytest -q)
 echo "== docker: images, containers, compose and Kubernetes manifests"

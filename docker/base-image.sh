@@ -7,7 +7,7 @@
 #                               --variant=minbase bookworm` root file system, trimmed like the
 #                               official slim image, `docker import`ed under that tag.
 #   rust:1.95-slim-bookworm     (only with --builder) builder base of docker/builder.Dockerfile,
-#                               used by `docker/build.sh --in-docker`: the same minbase plus gcc
+#                               used by `docker/build.sh --in-docker`: the same minbase plus gcc, make
 #                               and libc6-dev, with the host's rustup toolchain (rustc, cargo,
 #                               rust-std; no docs) under /usr/local/rust and cargo on PATH as in
 #                               the official image (CARGO_HOME=/usr/local/cargo).
@@ -147,7 +147,8 @@ if [[ $builder == 1 ]] && need "$RUST_IMAGE"; then
     log "host rustc is $have but $RUST_IMAGE wants $want; set UAVDC_RUST_IMAGE or the toolchain"
     exit 1
   fi
-  bootstrap "$WORK/rust" --include=gcc,libc6-dev
+  # make: tikv-jemalloc-sys (env-server's allocator) builds jemalloc with configure + make.
+  bootstrap "$WORK/rust" --include=gcc,libc6-dev,make
   slim "$WORK/rust"
   log "copying toolchain $toolchain (rustc $have)"
   mkdir -p "$WORK/rust/usr/local/rust" "$WORK/rust/usr/local/cargo/bin"

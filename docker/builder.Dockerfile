@@ -17,6 +17,10 @@ WORKDIR /src
 ENV CARGO_NET_OFFLINE=true \
     CARGO_TERM_COLOR=never \
     CARGO_INCREMENTAL=0
+# env-server's allocator (tikv-jemalloc-sys) builds jemalloc with make, which the official slim
+# image lacks (base-image.sh --builder includes it).
+RUN command -v make >/dev/null || { apt-get update -qq \
+      && apt-get install -y -qq --no-install-recommends make && rm -rf /var/lib/apt/lists/*; }
 RUN set -eux; \
     mkdir -p "$CARGO_HOME"; \
     printf '[source.crates-io]\nreplace-with = "vendored"\n\n[source.vendored]\ndirectory = "/vendor"\n' \

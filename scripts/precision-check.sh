@@ -3,7 +3,8 @@
 # bf16"): the paper's configuration at K = 25, 1680 episodes, trained in f32 and in bf16 with the
 # same trainer seed, for each seed given. Runs go to results/precision/k25-<precision>[-seed<S>]
 # (seed 0 without the suffix), one at a time; a finished run (its stop.json) is skipped, an
-# interrupted one resumed from its checkpoint. Each finished run is evaluated next to the
+# interrupted one resumed from its checkpoint, and one shipped already (models/precision-<run>/
+# with its stop.json) is not trained again. Each finished run is evaluated next to the
 # baselines and shipped as models/precision-<run>/, and the summary of all runs is printed.
 # Usage: scripts/precision-check.sh [SEED ...]   (default: 0 1)
 # Environment: TRAINER (default target/release/trainer), THREADS (update threads, default 1).
@@ -22,6 +23,12 @@ for seed in "$@"; do
       name="$name-seed$seed"
     fi
     dir="results/precision/$name"
+    if [[ -f models/precision-$name/stop.json && ! -f $dir/stop.json ]]; then
+      # Shipped by an earlier machine: its model folder carries the curve and the evaluation.
+      echo "== $name: shipped already in models/precision-$name"
+      runs+=("models/precision-$name")
+      continue
+    fi
     runs+=("$dir")
     if [[ -f $dir/stop.json ]]; then
       echo "== $name: finished already"

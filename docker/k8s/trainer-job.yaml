@@ -1,12 +1,16 @@
-# A training run as a Kubernetes Job, spreading its lanes over the three env-servers of
-# env-server.yaml by their per-pod DNS names (StatefulSet + headless Service). The image
-# uavdc/trainer:latest is built by `docker/build.sh --trainer`.
+# A training run as a Kubernetes Job, spreading its lanes over every env-server behind the headless
+# Service of env-server.yaml: `--env dns:///env-server.<namespace>.svc:50051` resolves every ready
+# pod's address and the trainer re-resolves it every 30 s and whenever no usable server is left,
+# so servers that come and go are followed (a server that leaves has its lanes rebuilt exactly on
+# the others). The image uavdc/trainer:latest is built by `docker/build.sh --trainer`.
 #
 #   kubectl apply -f docker/k8s/env-server.yaml
 #   kubectl apply -f docker/k8s/trainer-job.yaml
 #   kubectl logs -f job/trainer
 #
-# With more env-server replicas, add one `--env` per pod (and to the wait loop); see SCALING.md.
+# With more env-server replicas nothing here changes but MIN_ENV_SERVERS (how many the trainer
+# waits for before it starts: lanes are spread over the servers listed then); see SCALING.md.
+# The trainer sends the first token of the env-servers' Secret env-server-tokens.
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
@@ -47,17 +51,27 @@ spec:
         seccompProfile:
           type: RuntimeDefault
       initContainers:
-        # Waits until every env-server answers grpc.health.v1 SERVING (health-probe ships in the
-        # env-server image).
+        # Waits until the headless Service lists MIN_ENV_SERVERS addresses (it lists ready pods
+        # only: readiness is grpc.health.v1 SERVING; getent ships in the env-server image).
         - name: wait-for-env-servers
           image: uavdc/env-server:latest
           imagePullPolicy: IfNotPresent
+          env:
+            - name: POD_NAMESPACE
+              valueFrom:
+                fieldRef:
+                  fieldPath: metadata.namespace
+            - name: ENV_SERVICE
+              value: env-server.$(POD_NAMESPACE).svc
+            # The StatefulSet's replicas.
+            - name: MIN_ENV_SERVERS
+              value: "3"
           command:
             - /bin/sh
             - -c
             - |
-              for host in env-server-0.env-server env-server-1.env-server env-server-2.env-server; do
-                until /usr/local/bin/health-probe --timeout 2 "http://$host:50051"; do sleep 2; done
+              until [ "$(getent ahosts "$ENV_SERVICE" | awk '{print $1}' | sort -u | wc -l)" -ge "$MIN_ENV_SERVERS" ]; do
+                sleep 2
               done
           resources:
             requests: {cpu: 10m, memory: 16Mi}
@@ -75,16 +89,22 @@ spec:
             - trainer
             - train
             - --env
-            - http://env-server-0.env-server:50051
-            - --env
-            - http://env-server-1.env-server:50051
-            - --env
-            - http://env-server-2.env-server:50051
+            - dns:///env-server.$(POD_NAMESPACE).svc:50051
             - --run-dir
             - /runs/k8s
+          env:
+            - name: POD_NAMESPACE
+              valueFrom:
+                fieldRef:
+                  fieldPath: metadata.namespace
+            - name: UAVDC_TOKEN_FILE
+              value: /run/secrets/uavdc/tokens/tokens
           volumeMounts:
             - name: runs
               mountPath: /runs
+            - name: tokens
+              mountPath: /run/secrets/uavdc/tokens
+              readOnly: true
           resources:
             requests:
               cpu: "1"
@@ -100,3 +120,7 @@ spec:
         - name: runs
           persistentVolumeClaim:
             claimName: trainer-runs
+        - name: tokens
+          secret:
+            secretName: env-server-tokens
+            defaultMode: 0440

@@ -9,7 +9,7 @@ Run (as root, Docker engine running, docker-compose or the compose plugin instal
 Environment:
     UAVDC_IMAGE            image tag to test (default uavdc/env-server:latest)
     UAVDC_IMAGE_PREBUILT=1 do not run docker/build.sh (the image must exist)
-    UAVDC_ENV_DEMO         env-demo binary (default target/release/env-demo)
+    UAVDC_ENV_DEMO         env-demo binary (default target/release/examples/env-demo)
     UAVDC_SRC              passed on to docker/build.sh: the source tree to build
 Without a Docker engine the tests skip, except under CI=true, where they fail.
 
@@ -99,9 +99,9 @@ def grpc_health(url: str, service: str = "", timeout: float = 3.0) -> str:
 
 
 def env_demo() -> Path:
-    path = Path(os.environ.get("UAVDC_ENV_DEMO", REPO / "target/release/env-demo"))
+    path = Path(os.environ.get("UAVDC_ENV_DEMO", REPO / "target/release/examples/env-demo"))
     if not path.is_file():
-        msg = f"{path} not built (cargo build --release -p uavdc-server --bins)"
+        msg = f"{path} not built (cargo build --release -p uavdc-client --features embedded --example env-demo)"
         if os.environ.get("CI") == "true":
             pytest.fail(msg)
         pytest.skip(msg)

@@ -70,14 +70,66 @@ def test_kustomization_lists_every_manifest() -> None:
     assert sorted(kust["resources"]) == sorted(p.name for p in MANIFESTS)
 
 
-def test_env_server_service_is_headless_grpc() -> None:
+def test_env_server_service_is_headless_with_grpc_and_metrics_ports() -> None:
+    """The headless Service names exactly two ports, `grpc` and `metrics`, each targeting the
+    container port of the same name and number."""
     svc = resources()[("Service", "env-server")]
     assert svc["spec"]["clusterIP"] == "None"
-    (port,) = svc["spec"]["ports"]
-    assert (port["name"], port["port"], port["targetPort"]) == ("grpc", 50051, "grpc")
+    ports = {p["name"]: p for p in svc["spec"]["ports"]}
+    assert sorted(ports) == ["grpc", "metrics"], svc["spec"]["ports"]
     sts = resources()[("StatefulSet", "env-server")]
+    (c,) = sts["spec"]["template"]["spec"]["containers"]
+    container = {p["name"]: p["containerPort"] for p in c["ports"]}
+    for name, port in ports.items():
+        assert port["targetPort"] == name, port
+        assert port["port"] == container[name], (port, container)
+        assert port["protocol"] == "TCP", port
+    assert ports["grpc"]["port"] == 50051 and ports["grpc"]["appProtocol"] == "grpc"
     labels = sts["spec"]["template"]["metadata"]["labels"]
     assert svc["spec"]["selector"].items() <= labels.items()
+
+
+def secret_mounts(pod: dict, container: dict) -> dict[str, tuple[dict, dict]]:
+    """`volume name -> (secret volume source, mount)` for the Secret volumes a container mounts."""
+    volumes = {v["name"]: v for v in pod.get("volumes", [])}
+    out = {}
+    for m in container.get("volumeMounts", []):
+        v = volumes[m["name"]]
+        if "secret" in v:
+            out[m["name"]] = (v["secret"], m)
+    return out
+
+
+def test_env_server_reads_its_tokens_and_tls_from_secrets() -> None:
+    """The tokens come from the Secret env-server-tokens (required, key `tokens`) mounted
+    read-only where UAVDC_AUTH_TOKEN_FILE points; the TLS Secret env-server-tls is mounted
+    read-only, optional, with TLS off until turned on (docker/README.md says how, with the same
+    paths); both only readable by the pod's group; the probes stay token-free gRPC."""
+    sts = resources()[("StatefulSet", "env-server")]
+    pod = sts["spec"]["template"]["spec"]
+    (c,) = pod["containers"]
+    env = {e["name"]: e["value"] for e in c["env"]}
+    mounts = secret_mounts(pod, c)
+    assert sorted(mounts) == ["tls", "tokens"], mounts
+    tokens, tokens_mount = mounts["tokens"]
+    assert tokens["secretName"] == "env-server-tokens"
+    assert not tokens.get("optional", False)
+    assert env["UAVDC_AUTH_TOKEN_FILE"] == tokens_mount["mountPath"] + "/tokens"
+    tls, tls_mount = mounts["tls"]
+    assert tls["secretName"] == "env-server-tls" and tls["optional"] is True
+    for source, mount in mounts.values():
+        assert mount["readOnly"] is True, mount
+        assert source["defaultMode"] == 0o440, source
+    assert pod["securityContext"]["fsGroup"] == pod["securityContext"]["runAsGroup"]
+    # TLS stays off in the base manifest (kubelet gRPC probes cannot speak TLS).
+    assert not {"UAVDC_TLS_CERT", "UAVDC_TLS_KEY", "UAVDC_TLS_CLIENT_CA"} & env.keys()
+    for probe in ("readinessProbe", "livenessProbe"):
+        assert "grpc" in c[probe], probe
+    readme = (DOCKER / "README.md").read_text()
+    for path in ("tls.crt", "tls.key"):
+        assert f"{tls_mount['mountPath']}/{path}" in readme, path
+    assert "kubectl create secret generic env-server-tokens --from-file=tokens=" in readme
+    assert "kubectl create secret tls env-server-tls" in readme
 
 
 def test_env_server_statefulset() -> None:
@@ -132,25 +184,98 @@ def test_env_server_metrics_are_scraped_where_they_are_served() -> None:
     assert f"UAVDC_METRICS_ADDR=0.0.0.0:{metrics['containerPort']}" in text
 
 
-def test_trainer_job_reaches_every_env_server_pod() -> None:
+def expand(value: str, env: list[dict], namespace: str) -> str:
+    """`value` with Kubernetes' `$(VAR)` references to `env` expanded, as the kubelet does (a
+    `fieldRef` to metadata.namespace reads `namespace`; entries see only the ones before them)."""
+    seen: dict[str, str] = {}
+    for e in env:
+        if "valueFrom" in e:
+            assert e["valueFrom"] == {"fieldRef": {"fieldPath": "metadata.namespace"}}, e
+            seen[e["name"]] = namespace
+        else:
+            seen[e["name"]] = re.sub(r"\$\((\w+)\)", lambda m: seen.get(m[1], m[0]), e["value"])
+    out = re.sub(r"\$\((\w+)\)", lambda m: seen.get(m[1], m[0]), value)
+    assert "$(" not in out, f"{value!r} refers to a variable the container does not define"
+    return out
+
+
+def test_trainer_job_discovers_the_env_servers_through_the_headless_service() -> None:
+    """The trainer's one `--env` is the dns: target of the StatefulSet's headless Service (every
+    ready pod's address, followed as pods come and go); no pod is named in the Job."""
     res = resources()
     sts = res[("StatefulSet", "env-server")]
-    svc = sts["spec"]["serviceName"]
-    want = [f"http://{sts['metadata']['name']}-{i}.{svc}:50051" for i in range(sts["spec"]["replicas"])]
+    svc = res[("Service", sts["spec"]["serviceName"])]
+    assert svc["spec"]["clusterIP"] == "None" and svc["spec"]["publishNotReadyAddresses"] is False
+    (grpc,) = [p for p in svc["spec"]["ports"] if p["name"] == "grpc"]
+    name = svc["metadata"]["name"]
     job = res[("Job", "trainer")]
     pod = job["spec"]["template"]["spec"]
     (trainer,) = pod["containers"]
     args = trainer["args"]
     envs = [args[i + 1] for i, a in enumerate(args) if a == "--env"]
-    assert envs == want
     assert args[:2] == ["trainer", "train"] and "--run-dir" in args
-    # The wait loop covers the same hosts.
-    script = pod["initContainers"][0]["command"][-1]
-    for url in want:
-        assert url.removeprefix("http://").removesuffix(":50051") in script
+    (target,) = envs
+    ns = "team-a"
+    want = f"dns:///{name}.{ns}.svc:{grpc['port']}"
+    assert expand(target, trainer["env"], ns) == want
+    # The form the client parses (client-rs/src/discovery.rs): dns:///NAME:PORT.
+    assert re.fullmatch(r"dns:///[a-z0-9]([a-z0-9.-]*[a-z0-9])?:[0-9]+", want)
+    assert not re.search(rf"{sts['metadata']['name']}-[0-9]", yaml.safe_dump(job))
+    # The wait loop asks the same name for as many addresses as the StatefulSet has replicas.
+    (wait,) = pod["initContainers"]
+    wait_env = {e["name"]: e for e in wait["env"]}
+    assert expand("$(ENV_SERVICE)", wait["env"], ns) == f"{name}.{ns}.svc"
+    assert int(wait_env["MIN_ENV_SERVERS"]["value"]) == sts["spec"]["replicas"]
     claim = pod["volumes"][0]["persistentVolumeClaim"]["claimName"]
     assert ("PersistentVolumeClaim", claim) in res
     assert pod["securityContext"]["runAsNonRoot"] is True
+    # It sends a token of the servers' own Secret, mounted where UAVDC_TOKEN_FILE points, at the
+    # same path as in the servers.
+    server_pod = sts["spec"]["template"]["spec"]
+    (server,) = server_pod["containers"]
+    server_env = {e["name"]: e.get("value") for e in server["env"]}
+    env = {e["name"]: e.get("value") for e in trainer["env"]}
+    (tokens, mount) = secret_mounts(pod, trainer)["tokens"]
+    assert tokens["secretName"] == secret_mounts(server_pod, server)["tokens"][0]["secretName"]
+    assert mount["readOnly"] is True
+    assert env["UAVDC_TOKEN_FILE"] == mount["mountPath"] + "/tokens"
+    assert env["UAVDC_TOKEN_FILE"] == server_env["UAVDC_AUTH_TOKEN_FILE"]
+    assert pod["securityContext"]["fsGroup"] == server_pod["securityContext"]["fsGroup"]
+
+
+def test_trainer_job_wait_loop_waits_for_enough_addresses(tmp_path: Path) -> None:
+    """The init container's script, run with stand-ins for `getent` (the name lists 1, then 2,
+    then 3 addresses, each on several lines as `getent ahosts` prints them) and `sleep`: it asks
+    the Service's name and returns once MIN_ENV_SERVERS distinct addresses are listed."""
+    import os
+    import subprocess
+
+    job = resources()[("Job", "trainer")]
+    (wait,) = job["spec"]["template"]["spec"]["initContainers"]
+    assert wait["command"][:2] == ["/bin/sh", "-c"]
+    script = wait["command"][2]
+    ns = "team-a"
+    env = {e["name"]: expand(f"$({e['name']})", wait["env"], ns) for e in wait["env"]}
+    calls = tmp_path / "calls"
+    (tmp_path / "getent").write_text(
+        "#!/bin/sh\n"
+        f'echo "$*" >> {calls}\n'
+        f"n=$(wc -l < {calls})\n"
+        'for i in $(seq 1 "$n"); do\n'
+        '  for t in STREAM DGRAM RAW; do echo "10.0.0.$i    $t $2"; done\n'
+        "done\n"
+    )
+    (tmp_path / "sleep").write_text("#!/bin/sh\nexit 0\n")
+    for f in ("getent", "sleep"):
+        (tmp_path / f).chmod(0o755)
+    subprocess.run(
+        ["/bin/sh", "-c", script],
+        env={**env, "PATH": f"{tmp_path}:{os.environ['PATH']}"},
+        check=True,
+        timeout=60,
+    )
+    asked = calls.read_text().splitlines()
+    assert asked == [f"ahosts {env['ENV_SERVICE']}"] * int(env["MIN_ENV_SERVERS"]), asked
 
 
 def test_compose_file() -> None:

@@ -4,6 +4,12 @@
 //! - [`v1`]: the generated messages, the `Env` client and the `Env` server trait.
 //! - [`FILE_DESCRIPTOR_SET`]: the encoded descriptors, for server reflection.
 //! - [`PROTOCOL_VERSION`]: bumped on every incompatible change of the `.proto` file.
+//! - [`convert`]: observation packing, and with the `sim` feature the conversions between the
+//!   messages and the simulation core's types.
+//! - [`auth`]: the token-file format that the server and the clients share.
+
+pub mod auth;
+pub mod convert;
 
 /// The generated code of package `uavdc.v1`.
 #[allow(

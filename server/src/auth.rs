@@ -35,18 +35,7 @@ impl PartialEq for Tokens {
     }
 }
 
-/// The tokens of a token file's text: its lines, trimmed, without blank lines and `#` comments
-/// (the format of `--auth-token-file`, and of the token files clients read).
-pub fn token_lines(text: &str) -> impl Iterator<Item = &str> {
-    text.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-}
-
-/// Whether `token` can travel in an `authorization` header: printable ASCII without spaces.
-pub fn is_header_safe(token: &[u8]) -> bool {
-    token.iter().all(|&b| (0x21..=0x7e).contains(&b))
-}
+pub use uavdc_proto::auth::{is_header_safe, token_lines};
 
 fn read(path: &Path) -> Result<Vec<Vec<u8>>, String> {
     let text = std::fs::read_to_string(path)
@@ -156,33 +145,6 @@ impl Refusal {
             }
             Self::Wrong => "wrong token: not one this server accepts",
         })
-    }
-}
-
-/// The interceptor in front of `uavdc.v1.Env`: lets every call through without tokens, checks
-/// them with, and counts refusals by reason.
-#[derive(Clone, Debug)]
-pub struct Auth {
-    /// The tokens (None: no authentication).
-    pub tokens: Option<Arc<Tokens>>,
-    /// Where refusals are counted.
-    pub metrics: Arc<crate::metrics::Metrics>,
-}
-
-impl tonic::service::Interceptor for Auth {
-    fn call(&mut self, req: Request<()>) -> Result<Request<()>, Status> {
-        match &self.tokens {
-            None => Ok(req),
-            Some(t) => match t.verify(&req) {
-                Ok(()) => Ok(req),
-                Err(r) => {
-                    self.metrics.auth_failure(r.reason());
-                    let s = r.status();
-                    tracing::warn!(reason = s.message(), "call refused: authentication");
-                    Err(s)
-                }
-            },
-        }
     }
 }
 

@@ -25,8 +25,8 @@
 
 pub mod auth;
 pub mod config;
-pub mod convert;
 pub mod error;
+pub mod guard;
 pub mod metrics;
 pub mod registry;
 pub mod service;
@@ -45,6 +45,9 @@ pub use config::{Limits, LogFormat, ServerArgs, ServerConfig, TlsFiles};
 pub use error::ServiceError;
 pub use registry::Registry;
 pub use service::{EnvService, Shared};
+/// The conversions between the messages and the simulation core's types, which moved to the
+/// wire crate (`uavdc_proto::convert`); kept here under the old path.
+pub use uavdc_proto::convert;
 
 /// A server that could not start or failed while serving.
 #[derive(Debug, thiserror::Error)]
@@ -94,8 +97,9 @@ pub async fn serve(
     }
     let metrics_task = metrics.map(|l| {
         let (shared, token) = (shared.clone(), token.clone());
+        let render = move || shared.metrics.render(&shared.registry);
         tokio::spawn(async move {
-            if let Err(e) = metrics::serve(l, shared, token).await {
+            if let Err(e) = metrics::serve(l, render, token).await {
                 error!(cause = %e, "metrics endpoint failed");
             }
         })
@@ -107,7 +111,7 @@ pub async fn serve(
     // Only uavdc.v1.Env needs a token; health and reflection stay open for probes and tools.
     let env = tonic::service::interceptor::InterceptedService::new(
         env,
-        auth::Auth {
+        guard::Auth {
             tokens: config.auth.clone(),
             metrics: shared.metrics.clone(),
         },

@@ -7,8 +7,8 @@
 //! headers of a trailers-only reply), so refusals by the token check, by tonic's size limits and
 //! by the handlers are all counted with the code the client sees. Requests on a `Session` stream
 //! are answered in-band, so [`Session`](crate::service) counts them itself, as `Session/<call>`.
-//! Groups, lanes and the memory estimate are read from the [`Registry`](crate::Registry) when
-//! scraped.
+//! Groups, lanes, shared maps and the memory estimate are read from the
+//! [`Registry`](crate::Registry) when scraped.
 //!
 //! | metric | type | labels | |
 //! | --- | --- | --- | --- |
@@ -19,6 +19,7 @@
 //! | `uavdc_lanes` | gauge | | lanes of the live groups |
 //! | `uavdc_sessions` | gauge | | open `Session` streams |
 //! | `uavdc_memory_estimate_bytes` | gauge | | estimated bytes of the live groups |
+//! | `uavdc_shared_maps` | gauge | | live worlds (map and LoS index), one per distinct scenario |
 //! | `uavdc_memory_budget_bytes` | gauge | | `--max-memory`; absent without a budget |
 //! | `uavdc_auth_failures_total` | counter | `reason` | calls refused by the token check |
 //!
@@ -121,6 +122,7 @@ pub struct Metrics {
     groups: Gauge,
     lanes: Gauge,
     memory: Gauge,
+    maps: Gauge,
     auth_failures: Family<ReasonLabels, Counter>,
 }
 
@@ -163,6 +165,12 @@ impl Metrics {
             Unit::Bytes,
             memory.clone(),
         );
+        let maps = Gauge::default();
+        registry.register(
+            "shared_maps",
+            "Live built worlds (map, LoS index, nodes), each shared by every live group on its scenario",
+            maps.clone(),
+        );
         if let Some(b) = budget {
             let g: Gauge = Gauge::default();
             g.set(i64::try_from(b).unwrap_or(i64::MAX));
@@ -188,6 +196,7 @@ impl Metrics {
             groups,
             lanes,
             memory,
+            maps,
             auth_failures,
         }
     }
@@ -245,6 +254,7 @@ impl Metrics {
         self.groups.set(clamp(registry.len() as u64));
         self.lanes.set(clamp(registry.live_lanes() as u64));
         self.memory.set(clamp(registry.live_bytes()));
+        self.maps.set(clamp(registry.live_maps() as u64));
         let mut out = String::new();
         // Writing into a String cannot fail.
         let _ = prometheus_client::encoding::text::encode(&mut out, &self.registry);
@@ -373,17 +383,17 @@ where
     }
 }
 
-/// Serves `GET /metrics` on `listener` until `token` is cancelled: the metrics of `shared`, not
-/// behind the token check.
+/// Serves `GET /metrics` on `listener` until `token` is cancelled, not behind the token check:
+/// each scrape's body is `render()` (the server's [`Metrics::render`] of its registry).
 pub async fn serve(
     listener: TcpListener,
-    shared: Arc<crate::service::Shared>,
+    render: impl Fn() -> String + Clone + Send + Sync + 'static,
     token: CancellationToken,
 ) -> std::io::Result<()> {
     let app = axum::Router::new().route(
         "/metrics",
         axum::routing::get(move || {
-            let body = shared.metrics.render(&shared.registry);
+            let body = render();
             async move { ([(http::header::CONTENT_TYPE, CONTENT_TYPE)], body) }
         }),
     );

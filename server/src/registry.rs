@@ -1,10 +1,21 @@
 //! The groups a server holds: creation under the limits, lookup, close, and reclamation of idle
-//! groups, and the memory budget (`--max-memory`) with the estimate it counts. All state that a
-//! request can change lives here.
+//! groups, the memory budget (`--max-memory`) with the estimate it counts, and the maps shared by
+//! groups of identical scenarios. All state that a request can change lives here.
+//!
+//! **Shared maps.** A built [`World`] (the map, the LoS index, the nodes and every constant) is
+//! immutable, so every group whose resolved scenario is identical (the same parameters and seeds,
+//! or the same explicit map) steps on one copy: the registry keeps each live world in a
+//! [`MapEntry`] found by its scenario, and a group holds its entry. The world is counted once
+//! against the budget, in the entry; it is freed, and its bytes given back, when the last group
+//! on it is dropped. Results are bit-identical to a group with its own copy, since lanes only read
+//! the world. Two creations of one new scenario at once build it once: the second waits for the
+//! first's build.
 
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::fmt::Write as _;
+use std::hash::Hasher as _;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Weak};
 use std::time::{Duration, Instant};
 
 use parking_lot::Mutex;
@@ -44,13 +55,16 @@ pub fn step_reply_bytes(lanes: usize, k: usize, with_info: bool) -> usize {
 /// `--max-message-bytes`. Neither are the temporaries of the build. The world and lane parts equal,
 /// byte for byte, what the built group's buffers hold (tested in the core).
 ///
-/// Calibration against the VmRSS of a real `env-server` (debug build, glibc malloc; the test
+/// This is what a group costs alone; a group on a scenario whose world is already live adds only
+/// [`GroupEstimate::without_world`] (see the module docs).
+///
+/// Calibration against the VmRSS of a real `env-server` (debug build, jemalloc; the test
 /// `the_estimate_tracks_the_measured_rss_of_large_groups` in `tests/memory.rs`, three groups per
-/// shape, each reset and stepped once): on the 41 km city (242 064 buildings) with K = 1000 and 64
-/// lanes the estimate is 25.2 MB (world 21.3 MB) and the RSS grew by 1.14 times that per group
-/// (glibc keeps part of the build's freed temporaries); with 256 lanes at K = 1000 on 1 km it is
-/// 15.4 MB and the RSS grew by 0.73–0.78 times that (the estimate counts every lane ending in one
-/// step and a reply in flight). The test holds the ratio within [0.5, 2].
+/// shape on distinct seeds, each reset and stepped once): on the 41 km city (242 064 buildings)
+/// with K = 1000 and 64 lanes the estimate is 25.2 MB (world 21.3 MB) and the RSS grew by 0.97
+/// times that per group; with 256 lanes at K = 1000 on 1 km it is 15.4 MB and the RSS grew by
+/// 0.84–0.88 times that (the estimate counts every lane ending in one step and a reply in
+/// flight). The test holds the ratio within [0.5, 2].
 pub fn estimate_group(cfg: &ScenarioConfig, num_lanes: u32) -> GroupEstimate {
     let lanes = u64::from(num_lanes);
     let k = cfg.k() as usize;
@@ -79,7 +93,8 @@ const ARC_HEADER: u64 = 2 * size_of::<usize>() as u64;
 /// What [`estimate_group`] counts, in bytes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct GroupEstimate {
-    /// The world: map, LoS grid, nodes.
+    /// The world: map, LoS grid, nodes. Taken once per live map: a group on a scenario whose
+    /// world is already live (see the module docs) adds only the other parts.
     pub world: u64,
     /// The lanes' states.
     pub lanes: u64,
@@ -93,6 +108,11 @@ impl GroupEstimate {
     /// The whole estimate.
     pub fn total(&self) -> u64 {
         self.world + self.lanes + self.buffers + self.reply
+    }
+
+    /// What a group adds on a world that is already live: everything but the world.
+    pub fn without_world(&self) -> u64 {
+        self.lanes + self.buffers + self.reply
     }
 }
 
@@ -109,6 +129,59 @@ impl Reservation {
     pub fn bytes(&self) -> u64 {
         self.bytes
     }
+
+    /// Moves `bytes` of this reservation into a reservation of their own (all of it if it holds
+    /// less).
+    fn split_off(&mut self, bytes: u64) -> Reservation {
+        let bytes = bytes.min(self.bytes);
+        self.bytes -= bytes;
+        Reservation {
+            bytes,
+            live: self.live.clone(),
+        }
+    }
+}
+
+/// A world shared by every group on its scenario, with the world's share of the memory budget;
+/// both go when the last group holding the entry is dropped.
+#[derive(Debug, Default)]
+pub struct MapEntry {
+    /// Empty until built; the lock is held during the build, so that a creation of the same
+    /// scenario waits for it instead of building another copy.
+    built: Mutex<Option<BuiltMap>>,
+}
+
+#[derive(Debug)]
+struct BuiltMap {
+    world: Arc<World>,
+    /// [`GroupEstimate::world`], given back when the entry is dropped.
+    _memory: Reservation,
+}
+
+/// The resolved form of a validated scenario, so that scenarios that build the same world compare
+/// equal: K and the boundary penalty filled in (the world computes both from these anyway).
+fn resolve(mut cfg: ScenarioConfig) -> ScenarioConfig {
+    cfg.num_nodes = Some(cfg.k());
+    cfg.boundary_penalty = Some(cfg.boundary_penalty());
+    cfg
+}
+
+/// The key of a resolved scenario in the map cache: a hash of its `Debug` text, which writes every
+/// parameter, every float exactly (shortest round-trip, the sign of zero included) and the
+/// explicit map; streamed, so a large explicit map is not copied. A hit is confirmed by
+/// comparing the scenarios themselves.
+fn scenario_key(cfg: &ScenarioConfig) -> u64 {
+    struct HashWriter(std::hash::DefaultHasher);
+    impl std::fmt::Write for HashWriter {
+        fn write_str(&mut self, s: &str) -> std::fmt::Result {
+            self.0.write(s.as_bytes());
+            Ok(())
+        }
+    }
+    let mut h = HashWriter(std::hash::DefaultHasher::new());
+    // Writing into a hasher cannot fail.
+    let _ = write!(h, "{cfg:?}");
+    h.0.finish()
 }
 
 impl Drop for Reservation {
@@ -139,9 +212,16 @@ pub struct Slot {
     lanes: usize,
     /// K, readable without the group lock (to size work before taking it).
     pub num_nodes: usize,
-    /// Its share of the memory budget, given back when the slot is dropped: when it is closed
-    /// and no call still uses it.
+    /// Its share of the memory budget (lanes, buffers, reply), given back when the slot is
+    /// dropped: when it is closed and no call still uses it.
     pub memory: Reservation,
+    /// What its creation added to the live estimate: [`Slot::memory`], plus the world when this
+    /// group built it (a group on a map already live shares it and does not pay for it again).
+    /// Reported as `estimated_bytes`.
+    pub estimated_bytes: u64,
+    /// The world it shares with every group on the same scenario (declared after `group`, so it
+    /// is dropped after the lanes that read it).
+    _map: Arc<MapEntry>,
 }
 
 /// All groups of one server.
@@ -157,6 +237,9 @@ pub struct Registry {
     epoch: Instant,
     /// The estimated bytes of every group built or being built (see [`estimate_group`]).
     live_bytes: Arc<AtomicU64>,
+    /// The live worlds by [`scenario_key`] (see the module docs); dead entries are pruned at the
+    /// next creation.
+    maps: Mutex<HashMap<u64, Weak<MapEntry>>>,
 }
 
 impl Registry {
@@ -168,7 +251,17 @@ impl Registry {
             limits,
             epoch: Instant::now(),
             live_bytes: Arc::new(AtomicU64::new(0)),
+            maps: Mutex::new(HashMap::new()),
         }
+    }
+
+    /// Live shared worlds (maps): one per distinct scenario of the live groups.
+    pub fn live_maps(&self) -> usize {
+        self.maps
+            .lock()
+            .values()
+            .filter(|w| w.strong_count() > 0)
+            .count()
     }
 
     /// The estimated bytes all live groups (and those being built) hold.
@@ -176,10 +269,15 @@ impl Registry {
         self.live_bytes.load(Ordering::Acquire)
     }
 
-    /// Takes `estimate`'s bytes from the budget (`--max-memory`), atomically with every other
-    /// creation, or says how far over the budget it would go. Nothing changes on refusal.
-    fn reserve(&self, estimate: &GroupEstimate) -> Result<Reservation, ServiceError> {
-        let bytes = estimate.total();
+    /// Takes `bytes` (the whole `estimate`, or without its world when `shared`) from the budget
+    /// (`--max-memory`), atomically with every other creation, or says how far over the budget it
+    /// would go. Nothing changes on refusal.
+    fn reserve(&self, estimate: &GroupEstimate, shared: bool) -> Result<Reservation, ServiceError> {
+        let bytes = if shared {
+            estimate.without_world()
+        } else {
+            estimate.total()
+        };
         let budget = self.limits.max_memory.unwrap_or(u64::MAX);
         let taken = self
             .live_bytes
@@ -191,20 +289,26 @@ impl Registry {
                 bytes,
                 live: self.live_bytes.clone(),
             }),
-            Err(live) => Err(ServiceError::exhausted(
-                "group",
-                format!(
-                    "the group would hold an estimated {} (world {}, lanes {}, buffers {}, reply {}); with the {} the live groups hold that exceeds the memory budget of {}",
-                    show_bytes(bytes),
-                    estimate.world,
-                    estimate.lanes,
-                    estimate.buffers,
-                    estimate.reply,
-                    show_bytes(live),
-                    show_bytes(budget),
-                ),
-                "--max-memory",
-            )),
+            Err(live) => {
+                let world = if shared {
+                    "shared, already counted".to_owned()
+                } else {
+                    estimate.world.to_string()
+                };
+                Err(ServiceError::exhausted(
+                    "group",
+                    format!(
+                        "the group would hold an estimated {} (world {world}, lanes {}, buffers {}, reply {}); with the {} the live groups hold that exceeds the memory budget of {}",
+                        show_bytes(bytes),
+                        estimate.lanes,
+                        estimate.buffers,
+                        estimate.reply,
+                        show_bytes(live),
+                        show_bytes(budget),
+                    ),
+                    "--max-memory",
+                ))
+            }
         }
     }
 
@@ -277,7 +381,8 @@ impl Registry {
         Ok(())
     }
 
-    /// Validates and builds a group, and registers it; returns its id and slot.
+    /// Validates and builds a group, and registers it; returns its id and slot. A scenario whose
+    /// world is live is not built again: the group shares it (see the module docs).
     pub fn create(
         &self,
         cfg: ScenarioConfig,
@@ -288,10 +393,49 @@ impl Registry {
         cfg.validate()?;
         // Cheap checks against the current population before the (possibly costly) build.
         self.check_population(num_lanes as usize)?;
-        // The budget is taken before the build (which is where the memory goes) and given back
-        // if anything below fails.
-        let memory = self.reserve(&estimate_group(&cfg, num_lanes))?;
-        let world = Arc::new(World::new(cfg)?);
+        let estimate = estimate_group(&cfg, num_lanes);
+        let cfg = resolve(cfg);
+        let entry = self.map_entry(scenario_key(&cfg));
+        // Held while building: a creation of the same scenario waits here, then shares.
+        let mut built = entry.built.lock();
+        let live = built
+            .as_ref()
+            .filter(|b| b.world.cfg == cfg)
+            .map(|b| b.world.clone());
+        // A hash collision with another live scenario (not seen in practice) builds a world of
+        // its own, outside the cache.
+        let collided = live.is_none() && built.is_some();
+        let (world, memory, map, estimated_bytes) = match live {
+            Some(world) => {
+                let memory = self.reserve(&estimate, true)?;
+                let bytes = memory.bytes();
+                drop(built);
+                (world, memory, entry, bytes)
+            }
+            None => {
+                // The budget is taken before the build (which is where the memory goes) and
+                // given back if anything below fails.
+                let mut memory = self.reserve(&estimate, false)?;
+                let bytes = memory.bytes();
+                let world_memory = memory.split_off(estimate.world);
+                let world = Arc::new(World::new(cfg)?);
+                let map = BuiltMap {
+                    world: world.clone(),
+                    _memory: world_memory,
+                };
+                let entry = if collided {
+                    drop(built);
+                    Arc::new(MapEntry {
+                        built: Mutex::new(Some(map)),
+                    })
+                } else {
+                    *built = Some(map);
+                    drop(built);
+                    entry
+                };
+                (world, memory, entry, bytes)
+            }
+        };
         let num_nodes = world.num_nodes();
         let env = VecEnv::new(world, num_lanes as usize, autoreset);
         let slot = Arc::new(Slot {
@@ -304,6 +448,8 @@ impl Registry {
             lanes: num_lanes as usize,
             num_nodes,
             memory,
+            estimated_bytes,
+            _map: map,
         });
         let mut groups = self.groups.lock();
         // Re-check under the lock: another creation may have raced this one.
@@ -311,6 +457,19 @@ impl Registry {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         groups.insert(id, slot.clone());
         Ok((id, slot))
+    }
+
+    /// The live map entry of scenario `key`, or a new empty one registered under it; prunes the
+    /// entries whose last group has gone.
+    fn map_entry(&self, key: u64) -> Arc<MapEntry> {
+        let mut maps = self.maps.lock();
+        maps.retain(|_, w| w.strong_count() > 0);
+        if let Some(entry) = maps.get(&key).and_then(Weak::upgrade) {
+            return entry;
+        }
+        let entry = Arc::new(MapEntry::default());
+        maps.insert(key, Arc::downgrade(&entry));
+        entry
     }
 
     fn check_population(&self, lanes: usize) -> Result<(), ServiceError> {
@@ -431,31 +590,33 @@ mod tests {
 
     #[test]
     fn the_memory_budget_is_taken_before_the_build_and_given_back_when_the_group_goes() {
-        let cfg = ScenarioConfig {
+        // Distinct scenario seeds: each group builds a world of its own.
+        let cfg = |seed| ScenarioConfig {
             num_nodes: Some(40),
+            scenario_seed: seed,
             ..ScenarioConfig::default()
         };
-        let e = estimate_group(&cfg, 4).total();
+        let e = estimate_group(&cfg(0), 4).total();
         let r = Registry::new(Limits {
             max_memory: Some(2 * e + e / 2),
             ..Limits::default()
         });
-        let (a, slot_a) = r.create(cfg.clone(), 4, Autoreset::SameStep).unwrap();
-        assert_eq!(slot_a.memory.bytes(), e);
-        r.create(cfg.clone(), 4, Autoreset::SameStep).unwrap();
-        assert_eq!(r.live_bytes(), 2 * e);
-        let err = r.create(cfg.clone(), 4, Autoreset::SameStep).unwrap_err();
+        let (a, slot_a) = r.create(cfg(1), 4, Autoreset::SameStep).unwrap();
+        assert_eq!(slot_a.estimated_bytes, e);
+        r.create(cfg(2), 4, Autoreset::SameStep).unwrap();
+        assert_eq!((r.live_bytes(), r.live_maps()), (2 * e, 2));
+        let err = r.create(cfg(3), 4, Autoreset::SameStep).unwrap_err();
         assert!(matches!(err, ServiceError::Exhausted(_)), "{err}");
         let msg = err.to_string();
         assert!(
             msg.contains("--max-memory") && msg.contains(&format!("estimated {e} bytes")),
             "{msg}"
         );
-        assert_eq!((r.len(), r.live_bytes()), (2, 2 * e));
+        assert_eq!((r.len(), r.live_bytes(), r.live_maps()), (2, 2 * e, 2));
         // A scenario refused before the build takes nothing.
         let bad = ScenarioConfig {
             altitude: -1.0,
-            ..cfg.clone()
+            ..cfg(4)
         };
         r.create(bad, 1, Autoreset::SameStep).unwrap_err();
         assert_eq!(r.live_bytes(), 2 * e);
@@ -463,12 +624,115 @@ mod tests {
         r.close(a).unwrap();
         assert_eq!(r.live_bytes(), 2 * e);
         drop(slot_a);
-        assert_eq!(r.live_bytes(), e);
-        r.create(cfg, 4, Autoreset::SameStep).unwrap();
+        assert_eq!((r.live_bytes(), r.live_maps()), (e, 1));
+        r.create(cfg(1), 4, Autoreset::SameStep).unwrap();
         assert_eq!(r.live_bytes(), 2 * e);
         std::thread::sleep(Duration::from_millis(30));
         assert_eq!(r.reap_idle(Duration::from_millis(10)).len(), 2);
-        assert_eq!(r.live_bytes(), 0);
+        assert_eq!((r.live_bytes(), r.live_maps()), (0, 0));
+    }
+
+    #[test]
+    fn identical_scenarios_share_one_world_counted_once_until_the_last_group_goes() {
+        let cfg = ScenarioConfig {
+            area_side: 3000.0,
+            num_nodes: Some(60),
+            ..ScenarioConfig::default()
+        };
+        let est = estimate_group(&cfg, 3);
+        let r = Registry::new(Limits::default());
+        let (a, slot_a) = r.create(cfg.clone(), 3, Autoreset::SameStep).unwrap();
+        // The same scenario, K written out instead of defaulted, and another lane count.
+        let same = ScenarioConfig {
+            boundary_penalty: Some(cfg.boundary_penalty()),
+            ..cfg.clone()
+        };
+        let (b, slot_b) = r.create(same, 3, Autoreset::SameStep).unwrap();
+        assert!(Arc::ptr_eq(
+            slot_a.group.lock().env.world(),
+            slot_b.group.lock().env.world()
+        ));
+        assert_eq!(slot_a.estimated_bytes, est.total());
+        assert_eq!(slot_b.estimated_bytes, est.without_world());
+        assert_eq!(r.live_maps(), 1);
+        assert_eq!(r.live_bytes(), est.total() + est.without_world());
+        // Another seed is another world.
+        let other = ScenarioConfig {
+            scenario_seed: 9,
+            ..cfg.clone()
+        };
+        let (c, slot_c) = r.create(other, 3, Autoreset::SameStep).unwrap();
+        assert!(!Arc::ptr_eq(
+            slot_a.group.lock().env.world(),
+            slot_c.group.lock().env.world()
+        ));
+        assert_eq!(slot_c.estimated_bytes, est.total());
+        assert_eq!(r.live_maps(), 2);
+        drop((slot_a, slot_b, slot_c));
+        // The builder closes first: the world stays, counted, for the group still on it (which,
+        // with it, now holds what one unshared group does).
+        r.close(a).unwrap();
+        assert_eq!(r.live_bytes(), 2 * est.total());
+        assert_eq!(r.live_maps(), 2);
+        r.close(c).unwrap();
+        assert_eq!((r.live_bytes(), r.live_maps()), (est.total(), 1));
+        r.close(b).unwrap();
+        assert_eq!((r.live_bytes(), r.live_maps()), (0, 0));
+        // Built again after it was freed, and paid for again.
+        let (_, slot) = r.create(cfg, 3, Autoreset::SameStep).unwrap();
+        assert_eq!(slot.estimated_bytes, est.total());
+    }
+
+    #[test]
+    fn a_shared_world_steps_exactly_like_an_own_one() {
+        let cfg = ScenarioConfig {
+            num_nodes: Some(30),
+            ..ScenarioConfig::default()
+        };
+        let r = Registry::new(Limits::default());
+        let (_, shared_a) = r.create(cfg.clone(), 2, Autoreset::SameStep).unwrap();
+        let (_, shared_b) = r.create(cfg.clone(), 2, Autoreset::SameStep).unwrap();
+        let mut own = VecEnv::new(Arc::new(World::new(cfg).unwrap()), 2, Autoreset::SameStep);
+        let run = |env: &mut VecEnv| {
+            let mut obs = Vec::new();
+            env.reset(None, &[5, 6], &mut obs, None).unwrap();
+            let mut out = StepBatch::default();
+            let mut trace = Vec::new();
+            for i in 0..40 {
+                let a = [0.3 * i as f32, 20.0, -0.2 * i as f32, 25.0];
+                env.step(&a, &mut out, false).unwrap();
+                trace.extend(out.obs.iter().map(|v| u64::from(v.to_bits())));
+                trace.extend(out.rewards.iter().map(|v| v.to_bits()));
+            }
+            trace
+        };
+        let want = run(&mut own);
+        assert_eq!(run(&mut shared_a.group.lock().env), want);
+        assert_eq!(run(&mut shared_b.group.lock().env), want);
+    }
+
+    #[test]
+    fn concurrent_creations_of_one_new_scenario_build_it_once() {
+        let cfg = ScenarioConfig {
+            area_side: 4000.0,
+            num_nodes: Some(50),
+            ..ScenarioConfig::default()
+        };
+        let est = estimate_group(&cfg, 1);
+        let r = Registry::new(Limits::default());
+        let slots: Vec<Arc<Slot>> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..4)
+                .map(|_| s.spawn(|| r.create(cfg.clone(), 1, Autoreset::SameStep).unwrap().1))
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert_eq!(r.live_maps(), 1);
+        assert_eq!(r.live_bytes(), est.world + 4 * est.without_world());
+        let full = slots
+            .iter()
+            .filter(|s| s.estimated_bytes == est.total())
+            .count();
+        assert_eq!(full, 1);
     }
 
     #[test]

@@ -72,7 +72,7 @@ impl EnvService {
         .await
         .map_err(|e| ServiceError::Internal(format!("create task: {e}")))??;
         let spec = convert::spec(&slot.group.lock().env);
-        let estimated_bytes = slot.memory.bytes();
+        let estimated_bytes = slot.estimated_bytes;
         info!(
             group = id,
             lanes,
@@ -165,7 +165,7 @@ impl EnvService {
     fn describe(&self, req: &pb::DescribeRequest) -> Result<pb::DescribeResponse, ServiceError> {
         let slot = self.shared.registry.get(req.group_id)?;
         let g = slot.group.lock();
-        Ok(convert::describe(&g.env, slot.memory.bytes()))
+        Ok(convert::describe(&g.env, slot.estimated_bytes))
     }
 
     fn close(&self, req: &pb::CloseRequest) -> Result<pb::CloseResponse, ServiceError> {

@@ -1,8 +1,9 @@
 //! The memory budget as users run it: `env-server --max-memory` (or `UAVDC_MAX_MEMORY`) over real
 //! gRPC. A group whose estimate would take the live total over the budget is refused with
 //! `RESOURCE_EXHAUSTED` naming the flag, the estimate and the live total, and changes nothing;
-//! closing, a stream's end and idle reclamation give the budget back; bad sizes exit 64. And the
-//! estimate is checked against the RSS the server really grows by.
+//! closing, a stream's end and idle reclamation give the budget back; bad sizes exit 64. Groups of
+//! one scenario share one map, counted once. The estimate is checked against the RSS the server
+//! really grows by, and the RSS against its idle level after large groups close.
 
 #![allow(clippy::unwrap_used)]
 
@@ -35,6 +36,26 @@ fn start(args: &[&str], env: &[(&str, String)]) -> Server {
     }
 }
 
+/// [`start`] with `--metrics-addr` too.
+fn start_with_metrics(args: &[&str]) -> Server {
+    let mut all = vec![
+        "--addr",
+        "127.0.0.1:0",
+        "--metrics-addr",
+        "127.0.0.1:0",
+        "--log",
+        "warn",
+    ];
+    all.extend_from_slice(args);
+    let (child, addr, metrics) =
+        common::spawn_with_metrics(all, std::iter::empty::<(&str, &str)>(), Stdio::null());
+    Server {
+        child,
+        url: format!("http://{addr}"),
+        metrics: Some(metrics),
+    }
+}
+
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -47,6 +68,15 @@ fn scenario(side: f64, k: u32) -> pb::Scenario {
         area_side: Some(side),
         num_nodes: Some(k),
         ..Default::default()
+    }
+}
+
+/// `sc` with scenario seed `seed`: the same estimate, another map (groups on distinct seeds
+/// never share one).
+fn seeded(sc: &pb::Scenario, seed: u64) -> pb::Scenario {
+    pb::Scenario {
+        scenario_seed: Some(seed),
+        ..sc.clone()
     }
 }
 
@@ -95,9 +125,11 @@ async fn exercise(
 
 #[test]
 fn a_group_over_the_budget_is_refused_and_closing_gives_the_budget_back() {
+    // Every group on a scenario seed of its own: none shares a map.
     let sc = scenario(3000.0, 100);
+    let sc = |seed| seeded(&sc, seed);
     let lanes = 8;
-    let e = estimate(&sc, lanes);
+    let e = estimate(&sc(0), lanes);
     // Room for two such groups and a small one, not for three.
     let budget = 2 * e + e / 2;
     let server = start(&["--max-memory", &budget.to_string()], &[]);
@@ -106,7 +138,7 @@ fn a_group_over_the_budget_is_refused_and_closing_gives_the_budget_back() {
         let mut ids = Vec::new();
         for want in [1, 2] {
             let g = c
-                .create_group(request(&sc, lanes))
+                .create_group(request(&sc(want), lanes))
                 .await
                 .unwrap()
                 .into_inner();
@@ -121,7 +153,7 @@ fn a_group_over_the_budget_is_refused_and_closing_gives_the_budget_back() {
             .into_inner();
         assert_eq!(d.estimated_bytes, e);
 
-        let refused = c.create_group(request(&sc, lanes)).await.unwrap_err();
+        let refused = c.create_group(request(&sc(3), lanes)).await.unwrap_err();
         assert_eq!(
             refused.code(),
             tonic::Code::ResourceExhausted,
@@ -151,7 +183,7 @@ fn a_group_over_the_budget_is_refused_and_closing_gives_the_budget_back() {
         // Closing one large group makes room for another.
         c.close(pb::CloseRequest { group_id: 1 }).await.unwrap();
         let g = c
-            .create_group(request(&sc, lanes))
+            .create_group(request(&sc(1), lanes))
             .await
             .unwrap()
             .into_inner();
@@ -169,7 +201,7 @@ fn a_group_over_the_budget_is_refused_and_closing_gives_the_budget_back() {
         let mut ask = async |id: u64| {
             tx.send(pb::SessionRequest {
                 id,
-                kind: Some(Rq::CreateGroup(request(&sc, lanes))),
+                kind: Some(Rq::CreateGroup(request(&sc(10 + id), lanes))),
             })
             .await
             .unwrap();
@@ -188,7 +220,7 @@ fn a_group_over_the_budget_is_refused_and_closing_gives_the_budget_back() {
             other => panic!("expected a group, got {other:?}"),
         }
         assert_eq!(
-            c.create_group(request(&sc, lanes))
+            c.create_group(request(&sc(20), lanes))
                 .await
                 .unwrap_err()
                 .code(),
@@ -198,7 +230,7 @@ fn a_group_over_the_budget_is_refused_and_closing_gives_the_budget_back() {
         drop(replies);
         let started = Instant::now();
         loop {
-            match c.create_group(request(&sc, lanes)).await {
+            match c.create_group(request(&sc(21), lanes)).await {
                 Ok(g) => break assert_eq!(g.into_inner().group_id, 6),
                 Err(s) => assert_eq!(s.code(), tonic::Code::ResourceExhausted, "{s:?}"),
             }
@@ -221,15 +253,18 @@ fn idle_reclaimed_groups_give_their_budget_back_and_the_variable_sets_it() {
     );
     runtime().block_on(async {
         let mut c = EnvClient::connect(server.url.clone()).await.unwrap();
-        c.create_group(request(&sc, 4)).await.unwrap();
-        let e2 = c.create_group(request(&sc, 4)).await.unwrap_err();
+        c.create_group(request(&seeded(&sc, 1), 4)).await.unwrap();
+        let e2 = c
+            .create_group(request(&seeded(&sc, 2), 4))
+            .await
+            .unwrap_err();
         assert_eq!(e2.code(), tonic::Code::ResourceExhausted);
         assert!(e2.message().contains("--max-memory"), "{e2:?}");
         // Untouched, the first group is reclaimed within the timeout and a sweep.
         let started = Instant::now();
         loop {
             tokio::time::sleep(Duration::from_millis(100)).await;
-            match c.create_group(request(&sc, 4)).await {
+            match c.create_group(request(&seeded(&sc, 3), 4)).await {
                 Ok(g) => break assert_eq!(g.into_inner().group_id, 2),
                 Err(s) => assert_eq!(s.code(), tonic::Code::ResourceExhausted, "{s:?}"),
             }
@@ -275,17 +310,7 @@ fn bad_max_memory_values_exit_64_naming_the_flag() {
 
 /// VmRSS of `pid`, bytes.
 fn rss(pid: u32) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    let kb: u64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .unwrap()
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .unwrap();
-    kb * 1024
+    common::rss(pid).unwrap()
 }
 
 /// The factor the RSS growth of large groups must lie within, either way, of their estimate.
@@ -301,7 +326,7 @@ fn the_estimate_tracks_the_measured_rss_of_large_groups() {
     for (side, k, lanes) in [(41_000.0, 1000, 64), (1000.0, 1000, 256)] {
         let sc = scenario(side, k);
         let e = estimate(&sc, lanes);
-        let groups = 3;
+        let groups: u32 = 3;
         let server = start(&["--max-memory", "1TiB"], &[]);
         let pid = server.child.id();
         let (before, after) = runtime().block_on(async {
@@ -314,9 +339,10 @@ fn the_estimate_tracks_the_measured_rss_of_large_groups() {
                 .into_inner();
             exercise(&mut c, g.group_id, 1, 1).await;
             let before = rss(pid);
-            for _ in 0..groups {
+            // Distinct seeds: each group builds its own map.
+            for seed in 0..groups {
                 let g = c
-                    .create_group(request(&sc, lanes))
+                    .create_group(request(&seeded(&sc, u64::from(seed)), lanes))
                     .await
                     .unwrap()
                     .into_inner();
@@ -339,4 +365,200 @@ fn the_estimate_tracks_the_measured_rss_of_large_groups() {
             "side {side}, K = {k}, {lanes} lanes: RSS grew {growth:.0} bytes per group for an estimate of {e}"
         );
     }
+}
+
+#[test]
+fn groups_of_one_scenario_share_one_map_counted_once_and_freed_with_the_last() {
+    if !std::path::Path::new("/proc/self/status").exists() {
+        eprintln!("no /proc: skipped");
+        return;
+    }
+    // The 41 km city (242 064 buildings), K = 1000, one lane a group: the map is nearly all of a
+    // group. 100 groups on it would hold 100 maps unshared.
+    let sc = scenario(41_000.0, 1000);
+    let parts = estimate_group(&uavdc_server::convert::scenario_from_proto(Some(&sc)), 1);
+    let (full, joined) = (parts.total(), parts.without_world());
+    assert!(parts.world > 100 * joined, "{parts:?}");
+    let groups = 100;
+    let server = start_with_metrics(&["--max-memory", "1TiB"]);
+    let metrics = server.metrics_url().to_owned();
+    let gauge = |name: &str| common::metric(&metrics, name) as u64;
+    let pid = server.child.id();
+    runtime().block_on(async {
+        let mut c = EnvClient::connect(server.url.clone()).await.unwrap();
+        let g = c
+            .create_group(request(&pb::Scenario::default(), 1))
+            .await
+            .unwrap()
+            .into_inner();
+        exercise(&mut c, g.group_id, 1, 1).await;
+        c.close(pb::CloseRequest {
+            group_id: g.group_id,
+        })
+        .await
+        .unwrap();
+        assert_eq!(gauge("uavdc_shared_maps"), 0);
+        let before = rss(pid);
+        let mut ids = Vec::new();
+        for i in 0..groups {
+            let g = c.create_group(request(&sc, 1)).await.unwrap().into_inner();
+            // The first builds the map and pays for it; the others share it.
+            assert_eq!(g.estimated_bytes, if i == 0 { full } else { joined }, "group {i}");
+            exercise(&mut c, g.group_id, 1, 1).await;
+            ids.push(g.group_id);
+        }
+        let grown = rss(pid).saturating_sub(before);
+        let live = full + (groups - 1) * joined;
+        assert_eq!(gauge("uavdc_shared_maps"), 1);
+        assert_eq!(gauge("uavdc_groups"), groups);
+        assert_eq!(gauge("uavdc_memory_estimate_bytes"), live);
+        // Describe sends the 242 064 buildings: more than tonic's default 4 MiB a message.
+        let d = c
+            .clone()
+            .max_decoding_message_size(64 << 20)
+            .describe(pb::DescribeRequest { group_id: ids[50] })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(d.estimated_bytes, joined);
+        eprintln!(
+            "{groups} groups on one scenario: estimate {live} bytes (map {} once, {joined} a group), RSS grew {grown} bytes; unshared maps would be {} bytes",
+            parts.world,
+            groups * parts.world
+        );
+        assert!(
+            (grown as f64) < RSS_FACTOR * live as f64,
+            "RSS grew {grown} bytes for {groups} groups on one map, estimated {live}"
+        );
+
+        // Another seed is another map, paid in full.
+        let other = c
+            .create_group(request(&seeded(&sc, 7), 1))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(other.estimated_bytes, full);
+        assert_eq!(gauge("uavdc_shared_maps"), 2);
+        assert_eq!(gauge("uavdc_memory_estimate_bytes"), live + full);
+        c.close(pb::CloseRequest {
+            group_id: other.group_id,
+        })
+        .await
+        .unwrap();
+        assert_eq!(gauge("uavdc_shared_maps"), 1);
+
+        // The group that built the map goes first: the map stays, counted, for the others.
+        c.close(pb::CloseRequest { group_id: ids[0] }).await.unwrap();
+        assert_eq!(gauge("uavdc_shared_maps"), 1);
+        assert_eq!(gauge("uavdc_memory_estimate_bytes"), live - joined);
+        for &id in &ids[1..] {
+            c.close(pb::CloseRequest { group_id: id }).await.unwrap();
+        }
+        assert_eq!(gauge("uavdc_shared_maps"), 0);
+        assert_eq!(gauge("uavdc_memory_estimate_bytes"), 0);
+        // Built and paid for again once freed.
+        let again = c.create_group(request(&sc, 1)).await.unwrap().into_inner();
+        assert_eq!(again.estimated_bytes, full);
+    });
+}
+
+/// After large groups close, the RSS must come back within this many bytes of its idle level, and
+/// within [`RSS_RETURN_WAIT`]. Measured on the 2-core development machine (debug build, the test
+/// below): idle 18.9 to 19.3 MB, 240 MB with the ten groups (estimate 223 MB), 44.5 MB 0.2 s
+/// after closing them and 26.6 MB after 14 s, as jemalloc's background thread purges (glibc's
+/// malloc, before: idle 16.0 MB, 257 MB, still 150 MB 10 s after).
+const RSS_RETURN_SLACK: u64 = 32 << 20;
+const RSS_RETURN_WAIT: Duration = Duration::from_secs(12);
+
+#[test]
+fn memory_is_given_back_after_large_groups_close() {
+    if !std::path::Path::new("/proc/self/status").exists() {
+        eprintln!("no /proc: skipped");
+        return;
+    }
+    // The shape: the 41 km city with K = 1000, each group on a map of its own (distinct
+    // seeds), built, reset and stepped, then closed: some by Close, some by their stream's end.
+    let sc = scenario(41_000.0, 1000);
+    let lanes = 16;
+    let groups: u64 = 8;
+    let server = start_with_metrics(&["--max-memory", "1TiB"]);
+    let metrics = server.metrics_url().to_owned();
+    let pid = server.child.id();
+    runtime().block_on(async {
+        let mut c = EnvClient::connect(server.url.clone()).await.unwrap();
+        let g = c
+            .create_group(request(&pb::Scenario::default(), 1))
+            .await
+            .unwrap()
+            .into_inner();
+        exercise(&mut c, g.group_id, 1, 1).await;
+        c.close(pb::CloseRequest {
+            group_id: g.group_id,
+        })
+        .await
+        .unwrap();
+        let idle = rss(pid);
+        let mut ids = Vec::new();
+        for seed in 0..groups {
+            let g = c
+                .create_group(request(&seeded(&sc, seed), lanes))
+                .await
+                .unwrap()
+                .into_inner();
+            exercise(&mut c, g.group_id, lanes, 2).await;
+            ids.push(g.group_id);
+        }
+        // Two more on a stream that is dropped without closing them.
+        let (tx, rx) = mpsc::channel(4);
+        let mut replies = c
+            .session(ReceiverStream::new(rx))
+            .await
+            .unwrap()
+            .into_inner();
+        for id in 0..2 {
+            tx.send(pb::SessionRequest {
+                id,
+                kind: Some(Rq::CreateGroup(request(&seeded(&sc, 100 + id), lanes))),
+            })
+            .await
+            .unwrap();
+            let r = replies.message().await.unwrap().unwrap();
+            assert!(matches!(r.kind, Some(Rs::CreateGroup(_))), "{r:?}");
+        }
+        let peak = rss(pid);
+        let estimate = common::metric(&metrics, "uavdc_memory_estimate_bytes") as u64;
+        for id in ids {
+            c.close(pb::CloseRequest { group_id: id }).await.unwrap();
+        }
+        drop(tx);
+        drop(replies);
+        // The stream's groups go when the server sees it end; the allocator gives pages back
+        // within its decay time.
+        let started = Instant::now();
+        let mut trace = Vec::new();
+        let after = loop {
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let gone = common::metric(&metrics, "uavdc_groups") == 0.0;
+            let now = rss(pid);
+            trace.push((started.elapsed().as_secs_f32(), gone, now >> 20));
+            if gone && now <= idle + RSS_RETURN_SLACK || started.elapsed() > RSS_RETURN_WAIT {
+                break now;
+            }
+        };
+        eprintln!("(s, groups gone, RSS MiB) after closing: {trace:?}");
+        eprintln!(
+            "RSS idle {idle} bytes, with {} large groups {peak} (estimate {estimate}), {:.1} s after closing them {after}",
+            groups + 2,
+            started.elapsed().as_secs_f64()
+        );
+        assert_eq!(common::metric(&metrics, "uavdc_memory_estimate_bytes"), 0.0);
+        assert!(
+            peak > idle + estimate / 2,
+            "the groups did not grow the RSS: idle {idle}, peak {peak}, estimate {estimate}"
+        );
+        assert!(
+            after <= idle + RSS_RETURN_SLACK,
+            "RSS {after} bytes after closing, idle {idle}: more than {RSS_RETURN_SLACK} bytes kept (peak {peak})"
+        );
+    });
 }

@@ -280,6 +280,7 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         ("uavdc_lanes", "gauge", None),
         ("uavdc_sessions", "gauge", None),
         ("uavdc_memory_estimate_bytes", "gauge", Some("bytes")),
+        ("uavdc_shared_maps", "gauge", None),
         ("uavdc_memory_budget_bytes", "gauge", Some("bytes")),
     ];
     let m = scrape(server.metrics_url());
@@ -370,6 +371,9 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         assert_eq!(m.scalar("uavdc_sessions"), 1.0);
         assert_eq!(m.scalar("uavdc_groups"), 2.0);
         assert_eq!(m.scalar("uavdc_lanes"), 5.0);
+        // Both groups are on one scenario: one map, paid for by the first.
+        assert_eq!(m.scalar("uavdc_shared_maps"), 1.0);
+        assert!(h.estimated_bytes < g.estimated_bytes, "{h:?} {g:?}");
         assert_eq!(
             m.scalar("uavdc_memory_estimate_bytes"),
             (g.estimated_bytes + h.estimated_bytes) as f64
@@ -417,6 +421,7 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         "uavdc_lanes",
         "uavdc_sessions",
         "uavdc_memory_estimate_bytes",
+        "uavdc_shared_maps",
     ] {
         assert_eq!(m.scalar(gauge), 0.0, "{gauge}");
     }

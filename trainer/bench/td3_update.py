@@ -1,6 +1,6 @@
 """PyTorch eager reference of the trainer's TD3-TDCTM update (used by `trainer bench`).
 
-The same computation as `trainer/src/td3.rs`, written the straightforward eager way: nn.Linear
+The same computation as `learner/src/td3.rs`, written the straightforward eager way: nn.Linear
 layers, two separate critics, torch.optim.Adam. Spread layer (trick 3) on, the paper's sizes: hidden 400,
 batch 256, K nodes, policy delay 2. Two modes:
 
@@ -12,9 +12,8 @@ batch 256, K nodes, policy delay 2. Two modes:
 Prints one JSON line: {"updates_per_s": ..., "mode": ...}.
 """
 
-import contextlib
-
 import argparse
+import contextlib
 import json
 import time
 
@@ -87,7 +86,8 @@ def main():
     dim = 2 * k + 3
     obs, nxt = torch.rand(n, dim), torch.rand(n, dim)
     act, rew = torch.rand(n, 2) * 2 - 1, torch.rand(n, 1)
-    term, trunc = torch.zeros(n, 1), torch.zeros(n, 1)
+    # The trainer's target masks terminated only (trick 4); truncation needs no tensor here.
+    term = torch.zeros(n, 1)
     gamma, tau = 0.99, 0.005
     it = 0
 
@@ -115,7 +115,7 @@ def main():
             opt_a.step()
             with torch.no_grad():
                 for t, s_ in [(actor_t, actor), (q1_t, q1), (q2_t, q2)]:
-                    for pt, ps in zip(t.parameters(), s_.parameters()):
+                    for pt, ps in zip(t.parameters(), s_.parameters(), strict=True):
                         pt.lerp_(ps, tau)
 
     for _ in range(20):

@@ -15,11 +15,11 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
-use crate::blas::{self, Mat};
 use crate::config::{Precision, Td3Config, TrainConfig, Tricks};
-use crate::nets::forward_macs;
-use crate::replay::{Batch, Replay};
-use crate::td3::Agent;
+use uavdc_learner::blas::{self, Mat};
+use uavdc_learner::nets::forward_macs;
+use uavdc_learner::replay::{Batch, Replay};
+use uavdc_learner::td3::Agent;
 
 /// Flags of `trainer bench`.
 #[derive(Debug, Args)]
@@ -53,7 +53,7 @@ pub struct BenchArgs {
 /// training (forward + backward ≈ 3× forward, both critics), and every `delay` updates the actor
 /// (π forward + backward ≈ 3×, Q1 forward + input-only backward ≈ 2×).
 pub fn update_flops(k: usize, hidden: i64, batch: i64, delay: u64) -> f64 {
-    let layout = crate::nets::InputLayout {
+    let layout = uavdc_learner::nets::InputLayout {
         k,
         information_enhancement: true,
         dimension_spread: true,
@@ -144,7 +144,7 @@ pub fn updates_per_second(
     UpdateLoop::new(k, cfg, tricks, threads).measure(seconds)
 }
 
-/// A 2048² matmul through the BLAS the update calls ([`crate::blas`]), in one precision, on
+/// A 2048² matmul through the BLAS the update calls ([`uavdc_learner::blas`]), in one precision, on
 /// `threads` BLAS threads.
 struct Matmul {
     precision: Precision,
@@ -164,7 +164,11 @@ impl Matmul {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut vals = || -> Vec<f32> { (0..n * n).map(|_| rng.random::<f32>()).collect() };
         let (a, b) = (vals(), vals());
-        let half = |v: &[f32]| v.iter().map(|x| crate::bf16::from_f32(*x)).collect();
+        let half = |v: &[f32]| {
+            v.iter()
+                .map(|x| uavdc_learner::bf16::from_f32(*x))
+                .collect()
+        };
         let (ah, bh) = match precision {
             Precision::Bf16 => (half(&a), half(&b)),
             Precision::F32 => (Vec::new(), Vec::new()),

@@ -6,88 +6,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use uavdc_sim::ScenarioConfig;
 
-pub use crate::bf16::Precision;
-
-/// TD3 hyper-parameters (MODEL §5 defaults).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Td3Config {
-    /// Units in each of the two hidden layers of the actor and the critics.
-    pub hidden: i64,
-    /// Actor learning rate.
-    pub actor_lr: f64,
-    /// Critic learning rate.
-    pub critic_lr: f64,
-    /// Minibatch size.
-    pub batch_size: usize,
-    /// Replay capacity, transitions.
-    pub replay_capacity: usize,
-    /// Discount γ.
-    pub gamma: f64,
-    /// Polyak rate τ.
-    pub tau: f64,
-    /// Updates start once the buffer holds more than this many transitions.
-    pub learning_starts: usize,
-    /// Exploration noise std at the first episode (in the actor's [-1, 1] output space).
-    pub sigma_start: f64,
-    /// Factor applied to σ after every episode.
-    pub sigma_decay: f64,
-    /// Target-policy smoothing noise std.
-    pub target_noise: f64,
-    /// Clip of the target-policy noise.
-    pub target_noise_clip: f64,
-    /// Critic updates per actor (and target) update.
-    pub policy_delay: u64,
-    /// The precision of the networks' matrix products: `f32`, or `bf16` operands with `f32`
-    /// accumulation (on CPUs with native bf16; see [`Precision`]).
-    pub precision: Precision,
-}
-
-impl Default for Td3Config {
-    fn default() -> Self {
-        Self {
-            hidden: 400,
-            actor_lr: 1e-4,
-            critic_lr: 1e-4,
-            batch_size: 256,
-            replay_capacity: 100_000,
-            gamma: 0.99,
-            tau: 0.005,
-            learning_starts: 2000,
-            sigma_start: 0.6,
-            sigma_decay: 0.999,
-            target_noise: 0.2,
-            target_noise_clip: 0.5,
-            policy_delay: 2,
-            precision: Precision::F32,
-        }
-    }
-}
-
-/// The four tricks of TD3-TDCTM (MODEL §5), each a switch for the ablation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Tricks {
-    /// 1. ζ is part of the state.
-    pub information_enhancement: bool,
-    /// 2. The dense reward (off: only N_re at completion).
-    pub reward_shaping: bool,
-    /// 3. `[x/D, y/D, ζ']` passes a dense ReLU layer of 2K units before the networks.
-    pub dimension_spread: bool,
-    /// 4. The target masks terminated only (off: truncation too).
-    pub done_or_terminated: bool,
-}
-
-impl Default for Tricks {
-    fn default() -> Self {
-        Self {
-            information_enhancement: true,
-            reward_shaping: true,
-            dimension_spread: true,
-            done_or_terminated: true,
-        }
-    }
-}
+pub use uavdc_learner::config::{BackendKind, Precision, Td3Config, Tricks};
 
 /// Evaluation protocol.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -235,10 +154,16 @@ impl TrainConfig {
             "must not be empty",
         );
         for (i, e) in self.envs.iter().enumerate() {
+            if uavdc_client::DnsTarget::is_dns(e) {
+                if let Err(why) = uavdc_client::DnsTarget::parse(e) {
+                    need(false, &format!("envs[{i}]"), &why.to_string());
+                }
+                continue;
+            }
             need(
                 e.starts_with("http://") || e.starts_with("https://"),
                 &format!("envs[{i}]"),
-                &format!("{e:?} must be an http:// or https:// URL"),
+                &format!("{e:?} must be an http:// or https:// URL, or a dns:///NAME:PORT target"),
             );
         }
         need(
@@ -290,6 +215,11 @@ impl TrainConfig {
         if let Err(e) = t.precision.check_supported() {
             need(false, "td3.precision", &e);
         }
+        need(
+            t.backend == BackendKind::Fused || t.precision == Precision::F32,
+            "td3.precision",
+            "the reference backend (td3.backend = \"reference\") computes in f32 only",
+        );
         need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
         let cv = &self.convergence;
         need(cv.window >= 1, "convergence.window", "must be >= 1");

@@ -4,9 +4,9 @@
 use serde::{Deserialize, Serialize};
 use uavdc_proto::v1 as pb;
 
+use crate::envs::Envs;
 use crate::envs::{EnvPool, LaneState, RetryPolicy};
-use crate::td3::{Agent, to_env_action};
-use crate::train::Envs;
+use uavdc_learner::td3::{Agent, to_env_action};
 
 /// A policy that drives lanes: given the stepped lanes and their observations `[n][obs_dim]`,
 /// one `[θ, v]` per lane.
@@ -237,6 +237,7 @@ pub fn evaluate(
         .collect();
     let (mut pool, obs) = envs.rt.block_on(EnvPool::connect(
         &envs.urls,
+        &crate::envs::connect_options(),
         scenario,
         lanes,
         pb::AutoresetMode::AutoresetDisabled,

@@ -24,12 +24,12 @@ use tracing::info;
 use crate::baselines;
 use crate::checkpoint::write_atomic;
 use crate::config::TrainConfig;
+use crate::envs::Envs;
 use crate::eval::{EvalReport, Td3Policy, evaluate};
 use crate::metrics::{self, EpisodeRecord};
 use crate::plot;
 use crate::train::{
-    Envs, checkpoint_path, load_actor, policy_path, resolve_checkpoint, stop_path, train,
-    write_policy,
+    checkpoint_path, load_actor, policy_path, resolve_checkpoint, stop_path, train, write_policy,
 };
 
 /// Budget presets.
@@ -240,6 +240,23 @@ fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
     }
 }
 
+/// The fields in which two runs' configs differ (beyond what does not change a run), `, `-joined;
+/// `None` when they are the same run.
+fn run_difference(a: &TrainConfig, b: &TrainConfig) -> anyhow::Result<Option<String>> {
+    let (a, b) = (normalised(a), normalised(b));
+    if a == b {
+        return Ok(None);
+    }
+    let mut fields = Vec::new();
+    differing_fields(
+        &toml::Value::try_from(&a)?,
+        &toml::Value::try_from(&b)?,
+        "",
+        &mut fields,
+    );
+    Ok(Some(fields.join(", ")))
+}
+
 /// Refuses a job folder that holds a run of another config than `cfg`, naming the fields.
 fn check_same_run(dir: &Path, cfg: &TrainConfig) -> anyhow::Result<()> {
     let p = dir.join("config.toml");
@@ -247,19 +264,10 @@ fn check_same_run(dir: &Path, cfg: &TrainConfig) -> anyhow::Result<()> {
         return Ok(());
     }
     let have = TrainConfig::from_path(&p)?;
-    let (a, b) = (normalised(&have), normalised(cfg));
-    if a != b {
-        let mut fields = Vec::new();
-        differing_fields(
-            &toml::Value::try_from(&a)?,
-            &toml::Value::try_from(&b)?,
-            "",
-            &mut fields,
-        );
+    if let Some(fields) = run_difference(&have, cfg)? {
         bail!(
-            "{} holds a run of another config (differs in {}); move it away or choose another --out",
+            "{} holds a run of another config (differs in {fields}); move it away or choose another --out",
             dir.display(),
-            fields.join(", ")
         );
     }
     Ok(())
@@ -355,6 +363,64 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
     Ok(dir)
 }
 
+/// Makes `dir` a finished job again from the model shipped in `model` (its [`MODEL_FILES`] and a
+/// `done.json` from its `stop.json`), so a fresh clone's experiment reuses the committed runs
+/// instead of training them again. Does nothing and returns false when `dir` holds a run already,
+/// when `model` is not a finished run's model, or when it was trained with another config than
+/// `cfg` (then it says which fields differ, and the job trains).
+fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Result<bool> {
+    let needed = [
+        "config.toml",
+        "policy.safetensors",
+        "metrics.csv",
+        "stop.json",
+    ];
+    let holds_run = checkpoint_path(dir).exists()
+        || dir.join("metrics.jsonl").exists()
+        || dir.join("done.json").exists();
+    if holds_run || !needed.iter().all(|f| model.join(f).exists()) {
+        return Ok(false);
+    }
+    let shipped = TrainConfig::from_path(&model.join("config.toml"))?;
+    if let Some(fields) = run_difference(&shipped, cfg)? {
+        println!(
+            "{} was trained with another config (differs in {fields}): training the job instead",
+            model.display(),
+        );
+        return Ok(false);
+    }
+    let stop = read_json(&model.join("stop.json"))
+        .with_context(|| format!("{} is not JSON", model.join("stop.json").display()))?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for f in MODEL_FILES {
+        let from = model.join(f);
+        if !from.exists() {
+            continue;
+        }
+        let bytes = if f == "config.toml" {
+            toml::to_string(&TrainConfig {
+                run_dir: dir.to_path_buf(),
+                ..shipped.clone()
+            })?
+            .into_bytes()
+        } else {
+            std::fs::read(&from).with_context(|| format!("cannot read {}", from.display()))?
+        };
+        write_atomic(&dir.join(f), &bytes)?;
+    }
+    let done = serde_json::json!({
+        "episodes": stop.get("episode"),
+        "stop": stop.get("reason"),
+        "stop_detail": stop.get("detail"),
+        "wall_s": stop.get("wall_s"),
+        "commit": stop.get("commit"),
+        "restored_from": model,
+    });
+    // done.json last: a restore cut short leaves a folder that the next call restores again.
+    write_atomic(&dir.join("done.json"), done.to_string().as_bytes())?;
+    Ok(true)
+}
+
 /// The files of a finished run that ship as a model: small, enough to evaluate and plot it.
 pub const MODEL_FILES: [&str; 7] = [
     "config.toml",
@@ -404,7 +470,7 @@ fn eval_td3(envs: &Envs, cfg: &TrainConfig, dir: &Path) -> anyhow::Result<EvalRe
         agent,
         v_max: c.scenario.max_speed as f32,
     };
-    let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
     evaluate(
         envs,
         scenario,
@@ -427,7 +493,7 @@ fn eval_baseline(
     if path.exists() {
         return Ok(serde_json::from_str(&std::fs::read_to_string(&path)?)?);
     }
-    let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
     let mut p = baselines::by_name(policy, &cfg.env_scenario(), &cfg.baselines)?;
     let report = evaluate(
         envs,
@@ -790,6 +856,22 @@ pub fn run_with(
         })?],
         None => jobs.clone(),
     };
+    if let Some(m) = &opts.models {
+        for job in &chosen {
+            let mut cfg = job.cfg.clone();
+            if let Some(p) = opts.precision {
+                cfg.td3.precision = p;
+            }
+            let model = m.join(&job.name);
+            if restore_shipped(&model, &job_dir(&root, job), &cfg)? {
+                println!(
+                    "job {}: trained before, restored from the shipped model in {}",
+                    job.name,
+                    model.display()
+                );
+            }
+        }
+    }
     let todo: Vec<&TrainConfig> = chosen
         .iter()
         .filter(|j| !job_dir(&root, j).join("done.json").exists())

@@ -9,9 +9,10 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use uavdc_trainer::baselines;
 use uavdc_trainer::config::Precision;
+use uavdc_trainer::envs::Envs;
 use uavdc_trainer::eval::{EvalReport, Policy, Td3Policy, evaluate};
 use uavdc_trainer::train::{
-    Envs, checkpoint_config, checkpoint_path, load_actor, resolve_checkpoint, train,
+    checkpoint_config, checkpoint_path, load_actor, resolve_checkpoint, train,
 };
 use uavdc_trainer::{TrainConfig, bench, experiments, plot};
 
@@ -351,7 +352,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 return Ok(ExitCode::from(64));
             }
             let envs = Envs::start(&a.envs)?;
-            let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+            let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
             let report = evaluate(
                 &envs,
                 scenario,
@@ -365,7 +366,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 for name in baseline_names.iter().filter(|n| **n != report.policy) {
                     let mut b = baselines::by_name(name, &cfg.env_scenario(), &cfg.baselines)?;
                     let scenario =
-                        uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+                        uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
                     others.push(evaluate(
                         &envs,
                         scenario,

@@ -20,11 +20,13 @@ use uavdc_proto::v1 as pb;
 
 use crate::checkpoint::{self, Tensors};
 use crate::config::TrainConfig;
-use crate::envs::{EnvPool, LaneState, RetryPolicy};
+use crate::envs::{EnvPool, Envs, LaneState, RetryPolicy};
 use crate::metrics::{EpisodeRecord, MetricsWriter};
-use crate::nets::to_vec;
-use crate::replay::{Batch, Replay};
-use crate::td3::{Agent, to_env_action};
+use uavdc_learner::nets::to_vec;
+use uavdc_learner::reference::{Moments, Reference};
+use uavdc_learner::replay::{Batch, Replay};
+use uavdc_learner::td3::{Agent, to_env_action};
+use uavdc_learner::{Backend, Learner};
 
 /// The checkpoint file of a run directory.
 pub fn checkpoint_path(run_dir: &Path) -> PathBuf {
@@ -128,44 +130,6 @@ fn log_invocation(run_dir: &Path, line: &serde_json::Value) -> anyhow::Result<()
     Ok(())
 }
 
-/// A tokio runtime for the gRPC client and, when no server is given, an embedded env-server.
-#[derive(Debug)]
-pub struct Envs {
-    /// The runtime (its worker serves the embedded server).
-    pub rt: tokio::runtime::Runtime,
-    /// Server URLs to use.
-    pub urls: Vec<String>,
-    embedded: Option<uavdc_server::RunningServer>,
-}
-
-impl Envs {
-    /// Uses `urls`, or starts an embedded server on 127.0.0.1:0 when empty.
-    pub fn start(urls: &[String]) -> anyhow::Result<Self> {
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()?;
-        let (urls, embedded) = if urls.is_empty() {
-            let s = rt.block_on(uavdc_server::start(
-                "127.0.0.1:0".parse()?,
-                Default::default(),
-            ))?;
-            info!(url = %s.url(), "started an embedded env-server");
-            (vec![s.url()], Some(s))
-        } else {
-            (urls.to_vec(), None)
-        };
-        Ok(Self { rt, urls, embedded })
-    }
-
-    /// Stops the embedded server, if any.
-    pub fn stop(mut self) {
-        if let Some(s) = self.embedded.take() {
-            let _ = self.rt.block_on(s.shutdown());
-        }
-    }
-}
-
 /// Sets a flag on SIGINT or SIGTERM (the loop checkpoints and stops at the next step).
 fn install_signal_flag(rt: &tokio::runtime::Runtime) -> Arc<AtomicBool> {
     let flag = Arc::new(AtomicBool::new(false));
@@ -190,7 +154,7 @@ fn install_signal_flag(rt: &tokio::runtime::Runtime) -> Arc<AtomicBool> {
 /// A training run in progress.
 struct Trainer {
     cfg: TrainConfig,
-    agent: Agent,
+    agent: Learner,
     replay: Replay,
     /// The minibatch each update samples into (reused: no allocation per update).
     batch: Batch,
@@ -209,8 +173,8 @@ struct Trainer {
 }
 
 impl Trainer {
-    fn tensors(&self) -> Tensors {
-        let mut t = agent_tensors(&self.agent);
+    fn tensors(&self) -> anyhow::Result<Tensors> {
+        let mut t = learner_tensors(&self.agent, &self.cfg)?;
         let mut put = |name: &str, v: Vec<f32>, shape: Vec<usize>| {
             t.insert(name.to_owned(), (v, shape));
         };
@@ -226,19 +190,20 @@ impl Trainer {
         put("replay.rew", r.rew[..len].to_vec(), vec![len]);
         put("replay.terminated", r.terminated[..len].to_vec(), vec![len]);
         put("replay.truncated", r.truncated[..len].to_vec(), vec![len]);
-        t
+        Ok(t)
     }
 
     fn state(&self, lanes: &[LaneState]) -> State {
+        let c = counters(&self.agent);
         State {
             format: 1,
             config: self.cfg.clone(),
             episodes: self.episodes,
             env_steps: self.env_steps,
             sigma: self.sigma,
-            updates: self.agent.updates,
-            actor_adam_step: self.agent.actor_opt.step,
-            critic_adam_step: self.agent.critic_opt.step,
+            updates: c.updates,
+            actor_adam_step: c.actor_step,
+            critic_adam_step: c.critic_step,
             explore_pos: self.explore.get_word_pos().to_string(),
             update_pos: self.update.get_word_pos().to_string(),
             replay_len: self.replay.len,
@@ -261,7 +226,11 @@ impl Trainer {
 
     fn checkpoint(&self, lanes: &[LaneState]) -> anyhow::Result<()> {
         let state = serde_json::to_string(&self.state(lanes))?;
-        checkpoint::write(&checkpoint_path(&self.cfg.run_dir), &self.tensors(), &state)
+        checkpoint::write(
+            &checkpoint_path(&self.cfg.run_dir),
+            &self.tensors()?,
+            &state,
+        )
     }
 
     /// One batched step of every lane, the transitions, and one update per environment step.
@@ -316,7 +285,7 @@ impl Trainer {
             let s = self.agent.update(&self.batch, &noise);
             self.update_time += started.elapsed();
             tracing::trace!(
-                update = self.agent.updates,
+                update = self.agent.updates(),
                 critic_loss = s.critic_loss,
                 replay = self.replay.len,
                 "update"
@@ -350,7 +319,7 @@ impl Trainer {
                 actor_loss,
                 sigma: self.sigma,
                 env_steps: self.env_steps,
-                updates: self.agent.updates,
+                updates: self.agent.updates(),
                 wall_s: self.wall_s(),
             });
             self.sigma *= t.sigma_decay;
@@ -426,6 +395,89 @@ pub fn load_agent(
 
 fn restore_agent(agent: &mut Agent, t: &Tensors, s: &State) -> anyhow::Result<()> {
     load_agent(agent, t, s.updates, s.actor_adam_step, s.critic_adam_step)
+}
+
+/// The learner's counters: critic updates and both Adams' steps.
+fn counters(l: &Learner) -> Moments {
+    match l {
+        Learner::Fused(a) => Moments {
+            updates: a.updates,
+            actor_step: a.actor_opt.step,
+            critic_step: a.critic_opt.step,
+            ..Moments::default()
+        },
+        Learner::Reference(r) => Moments {
+            actor_m: Vec::new(),
+            actor_v: Vec::new(),
+            critic_m: Vec::new(),
+            critic_v: Vec::new(),
+            ..r.moments()
+        },
+    }
+}
+
+/// A fused agent holding `r`'s networks and optimiser state: the reference backend's
+/// checkpoints are the fused backend's format, written and read through one.
+fn as_fused(r: &Reference, cfg: &TrainConfig) -> anyhow::Result<Agent> {
+    let mut a = Agent::new(
+        cfg.scenario.k() as usize,
+        &cfg.td3,
+        cfg.tricks,
+        &mut rng(cfg.seed, STREAM_INIT),
+    );
+    a.load_networks(&r.networks())
+        .map_err(|e| anyhow::anyhow!("reference networks: {e}"))?;
+    let m = r.moments();
+    tch::no_grad(|| {
+        for (dst, src) in [
+            (&mut a.actor_opt.m, &m.actor_m),
+            (&mut a.actor_opt.v, &m.actor_v),
+            (&mut a.critic_opt.m, &m.critic_m),
+            (&mut a.critic_opt.v, &m.critic_v),
+        ] {
+            dst.copy_(&Tensor::from_slice(src));
+        }
+    });
+    a.actor_opt.step = m.actor_step;
+    a.critic_opt.step = m.critic_step;
+    a.updates = m.updates;
+    Ok(a)
+}
+
+/// The learner's tensors as checkpoint entries (the same entries for both backends).
+fn learner_tensors(l: &Learner, cfg: &TrainConfig) -> anyhow::Result<Tensors> {
+    Ok(match l {
+        Learner::Fused(a) => agent_tensors(a),
+        Learner::Reference(r) => agent_tensors(&as_fused(r, cfg)?),
+    })
+}
+
+/// Restores a learner from a checkpoint of either backend.
+fn restore_learner(
+    l: &mut Learner,
+    t: &Tensors,
+    s: &State,
+    cfg: &TrainConfig,
+) -> anyhow::Result<()> {
+    match l {
+        Learner::Fused(a) => restore_agent(a, t, s),
+        Learner::Reference(r) => {
+            let mut a = as_fused(r, cfg)?;
+            restore_agent(&mut a, t, s)?;
+            r.load_networks(&a.networks())
+                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+            r.load_moments(&Moments {
+                actor_m: to_vec(&a.actor_opt.m),
+                actor_v: to_vec(&a.actor_opt.v),
+                critic_m: to_vec(&a.critic_opt.m),
+                critic_v: to_vec(&a.critic_opt.v),
+                actor_step: a.actor_opt.step,
+                critic_step: a.critic_opt.step,
+                updates: a.updates,
+            })
+            .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))
+        }
+    }
 }
 
 fn restore_replay(r: &mut Replay, t: &Tensors, s: &State) -> anyhow::Result<()> {
@@ -667,19 +719,21 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         .precision
         .check_supported()
         .map_err(|e| anyhow::anyhow!("td3.precision: {e}"))?;
-    let mut agent = Agent::new(k, &cfg.td3, cfg.tricks, &mut rng(cfg.seed, STREAM_INIT));
+    let mut agent = Learner::new(k, &cfg.td3, cfg.tricks, &mut rng(cfg.seed, STREAM_INIT))
+        .map_err(|e| anyhow::anyhow!("invalid config: {e}"))?;
     agent.set_threads(threads as usize);
     info!(
         threads,
         precision = %cfg.td3.precision,
+        backend = ?cfg.td3.backend,
         k,
         hidden = cfg.td3.hidden,
         "training"
     );
-    if threads > 1 {
+    if threads > 1 && agent.kind() == uavdc_learner::BackendKind::Fused {
         // The update runs on its own threads; what is left on this one (acting on one
         // observation, sampling) is too small to split, and an idle libtorch thread team would
-        // spin on the cores the update needs.
+        // spin on the cores the update needs. (The reference backend's update is libtorch's.)
         tch::set_num_threads(1);
     }
     let mut replay = Replay::new(cfg.td3.replay_capacity, dim);
@@ -689,7 +743,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let (mut episodes, mut env_steps, mut sigma, mut losses, mut rows, mut wall, mut upd) =
         (0, 0, cfg.td3.sigma_start, LossAcc::default(), 0, 0.0, 0.0);
     if let Some((t, s)) = &loaded {
-        restore_agent(&mut agent, t, s)?;
+        restore_learner(&mut agent, t, s, &cfg)?;
         restore_replay(&mut replay, t, s)?;
         explore.set_word_pos(s.explore_pos.parse().context("explore_pos")?);
         update.set_word_pos(s.update_pos.parse().context("update_pos")?);
@@ -731,12 +785,13 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         None
     };
     // The rates of the last episode's span, for TensorBoard.
-    let mut last_rate_point = (wall, agent.updates, env_steps);
+    let mut last_rate_point = (wall, agent.updates(), env_steps);
     let envs = Envs::start(&cfg.envs)?;
     let stop = install_signal_flag(&envs.rt);
-    let scenario = uavdc_server::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
     let (mut pool, mut obs) = envs.rt.block_on(EnvPool::connect(
         &envs.urls,
+        &crate::envs::connect_options(),
         scenario,
         lanes,
         pb::AutoresetMode::AutoresetSameStep,
@@ -904,7 +959,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let summary = Summary {
         episodes: tr.episodes,
         env_steps: tr.env_steps,
-        updates: tr.agent.updates,
+        updates: tr.agent.updates(),
         recent_completion: recent,
         recent_episodes: tr.recent.len(),
         wall_s: tr.wall_s(),
@@ -962,7 +1017,7 @@ mod tests {
     use super::*;
     use crate::config::{Td3Config, Tricks};
 
-    fn batch(seed: u64) -> (crate::replay::Batch, Tensor) {
+    fn batch(seed: u64) -> (uavdc_learner::replay::Batch, Tensor) {
         let mut r = Replay::new(64, 11);
         let mut g = rng(seed, 9);
         for _ in 0..64 {

@@ -5,8 +5,8 @@
 
 use uavdc_sim::ScenarioConfig;
 use uavdc_trainer::baselines::{BaselineConfig, by_name};
+use uavdc_trainer::envs::Envs;
 use uavdc_trainer::eval::evaluate;
-use uavdc_trainer::train::Envs;
 
 #[test]
 fn every_baseline_completes_every_episode_of_a_small_scenario() {
@@ -17,7 +17,7 @@ fn every_baseline_completes_every_episode_of_a_small_scenario() {
         ..ScenarioConfig::default()
     };
     let envs = Envs::start(&[]).unwrap();
-    let scenario = uavdc_server::convert::scenario_to_proto(&cfg, true);
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg, true);
     let b = BaselineConfig {
         aco_iterations: 20,
         ..BaselineConfig::default()
@@ -50,7 +50,7 @@ fn the_oracle_is_clearly_faster_than_greedy_flight_on_the_default_scenario() {
     // The paper's scenario at K = 25, 8 of the evaluation protocol's episodes.
     let cfg = ScenarioConfig::default();
     let envs = Envs::start(&[]).unwrap();
-    let scenario = uavdc_server::convert::scenario_to_proto(&cfg, true);
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg, true);
     let b = BaselineConfig::default();
     let mean = |name: &str| {
         let mut policy = by_name(name, &cfg, &b).unwrap();

@@ -176,5 +176,42 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     );
     let listed = cmd(&["--list-jobs"]).output().unwrap();
     assert!(String::from_utf8(listed.stdout).unwrap().contains("done"));
+    // A fresh clone has the shipped models but no results: the experiment restores its runs from
+    // them instead of training again, and its tables are the same.
+    let fresh = root.join("fresh");
+    let again = std::process::Command::new(trainer)
+        .args([
+            "--log",
+            "warn",
+            "experiment",
+            "e2",
+            "--preset",
+            "quick",
+            "--out",
+        ])
+        .arg(fresh.join("e2"))
+        .arg("--models")
+        .arg(&models)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&again.stdout);
+    assert!(
+        again.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert!(said.contains("0 of 2 training runs to do"), "{said}");
+    assert!(said.contains("restored from the shipped model"), "{said}");
+    let restored = fresh.join("jobs/quick/k4");
+    assert_eq!(
+        std::fs::read_to_string(restored.join("invocations.jsonl")).unwrap(),
+        invocations,
+        "k4 trained again"
+    );
+    assert!(!restored.join("checkpoint.safetensors").exists());
+    assert_eq!(
+        tables(&fresh.join("e2/table.md")),
+        tables(&seq.join("e2/table.md"))
+    );
     std::fs::remove_dir_all(root).unwrap();
 }

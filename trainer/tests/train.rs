@@ -54,16 +54,10 @@ fn tensors(dir: &Path) -> checkpoint::Tensors {
     checkpoint::read(&checkpoint_path(dir)).unwrap().0
 }
 
-#[test]
-fn resume_equals_an_uninterrupted_run() {
-    let (a, b) = (tmp("full"), tmp("split"));
-    train(tiny(&a, 10), false, false).unwrap();
-    train(tiny(&b, 4), false, false).unwrap();
-    // Episodes end mid-step for the other lane: the checkpoint holds its partial episode.
-    let s = train(tiny(&b, 10), true, false).unwrap();
-    assert!(s.episodes >= 10);
-    assert!(s.updates > 0);
-    let (ta, tb) = (tensors(&a), tensors(&b));
+/// The runs in `a` (uninterrupted) and `b` (resumed) hold the same checkpoint, bit for bit, and
+/// the same metrics.
+fn assert_resumed_exactly(a: &Path, b: &Path) {
+    let (ta, tb) = (tensors(a), tensors(b));
     assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
     for (k, v) in &ta {
         assert!(
@@ -73,11 +67,73 @@ fn resume_equals_an_uninterrupted_run() {
             "{k} differs after resume"
         );
     }
-    assert_eq!(metrics_without_time(&a), metrics_without_time(&b));
+    assert_eq!(metrics_without_time(a), metrics_without_time(b));
+}
+
+#[test]
+fn resume_equals_an_uninterrupted_run() {
+    let (a, b) = (tmp("full"), tmp("split"));
+    train(tiny(&a, 10), false, false).unwrap();
+    train(tiny(&b, 4), false, false).unwrap();
+    // Episodes end mid-step for the other lane: the checkpoint holds its partial episode.
+    let s = train(tiny(&b, 10), true, false).unwrap();
+    assert!(s.episodes >= 10);
+    assert!(s.updates > 0);
+    assert_resumed_exactly(&a, &b);
     // A fresh run refuses to overwrite a run directory.
     let e = train(tiny(&a, 10), false, false).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");
     let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
+}
+
+#[test]
+fn the_reference_backend_trains_resumes_exactly_and_tracks_the_fused_one() {
+    use uavdc_trainer::config::BackendKind;
+    let reference = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.td3.backend = BackendKind::Reference;
+        c
+    };
+    let (a, b, f) = (tmp("ref-full"), tmp("ref-split"), tmp("ref-fused"));
+    train(reference(&a, 10), false, false).unwrap();
+    train(reference(&b, 4), false, false).unwrap();
+    let s = train(reference(&b, 10), true, false).unwrap();
+    assert!(s.updates > 0);
+    // One checkpoint format for both backends, and an exact resume.
+    assert_resumed_exactly(&a, &b);
+    let ta = tensors(&a);
+    // The same run on the fused backend starts from the same weights and, for the first
+    // episodes, follows the same trajectory up to rounding: its networks stay close.
+    train(tiny(&f, 10), false, false).unwrap();
+    let tf = tensors(&f);
+    assert_eq!(ta.keys().collect::<Vec<_>>(), tf.keys().collect::<Vec<_>>());
+    for k in ["actor", "critic", "actor_target", "critic_target"] {
+        let (x, y) = (&ta[k].0, &tf[k].0);
+        let dot: f64 = x
+            .iter()
+            .zip(y)
+            .map(|(p, q)| f64::from(*p) * f64::from(*q))
+            .sum();
+        let n = |v: &[f32]| v.iter().map(|p| f64::from(*p).powi(2)).sum::<f64>().sqrt();
+        let cos = dot / (n(x) * n(y));
+        assert!(
+            cos > 0.99,
+            "{k}: cosine {cos} between the backends' networks"
+        );
+    }
+    // bf16 is the fused backend's only.
+    let mut bad = reference(&tmp("ref-bf16"), 2);
+    bad.td3.precision = uavdc_trainer::config::Precision::Bf16;
+    let e = train(bad, false, false).unwrap_err().to_string();
+    assert!(
+        e.contains("td3.precision") && e.contains("reference"),
+        "{e}"
+    );
+    let _ = (
+        std::fs::remove_dir_all(a),
+        std::fs::remove_dir_all(b),
+        std::fs::remove_dir_all(f),
+    );
 }
 
 #[test]

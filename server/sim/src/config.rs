@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ConfigError, FieldError};
-use crate::map::{Building, ExplicitMap};
+use crate::geometry::{Building, ExplicitMap};
 
 /// Rotary-wing propulsion parameters (MODEL §3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -490,7 +490,7 @@ impl ScenarioConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::map::Point;
+    use crate::geometry::Point;
 
     #[test]
     fn default_lattice_matches_spec() {

@@ -33,6 +33,7 @@ pub mod config;
 pub mod energy;
 pub mod env;
 pub mod error;
+pub mod geometry;
 pub mod los;
 pub mod map;
 pub mod vec_env;

@@ -7,6 +7,13 @@ use clap::Parser;
 use tracing::{info, warn};
 use uavdc_server::{LogFormat, ServerArgs};
 
+/// jemalloc instead of glibc's malloc, with its background thread purging freed pages (dirty
+/// pages within jemalloc's default 10 s decay, allocations over 8 MiB at once): the RSS returns
+/// near its idle level after large groups close, where glibc kept most of it (README, "Memory
+/// given back"; `tests/memory.rs`, `tests/churn.rs`).
+#[global_allocator]
+static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn main() -> ExitCode {
     let args = match ServerArgs::try_parse() {
         Ok(a) => a,

@@ -110,3 +110,40 @@ where
         .collect();
     (child, lines)
 }
+
+/// The value of the unlabelled sample `name` (a gauge, or `name_total` of a counter) in the
+/// Prometheus text a server serves at `url` (its `--metrics-addr` URL); panics if absent.
+pub fn metric(url: &str, name: &str) -> f64 {
+    use std::io::{Read, Write};
+    let rest = url.strip_prefix("http://").expect(url);
+    let (host, path) = rest.split_once('/').expect(url);
+    let mut s = std::net::TcpStream::connect(host).unwrap();
+    write!(
+        s,
+        "GET /{path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut raw = String::new();
+    s.read_to_string(&mut raw).unwrap();
+    let (head, body) = raw.split_once("\r\n\r\n").expect(&raw);
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    body.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(' '))
+        .unwrap_or_else(|| panic!("no sample {name} in {body}"))
+        .parse()
+        .unwrap()
+}
+
+/// VmRSS of process `pid`, bytes; None without /proc.
+pub fn rss(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let kb: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb * 1024)
+}

@@ -5,13 +5,12 @@
 //! nearest node not yet served, at full speed) on every lane until each lane has finished
 //! `--episodes` episodes. Prints one line per episode and the mean ± std over all of them.
 //!
-//! Run: `cargo run --release -p uavdc-server --bin env-demo`.
+//! Run: `cargo run --release -p uavdc-client --features embedded --example env-demo`.
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use uavdc_proto::v1 as pb;
-use uavdc_proto::v1::env_client::EnvClient;
-use uavdc_server::convert::unpack_f32;
+use uavdc_client::embedded::LocalServer;
+use uavdc_client::{Client, ConnectOptions, pb};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -34,6 +33,12 @@ struct Args {
     /// Episodes per lane.
     #[arg(long, default_value_t = 5)]
     episodes: u32,
+    /// Token file, for a server started with `--auth-token-file`.
+    #[arg(long)]
+    token_file: Option<std::path::PathBuf>,
+    /// CA certificate (PEM) for an `https://` server; default: the system's roots.
+    #[arg(long)]
+    ca: Option<std::path::PathBuf>,
 }
 
 /// Heading and speed towards the nearest unserved node, from the observation and the node map.
@@ -71,7 +76,7 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 async fn demo(args: Args) -> anyhow::Result<()> {
     let embedded = match &args.addr {
         Some(_) => None,
-        None => Some(uavdc_server::start("127.0.0.1:0".parse()?, Default::default()).await?),
+        None => Some(LocalServer::start().await?),
     };
     let url = match (&args.addr, &embedded) {
         (Some(a), _) => a.clone(),
@@ -86,27 +91,24 @@ async fn demo(args: Args) -> anyhow::Result<()> {
             ""
         }
     );
-    let mut c = EnvClient::connect(url.clone())
-        .await
-        .with_context(|| format!("cannot connect to {url}"))?;
-    let created = c
-        .create_group(pb::CreateGroupRequest {
-            scenario: Some(pb::Scenario {
-                num_nodes: Some(args.k),
-                scenario_seed: Some(args.scenario_seed),
-                ..Default::default()
-            }),
-            num_lanes: args.lanes,
-            autoreset: pb::AutoresetMode::AutoresetSameStep as i32,
-        })
-        .await?
-        .into_inner();
-    let id = created.group_id;
-    let spec = created.spec.context("no spec")?;
-    let d = c
-        .describe(pb::DescribeRequest { group_id: id })
-        .await?
-        .into_inner();
+    let mut opts = ConnectOptions::default();
+    if let Some(p) = &args.token_file {
+        opts = opts.with_token_file(p)?;
+    }
+    if let Some(p) = &args.ca {
+        opts = opts.with_ca_file(p)?;
+    }
+    let client = Client::connect(&url, &opts).await?;
+    let scenario = pb::Scenario {
+        num_nodes: Some(args.k),
+        scenario_seed: Some(args.scenario_seed),
+        ..Default::default()
+    };
+    let group = client
+        .create_group(scenario, args.lanes, pb::AutoresetMode::AutoresetSameStep)
+        .await?;
+    let spec = group.spec().clone();
+    let d = group.describe().await?;
     let side = d
         .scenario
         .as_ref()
@@ -127,15 +129,8 @@ async fn demo(args: Args) -> anyhow::Result<()> {
         args.lanes as usize,
     );
     let v_max = spec.action_high[1];
-    let r = c
-        .reset(pb::ResetRequest {
-            group_id: id,
-            seeds: (1..=u64::from(args.lanes)).collect(),
-            ..Default::default()
-        })
-        .await?
-        .into_inner();
-    let mut obs = unpack_f32(&r.obs);
+    let seeds: Vec<u64> = (1..=u64::from(args.lanes)).collect();
+    let mut obs = group.reset(&seeds).await?;
     let mut left = vec![args.episodes; lanes];
     let mut done: Vec<pb::EpisodeMetrics> = Vec::new();
     println!(
@@ -147,16 +142,8 @@ async fn demo(args: Args) -> anyhow::Result<()> {
             .chunks_exact(dim)
             .flat_map(|o| greedy(o, k, &nodes, side, v_max))
             .collect();
-        let s = c
-            .step(pb::StepRequest {
-                lanes: vec![],
-                group_id: id,
-                actions,
-                want_info: false,
-            })
-            .await?
-            .into_inner();
-        obs = unpack_f32(&s.obs);
+        let s = group.step(&actions).await?;
+        obs = s.obs;
         for f in s.finished {
             let lane = f.lane as usize;
             if left[lane] == 0 {
@@ -178,7 +165,7 @@ async fn demo(args: Args) -> anyhow::Result<()> {
             done.push(m);
         }
     }
-    c.close(pb::CloseRequest { group_id: id }).await?;
+    group.close().await?;
     let col = |f: fn(&pb::EpisodeMetrics) -> f64| mean_std(&done.iter().map(f).collect::<Vec<_>>());
     let completed = done.iter().filter(|m| m.completed).count();
     println!("over {} episodes (mean ± std):", done.len());

@@ -17,6 +17,8 @@ use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
 use crate::adam::Adam;
+pub use crate::backend::UpdateStats;
+use crate::backend::{Backend, Named, Networks, flat_values};
 use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
 use crate::kernels;
@@ -24,15 +26,6 @@ use crate::nets::{Actor, InputLayout, TwinCritic};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
-
-/// The losses of one update.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct UpdateStats {
-    /// Σ over both critics of the mean squared TD error.
-    pub critic_loss: f64,
-    /// −mean Q1(s, π(s)), when this update also updated the actor.
-    pub actor_loss: Option<f64>,
-}
 
 /// Maps the actor's `[-1, 1]²` output to `[θ, v]`: `θ = π(a₀+1)`, `v = v_max(a₁+1)/2` (MODEL §5).
 pub fn to_env_action(a: [f32; 2], v_max: f32) -> [f32; 2] {
@@ -447,6 +440,73 @@ fn shard_parts<'a>(t: &'a mut [f32], ranges: &[(i64, i64)], w: usize) -> Vec<Mut
 /// Rows `[lo, lo + n)` of a row-major batch field of `w` values per row.
 fn shard(t: &[f32], (lo, n): (i64, i64), w: usize) -> &[f32] {
     &t[lo as usize * w..(lo + n) as usize * w]
+}
+
+/// The named parameters of a parameter set.
+fn named(p: &crate::nets::ParamSet) -> Vec<Named> {
+    p.names()
+        .iter()
+        .zip(p.views())
+        .map(|(name, v)| Named {
+            name: name.clone(),
+            shape: v.size(),
+            values: crate::nets::to_vec(&v.detach().reshape(-1)),
+        })
+        .collect()
+}
+
+fn load_named(what: &str, p: &mut crate::nets::ParamSet, given: &[Named]) -> Result<(), String> {
+    let want: Vec<(String, Vec<i64>)> = p
+        .names()
+        .iter()
+        .cloned()
+        .zip(p.views().iter().map(Tensor::size))
+        .collect();
+    let values = flat_values(what, &want, given)?;
+    p.load(&values)
+}
+
+/// The fused backend.
+impl Backend for Agent {
+    fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
+        Agent::act(self, obs, n)
+    }
+
+    fn target(&self, b: &Batch, noise: &Tensor) -> Tensor {
+        Agent::target(self, b, noise)
+    }
+
+    fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
+        Agent::update(self, b, noise)
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn networks(&self) -> Networks {
+        Networks {
+            actor: named(&self.actor.params),
+            actor_target: named(&self.actor_target.params),
+            critic: named(&self.critic.params),
+            critic_target: named(&self.critic_target.params),
+        }
+    }
+
+    fn load_networks(&mut self, n: &Networks) -> Result<(), String> {
+        load_named("actor", &mut self.actor.params, &n.actor)?;
+        load_named(
+            "actor_target",
+            &mut self.actor_target.params,
+            &n.actor_target,
+        )?;
+        load_named("critic", &mut self.critic.params, &n.critic)?;
+        load_named(
+            "critic_target",
+            &mut self.critic_target.params,
+            &n.critic_target,
+        )
+    }
 }
 
 /// The network state from server observations `[B, 2K+3]`: without trick 1, ζ is dropped.

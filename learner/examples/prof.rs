@@ -3,20 +3,20 @@
 //! First the phases of one shard's work as each of the update's threads runs it (256 / threads
 //! rows, one BLAS thread; the actor phase every update), the best of several rounds; then
 //! the whole update on that many threads; then the raw matmuls for reference.
-//! `cargo run --release -p uavdc-trainer --example prof` (`PROF_THREADS`, default 2;
+//! `cargo run --release -p uavdc-learner --example prof` (`PROF_THREADS`, default 2;
 //! `PROF_PRECISION`, `f32` or `bf16`, default `f32`).
 use rand::RngExt;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 use tch::{Kind, Tensor};
-use uavdc_trainer::blas::{Mat, gemm_bf16};
-use uavdc_trainer::config::{Precision, Td3Config, Tricks};
-use uavdc_trainer::kernels::{adam_step, with_memory};
-use uavdc_trainer::passes::{self, CriticSlices, Dims, Flat, TargetRule, Workspace};
-use uavdc_trainer::replay::Replay;
-use uavdc_trainer::shards::Shards;
-use uavdc_trainer::td3::Agent;
+use uavdc_learner::blas::{Mat, gemm_bf16};
+use uavdc_learner::config::{Precision, Td3Config, Tricks};
+use uavdc_learner::kernels::{adam_step, with_memory};
+use uavdc_learner::passes::{self, CriticSlices, Dims, Flat, TargetRule, Workspace};
+use uavdc_learner::replay::Replay;
+use uavdc_learner::shards::Shards;
+use uavdc_learner::td3::Agent;
 
 /// Best-of-10 mean time of `f` in ms.
 fn best(f: &dyn Fn()) -> f64 {
@@ -83,7 +83,7 @@ fn main() {
         .narrow(0, 0, numel(agent.actor.params.flat()) / threads as i64)
         .copy();
     let ags: Vec<Tensor> = (0..threads).map(|_| a_share.rand_like()).collect();
-    let mut a_opt = uavdc_trainer::adam::Adam::new(&a_share, 1e-4);
+    let mut a_opt = uavdc_learner::adam::Adam::new(&a_share, 1e-4);
     let d = Dims::new(&agent.layout, cfg.hidden as usize, dim);
     let rule = TargetRule {
         gamma: cfg.gamma as f32,
@@ -235,12 +235,12 @@ fn main() {
     if precision == Precision::Bf16 {
         let (xh, wh) = (vec![0x3f80u16; rows * 400], vec![0x3c00u16; 400 * 400]);
         let c = std::cell::RefCell::new(vec![0.0f32; rows * 400]);
-        let prev = uavdc_trainer::blas::set_local_threads(1);
+        let prev = uavdc_learner::blas::set_local_threads(1);
         let ms = best(&|| {
             let (x, w) = (Mat::new(&xh[..], 400), Mat::new(&wh[..], 400));
             gemm_bf16(rows, 400, 400, 1.0, x, w, 0.0, &mut c.borrow_mut(), 400);
         });
-        uavdc_trainer::blas::set_local_threads(prev);
+        uavdc_learner::blas::set_local_threads(prev);
         println!(
             "bf16 gemm {rows}x400x400 on one thread: {ms:.3} ms, {:.1} GFLOP/s",
             2.0 * rows as f64 * 400.0 * 400.0 / ms / 1e6

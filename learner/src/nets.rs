@@ -15,7 +15,7 @@
 
 use rand::RngExt;
 
-use crate::passes::Aligned;
+use crate::aligned::Aligned;
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 

@@ -7,24 +7,22 @@
 //!   flight and with two pipelined;
 //! - and, for reference, the unary `Step` round trip.
 //!
-//! Without `--addr` it starts the `env-server` binary next to itself on `127.0.0.1:0` as a separate
-//! process, so the figures include both processes sharing the machine's cores.
+//! Without `--addr` it starts the `env-server` binary of the same build (`target/release/env-server`
+//! for `cargo bench`, or `UAVDC_ENV_SERVER`) on `127.0.0.1:0` as a separate process, so the
+//! figures include both processes sharing the machine's cores.
 //!
-//! Run: `cargo run --release -p uavdc-server --bin env-bench`.
+//! Run: `cargo build --release -p uavdc-server && cargo bench -p uavdc-client --bench env-bench`
+//! (options after `--`, e.g. `-- --k 40 --seconds 10`).
 
 use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use tokio::sync::mpsc;
-use tokio_stream::wrappers::ReceiverStream;
-use tonic::transport::Channel;
-use uavdc_proto::v1 as pb;
-use uavdc_proto::v1::env_client::EnvClient;
-use uavdc_proto::v1::session_request::Kind as Rq;
-use uavdc_proto::v1::session_response::Kind as Rs;
+use uavdc_client::pb::session_request::Kind as Rq;
+use uavdc_client::{ConnectOptions, Connection, Session, pb};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -47,47 +45,9 @@ struct Args {
     /// Seconds per throughput figure.
     #[arg(long, default_value_t = 5.0)]
     seconds: f64,
-}
-
-/// One open stream with up to `depth` requests in flight.
-struct Stream {
-    tx: mpsc::Sender<pb::SessionRequest>,
-    rx: tonic::Streaming<pb::SessionResponse>,
-    next_id: u64,
-}
-
-impl Stream {
-    async fn open(client: &mut EnvClient<Channel>) -> anyhow::Result<Self> {
-        let (tx, rx) = mpsc::channel(8);
-        let rx = client.session(ReceiverStream::new(rx)).await?.into_inner();
-        Ok(Self { tx, rx, next_id: 1 })
-    }
-
-    async fn send(&mut self, kind: Rq) -> anyhow::Result<()> {
-        let id = self.next_id;
-        self.next_id += 1;
-        self.tx
-            .send(pb::SessionRequest {
-                id,
-                kind: Some(kind),
-            })
-            .await
-            .context("stream closed")
-    }
-
-    async fn recv(&mut self) -> anyhow::Result<Rs> {
-        let r = self.rx.message().await?.context("stream ended")?;
-        match r.kind {
-            Some(Rs::Error(e)) => bail!("server error {}: {}", e.code, e.message),
-            Some(k) => Ok(k),
-            None => bail!("empty reply"),
-        }
-    }
-
-    async fn call(&mut self, kind: Rq) -> anyhow::Result<Rs> {
-        self.send(kind).await?;
-        self.recv().await
-    }
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
 }
 
 /// Median and 90th percentile, µs.
@@ -102,27 +62,17 @@ fn actions(lanes: u32, t: usize) -> Vec<f32> {
         .collect()
 }
 
-async fn create(st: &mut Stream, k: u32, lanes: u32) -> anyhow::Result<u64> {
-    let Rs::CreateGroup(c) = st
-        .call(Rq::CreateGroup(pb::CreateGroupRequest {
-            scenario: Some(pb::Scenario {
-                num_nodes: Some(k),
-                ..Default::default()
-            }),
-            num_lanes: lanes,
-            autoreset: pb::AutoresetMode::AutoresetSameStep as i32,
-        }))
-        .await?
-    else {
-        bail!("unexpected reply to CreateGroup")
-    };
-    st.call(Rq::Reset(pb::ResetRequest {
-        group_id: c.group_id,
-        seeds: (0..u64::from(lanes)).collect(),
+async fn create(st: &mut Session, k: u32, lanes: u32) -> anyhow::Result<u64> {
+    let scenario = pb::Scenario {
+        num_nodes: Some(k),
         ..Default::default()
-    }))
-    .await?;
-    Ok(c.group_id)
+    };
+    let g = st
+        .create_group(scenario, lanes, pb::AutoresetMode::AutoresetSameStep)
+        .await?;
+    st.reset(&g, &(0..u64::from(lanes)).collect::<Vec<_>>())
+        .await?;
+    Ok(g.id)
 }
 
 fn step(id: u64, lanes: u32, t: usize) -> Rq {
@@ -134,9 +84,27 @@ fn step(id: u64, lanes: u32, t: usize) -> Rq {
     })
 }
 
-fn spawn_server() -> anyhow::Result<(Child, String)> {
+/// `UAVDC_ENV_SERVER`, or the `env-server` of this build: beside this binary (a copy run by hand)
+/// or one folder up (`target/<profile>/deps/` under `cargo bench`).
+fn server_binary() -> anyhow::Result<PathBuf> {
+    if let Some(p) = std::env::var_os("UAVDC_ENV_SERVER") {
+        return Ok(p.into());
+    }
     let exe = std::env::current_exe()?;
-    let server = exe.with_file_name("env-server");
+    let dir = exe.parent().context("no folder")?;
+    [dir.join("env-server"), dir.join("../env-server")]
+        .into_iter()
+        .find(|p| p.is_file())
+        .with_context(|| {
+            format!(
+                "no env-server next to {} (cargo build --release -p uavdc-server, or set UAVDC_ENV_SERVER)",
+                exe.display()
+            )
+        })
+}
+
+fn spawn_server() -> anyhow::Result<(Child, String)> {
+    let server = server_binary()?;
     let mut child = Command::new(&server)
         .args(["--addr", "127.0.0.1:0", "--log", "warn"])
         .stdout(Stdio::piped())
@@ -160,8 +128,8 @@ fn spawn_server() -> anyhow::Result<(Child, String)> {
 }
 
 async fn bench(args: &Args, url: String) -> anyhow::Result<()> {
-    let mut client = EnvClient::connect(url.clone()).await?;
-    let mut st = Stream::open(&mut client).await?;
+    let conn = Connection::connect(&url, &ConnectOptions::default()).await?;
+    let mut st = Session::open(&conn).await?;
     let single = create(&mut st, args.k, 1).await?;
     let batched = create(&mut st, args.k, args.lanes).await?;
     let warm = args.iters / 10 + 1;
@@ -188,13 +156,13 @@ async fn bench(args: &Args, url: String) -> anyhow::Result<()> {
     let mut unary = Vec::with_capacity(args.iters / 4);
     for t in 0..args.iters / 4 {
         let a = Instant::now();
-        client
-            .step(pb::StepRequest {
+        conn.raw()
+            .step(conn.request(pb::StepRequest {
                 lanes: vec![],
                 group_id: single,
                 actions: actions(1, t),
                 want_info: false,
-            })
+            }))
             .await?;
         unary.push(a.elapsed().as_secs_f64() * 1e6);
     }

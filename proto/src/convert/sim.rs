@@ -1,27 +1,10 @@
-//! Conversions between the wire messages and the simulation core's types.
+//! The conversions between the wire messages and the simulation core's types (feature `sim`).
 
-use bytes::Bytes;
-use uavdc_proto::v1 as pb;
+use super::pack_f32;
+use crate::v1 as pb;
 use uavdc_sim::{
     Autoreset, Building, ExplicitMap, Point, Propulsion, ScenarioConfig, VecEnv, World,
 };
-
-/// Packs float32 values little-endian, the wire layout of observations.
-pub fn pack_f32(values: &[f32]) -> Bytes {
-    let mut out = Vec::with_capacity(values.len() * 4);
-    for v in values {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
-    Bytes::from(out)
-}
-
-/// Unpacks little-endian float32 values (a trailing partial value is ignored).
-pub fn unpack_f32(bytes: &[u8]) -> Vec<f32> {
-    bytes
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect()
-}
 
 /// The scenario of a request: model defaults overridden by every field that is set.
 pub fn scenario_from_proto(s: Option<&pb::Scenario>) -> ScenarioConfig {
@@ -200,7 +183,7 @@ pub fn spec(env: &VecEnv) -> pb::EnvSpec {
     let w: &World = env.world();
     let mode = env.autoreset();
     pb::EnvSpec {
-        protocol_version: uavdc_proto::PROTOCOL_VERSION,
+        protocol_version: crate::PROTOCOL_VERSION,
         num_nodes: w.num_nodes() as u32,
         max_steps: w.cfg.max_steps,
         num_lanes: env.num_lanes() as u32,
@@ -331,11 +314,5 @@ mod tests {
             }
         );
         assert_eq!(scenario_from_proto(None), ScenarioConfig::default());
-    }
-
-    #[test]
-    fn f32_packing_round_trips() {
-        let v = [0.0f32, -1.5, f32::MAX, 1e-30];
-        assert_eq!(unpack_f32(&pack_f32(&v)), v);
     }
 }

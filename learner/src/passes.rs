@@ -20,6 +20,7 @@
 //! [`Actor::forward`]: crate::nets::Actor::forward
 //! [`TwinCritic::forward`]: crate::nets::TwinCritic::forward
 
+use crate::aligned::Aligned;
 use crate::bf16;
 use crate::blas::{Mat, gemm, gemm_bf16};
 use crate::kernels;
@@ -321,41 +322,6 @@ pub fn critic_nets<'a>(d: &Dims, p: Flat<'a>) -> [Net<'a>; 2] {
         None => (None, None),
     };
     [net(f1, h1, d.spread), net(f2, h2, d.spread)]
-}
-
-/// A buffer whose first element is 64-byte aligned wherever the allocator puts it: MKL may
-/// round a product differently with other alignments of its operands, and runs must not
-/// depend on where a buffer landed.
-#[derive(Debug, Default)]
-pub struct Aligned<T = f32> {
-    v: Vec<T>,
-    off: usize,
-    len: usize,
-}
-
-impl<T: Copy + Default> Aligned<T> {
-    /// Resizes to `n` zeros.
-    pub fn fit(&mut self, n: usize) {
-        let lanes = 64 / size_of::<T>();
-        self.v.clear();
-        self.v.resize(n + lanes, T::default());
-        let misalign = (self.v.as_ptr() as usize / size_of::<T>()) % lanes;
-        self.off = (lanes - misalign) % lanes;
-        self.len = n;
-    }
-}
-
-impl<T> std::ops::Deref for Aligned<T> {
-    type Target = [T];
-    fn deref(&self) -> &[T] {
-        &self.v[self.off..self.off + self.len]
-    }
-}
-
-impl<T> std::ops::DerefMut for Aligned<T> {
-    fn deref_mut(&mut self) -> &mut [T] {
-        &mut self.v[self.off..self.off + self.len]
-    }
 }
 
 /// One update thread's buffers, sized for a shard's rows and reused from update to update.

@@ -1,0 +1,102 @@
+//! The learner's hyper-parameters (MODEL §5) and the four trick switches of TD3-TDCTM; TOML
+//! tables `[td3]` and `[tricks]` of a training config.
+
+use serde::{Deserialize, Serialize};
+
+pub use crate::bf16::Precision;
+
+/// TD3 hyper-parameters (MODEL §5 defaults).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Td3Config {
+    /// Units in each of the two hidden layers of the actor and the critics.
+    pub hidden: i64,
+    /// Actor learning rate.
+    pub actor_lr: f64,
+    /// Critic learning rate.
+    pub critic_lr: f64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Replay capacity, transitions.
+    pub replay_capacity: usize,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Polyak rate τ.
+    pub tau: f64,
+    /// Updates start once the buffer holds more than this many transitions.
+    pub learning_starts: usize,
+    /// Exploration noise std at the first episode (in the actor's [-1, 1] output space).
+    pub sigma_start: f64,
+    /// Factor applied to σ after every episode.
+    pub sigma_decay: f64,
+    /// Target-policy smoothing noise std.
+    pub target_noise: f64,
+    /// Clip of the target-policy noise.
+    pub target_noise_clip: f64,
+    /// Critic updates per actor (and target) update.
+    pub policy_delay: u64,
+    /// The precision of the networks' matrix products: `f32`, or `bf16` operands with `f32`
+    /// accumulation (on CPUs with native bf16; see [`Precision`]).
+    pub precision: Precision,
+    /// Which implementation runs the update: `fused` (the fast one) or `reference` (tch's
+    /// autograd, slow and plain; f32 only).
+    pub backend: BackendKind,
+}
+
+/// The learner's implementation ([`crate::select::Learner`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    /// [`crate::td3::Agent`]: hand-written passes on the BLAS, sharded over threads.
+    #[default]
+    Fused,
+    /// [`crate::reference::Reference`]: tch's modules and autograd.
+    Reference,
+}
+
+impl Default for Td3Config {
+    fn default() -> Self {
+        Self {
+            hidden: 400,
+            actor_lr: 1e-4,
+            critic_lr: 1e-4,
+            batch_size: 256,
+            replay_capacity: 100_000,
+            gamma: 0.99,
+            tau: 0.005,
+            learning_starts: 2000,
+            sigma_start: 0.6,
+            sigma_decay: 0.999,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            policy_delay: 2,
+            precision: Precision::F32,
+            backend: BackendKind::Fused,
+        }
+    }
+}
+
+/// The four tricks of TD3-TDCTM (MODEL §5), each a switch for the ablation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Tricks {
+    /// 1. ζ is part of the state.
+    pub information_enhancement: bool,
+    /// 2. The dense reward (off: only N_re at completion).
+    pub reward_shaping: bool,
+    /// 3. `[x/D, y/D, ζ']` passes a dense ReLU layer of 2K units before the networks.
+    pub dimension_spread: bool,
+    /// 4. The target masks terminated only (off: truncation too).
+    pub done_or_terminated: bool,
+}
+
+impl Default for Tricks {
+    fn default() -> Self {
+        Self {
+            information_enhancement: true,
+            reward_shaping: true,
+            dimension_spread: true,
+            done_or_terminated: true,
+        }
+    }
+}

@@ -1,0 +1,109 @@
+//! The backend a config names ([`crate::config::BackendKind`]), behind one type.
+
+use rand_chacha::ChaCha8Rng;
+use tch::Tensor;
+
+use crate::backend::{Backend, Networks, UpdateStats};
+use crate::config::{BackendKind, Precision, Td3Config, Tricks};
+use crate::reference::Reference;
+use crate::replay::Batch;
+use crate::td3::Agent;
+
+/// A TD3 learner of either backend.
+#[derive(Debug)]
+pub enum Learner {
+    /// The fused backend.
+    Fused(Box<Agent>),
+    /// The reference backend (two hidden layers of `td3.hidden`).
+    Reference(Box<Reference>),
+}
+
+impl Learner {
+    /// A fresh learner of `cfg.backend`. Both draw the same initial weights from `rng` (the
+    /// reference takes the fused backend's), so runs of the two differ only by their arithmetic.
+    pub fn new(
+        k: usize,
+        cfg: &Td3Config,
+        tricks: Tricks,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self, String> {
+        let fused = Agent::new(k, cfg, tricks, rng);
+        match cfg.backend {
+            BackendKind::Fused => Ok(Self::Fused(Box::new(fused))),
+            BackendKind::Reference => {
+                if cfg.precision != Precision::F32 {
+                    return Err(
+                        "td3.precision: the reference backend computes in f32 only (bf16 needs backend = \"fused\")"
+                            .into(),
+                    );
+                }
+                let mut r = Reference::new(
+                    k,
+                    &[cfg.hidden, cfg.hidden],
+                    cfg,
+                    tricks,
+                    &mut rand::SeedableRng::seed_from_u64(0),
+                );
+                r.load_networks(&fused.networks())?;
+                Ok(Self::Reference(Box::new(r)))
+            }
+        }
+    }
+
+    /// Runs the fused backend's updates on `n` threads; the reference's libtorch ops on `n`
+    /// intra-op threads.
+    pub fn set_threads(&mut self, n: usize) {
+        match self {
+            Self::Fused(a) => a.set_threads(n),
+            Self::Reference(_) => tch::set_num_threads(n.max(1) as i32),
+        }
+    }
+
+    /// The backend's kind.
+    pub fn kind(&self) -> BackendKind {
+        match self {
+            Self::Fused(_) => BackendKind::Fused,
+            Self::Reference(_) => BackendKind::Reference,
+        }
+    }
+
+    fn backend(&self) -> &dyn Backend {
+        match self {
+            Self::Fused(a) => a.as_ref(),
+            Self::Reference(r) => r.as_ref(),
+        }
+    }
+
+    fn backend_mut(&mut self) -> &mut dyn Backend {
+        match self {
+            Self::Fused(a) => a.as_mut(),
+            Self::Reference(r) => r.as_mut(),
+        }
+    }
+}
+
+impl Backend for Learner {
+    fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
+        self.backend().act(obs, n)
+    }
+
+    fn target(&self, b: &Batch, noise: &Tensor) -> Tensor {
+        self.backend().target(b, noise)
+    }
+
+    fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
+        self.backend_mut().update(b, noise)
+    }
+
+    fn updates(&self) -> u64 {
+        self.backend().updates()
+    }
+
+    fn networks(&self) -> Networks {
+        self.backend().networks()
+    }
+
+    fn load_networks(&mut self, n: &Networks) -> Result<(), String> {
+        self.backend_mut().load_networks(n)
+    }
+}

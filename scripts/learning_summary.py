@@ -2,11 +2,13 @@
 """The learning curve of training runs in figures: for each run directory given, its episodes,
 wall-clock, the first completed episode, the first episode at which the completion rate over the
 last 100 episodes reaches 90 %, and the completion rate and mean completion time over its last 100
-episodes. Reads each run's metrics.jsonl (standard library only).
+episodes. Reads each run's metrics.jsonl, or the metrics.csv that a shipped model (models/<name>/)
+carries instead (standard library only).
 
     scripts/learning_summary.py results/precision/k25-f32 results/precision/k25-bf16
 """
 
+import csv
 import json
 import sys
 from pathlib import Path
@@ -14,12 +16,30 @@ from pathlib import Path
 WINDOW = 100
 
 
-def summary(run: Path) -> dict:
-    path = run / "metrics.jsonl"
+def records(run: Path) -> tuple[Path, list[dict]]:
+    """The run's episodes, from metrics.jsonl or else metrics.csv (numbers and booleans parsed)."""
+    jsonl, csv_path = run / "metrics.jsonl", run / "metrics.csv"
     try:
-        recs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        if jsonl.exists() or not csv_path.exists():
+            return jsonl, [json.loads(line) for line in jsonl.read_text().splitlines() if line.strip()]
+        with csv_path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
     except OSError as e:
-        sys.exit(f"learning_summary: {path}: {e.strerror}")
+        sys.exit(f"learning_summary: {e.filename}: {e.strerror}")
+
+    def value(v: str):
+        if v in ("true", "false"):
+            return v == "true"
+        try:
+            return int(v)
+        except ValueError:
+            return float(v) if v else None
+
+    return csv_path, [{k: value(v) for k, v in r.items()} for r in rows]
+
+
+def summary(run: Path) -> dict:
+    path, recs = records(run)
     if not recs:
         sys.exit(f"learning_summary: {path}: no episodes")
     done = [bool(r["completed"]) for r in recs]

@@ -32,15 +32,19 @@ impl Precision {
     }
 
     /// Refuses a precision this CPU cannot run natively: `bf16` needs `avx512_bf16` or
-    /// `amx_bf16` (nothing falls back to an emulation silently).
+    /// `amx_bf16` (nothing falls back to an emulation silently); and either needs its BLAS
+    /// products in the process ([`crate::blas::check`]).
     pub fn check_supported(self) -> Result<(), String> {
         match self {
-            Self::F32 => Ok(()),
-            Self::Bf16 => native_bf16().map_err(|missing| {
-                format!(
-                    "precision \"bf16\" needs a CPU with native bf16 products, and this one has neither {missing}; use precision \"f32\""
-                )
-            }),
+            Self::F32 => crate::blas::check(false),
+            Self::Bf16 => {
+                native_bf16().map_err(|missing| {
+                    format!(
+                        "precision \"bf16\" needs a CPU with native bf16 products, and this one has neither {missing}; use precision \"f32\""
+                    )
+                })?;
+                crate::blas::check(true)
+            }
         }
     }
 }

@@ -11,47 +11,118 @@
 
 use std::ffi::c_char;
 
-unsafe extern "C" {
-    /// The Fortran BLAS `sgemm` (column-major, LP64 integers).
-    fn sgemm_(
-        transa: *const c_char,
-        transb: *const c_char,
-        m: *const i32,
-        n: *const i32,
-        k: *const i32,
-        alpha: *const f32,
-        a: *const f32,
-        lda: *const i32,
-        b: *const f32,
-        ldb: *const i32,
-        beta: *const f32,
-        c: *mut f32,
-        ldc: *const i32,
-    );
-    /// MKL's mixed-precision product: `C ← α·op(A)·op(B) + β·C` with bf16 `A` and `B` (as their
-    /// bit patterns) and `f32` `C`, accumulated in `f32`. CBLAS enums as C `int`s, LP64 integers.
-    fn cblas_gemm_bf16bf16f32(
-        layout: i32,
-        transa: i32,
-        transb: i32,
-        m: i32,
-        n: i32,
-        k: i32,
-        alpha: f32,
-        a: *const u16,
-        lda: i32,
-        b: *const u16,
-        ldb: i32,
-        beta: f32,
-        c: *mut f32,
-        ldc: i32,
-    );
-    /// MKL's thread count for the calling thread only (0: back to the global setting); returns
-    /// the previous local value. The C interface: the lower-case symbol is Fortran's, which
-    /// takes its argument by reference.
-    fn MKL_Set_Num_Threads_Local(nt: i32) -> i32;
-    /// The threads MKL would use for a call on the calling thread.
-    fn MKL_Get_Max_Threads() -> i32;
+/// The Fortran BLAS `sgemm` (column-major, LP64 integers).
+type Sgemm = unsafe extern "C" fn(
+    transa: *const c_char,
+    transb: *const c_char,
+    m: *const i32,
+    n: *const i32,
+    k: *const i32,
+    alpha: *const f32,
+    a: *const f32,
+    lda: *const i32,
+    b: *const f32,
+    ldb: *const i32,
+    beta: *const f32,
+    c: *mut f32,
+    ldc: *const i32,
+);
+
+/// MKL's mixed-precision product: `C ← α·op(A)·op(B) + β·C` with bf16 `A` and `B` (as their bit
+/// patterns) and `f32` `C`, accumulated in `f32`. CBLAS enums as C `int`s, LP64 integers.
+type GemmBf16 = unsafe extern "C" fn(
+    layout: i32,
+    transa: i32,
+    transb: i32,
+    m: i32,
+    n: i32,
+    k: i32,
+    alpha: f32,
+    a: *const u16,
+    lda: i32,
+    b: *const u16,
+    ldb: i32,
+    beta: f32,
+    c: *mut f32,
+    ldc: i32,
+);
+
+/// MKL's thread count for the calling thread only (0: back to the global setting); returns the
+/// previous local value. The C interface: the lower-case symbol is Fortran's, which takes its
+/// argument by reference.
+type SetNumThreadsLocal = unsafe extern "C" fn(nt: i32) -> i32;
+
+/// The threads MKL would use for a call on the calling thread.
+type GetMaxThreads = unsafe extern "C" fn() -> i32;
+
+/// The BLAS entry points, looked up by name in the process (libtorch_cpu, which the trainer
+/// links, exports its MKL's) rather than linked: a libtorch without one of them then fails with a
+/// message naming it ([`check`]) instead of the loader refusing the program.
+struct Symbols {
+    sgemm: Option<Sgemm>,
+    gemm_bf16: Option<GemmBf16>,
+    set_local: Option<SetNumThreadsLocal>,
+    max_threads: Option<GetMaxThreads>,
+}
+
+/// The address of `name` among the process's loaded libraries, if any exports it.
+fn lookup(name: &std::ffi::CStr) -> Option<std::ptr::NonNull<std::ffi::c_void>> {
+    // SAFETY: dlsym reads the NUL-terminated name and searches the loaded objects; it writes
+    // nothing we hold.
+    std::ptr::NonNull::new(unsafe { libc::dlsym(libc::RTLD_DEFAULT, name.as_ptr()) })
+}
+
+fn symbols() -> &'static Symbols {
+    static SYMBOLS: std::sync::OnceLock<Symbols> = std::sync::OnceLock::new();
+    SYMBOLS.get_or_init(|| {
+        // SAFETY: each symbol, where present, is the MKL function of that name, whose C signature
+        // the type it is cast to spells out (MKL's LP64 interface, the one libtorch links).
+        unsafe {
+            Symbols {
+                sgemm: lookup(c"sgemm_").map(|p| std::mem::transmute::<_, Sgemm>(p.as_ptr())),
+                gemm_bf16: lookup(c"cblas_gemm_bf16bf16f32")
+                    .map(|p| std::mem::transmute::<_, GemmBf16>(p.as_ptr())),
+                set_local: lookup(c"MKL_Set_Num_Threads_Local")
+                    .map(|p| std::mem::transmute::<_, SetNumThreadsLocal>(p.as_ptr())),
+                max_threads: lookup(c"MKL_Get_Max_Threads")
+                    .map(|p| std::mem::transmute::<_, GetMaxThreads>(p.as_ptr())),
+            }
+        }
+    })
+}
+
+/// Whether the BLAS the learner needs is in the process: `sgemm_` and MKL's two thread settings
+/// always, `cblas_gemm_bf16bf16f32` for bf16 products. The error names every missing symbol.
+pub fn check(bf16: bool) -> Result<(), String> {
+    let s = symbols();
+    let mut missing = Vec::new();
+    for (name, there) in [
+        ("sgemm_", s.sgemm.is_some()),
+        ("MKL_Set_Num_Threads_Local", s.set_local.is_some()),
+        ("MKL_Get_Max_Threads", s.max_threads.is_some()),
+        ("cblas_gemm_bf16bf16f32", !bf16 || s.gemm_bf16.is_some()),
+    ] {
+        if !there {
+            missing.push(name);
+        }
+    }
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(missing_message(&missing))
+    }
+}
+
+fn missing_message(missing: &[&str]) -> String {
+    format!(
+        "the BLAS in this process lacks {}: the learner calls the MKL that PyTorch's x86-64 wheels build into libtorch_cpu (scripts/setup.sh installs it; another libtorch, or LIBTORCH pointing elsewhere, may not carry it)",
+        missing.join(", ")
+    )
+}
+
+/// The symbol, or a panic naming it (every command checks the BLAS at start, [`check`]).
+fn need<T>(f: Option<T>, name: &str) -> T {
+    f.unwrap_or_else(|| panic!("{}", missing_message(&[name])))
 }
 
 /// Sets the threads the BLAS uses for products called from this thread only (0: the process-wide
@@ -59,14 +130,14 @@ unsafe extern "C" {
 pub fn set_local_threads(n: usize) -> usize {
     let n = i32::try_from(n).unwrap_or(i32::MAX);
     // SAFETY: MKL's thread setting takes an integer and touches only MKL's thread-local state.
-    let prev = unsafe { MKL_Set_Num_Threads_Local(n) };
+    let prev = unsafe { need(symbols().set_local, "MKL_Set_Num_Threads_Local")(n) };
     usize::try_from(prev).unwrap_or(0)
 }
 
 /// The threads the BLAS would use for a product called from this thread.
 pub fn local_threads() -> usize {
     // SAFETY: a query of MKL's thread setting, no arguments.
-    usize::try_from(unsafe { MKL_Get_Max_Threads() }).unwrap_or(1)
+    usize::try_from(unsafe { need(symbols().max_threads, "MKL_Get_Max_Threads")() }).unwrap_or(1)
 }
 
 /// A row-major matrix operand: its elements (`f32`, or bf16 bit patterns as `u16`), leading
@@ -173,8 +244,9 @@ pub fn gemm(
     let alpha = if k == 0 { 0.0 } else { alpha };
     // SAFETY: every operand's accessed elements lie in its slice (checked above), C is a unique
     // borrow, and sgemm_ reads its scalar arguments through the pointers only during the call.
+    let sgemm = need(symbols().sgemm, "sgemm_");
     unsafe {
-        sgemm_(
+        sgemm(
             &ta,
             &tb,
             &mm,
@@ -214,8 +286,9 @@ pub fn gemm_bf16(
     let alpha = if k == 0 { 0.0 } else { alpha };
     // SAFETY: every operand's accessed elements lie in its slice (checked above) and C is a
     // unique borrow; the call reads and writes nothing else.
+    let gemm = need(symbols().gemm_bf16, "cblas_gemm_bf16bf16f32");
     unsafe {
-        cblas_gemm_bf16bf16f32(
+        gemm(
             ROW_MAJOR,
             tr(a.t),
             tr(b.t),
@@ -238,6 +311,17 @@ pub fn gemm_bf16(
 mod tests {
     use super::*;
     use tch::Tensor;
+
+    #[test]
+    fn the_blas_symbols_are_found_and_a_missing_one_is_named() {
+        assert_eq!(check(false), Ok(()));
+        assert_eq!(lookup(c"uavdc_no_such_blas_symbol"), None);
+        let e = missing_message(&["cblas_gemm_bf16bf16f32"]);
+        assert!(
+            e.contains("lacks cblas_gemm_bf16bf16f32") && e.contains("setup.sh"),
+            "{e}"
+        );
+    }
 
     fn vals(n: usize, s: f32) -> Vec<f32> {
         (0..n).map(|i| ((i as f32) * s).sin()).collect()

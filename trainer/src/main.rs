@@ -239,6 +239,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     if let Some(p) = &cli.ca {
         uavdc_trainer::envs::use_ca_file(p)?;
     }
+    // The commands that run networks need libtorch's BLAS: say so at once if it is not there.
+    if !matches!(cli.cmd, Cmd::Plot(_) | Cmd::Export(_)) {
+        uavdc_trainer::blas::check(false).map_err(|e| anyhow::anyhow!(e))?;
+    }
     match cli.cmd {
         Cmd::Train(a) => {
             let cfg = train_config(&a)?;

@@ -94,6 +94,22 @@ fn estimate(sc: &pb::Scenario, lanes: u32) -> u64 {
 }
 
 /// Resets every lane of `group` and steps it `steps` times.
+/// A small group created, stepped and closed: the runtime's threads and buffers are warm, and
+/// nothing of it stays live.
+async fn warm_up(c: &mut EnvClient<tonic::transport::Channel>) {
+    let g = c
+        .create_group(request(&pb::Scenario::default(), 1))
+        .await
+        .expect("a default group")
+        .into_inner();
+    exercise(c, g.group_id, 1, 1).await;
+    c.close(pb::CloseRequest {
+        group_id: g.group_id,
+    })
+    .await
+    .expect("its close");
+}
+
 async fn exercise(
     c: &mut EnvClient<tonic::transport::Channel>,
     group: u64,
@@ -386,17 +402,7 @@ fn groups_of_one_scenario_share_one_map_counted_once_and_freed_with_the_last() {
     let pid = server.child.id();
     runtime().block_on(async {
         let mut c = EnvClient::connect(server.url.clone()).await.unwrap();
-        let g = c
-            .create_group(request(&pb::Scenario::default(), 1))
-            .await
-            .unwrap()
-            .into_inner();
-        exercise(&mut c, g.group_id, 1, 1).await;
-        c.close(pb::CloseRequest {
-            group_id: g.group_id,
-        })
-        .await
-        .unwrap();
+        warm_up(&mut c).await;
         assert_eq!(gauge("uavdc_shared_maps"), 0);
         let before = rss(pid);
         let mut ids = Vec::new();
@@ -486,17 +492,7 @@ fn memory_is_given_back_after_large_groups_close() {
     let pid = server.child.id();
     runtime().block_on(async {
         let mut c = EnvClient::connect(server.url.clone()).await.unwrap();
-        let g = c
-            .create_group(request(&pb::Scenario::default(), 1))
-            .await
-            .unwrap()
-            .into_inner();
-        exercise(&mut c, g.group_id, 1, 1).await;
-        c.close(pb::CloseRequest {
-            group_id: g.group_id,
-        })
-        .await
-        .unwrap();
+        warm_up(&mut c).await;
         let idle = rss(pid);
         let mut ids = Vec::new();
         for seed in 0..groups {

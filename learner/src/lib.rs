@@ -21,6 +21,9 @@
 //!   *reference* backend, tested equal to the fused one.
 //! - [`backend`]: what both backends offer (act, target, update, parameters in and out).
 //! - [`select`]: [`Learner`], the backend a config names.
+//!
+//! Examples: `prof` (the fused update's phase profile) and `backends` (both backends' updates
+//! per second, side by side).
 pub mod adam;
 pub mod aligned;
 pub mod backend;

@@ -97,6 +97,75 @@ impl Default for ServerConfig {
     }
 }
 
+/// What `--max-memory` says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Budget {
+    /// A share of the cgroup's memory limit, else of physical memory.
+    Auto,
+    /// No budget.
+    Unlimited,
+    /// This many bytes.
+    Bytes(u64),
+}
+
+/// The share of the available memory that `--max-memory auto` budgets.
+pub const AUTO_BUDGET_SHARE: f64 = 0.75;
+
+impl Budget {
+    /// The budget in bytes and where it comes from (for the start log); `None` without one.
+    pub fn resolve(self) -> Option<(u64, String)> {
+        match self {
+            Self::Unlimited => None,
+            Self::Bytes(b) => Some((b, "--max-memory".into())),
+            Self::Auto => {
+                let (total, source) = available_memory()?;
+                let b = (total as f64 * AUTO_BUDGET_SHARE) as u64;
+                Some((
+                    b,
+                    format!(
+                        "auto: {:.0} % of {source}, {:.1} GiB",
+                        AUTO_BUDGET_SHARE * 100.0,
+                        total as f64 / f64::from(1u32 << 30)
+                    ),
+                ))
+            }
+        }
+    }
+}
+
+/// The memory this process may use: the cgroup's limit where one is set (v2 `memory.max`, v1
+/// `memory.limit_in_bytes`), else the machine's `MemTotal`; with what it is.
+fn available_memory() -> Option<(u64, &'static str)> {
+    let read = |p: &str| std::fs::read_to_string(p).ok();
+    let physical = read("/proc/meminfo").and_then(|t| {
+        t.lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map(|kib| kib * 1024)
+    });
+    let cgroup = read("/sys/fs/cgroup/memory.max")
+        .or_else(|| read("/sys/fs/cgroup/memory/memory.limit_in_bytes"))
+        .and_then(|t| t.trim().parse::<u64>().ok())
+        // "max" (v2) does not parse; v1 says "no limit" with a huge number.
+        .filter(|&b| physical.is_none_or(|p| b < p));
+    match (cgroup, physical) {
+        (Some(c), _) => Some((c, "the cgroup memory limit")),
+        (None, Some(p)) => Some((p, "physical memory")),
+        (None, None) => None,
+    }
+}
+
+/// Parses `--max-memory`: `auto`, `none`, or a size ([`parse_size`]).
+pub fn parse_budget(text: &str) -> Result<Budget, String> {
+    match text.trim() {
+        "auto" => Ok(Budget::Auto),
+        "none" => Ok(Budget::Unlimited),
+        t => parse_size(t)
+            .map(Budget::Bytes)
+            .map_err(|e| format!("{e}; or auto, or none")),
+    }
+}
+
 /// Parses a size: a whole number of bytes, optionally followed by a binary unit (`KiB`, `MiB`,
 /// `GiB`, `TiB`; 1 KiB = 1024 bytes), e.g. `2147483648`, `2GiB` or `512 MiB`. Anything else (a
 /// decimal unit such as `GB`, a fraction, 0, more than 2^64 − 1 bytes) is refused, saying why;
@@ -198,10 +267,12 @@ pub struct ServerArgs {
     #[arg(long, env = "UAVDC_MAX_MESSAGE_BYTES", default_value_t = Limits::default().max_message_bytes)]
     pub max_message_bytes: usize,
     /// Memory budget of all live groups, estimated before each is built: bytes or a binary
-    /// suffix (KiB, MiB, GiB, TiB), e.g. 2147483648 or 2GiB. A group whose estimate would take
-    /// the live total over it is refused (RESOURCE_EXHAUSTED). Default: no budget.
-    #[arg(long, env = "UAVDC_MAX_MEMORY", value_name = "SIZE", value_parser = parse_size)]
-    pub max_memory: Option<u64>,
+    /// suffix (KiB, MiB, GiB, TiB), e.g. 2147483648 or 2GiB; `auto`: 75 % of the cgroup's memory
+    /// limit where the server runs under one (a container's), else 75 % of physical memory (the
+    /// start log says which and how much); `none`: no budget. A group whose estimate would take
+    /// the live total over it is refused (RESOURCE_EXHAUSTED).
+    #[arg(long, env = "UAVDC_MAX_MEMORY", value_name = "SIZE|auto|none", default_value = "auto", value_parser = parse_budget)]
+    pub max_memory: Budget,
     /// Seconds after which an untouched group is closed.
     #[arg(long, env = "UAVDC_IDLE_TIMEOUT", default_value_t = 600.0)]
     pub idle_timeout: f64,
@@ -323,7 +394,7 @@ impl ServerArgs {
                 max_steps: self.max_steps,
                 max_area_side: self.max_area_side,
                 max_message_bytes: self.max_message_bytes,
-                max_memory: self.max_memory,
+                max_memory: self.max_memory.resolve().map(|(bytes, _)| bytes),
             },
             idle_timeout,
             grace_period,
@@ -340,7 +411,18 @@ mod tests {
     #[test]
     fn defaults_parse_and_bad_values_are_all_reported() {
         let a = ServerArgs::try_parse_from(["env-server"]).unwrap();
-        assert_eq!(a.to_config().unwrap(), ServerConfig::default());
+        let c = a.to_config().unwrap();
+        // The binary's defaults are the library's, but for the memory budget (`auto` there,
+        // none for an embedded server).
+        assert!(c.limits.max_memory.is_some());
+        let c = ServerConfig {
+            limits: Limits {
+                max_memory: None,
+                ..c.limits
+            },
+            ..c
+        };
+        assert_eq!(c, ServerConfig::default());
         let a = ServerArgs::try_parse_from(["env-server", "--max-lanes", "0", "--idle-timeout=-1"])
             .unwrap();
         let e = a.to_config().unwrap_err();
@@ -381,6 +463,13 @@ mod tests {
         }
         let a = ServerArgs::try_parse_from(["env-server", "--max-memory", "2GiB"]).unwrap();
         assert_eq!(a.to_config().unwrap().limits.max_memory, Some(2 << 30));
+        let none = ServerArgs::try_parse_from(["env-server", "--max-memory", "none"]).unwrap();
+        assert_eq!(none.to_config().unwrap().limits.max_memory, None);
+        // The default is a share of what the machine (or the container) has.
+        let auto = ServerArgs::try_parse_from(["env-server"]).unwrap();
+        let (b, source) = Budget::Auto.resolve().unwrap();
+        assert_eq!(auto.to_config().unwrap().limits.max_memory, Some(b));
+        assert!(b > 0 && source.starts_with("auto: 75 %"), "{source}");
         let e = ServerArgs::try_parse_from(["env-server", "--max-memory", "2GB"]).unwrap_err();
         assert!(e.to_string().contains("--max-memory"), "{e}");
         assert_eq!(show_bytes(1000), "1000 bytes");

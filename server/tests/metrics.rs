@@ -466,7 +466,12 @@ fn refused_tokens_are_counted_by_reason_and_the_endpoint_needs_none() {
     std::fs::write(&tokens, "the-token\n").unwrap();
     // The address from the environment this time.
     let server = start(
-        &["--auth-token-file", tokens.to_str().unwrap()],
+        &[
+            "--auth-token-file",
+            tokens.to_str().unwrap(),
+            "--max-memory",
+            "none",
+        ],
         &[("UAVDC_METRICS_ADDR", "127.0.0.1:0")],
     );
     let failures = |m: &Exposition| -> BTreeMap<String, f64> {
@@ -548,7 +553,7 @@ fn refused_tokens_are_counted_by_reason_and_the_endpoint_needs_none() {
         ])
     );
     assert_eq!(failures(&m), reasons([1.0, 2.0, 1.0]));
-    // Without --max-memory there is no budget to export.
+    // With --max-memory none there is no budget to export.
     assert!(!m.families.contains_key("uavdc_memory_budget_bytes"));
     assert!(
         m.samples

@@ -76,6 +76,10 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", args.addr))?;
     let addr = listener.local_addr()?;
     info!(%addr, limits = ?config.limits, idle_timeout_s = config.idle_timeout.as_secs_f64(), auth = config.auth.is_some(), tls = config.tls.is_some(), "listening");
+    match args.max_memory.resolve() {
+        Some((bytes, source)) => info!(bytes, source = %source, "memory budget"),
+        None => info!("no memory budget (--max-memory none)"),
+    }
     if !addr.ip().is_loopback() && config.auth.is_none() && config.tls.is_none() {
         warn!(%addr, "listening beyond loopback without --auth-token-file or TLS: anyone who reaches this port can create, step and close groups, in plaintext");
     }

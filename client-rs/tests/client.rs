@@ -1,11 +1,7 @@
 //! The client against real env-servers on 127.0.0.1:0 over real gRPC.
 
-use std::time::Duration;
-
 use uavdc_client::pb::session_request::Kind as Rq;
-use uavdc_client::{
-    Client, ConnectOptions, Connection, EnvPool, Error, LaneState, RetryPolicy, Session, pb,
-};
+use uavdc_client::{Client, ConnectOptions, Connection, Error, RetryPolicy, Session, pb};
 
 mod common;
 use common::{rt, scenario};
@@ -158,32 +154,11 @@ async fn pool_run(
     urls: &[String],
     kill: Option<(uavdc_server::RunningServer, usize)>,
 ) -> Vec<Vec<u32>> {
-    let lanes: Vec<LaneState> = (0..4)
-        .map(|i| LaneState {
-            seed: 10 + i,
-            history: vec![],
-        })
-        .collect();
-    let retry = RetryPolicy {
-        base: Duration::from_millis(20),
-        max: Duration::from_millis(100),
-        max_failures: 3,
-        call_timeout: Duration::from_secs(10),
-        ..Default::default()
-    };
-    let (mut pool, obs) = EnvPool::connect(
-        urls,
-        &ConnectOptions::default(),
-        scenario(),
-        lanes,
-        pb::AutoresetMode::AutoresetSameStep,
-        retry,
-    )
-    .await
-    .expect("the pool connects");
+    let retry = common::fast_retry(RetryPolicy::default().resolve_every);
+    let (mut pool, obs) = common::pool(urls, retry).await;
     let mut out = vec![obs.iter().map(|x| x.to_bits()).collect()];
     let mut kill = kill;
-    let all: Vec<usize> = (0..4).collect();
+    let all: Vec<usize> = (0..common::LANES).collect();
     for t in 0..80 {
         if let Some((_, at)) = &kill
             && *at == t
@@ -191,7 +166,7 @@ async fn pool_run(
         {
             s.shutdown().await.expect("server 0 stops");
         }
-        let a: Vec<[f32; 2]> = actions(4, t)
+        let a: Vec<[f32; 2]> = actions(common::LANES, t)
             .chunks_exact(2)
             .map(|c| [c[0], c[1]])
             .collect();

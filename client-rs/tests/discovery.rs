@@ -15,10 +15,9 @@ use uavdc_client::{ConnectOptions, Connection, DnsTarget, EnvPool, LaneState, Re
 use uavdc_server::RunningServer;
 
 const NAME: &str = "envs.uavdc.test";
-const LANES: usize = 4;
 
 mod common;
-use common::{rt, scenario};
+use common::{LANES, rt, scenario};
 
 /// The fixed actions of step `t`.
 fn actions(t: usize) -> Vec<[f32; 2]> {
@@ -26,13 +25,7 @@ fn actions(t: usize) -> Vec<[f32; 2]> {
 }
 
 fn retry(resolve_every: Duration) -> RetryPolicy {
-    RetryPolicy {
-        base: Duration::from_millis(20),
-        max: Duration::from_millis(100),
-        max_failures: 3,
-        call_timeout: Duration::from_secs(10),
-        resolve_every,
-    }
+    common::fast_retry(resolve_every)
 }
 
 fn bits(obs: &[f32]) -> Vec<u32> {
@@ -135,22 +128,7 @@ fn url(last: u8, port: u16) -> String {
 }
 
 async fn pool(urls: &[String], retry: RetryPolicy) -> (EnvPool, Vec<u32>) {
-    let lanes: Vec<LaneState> = (0..LANES as u64)
-        .map(|i| LaneState {
-            seed: 10 + i,
-            history: vec![],
-        })
-        .collect();
-    let (pool, obs) = EnvPool::connect(
-        urls,
-        &ConnectOptions::default(),
-        scenario(),
-        lanes,
-        pb::AutoresetMode::AutoresetSameStep,
-        retry,
-    )
-    .await
-    .expect("the pool connects");
+    let (pool, obs) = common::pool(urls, retry).await;
     (pool, bits(&obs))
 }
 

@@ -19,7 +19,7 @@ use uavdc_proto::v1::session_response::Kind as Rs;
 use uavdc_server::registry::estimate_group;
 
 mod common;
-use common::{BIN, Server};
+use common::{BIN, Server, runtime};
 
 fn start(args: &[&str], env: &[(&str, String)]) -> Server {
     let mut all = vec!["--addr", "127.0.0.1:0", "--log", "warn"];
@@ -38,29 +38,7 @@ fn start(args: &[&str], env: &[(&str, String)]) -> Server {
 
 /// [`start`] with `--metrics-addr` too.
 fn start_with_metrics(args: &[&str]) -> Server {
-    let mut all = vec![
-        "--addr",
-        "127.0.0.1:0",
-        "--metrics-addr",
-        "127.0.0.1:0",
-        "--log",
-        "warn",
-    ];
-    all.extend_from_slice(args);
-    let (child, addr, metrics) =
-        common::spawn_with_metrics(all, std::iter::empty::<(&str, &str)>(), Stdio::null());
-    Server {
-        child,
-        url: format!("http://{addr}"),
-        metrics: Some(metrics),
-    }
-}
-
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
+    common::start_metered(&[&["--metrics-addr", "127.0.0.1:0"], args].concat(), &[])
 }
 
 fn scenario(side: f64, k: u32) -> pb::Scenario {

@@ -9,7 +9,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
@@ -19,25 +19,10 @@ use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
 mod common;
-use common::{BIN, Server};
+use common::{BIN, Server, runtime};
 
 fn start(args: &[&str], env: &[(&str, &str)]) -> Server {
-    let mut all = vec!["--addr", "127.0.0.1:0", "--log", "warn"];
-    all.extend_from_slice(args);
-    let (child, addr, metrics) =
-        common::spawn_with_metrics(all, env.iter().copied(), Stdio::null());
-    Server {
-        child,
-        url: format!("http://{addr}"),
-        metrics: Some(metrics),
-    }
-}
-
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap()
+    common::start_metered(args, env)
 }
 
 /// `GET url` over plain HTTP/1.1: the status code, the headers (names lowercased) and the body.

@@ -76,6 +76,27 @@ where
     (child, address(&lines[0]), url)
 }
 
+/// The binary on `127.0.0.1:0` with `args` and `env` (which must name a metrics address, as a
+/// flag or `UAVDC_METRICS_ADDR`), logging warnings only to nowhere.
+pub fn start_metered(args: &[&str], env: &[(&str, &str)]) -> Server {
+    let mut all = vec!["--addr", "127.0.0.1:0", "--log", "warn"];
+    all.extend_from_slice(args);
+    let (child, addr, metrics) = spawn_with_metrics(all, env.iter().copied(), Stdio::null());
+    Server {
+        child,
+        url: format!("http://{addr}"),
+        metrics: Some(metrics),
+    }
+}
+
+/// A single-threaded runtime for a test's client calls.
+pub fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
 fn address(line: &str) -> String {
     line.trim()
         .strip_prefix("env-server listening on ")

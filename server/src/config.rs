@@ -19,6 +19,8 @@ pub struct Limits {
     pub max_total_lanes: usize,
     /// K of one scenario.
     pub max_nodes: usize,
+    /// M, UAVs per lane of one scenario.
+    pub max_uavs: usize,
     /// Buildings of one scenario.
     pub max_buildings: usize,
     /// N_max of one scenario.
@@ -39,6 +41,7 @@ impl Default for Limits {
             max_lanes: 4096,
             max_total_lanes: 65_536,
             max_nodes: 1000,
+            max_uavs: 16,
             max_buildings: 250_000,
             max_steps: 100_000,
             max_area_side: 50_000.0,
@@ -254,6 +257,9 @@ pub struct ServerArgs {
     /// Most nodes (K) per scenario.
     #[arg(long, env = "UAVDC_MAX_NODES", default_value_t = Limits::default().max_nodes)]
     pub max_nodes: usize,
+    /// Most UAVs per lane (a scenario's num_uavs).
+    #[arg(long, env = "UAVDC_MAX_UAVS", default_value_t = Limits::default().max_uavs)]
+    pub max_uavs: usize,
     /// Most buildings per scenario.
     #[arg(long, env = "UAVDC_MAX_BUILDINGS", default_value_t = Limits::default().max_buildings)]
     pub max_buildings: usize,
@@ -315,6 +321,7 @@ impl ServerArgs {
             ("--max-lanes", self.max_lanes),
             ("--max-total-lanes", self.max_total_lanes),
             ("--max-nodes", self.max_nodes),
+            ("--max-uavs", self.max_uavs),
             ("--max-buildings", self.max_buildings),
             ("--max-steps", self.max_steps as usize),
         ] {
@@ -390,6 +397,7 @@ impl ServerArgs {
                 max_lanes: self.max_lanes,
                 max_total_lanes: self.max_total_lanes,
                 max_nodes: self.max_nodes,
+                max_uavs: self.max_uavs,
                 max_buildings: self.max_buildings,
                 max_steps: self.max_steps,
                 max_area_side: self.max_area_side,

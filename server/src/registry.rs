@@ -24,14 +24,16 @@ use uavdc_sim::{Autoreset, Finished, Lane, ScenarioConfig, StepBatch, VecEnv, Wo
 use crate::config::{Limits, show_bytes};
 use crate::error::ServiceError;
 
-/// An upper bound on the encoded size of a step reply: observations twice (every lane may finish
-/// and send its final observation), per-lane scalars and metrics, and with infos two per lane
-/// (after the step and at the episode end).
-pub fn step_reply_bytes(lanes: usize, k: usize, with_info: bool) -> usize {
-    let obs = 4 * (2 * k + 3) + 8;
+/// An upper bound on the encoded size of a step reply for `lanes` lanes of `cfg`: observations
+/// twice (every lane may finish and send its final observation), per-lane scalars and metrics,
+/// and with infos two per lane (after the step and at the episode end), each with its UAVs.
+pub fn step_reply_bytes(lanes: usize, cfg: &ScenarioConfig, with_info: bool) -> usize {
+    let (k, m) = (cfg.k() as usize, cfg.num_uavs as usize);
+    let obs = 4 * cfg.obs_dim() + 8;
     let base = lanes * (2 * obs + 160);
     let info = if with_info {
-        lanes * 2 * (k * 8 + 128)
+        // Per UAV: six doubles, a flag and its share of the served nodes.
+        lanes * 2 * (k * 8 + 128 + m * 80 + k * 6)
     } else {
         0
     };
@@ -70,7 +72,7 @@ pub fn estimate_group(cfg: &ScenarioConfig, num_lanes: u32) -> GroupEstimate {
     let k = cfg.k() as usize;
     let obs = (cfg.obs_dim() * size_of::<f32>()) as u64;
     let world = World::estimated_bytes(cfg) + ARC_HEADER;
-    let lane_state = lanes * Lane::estimated_bytes(k);
+    let lane_state = lanes * Lane::estimated_bytes(k, cfg.num_uavs as usize);
     // Per lane: the reset and the step observations; reward, terminated, truncated; an episode
     // end with its final observation.
     let per_lane_buffers = 2 * obs
@@ -78,7 +80,7 @@ pub fn estimate_group(cfg: &ScenarioConfig, num_lanes: u32) -> GroupEstimate {
         + size_of::<Finished>() as u64
         + obs;
     let buffers = lanes * per_lane_buffers + (size_of::<Slot>() as u64 + ARC_HEADER);
-    let reply = step_reply_bytes(num_lanes as usize, k, false) as u64;
+    let reply = step_reply_bytes(num_lanes as usize, cfg, false) as u64;
     GroupEstimate {
         world,
         lanes: lane_state,
@@ -335,6 +337,13 @@ impl Registry {
             ));
         }
         let k = cfg.k();
+        if cfg.num_uavs as usize > l.max_uavs {
+            return Err(ServiceError::exhausted(
+                "scenario.num_uavs",
+                format!("M = {} exceeds {} UAVs per lane", cfg.num_uavs, l.max_uavs),
+                "--max-uavs",
+            ));
+        }
         if k as usize > l.max_nodes {
             return Err(ServiceError::exhausted(
                 "scenario.num_nodes",
@@ -359,12 +368,12 @@ impl Registry {
                 "--max-area-side",
             ));
         }
-        if step_reply_bytes(num_lanes as usize, k as usize, false) > l.max_message_bytes {
+        if step_reply_bytes(num_lanes as usize, cfg, false) > l.max_message_bytes {
             return Err(ServiceError::exhausted(
                 "num_lanes",
                 format!(
                     "a step reply for {num_lanes} lanes at K = {k} could reach {} bytes, over {} bytes",
-                    step_reply_bytes(num_lanes as usize, k as usize, false),
+                    step_reply_bytes(num_lanes as usize, cfg, false),
                     l.max_message_bytes
                 ),
                 "--max-message-bytes",

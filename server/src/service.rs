@@ -143,7 +143,7 @@ impl EnvService {
         let limit = self.shared.registry.limits().max_message_bytes;
         let lanes = (!req.lanes.is_empty()).then_some(req.lanes.as_slice());
         let stepped = lanes.map_or(env.num_lanes(), <[u32]>::len);
-        if req.want_info && step_reply_bytes(stepped, env.world().num_nodes(), true) > limit {
+        if req.want_info && step_reply_bytes(stepped, &env.world().cfg, true) > limit {
             return Err(ServiceError::exhausted(
                 "want_info",
                 format!(

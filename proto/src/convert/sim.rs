@@ -38,9 +38,15 @@ pub fn scenario_from_proto(s: Option<&pb::Scenario>) -> ScenarioConfig {
         kappa_cov,
         kappa_dis,
         max_steps,
-        reward_shaping
+        reward_shaping,
+        num_uavs,
+        altitude_control,
+        altitude_max,
+        climb_rate
     );
     c.num_nodes = s.num_nodes;
+    c.min_separation = s.min_separation;
+    c.altitude_min = s.altitude_min;
     c.boundary_penalty = s.boundary_penalty;
     if let Some(p) = &s.propulsion {
         let q = &mut c.propulsion;
@@ -55,7 +61,8 @@ pub fn scenario_from_proto(s: Option<&pb::Scenario>) -> ScenarioConfig {
             fuselage_drag_ratio,
             rotor_solidity,
             air_density,
-            rotor_disc_area
+            rotor_disc_area,
+            weight
         );
     }
     if let Some(m) = &s.explicit_map {
@@ -88,6 +95,7 @@ pub fn scenario_to_proto(c: &ScenarioConfig, with_map: bool) -> pb::Scenario {
         rotor_solidity,
         air_density,
         rotor_disc_area,
+        weight,
     } = c.propulsion;
     pb::Scenario {
         area_side: Some(c.area_side),
@@ -132,6 +140,7 @@ pub fn scenario_to_proto(c: &ScenarioConfig, with_map: bool) -> pb::Scenario {
             rotor_solidity: Some(rotor_solidity),
             air_density: Some(air_density),
             rotor_disc_area: Some(rotor_disc_area),
+            weight: Some(weight),
         }),
         max_speed: Some(c.max_speed),
         kappa_cov: Some(c.kappa_cov),
@@ -139,6 +148,12 @@ pub fn scenario_to_proto(c: &ScenarioConfig, with_map: bool) -> pb::Scenario {
         boundary_penalty: Some(c.boundary_penalty()),
         max_steps: Some(c.max_steps),
         reward_shaping: Some(c.reward_shaping),
+        num_uavs: Some(c.num_uavs),
+        min_separation: c.min_separation,
+        altitude_control: Some(c.altitude_control),
+        altitude_min: Some(c.altitude_min()),
+        altitude_max: Some(c.altitude_max),
+        climb_rate: Some(c.climb_rate),
     }
 }
 
@@ -182,6 +197,7 @@ pub fn autoreset_rule(mode: Autoreset) -> &'static str {
 pub fn spec(env: &VecEnv) -> pb::EnvSpec {
     let w: &World = env.world();
     let mode = env.autoreset();
+    let actions = w.action_layout();
     pb::EnvSpec {
         protocol_version: crate::PROTOCOL_VERSION,
         num_nodes: w.num_nodes() as u32,
@@ -193,8 +209,12 @@ pub fn spec(env: &VecEnv) -> pb::EnvSpec {
             .into_iter()
             .map(|(name, low, high)| pb::ObservationField { name, low, high })
             .collect(),
-        action_low: vec![0.0, 0.0],
-        action_high: vec![std::f32::consts::TAU, w.cfg.max_speed as f32],
+        action_low: actions.iter().map(|a| a.1).collect(),
+        action_high: actions.iter().map(|a| a.2).collect(),
+        action_names: actions.into_iter().map(|a| a.0).collect(),
+        num_uavs: w.num_uavs() as u32,
+        altitude_control: w.cfg.altitude_control,
+        action_dim: w.action_dim() as u32,
         autoreset: match mode {
             Autoreset::SameStep => pb::AutoresetMode::AutoresetSameStep,
             Autoreset::Disabled => pb::AutoresetMode::AutoresetDisabled,
@@ -229,6 +249,10 @@ pub fn describe(env: &VecEnv, estimated_bytes: u64) -> pb::DescribeResponse {
                     y,
                     steps: l.steps(),
                     seed: l.seed(),
+                    uavs: l
+                        .uav_positions()
+                        .map(|(x, y, altitude)| pb::UavPosition { x, y, altitude })
+                        .collect(),
                 }
             })
             .collect(),
@@ -252,6 +276,20 @@ pub fn info_to_proto(i: &uavdc_sim::StepInfo) -> pb::StepInfo {
         energy: i.energy,
         steps: i.steps,
         served_total: i.served_total,
+        uavs: i
+            .uavs
+            .iter()
+            .map(|u| pb::UavInfo {
+                x: u.x,
+                y: u.y,
+                altitude: u.altitude,
+                hover_time: u.hover_time,
+                step_energy: u.step_energy,
+                energy: u.energy,
+                served_now: u.served_now.clone(),
+                boundary_violation: u.boundary_violation,
+            })
+            .collect(),
     }
 }
 
@@ -305,12 +343,36 @@ mod tests {
             ..Default::default()
         };
         let back = scenario_from_proto(Some(&scenario_to_proto(&c, true)));
-        // Resolution fills in P_ob = 1/K; everything else is equal.
+        // Resolution fills in P_ob = 1/K and h_min (the tallest building + 10 m); everything
+        // else is equal.
         assert_eq!(
             back,
             ScenarioConfig {
                 boundary_penalty: Some(1.0 / 12.0),
-                ..c
+                altitude_min: Some(60.0),
+                ..c.clone()
+            }
+        );
+        // The fleet and 3D settings travel too.
+        let fleet = ScenarioConfig {
+            num_uavs: 3,
+            min_separation: Some(25.0),
+            altitude_control: true,
+            altitude_min: Some(70.0),
+            altitude_max: 180.0,
+            climb_rate: 4.0,
+            propulsion: Propulsion {
+                weight: 30.0,
+                ..Default::default()
+            },
+            ..c
+        };
+        let back = scenario_from_proto(Some(&scenario_to_proto(&fleet, true)));
+        assert_eq!(
+            back,
+            ScenarioConfig {
+                boundary_penalty: Some(1.0 / 12.0),
+                ..fleet
             }
         );
         assert_eq!(scenario_from_proto(None), ScenarioConfig::default());

@@ -26,6 +26,9 @@ pub struct Propulsion {
     pub air_density: f64,
     /// A, rotor disc area, m².
     pub rotor_disc_area: f64,
+    /// W, the UAV's weight, N: climbing at rate v_z costs W·v_z on top of the level-flight power
+    /// (3D flight only; MODEL §8).
+    pub weight: f64,
 }
 
 impl Default for Propulsion {
@@ -39,6 +42,7 @@ impl Default for Propulsion {
             rotor_solidity: 0.05,
             air_density: 1.225,
             rotor_disc_area: 0.503,
+            weight: 20.0,
         }
     }
 }
@@ -105,7 +109,27 @@ pub struct ScenarioConfig {
     pub max_steps: u32,
     /// Dense reward (true) or completion bonus only (false) (§5, trick 2).
     pub reward_shaping: bool,
+    /// M, UAVs per lane; 1 is the paper's model (§8, fleet).
+    pub num_uavs: u32,
+    /// Smallest distance between two UAVs, m: a move that would bring two UAVs closer than this
+    /// (and closer than they were) is cancelled like a boundary violation. `None`: no limit (§8).
+    pub min_separation: Option<f64>,
+    /// Each UAV's altitude for the next step as a third action component; `false` flies at
+    /// `altitude` throughout, as the paper does (§8, 3D flight).
+    pub altitude_control: bool,
+    /// h_min, the lowest altitude an action may ask for, m. `None`: the tallest building the
+    /// scenario can hold (`height_max`, or the explicit map's tallest) plus
+    /// [`ALTITUDE_MARGIN`] (§8).
+    pub altitude_min: Option<f64>,
+    /// h_max, the highest altitude an action may ask for, m (§8).
+    pub altitude_max: f64,
+    /// Largest climb or descent rate, m/s: a step changes the altitude by at most this times δ_ft
+    /// (§8).
+    pub climb_rate: f64,
 }
+
+/// Clearance above the tallest building of the default lowest altitude h_min, m (MODEL §8).
+pub const ALTITUDE_MARGIN: f64 = 10.0;
 
 /// The default K when neither `num_nodes` nor an explicit map says otherwise.
 pub const DEFAULT_NUM_NODES: u32 = 25;
@@ -142,6 +166,12 @@ impl Default for ScenarioConfig {
             boundary_penalty: None,
             max_steps: 200,
             reward_shaping: true,
+            num_uavs: 1,
+            min_separation: None,
+            altitude_control: false,
+            altitude_min: None,
+            altitude_max: 200.0,
+            climb_rate: 5.0,
         }
     }
 }
@@ -200,9 +230,41 @@ impl ScenarioConfig {
             .unwrap_or_else(|| 1.0 / f64::from(self.k().max(1)))
     }
 
-    /// Observation length 2K + 3 (MODEL §4).
+    /// Observation length: `2K + M·(2 + altitude_control) + 1`, 2K + 3 in the paper's model
+    /// (MODEL §4, §8).
     pub fn obs_dim(&self) -> usize {
-        2 * self.k() as usize + 3
+        2 * self.k() as usize + self.num_uavs as usize * self.uav_obs_dim() + 1
+    }
+
+    /// Observation entries per UAV: `x/D, y/D` and, with altitude control, `h/h_max`.
+    pub fn uav_obs_dim(&self) -> usize {
+        2 + usize::from(self.altitude_control)
+    }
+
+    /// Action components per UAV: `[θ, v]`, or `[θ, v, h]` with altitude control.
+    pub fn uav_action_dim(&self) -> usize {
+        2 + usize::from(self.altitude_control)
+    }
+
+    /// Action components per lane: M × [`uav_action_dim`](Self::uav_action_dim).
+    pub fn action_dim(&self) -> usize {
+        self.num_uavs as usize * self.uav_action_dim()
+    }
+
+    /// The tallest building the scenario can hold, m: the explicit map's tallest, else the
+    /// lattice's upper height clip.
+    pub fn tallest_building(&self) -> f64 {
+        match &self.map {
+            Some(m) => m.buildings.iter().map(|b| b.height).fold(0.0, f64::max),
+            None => self.height_max,
+        }
+    }
+
+    /// h_min: the configured lowest altitude, else the tallest building plus
+    /// [`ALTITUDE_MARGIN`] (MODEL §8).
+    pub fn altitude_min(&self) -> f64 {
+        self.altitude_min
+            .unwrap_or_else(|| self.tallest_building() + ALTITUDE_MARGIN)
     }
 
     /// The lattice implied by α, β, D (MODEL §1).
@@ -434,6 +496,53 @@ impl ScenarioConfig {
             "must be >= 1",
             self.max_steps.to_string(),
         );
+        check(
+            "propulsion.weight",
+            nonneg(p.weight),
+            "must be a finite number >= 0",
+            p.weight.to_string(),
+        );
+        check(
+            "num_uavs",
+            self.num_uavs >= 1,
+            "must be >= 1",
+            self.num_uavs.to_string(),
+        );
+        if let Some(s) = self.min_separation {
+            check(
+                "min_separation",
+                nonneg(s),
+                "must be a finite number >= 0",
+                s.to_string(),
+            );
+        }
+        if self.altitude_control {
+            let (lo, hi) = (self.altitude_min(), self.altitude_max);
+            check(
+                "altitude_min",
+                pos(lo),
+                "must be a finite number > 0",
+                lo.to_string(),
+            );
+            check(
+                "altitude_max",
+                fin(hi) && hi > lo,
+                "must be finite and > altitude_min",
+                format!("{hi} (altitude_min {lo})"),
+            );
+            check(
+                "altitude",
+                (lo..=hi).contains(&self.altitude),
+                "is the start altitude with altitude_control and must lie in [altitude_min, altitude_max]",
+                format!("{} for [{lo}, {hi}]", self.altitude),
+            );
+            check(
+                "climb_rate",
+                pos(self.climb_rate),
+                "must be a finite number > 0",
+                self.climb_rate.to_string(),
+            );
+        }
 
         if let Some(map) = &self.map {
             check(

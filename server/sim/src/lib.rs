@@ -40,11 +40,11 @@ pub mod vec_env;
 pub mod world;
 
 pub use config::{Propulsion, ScenarioConfig};
-pub use env::{Env, EpisodeMetrics, Lane, LaneStatus, StepInfo, StepOutcome};
+pub use env::{Env, EpisodeMetrics, Lane, LaneStatus, StepInfo, StepOutcome, UavInfo};
 pub use error::{ConfigError, FieldError, SimError};
 pub use map::{Building, CityMap, ExplicitMap, Point};
 pub use vec_env::{Autoreset, Finished, StepBatch, VecEnv, next_episode_seed};
-pub use world::World;
+pub use world::{ActionError, World};
 
 #[cfg(test)]
 mod tests;

@@ -9,6 +9,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::energy::propulsion_power;
 use crate::*;
 
+mod fleet;
+
 fn world(cfg: ScenarioConfig) -> Arc<World> {
     Arc::new(World::new(cfg).unwrap())
 }
@@ -106,7 +108,7 @@ fn a_lane_is_independent_of_its_group() {
         if group.step(&a, &mut out, false).is_err() {
             break;
         }
-        let r = single.step(a[4], a[5]).unwrap();
+        let r = single.step(&[a[4], a[5]]).unwrap();
         assert_eq!(r.reward.to_bits(), out.rewards[2].to_bits());
         assert_eq!(&out.obs[2 * 53..3 * 53], &single.obs()[..]);
     }
@@ -131,12 +133,12 @@ fn leaving_the_area_cancels_the_move_and_costs_the_penalty() {
     // Walk to within one move of the wall, then try to cross it.
     let mut steps = (dist / 50.0).floor() as u32;
     while steps > 0 {
-        lane.step(&w, theta, 20.0);
+        lane.step(&w, &[theta, 20.0]);
         steps -= 1;
     }
     let before = lane.position();
     let zeta_before = lane.info().pheromone;
-    lane.step(&w, theta, 20.0);
+    lane.step(&w, &[theta, 20.0]);
     let info = lane.info();
     assert!(info.boundary_violation);
     assert_eq!(lane.position(), before);
@@ -166,7 +168,7 @@ fn service_is_capped_at_k_up_largest_snr_first_and_hover_follows_the_slowest() {
     let w = world(cfg);
     let mut env = Env::from_world(w.clone());
     env.reset(3);
-    assert!(!env.step(0.0, 0.0).unwrap().terminated);
+    assert!(!env.step(&[0.0, 0.0]).unwrap().terminated);
     let first = env.lane().info();
     assert_eq!(
         first.served_now.len(),
@@ -202,7 +204,7 @@ fn service_is_capped_at_k_up_largest_snr_first_and_hover_follows_the_slowest() {
     assert!((first.step_energy - p0 * first.step_time).abs() < 1e-9);
     // ζ = 6·κ_cov − κ_dis.
     assert_eq!(first.pheromone, 59.0);
-    let r = env.step(0.0, 0.0).unwrap();
+    let r = env.step(&[0.0, 0.0]).unwrap();
     assert!(r.terminated);
     assert_eq!(env.lane().info().served_now.len(), 4);
     let m = env.lane().metrics(&w);
@@ -222,7 +224,7 @@ fn completion_terminates_with_the_remaining_steps_as_bonus() {
         let theta = (500.0 - y)
             .atan2(500.0 - x)
             .rem_euclid(std::f64::consts::TAU) as f32;
-        let r = env.step(theta, 20.0).unwrap();
+        let r = env.step(&[theta, 20.0]).unwrap();
         if r.terminated {
             last = Some(r);
             break;
@@ -235,7 +237,7 @@ fn completion_terminates_with_the_remaining_steps_as_bonus() {
     let dense = 2.0 / (1.0 + (-zeta / 10.0).exp()) - 1.0;
     assert_eq!(r.reward, dense + f64::from(200 - n));
     assert!(matches!(
-        env.step(0.0, 1.0),
+        env.step(&[0.0, 1.0]),
         Err(SimError::FailedPrecondition(_))
     ));
 }
@@ -251,7 +253,7 @@ fn sparse_reward_is_zero_until_completion() {
         let theta = (500.0 - y)
             .atan2(500.0 - x)
             .rem_euclid(std::f64::consts::TAU) as f32;
-        let r = env.step(theta, 20.0).unwrap();
+        let r = env.step(&[theta, 20.0]).unwrap();
         if r.terminated {
             assert_eq!(r.reward, f64::from(200 - env.lane().steps()));
             return;
@@ -270,7 +272,7 @@ fn truncation_at_n_max_is_not_termination() {
     let mut env = Env::new(cfg).unwrap();
     env.reset(4);
     for n in 1..=7 {
-        let r = env.step(0.0, 0.0).unwrap();
+        let r = env.step(&[0.0, 0.0]).unwrap();
         assert!(!r.terminated);
         assert_eq!(r.truncated, n == 7);
     }
@@ -287,8 +289,8 @@ fn actions_are_wrapped_and_clipped() {
     let mut b = Lane::new(&w);
     a.reset(&w, 9);
     b.reset(&w, 9);
-    a.step(&w, 0.5 + std::f32::consts::TAU, 100.0);
-    b.step(&w, 0.5, 20.0);
+    a.step(&w, &[0.5 + std::f32::consts::TAU, 100.0]);
+    b.step(&w, &[0.5, 20.0]);
     let (pa, pb) = (a.position(), b.position());
     assert!(
         (pa.0 - pb.0).abs() < 1e-4 && (pa.1 - pb.1).abs() < 1e-4,
@@ -297,7 +299,7 @@ fn actions_are_wrapped_and_clipped() {
     let mut c = Lane::new(&w);
     c.reset(&w, 9);
     let start = c.position();
-    c.step(&w, 1.0, -5.0);
+    c.step(&w, &[1.0, -5.0]);
     assert_eq!(c.position(), start);
 }
 
@@ -418,7 +420,7 @@ fn observation_layout_matches_the_spec() {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for _ in 0..200 {
         if env
-            .step(rng.random::<f32>() * 7.0, 20.0)
+            .step(&[rng.random::<f32>() * 7.0, 20.0])
             .map(|r| r.terminated || r.truncated)
             .unwrap_or(true)
         {
@@ -542,24 +544,33 @@ fn memory_estimates_equal_what_worlds_and_lanes_hold() {
         },
         explicit,
         field(vec![Point { x: 1.0, y: 2.0 }]),
+        ScenarioConfig {
+            num_uavs: 3,
+            altitude_control: true,
+            min_separation: Some(30.0),
+            num_nodes: Some(40),
+            ..Default::default()
+        },
     ];
     for cfg in cases {
         let w = World::new(cfg.clone()).unwrap();
         assert_eq!(World::estimated_bytes(&cfg), w.heap_bytes(), "{cfg:?}");
         let mut env = VecEnv::new(Arc::new(w), 3, Autoreset::SameStep);
-        let k = env.world().num_nodes();
+        let (k, m) = (env.world().num_nodes(), env.world().num_uavs());
+        let per = env.world().action_dim();
         let lane_bytes =
             |env: &VecEnv| env.lanes().iter().map(Lane::heap_bytes).collect::<Vec<_>>();
-        assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k); 3]);
+        assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k, m); 3]);
         let mut obs = Vec::new();
         env.reset(None, &[1, 2, 3], &mut obs, None).unwrap();
         let mut out = StepBatch::default();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         for _ in 0..50 {
-            env.step(&random_actions(&mut rng, 3), &mut out, true)
-                .unwrap();
+            let a = fleet::random_fleet_actions(&mut rng, env.world(), 3);
+            assert_eq!(a.len(), 3 * per);
+            env.step(&a, &mut out, true).unwrap();
         }
-        assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k); 3]);
+        assert_eq!(lane_bytes(&env), vec![Lane::estimated_bytes(k, m); 3]);
     }
     // The estimate is computed, not a constant: it grows with the map and with K.
     let big = ScenarioConfig {
@@ -568,5 +579,145 @@ fn memory_estimates_equal_what_worlds_and_lanes_hold() {
         ..Default::default()
     };
     assert!(World::estimated_bytes(&big) > 16 * World::estimated_bytes(&ScenarioConfig::default()));
-    assert!(Lane::estimated_bytes(1000) > 10 * Lane::estimated_bytes(25));
+    assert!(Lane::estimated_bytes(1000, 1) > 10 * Lane::estimated_bytes(25, 1));
+    assert!(Lane::estimated_bytes(100, 4) > 2 * Lane::estimated_bytes(100, 1));
+}
+
+/// FNV-1a over 64-bit words.
+fn fnv(words: impl IntoIterator<Item = u64>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for w in words {
+        for b in w.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The bits of every field a step info had in the single-UAV simulator.
+fn info_bits(bits: &mut Vec<u64>, i: &StepInfo) {
+    bits.extend(
+        [
+            i.x,
+            i.y,
+            i.pheromone,
+            i.hover_time,
+            i.step_time,
+            i.step_energy,
+            i.elapsed_time,
+            i.energy,
+        ]
+        .map(f64::to_bits),
+    );
+    bits.extend(i.snr_db.iter().map(|v| u64::from(v.to_bits())));
+    bits.extend(i.los.iter().map(|&v| u64::from(v)));
+    bits.extend(i.served_now.iter().map(|&v| u64::from(v)));
+    bits.extend([
+        u64::from(i.boundary_violation),
+        u64::from(i.steps),
+        u64::from(i.served_total),
+    ]);
+}
+
+/// A digest of every output bit of `steps` batched steps with infos on 6 lanes: observations,
+/// rewards, flags, episode ends (final observation, metrics, seeds, final info) and infos.
+/// Speeds are drawn in `[-1, speed - 1)` and headings in `[-0.5, 6.5)`, so clipping and wrapping
+/// are exercised.
+fn full_trace(cfg: ScenarioConfig, steps: usize, speed: f32) -> u64 {
+    let lanes = 6;
+    let mut env = VecEnv::new(world(cfg), lanes, Autoreset::SameStep);
+    let mut obs = Vec::new();
+    let seeds: Vec<u64> = (0..lanes as u64).map(|s| s * 7919 + 11).collect();
+    let mut infos = Vec::new();
+    env.reset(None, &seeds, &mut obs, Some(&mut infos)).unwrap();
+    let mut bits: Vec<u64> = obs.iter().map(|v| u64::from(v.to_bits())).collect();
+    for i in &infos {
+        info_bits(&mut bits, i);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let mut out = StepBatch::default();
+    for _ in 0..steps {
+        let a: Vec<f32> = (0..lanes)
+            .flat_map(|_| {
+                [
+                    rng.random::<f32>() * 7.0 - 0.5,
+                    rng.random::<f32>() * speed - 1.0,
+                ]
+            })
+            .collect();
+        env.step(&a, &mut out, true).unwrap();
+        bits.extend(out.obs.iter().map(|v| u64::from(v.to_bits())));
+        bits.extend(out.rewards.iter().map(|v| v.to_bits()));
+        bits.extend(out.terminated.iter().map(|&v| u64::from(v)));
+        bits.extend(out.truncated.iter().map(|&v| u64::from(v)));
+        for f in &out.finished {
+            let m = f.metrics;
+            bits.extend(f.final_obs.iter().map(|v| u64::from(v.to_bits())));
+            bits.extend([
+                m.completion_time.to_bits(),
+                m.flight_energy.to_bits(),
+                m.path_length.to_bits(),
+                m.episode_return.to_bits(),
+                m.los_service_ratio.to_bits(),
+                u64::from(m.completed),
+                u64::from(m.steps),
+                u64::from(m.boundary_violations),
+                u64::from(m.served),
+                u64::from(f.lane),
+                f.seed,
+                f.next_seed,
+            ]);
+            info_bits(&mut bits, f.final_info.as_ref().unwrap());
+        }
+        for i in &out.infos {
+            info_bits(&mut bits, i);
+        }
+    }
+    fnv(bits)
+}
+
+/// The paper's model (one UAV at a fixed altitude) computes exactly what the simulator computed
+/// before the fleet and 3D flight were added: the digests below were produced by this same trace
+/// on the single-UAV simulator (commit cfb7c4d), on four scenarios that between them serve, cap
+/// service at K_up, truncate, complete, leave the area and use both reward forms.
+#[test]
+fn the_paper_model_is_bit_identical_to_the_single_uav_simulator() {
+    let cases = [
+        (ScenarioConfig::default(), 24.0, 0x0708_6361_8de0_6583_u64),
+        (
+            ScenarioConfig {
+                num_nodes: Some(40),
+                scenario_seed: 3,
+                ..Default::default()
+            },
+            24.0,
+            0x957a_9db1_37ec_7354,
+        ),
+        (
+            ScenarioConfig {
+                num_nodes: Some(10),
+                max_served_per_step: 2,
+                reward_shaping: false,
+                max_steps: 60,
+                ..Default::default()
+            },
+            12.0,
+            0xb66c_eb9d_73c5_7cee,
+        ),
+        (
+            ScenarioConfig {
+                altitude: 60.0,
+                eta_nlos: 30.0,
+                area_side: 600.0,
+                ..Default::default()
+            },
+            30.0,
+            0x8b07_7c34_8ccf_99a9,
+        ),
+    ];
+    for (cfg, speed, want) in cases {
+        let got = full_trace(cfg.clone(), 700, speed);
+        assert_eq!(got, want, "digest {got:#018x} for {cfg:?}");
+    }
 }

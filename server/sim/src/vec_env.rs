@@ -171,7 +171,19 @@ impl VecEnv {
         Ok(())
     }
 
-    /// Steps every lane with `actions` (`[theta, v]` per lane, row-major).
+    /// One lane's action components, e.g. `[theta, v]`, as an error message lists them.
+    fn action_names(&self) -> String {
+        let names: Vec<String> = self
+            .world
+            .action_layout()
+            .into_iter()
+            .map(|(n, _, _)| n)
+            .collect();
+        format!("[{}]", names.join(", "))
+    }
+
+    /// Steps every lane with `actions` (one lane's [`World::action_layout`] per lane, row-major:
+    /// `[theta, v]` in the paper's model).
     pub fn step(
         &mut self,
         actions: &[f32],
@@ -181,7 +193,7 @@ impl VecEnv {
         self.step_lanes(None, actions, out, want_info)
     }
 
-    /// Steps `lanes` (all lanes when `None`) with `actions` (`[theta, v]` per listed lane,
+    /// Steps `lanes` (all lanes when `None`) with `actions` (one lane's action per listed lane,
     /// row-major); the other lanes are untouched and `out` follows the listed order. Validates
     /// everything first (lanes, count, finiteness, every stepped lane running): on error nothing
     /// changes.
@@ -194,26 +206,25 @@ impl VecEnv {
     ) -> Result<(), SimError> {
         let chosen = self.resolve_lanes(lanes)?;
         let n = chosen.len();
-        if actions.len() != 2 * n {
+        let per = self.world.action_dim();
+        if actions.len() != per * n {
             return Err(SimError::invalid(
                 "actions",
                 format!(
-                    "expected 2 values ([theta, v]) per stepped lane, {} for {n} lanes, got {}",
-                    2 * n,
+                    "expected {per} values ({}) per stepped lane, {} for {n} lanes, got {}",
+                    self.action_names(),
+                    per * n,
                     actions.len()
                 ),
             ));
         }
-        for (j, (a, &lane)) in actions.chunks_exact(2).zip(&chosen).enumerate() {
-            if let Err(which) = Lane::check_action(a[0], a[1]) {
-                let (idx, val) = if which == "theta" {
-                    (2 * j, a[0])
-                } else {
-                    (2 * j + 1, a[1])
-                };
+        for (j, (a, &lane)) in actions.chunks_exact(per).zip(&chosen).enumerate() {
+            if let Err(e) = self.world.check_action(a) {
+                // The length is right here, so the error names a component.
+                let i = e.index.unwrap_or(0);
                 return Err(SimError::invalid(
-                    format!("actions[{idx}]"),
-                    format!("{which} of lane {lane} must be finite, got {val}"),
+                    format!("actions[{}]", j * per + i),
+                    format!("{} of lane {lane} {}", e.component, e.problem),
                 ));
             }
         }
@@ -240,9 +251,9 @@ impl VecEnv {
         out.finished.clear();
         out.infos.clear();
         let w = &*self.world;
-        for (j, (&i, a)) in chosen.iter().zip(actions.chunks_exact(2)).enumerate() {
+        for (j, (&i, a)) in chosen.iter().zip(actions.chunks_exact(per)).enumerate() {
             let l = &mut self.lanes[i];
-            let r = l.step(w, a[0], a[1]);
+            let r = l.step(w, a);
             out.rewards.push(r.reward);
             out.terminated.push(r.terminated);
             out.truncated.push(r.truncated);

@@ -19,6 +19,26 @@ fn grid_cell(cfg: &ScenarioConfig) -> f64 {
     }
 }
 
+/// `what` of UAV `u` (0-based) in a fleet of `m`: `what` alone for one UAV, else `what_{u+1}`.
+fn uav_name(what: &str, u: usize, m: usize) -> String {
+    if m == 1 {
+        what.to_owned()
+    } else {
+        format!("{what}_{}", u + 1)
+    }
+}
+
+/// What is wrong with one lane's action.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ActionError {
+    /// The offending component's index within the lane's action (`None`: the length is wrong).
+    pub index: Option<usize>,
+    /// Its name, e.g. `theta`, or `h_2` (UAV 2's altitude) in a fleet.
+    pub component: String,
+    /// What is wrong with it, including the value received.
+    pub problem: String,
+}
+
 /// An immutable scenario, ready to be stepped.
 #[derive(Clone, Debug)]
 pub struct World {
@@ -36,8 +56,12 @@ pub struct World {
     pub(crate) node_x: Vec<f64>,
     /// Node y coordinates.
     pub(crate) node_y: Vec<f64>,
-    /// H².
-    pub(crate) altitude2: f64,
+    /// M, UAVs per lane.
+    pub(crate) m: usize,
+    /// h_min and h_max with altitude control (both `altitude` without it), m.
+    pub(crate) altitude_range: (f64, f64),
+    /// Largest altitude change in one step, m: climb rate × δ_ft.
+    pub(crate) max_climb: f64,
     /// P(0), W: hover power (MODEL §3).
     pub(crate) hover_power: f64,
     /// P_ob (MODEL §4).
@@ -63,7 +87,13 @@ impl World {
         Ok(Self {
             node_x: map.nodes.iter().map(|p| p.x).collect(),
             node_y: map.nodes.iter().map(|p| p.y).collect(),
-            altitude2: cfg.altitude * cfg.altitude,
+            m: cfg.num_uavs as usize,
+            altitude_range: if cfg.altitude_control {
+                (cfg.altitude_min(), cfg.altitude_max)
+            } else {
+                (cfg.altitude, cfg.altitude)
+            },
+            max_climb: cfg.climb_rate * cfg.flight_time,
             hover_power: propulsion_power(&cfg.propulsion, 0.0),
             boundary_penalty: cfg.boundary_penalty(),
             zeta_scale: 1.0 / (k as f64 * cfg.kappa_cov),
@@ -121,12 +151,83 @@ impl World {
         self.k
     }
 
-    /// Observation length 2K + 3.
-    pub fn obs_dim(&self) -> usize {
-        2 * self.k + 3
+    /// M, the UAVs of one lane.
+    pub fn num_uavs(&self) -> usize {
+        self.m
     }
 
-    /// Horizontal LoS coverage radius at the altitude with unit fading, m.
+    /// Observation length: 2K + 3 in the paper's model (see [`ScenarioConfig::obs_dim`]).
+    pub fn obs_dim(&self) -> usize {
+        self.cfg.obs_dim()
+    }
+
+    /// Action components per lane: `[θ, v]` or `[θ, v, h]` for each UAV, in UAV order.
+    pub fn action_dim(&self) -> usize {
+        self.cfg.action_dim()
+    }
+
+    /// The altitudes an action may ask for, `[h_min, h_max]` (both `altitude` without altitude
+    /// control), m.
+    pub fn altitude_range(&self) -> (f64, f64) {
+        self.altitude_range
+    }
+
+    /// Names and bounds of one lane's action components, in order (MODEL §4, §8): the heading
+    /// wraps and the speed is clipped, so any finite value is accepted for those two; the
+    /// altitude must lie within its bounds.
+    pub fn action_layout(&self) -> Vec<(String, f32, f32)> {
+        let (lo, hi) = self.altitude_range;
+        let mut out = Vec::with_capacity(self.action_dim());
+        for u in 0..self.m {
+            let name = |what: &str| uav_name(what, u, self.m);
+            out.push((name("theta"), 0.0, std::f32::consts::TAU));
+            out.push((name("v"), 0.0, self.cfg.max_speed as f32));
+            if self.cfg.altitude_control {
+                out.push((name("h"), lo as f32, hi as f32));
+            }
+        }
+        out
+    }
+
+    /// Checks one lane's action without applying it: its length, every component finite and
+    /// each altitude within `[h_min, h_max]` (compared in f32, as the bounds are sent).
+    pub fn check_action(&self, action: &[f32]) -> Result<(), ActionError> {
+        let per = self.cfg.uav_action_dim();
+        if action.len() != self.action_dim() {
+            return Err(ActionError {
+                index: None,
+                component: "action".into(),
+                problem: format!(
+                    "must hold {} values ({} UAV(s) × {per}), got {}",
+                    self.action_dim(),
+                    self.m,
+                    action.len()
+                ),
+            });
+        }
+        let (lo, hi) = self.altitude_range;
+        let (lo, hi) = (lo as f32, hi as f32);
+        for (i, &a) in action.iter().enumerate() {
+            let (u, c) = (i / per, i % per);
+            let fail = |problem: String| ActionError {
+                index: Some(i),
+                component: uav_name(["theta", "v", "h"][c], u, self.m),
+                problem,
+            };
+            if !a.is_finite() {
+                return Err(fail(format!("must be finite, got {a}")));
+            }
+            if c == 2 && !(lo..=hi).contains(&a) {
+                return Err(fail(format!(
+                    "must lie in [altitude_min, altitude_max] = [{lo}, {hi}], got {a}"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Horizontal LoS coverage radius at the scenario's altitude (the start altitude with
+    /// altitude control) with unit fading, m.
     pub fn coverage_radius(&self) -> f64 {
         self.channel.los_coverage_radius(self.cfg.altitude)
     }
@@ -136,8 +237,13 @@ impl World {
         let mut out = Vec::with_capacity(self.obs_dim());
         out.extend((0..self.k).map(|i| (format!("b_{}", i + 1), 0.0, 1.0)));
         out.extend((0..self.k).map(|i| (format!("c_{}", i + 1), 0.0, 1.0)));
-        out.push(("x/D".into(), 0.0, 1.0));
-        out.push(("y/D".into(), 0.0, 1.0));
+        for u in 0..self.m {
+            out.push((uav_name("x", u, self.m) + "/D", 0.0, 1.0));
+            out.push((uav_name("y", u, self.m) + "/D", 0.0, 1.0));
+            if self.cfg.altitude_control {
+                out.push((uav_name("h", u, self.m) + "/h_max", 0.0, 1.0));
+            }
+        }
         let (lo, hi) = self.zeta_bounds();
         out.push(("zeta/(K*kappa_cov)".into(), lo as f32, hi as f32));
         out

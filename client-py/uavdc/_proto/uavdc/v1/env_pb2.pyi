@@ -45,7 +45,7 @@ class ExplicitMap(_message.Message):
     def __init__(self, buildings: _Optional[_Iterable[_Union[Building, _Mapping]]] = ..., nodes: _Optional[_Iterable[_Union[Point, _Mapping]]] = ...) -> None: ...
 
 class Propulsion(_message.Message):
-    __slots__ = ("blade_power", "induced_power", "tip_speed", "mean_induced_velocity", "fuselage_drag_ratio", "rotor_solidity", "air_density", "rotor_disc_area")
+    __slots__ = ("blade_power", "induced_power", "tip_speed", "mean_induced_velocity", "fuselage_drag_ratio", "rotor_solidity", "air_density", "rotor_disc_area", "weight")
     BLADE_POWER_FIELD_NUMBER: _ClassVar[int]
     INDUCED_POWER_FIELD_NUMBER: _ClassVar[int]
     TIP_SPEED_FIELD_NUMBER: _ClassVar[int]
@@ -54,6 +54,7 @@ class Propulsion(_message.Message):
     ROTOR_SOLIDITY_FIELD_NUMBER: _ClassVar[int]
     AIR_DENSITY_FIELD_NUMBER: _ClassVar[int]
     ROTOR_DISC_AREA_FIELD_NUMBER: _ClassVar[int]
+    WEIGHT_FIELD_NUMBER: _ClassVar[int]
     blade_power: float
     induced_power: float
     tip_speed: float
@@ -62,10 +63,11 @@ class Propulsion(_message.Message):
     rotor_solidity: float
     air_density: float
     rotor_disc_area: float
-    def __init__(self, blade_power: _Optional[float] = ..., induced_power: _Optional[float] = ..., tip_speed: _Optional[float] = ..., mean_induced_velocity: _Optional[float] = ..., fuselage_drag_ratio: _Optional[float] = ..., rotor_solidity: _Optional[float] = ..., air_density: _Optional[float] = ..., rotor_disc_area: _Optional[float] = ...) -> None: ...
+    weight: float
+    def __init__(self, blade_power: _Optional[float] = ..., induced_power: _Optional[float] = ..., tip_speed: _Optional[float] = ..., mean_induced_velocity: _Optional[float] = ..., fuselage_drag_ratio: _Optional[float] = ..., rotor_solidity: _Optional[float] = ..., air_density: _Optional[float] = ..., rotor_disc_area: _Optional[float] = ..., weight: _Optional[float] = ...) -> None: ...
 
 class Scenario(_message.Message):
-    __slots__ = ("area_side", "built_up_ratio", "buildings_per_km2", "height_scale", "height_min", "height_max", "altitude", "num_nodes", "scenario_seed", "explicit_map", "carrier_frequency", "eta_los", "eta_nlos", "rician_k_db", "tx_power_dbm", "noise_power_dbm", "snr_threshold_db", "max_served_per_step", "bandwidth", "file_size_bits", "rate_guard", "flight_time", "propulsion", "max_speed", "kappa_cov", "kappa_dis", "boundary_penalty", "max_steps", "reward_shaping")
+    __slots__ = ("area_side", "built_up_ratio", "buildings_per_km2", "height_scale", "height_min", "height_max", "altitude", "num_nodes", "scenario_seed", "explicit_map", "carrier_frequency", "eta_los", "eta_nlos", "rician_k_db", "tx_power_dbm", "noise_power_dbm", "snr_threshold_db", "max_served_per_step", "bandwidth", "file_size_bits", "rate_guard", "flight_time", "propulsion", "max_speed", "kappa_cov", "kappa_dis", "boundary_penalty", "max_steps", "reward_shaping", "num_uavs", "min_separation", "altitude_control", "altitude_min", "altitude_max", "climb_rate")
     AREA_SIDE_FIELD_NUMBER: _ClassVar[int]
     BUILT_UP_RATIO_FIELD_NUMBER: _ClassVar[int]
     BUILDINGS_PER_KM2_FIELD_NUMBER: _ClassVar[int]
@@ -95,6 +97,12 @@ class Scenario(_message.Message):
     BOUNDARY_PENALTY_FIELD_NUMBER: _ClassVar[int]
     MAX_STEPS_FIELD_NUMBER: _ClassVar[int]
     REWARD_SHAPING_FIELD_NUMBER: _ClassVar[int]
+    NUM_UAVS_FIELD_NUMBER: _ClassVar[int]
+    MIN_SEPARATION_FIELD_NUMBER: _ClassVar[int]
+    ALTITUDE_CONTROL_FIELD_NUMBER: _ClassVar[int]
+    ALTITUDE_MIN_FIELD_NUMBER: _ClassVar[int]
+    ALTITUDE_MAX_FIELD_NUMBER: _ClassVar[int]
+    CLIMB_RATE_FIELD_NUMBER: _ClassVar[int]
     area_side: float
     built_up_ratio: float
     buildings_per_km2: float
@@ -124,7 +132,13 @@ class Scenario(_message.Message):
     boundary_penalty: float
     max_steps: int
     reward_shaping: bool
-    def __init__(self, area_side: _Optional[float] = ..., built_up_ratio: _Optional[float] = ..., buildings_per_km2: _Optional[float] = ..., height_scale: _Optional[float] = ..., height_min: _Optional[float] = ..., height_max: _Optional[float] = ..., altitude: _Optional[float] = ..., num_nodes: _Optional[int] = ..., scenario_seed: _Optional[int] = ..., explicit_map: _Optional[_Union[ExplicitMap, _Mapping]] = ..., carrier_frequency: _Optional[float] = ..., eta_los: _Optional[float] = ..., eta_nlos: _Optional[float] = ..., rician_k_db: _Optional[float] = ..., tx_power_dbm: _Optional[float] = ..., noise_power_dbm: _Optional[float] = ..., snr_threshold_db: _Optional[float] = ..., max_served_per_step: _Optional[int] = ..., bandwidth: _Optional[float] = ..., file_size_bits: _Optional[float] = ..., rate_guard: _Optional[float] = ..., flight_time: _Optional[float] = ..., propulsion: _Optional[_Union[Propulsion, _Mapping]] = ..., max_speed: _Optional[float] = ..., kappa_cov: _Optional[float] = ..., kappa_dis: _Optional[float] = ..., boundary_penalty: _Optional[float] = ..., max_steps: _Optional[int] = ..., reward_shaping: _Optional[bool] = ...) -> None: ...
+    num_uavs: int
+    min_separation: float
+    altitude_control: bool
+    altitude_min: float
+    altitude_max: float
+    climb_rate: float
+    def __init__(self, area_side: _Optional[float] = ..., built_up_ratio: _Optional[float] = ..., buildings_per_km2: _Optional[float] = ..., height_scale: _Optional[float] = ..., height_min: _Optional[float] = ..., height_max: _Optional[float] = ..., altitude: _Optional[float] = ..., num_nodes: _Optional[int] = ..., scenario_seed: _Optional[int] = ..., explicit_map: _Optional[_Union[ExplicitMap, _Mapping]] = ..., carrier_frequency: _Optional[float] = ..., eta_los: _Optional[float] = ..., eta_nlos: _Optional[float] = ..., rician_k_db: _Optional[float] = ..., tx_power_dbm: _Optional[float] = ..., noise_power_dbm: _Optional[float] = ..., snr_threshold_db: _Optional[float] = ..., max_served_per_step: _Optional[int] = ..., bandwidth: _Optional[float] = ..., file_size_bits: _Optional[float] = ..., rate_guard: _Optional[float] = ..., flight_time: _Optional[float] = ..., propulsion: _Optional[_Union[Propulsion, _Mapping]] = ..., max_speed: _Optional[float] = ..., kappa_cov: _Optional[float] = ..., kappa_dis: _Optional[float] = ..., boundary_penalty: _Optional[float] = ..., max_steps: _Optional[int] = ..., reward_shaping: _Optional[bool] = ..., num_uavs: _Optional[int] = ..., min_separation: _Optional[float] = ..., altitude_control: _Optional[bool] = ..., altitude_min: _Optional[float] = ..., altitude_max: _Optional[float] = ..., climb_rate: _Optional[float] = ...) -> None: ...
 
 class ObservationField(_message.Message):
     __slots__ = ("name", "low", "high")
@@ -137,7 +151,7 @@ class ObservationField(_message.Message):
     def __init__(self, name: _Optional[str] = ..., low: _Optional[float] = ..., high: _Optional[float] = ...) -> None: ...
 
 class EnvSpec(_message.Message):
-    __slots__ = ("protocol_version", "num_nodes", "max_steps", "num_lanes", "obs_dim", "observation", "action_low", "action_high", "autoreset", "autoreset_rule")
+    __slots__ = ("protocol_version", "num_nodes", "max_steps", "num_lanes", "obs_dim", "observation", "action_low", "action_high", "autoreset", "autoreset_rule", "num_uavs", "altitude_control", "action_dim", "action_names")
     PROTOCOL_VERSION_FIELD_NUMBER: _ClassVar[int]
     NUM_NODES_FIELD_NUMBER: _ClassVar[int]
     MAX_STEPS_FIELD_NUMBER: _ClassVar[int]
@@ -148,6 +162,10 @@ class EnvSpec(_message.Message):
     ACTION_HIGH_FIELD_NUMBER: _ClassVar[int]
     AUTORESET_FIELD_NUMBER: _ClassVar[int]
     AUTORESET_RULE_FIELD_NUMBER: _ClassVar[int]
+    NUM_UAVS_FIELD_NUMBER: _ClassVar[int]
+    ALTITUDE_CONTROL_FIELD_NUMBER: _ClassVar[int]
+    ACTION_DIM_FIELD_NUMBER: _ClassVar[int]
+    ACTION_NAMES_FIELD_NUMBER: _ClassVar[int]
     protocol_version: int
     num_nodes: int
     max_steps: int
@@ -158,7 +176,11 @@ class EnvSpec(_message.Message):
     action_high: _containers.RepeatedScalarFieldContainer[float]
     autoreset: AutoresetMode
     autoreset_rule: str
-    def __init__(self, protocol_version: _Optional[int] = ..., num_nodes: _Optional[int] = ..., max_steps: _Optional[int] = ..., num_lanes: _Optional[int] = ..., obs_dim: _Optional[int] = ..., observation: _Optional[_Iterable[_Union[ObservationField, _Mapping]]] = ..., action_low: _Optional[_Iterable[float]] = ..., action_high: _Optional[_Iterable[float]] = ..., autoreset: _Optional[_Union[AutoresetMode, str]] = ..., autoreset_rule: _Optional[str] = ...) -> None: ...
+    num_uavs: int
+    altitude_control: bool
+    action_dim: int
+    action_names: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, protocol_version: _Optional[int] = ..., num_nodes: _Optional[int] = ..., max_steps: _Optional[int] = ..., num_lanes: _Optional[int] = ..., obs_dim: _Optional[int] = ..., observation: _Optional[_Iterable[_Union[ObservationField, _Mapping]]] = ..., action_low: _Optional[_Iterable[float]] = ..., action_high: _Optional[_Iterable[float]] = ..., autoreset: _Optional[_Union[AutoresetMode, str]] = ..., autoreset_rule: _Optional[str] = ..., num_uavs: _Optional[int] = ..., altitude_control: _Optional[bool] = ..., action_dim: _Optional[int] = ..., action_names: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class CreateGroupRequest(_message.Message):
     __slots__ = ("scenario", "num_lanes", "autoreset")
@@ -245,7 +267,7 @@ class StepResponse(_message.Message):
     def __init__(self, obs: _Optional[bytes] = ..., rewards: _Optional[_Iterable[float]] = ..., terminated: _Optional[_Iterable[bool]] = ..., truncated: _Optional[_Iterable[bool]] = ..., finished: _Optional[_Iterable[_Union[EpisodeEnd, _Mapping]]] = ..., infos: _Optional[_Iterable[_Union[StepInfo, _Mapping]]] = ...) -> None: ...
 
 class StepInfo(_message.Message):
-    __slots__ = ("x", "y", "pheromone", "snr_db", "los", "served_now", "hover_time", "step_time", "step_energy", "boundary_violation", "elapsed_time", "energy", "steps", "served_total")
+    __slots__ = ("x", "y", "pheromone", "snr_db", "los", "served_now", "hover_time", "step_time", "step_energy", "boundary_violation", "elapsed_time", "energy", "steps", "served_total", "uavs")
     X_FIELD_NUMBER: _ClassVar[int]
     Y_FIELD_NUMBER: _ClassVar[int]
     PHEROMONE_FIELD_NUMBER: _ClassVar[int]
@@ -260,6 +282,7 @@ class StepInfo(_message.Message):
     ENERGY_FIELD_NUMBER: _ClassVar[int]
     STEPS_FIELD_NUMBER: _ClassVar[int]
     SERVED_TOTAL_FIELD_NUMBER: _ClassVar[int]
+    UAVS_FIELD_NUMBER: _ClassVar[int]
     x: float
     y: float
     pheromone: float
@@ -274,7 +297,28 @@ class StepInfo(_message.Message):
     energy: float
     steps: int
     served_total: int
-    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., pheromone: _Optional[float] = ..., snr_db: _Optional[_Iterable[float]] = ..., los: _Optional[_Iterable[bool]] = ..., served_now: _Optional[_Iterable[int]] = ..., hover_time: _Optional[float] = ..., step_time: _Optional[float] = ..., step_energy: _Optional[float] = ..., boundary_violation: _Optional[bool] = ..., elapsed_time: _Optional[float] = ..., energy: _Optional[float] = ..., steps: _Optional[int] = ..., served_total: _Optional[int] = ...) -> None: ...
+    uavs: _containers.RepeatedCompositeFieldContainer[UavInfo]
+    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., pheromone: _Optional[float] = ..., snr_db: _Optional[_Iterable[float]] = ..., los: _Optional[_Iterable[bool]] = ..., served_now: _Optional[_Iterable[int]] = ..., hover_time: _Optional[float] = ..., step_time: _Optional[float] = ..., step_energy: _Optional[float] = ..., boundary_violation: _Optional[bool] = ..., elapsed_time: _Optional[float] = ..., energy: _Optional[float] = ..., steps: _Optional[int] = ..., served_total: _Optional[int] = ..., uavs: _Optional[_Iterable[_Union[UavInfo, _Mapping]]] = ...) -> None: ...
+
+class UavInfo(_message.Message):
+    __slots__ = ("x", "y", "altitude", "hover_time", "step_energy", "energy", "served_now", "boundary_violation")
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    ALTITUDE_FIELD_NUMBER: _ClassVar[int]
+    HOVER_TIME_FIELD_NUMBER: _ClassVar[int]
+    STEP_ENERGY_FIELD_NUMBER: _ClassVar[int]
+    ENERGY_FIELD_NUMBER: _ClassVar[int]
+    SERVED_NOW_FIELD_NUMBER: _ClassVar[int]
+    BOUNDARY_VIOLATION_FIELD_NUMBER: _ClassVar[int]
+    x: float
+    y: float
+    altitude: float
+    hover_time: float
+    step_energy: float
+    energy: float
+    served_now: _containers.RepeatedScalarFieldContainer[int]
+    boundary_violation: bool
+    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., altitude: _Optional[float] = ..., hover_time: _Optional[float] = ..., step_energy: _Optional[float] = ..., energy: _Optional[float] = ..., served_now: _Optional[_Iterable[int]] = ..., boundary_violation: _Optional[bool] = ...) -> None: ...
 
 class EpisodeMetrics(_message.Message):
     __slots__ = ("completed", "steps", "completion_time", "flight_energy", "path_length", "boundary_violations", "los_service_ratio", "episode_return", "served")
@@ -323,18 +367,30 @@ class DescribeResponse(_message.Message):
     def __init__(self, spec: _Optional[_Union[EnvSpec, _Mapping]] = ..., scenario: _Optional[_Union[Scenario, _Mapping]] = ..., buildings: _Optional[_Iterable[_Union[Building, _Mapping]]] = ..., nodes: _Optional[_Iterable[_Union[Point, _Mapping]]] = ..., coverage_radius: _Optional[float] = ..., lanes: _Optional[_Iterable[_Union[LaneState, _Mapping]]] = ..., estimated_bytes: _Optional[int] = ...) -> None: ...
 
 class LaneState(_message.Message):
-    __slots__ = ("active", "x", "y", "steps", "seed")
+    __slots__ = ("active", "x", "y", "steps", "seed", "uavs")
     ACTIVE_FIELD_NUMBER: _ClassVar[int]
     X_FIELD_NUMBER: _ClassVar[int]
     Y_FIELD_NUMBER: _ClassVar[int]
     STEPS_FIELD_NUMBER: _ClassVar[int]
     SEED_FIELD_NUMBER: _ClassVar[int]
+    UAVS_FIELD_NUMBER: _ClassVar[int]
     active: bool
     x: float
     y: float
     steps: int
     seed: int
-    def __init__(self, active: _Optional[bool] = ..., x: _Optional[float] = ..., y: _Optional[float] = ..., steps: _Optional[int] = ..., seed: _Optional[int] = ...) -> None: ...
+    uavs: _containers.RepeatedCompositeFieldContainer[UavPosition]
+    def __init__(self, active: _Optional[bool] = ..., x: _Optional[float] = ..., y: _Optional[float] = ..., steps: _Optional[int] = ..., seed: _Optional[int] = ..., uavs: _Optional[_Iterable[_Union[UavPosition, _Mapping]]] = ...) -> None: ...
+
+class UavPosition(_message.Message):
+    __slots__ = ("x", "y", "altitude")
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    ALTITUDE_FIELD_NUMBER: _ClassVar[int]
+    x: float
+    y: float
+    altitude: float
+    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., altitude: _Optional[float] = ...) -> None: ...
 
 class CloseRequest(_message.Message):
     __slots__ = ("group_id",)

@@ -64,8 +64,9 @@ impl Default for RetryPolicy {
 pub struct LaneState {
     /// Seed of the current episode.
     pub seed: u64,
-    /// `[θ, v]` actions taken so far in the current episode.
-    pub history: Vec<[f32; 2]>,
+    /// The actions taken so far in the current episode, one lane's action per step (`[θ, v]`
+    /// in the paper's model; every UAV's with a fleet).
+    pub history: Vec<Vec<f32>>,
 }
 
 /// One lane's end of episode within a step.
@@ -269,6 +270,15 @@ impl EnvPool {
     /// Observation length.
     pub fn obs_dim(&self) -> usize {
         self.spec.obs_dim as usize
+    }
+
+    /// Values of one lane's action: 2 (`[θ, v]`) in the paper's model; a server that predates
+    /// fleets does not send it, and means 2.
+    pub fn action_dim(&self) -> usize {
+        match self.spec.action_dim {
+            0 => 2,
+            n => n as usize,
+        }
     }
 
     /// Number of lanes.
@@ -618,7 +628,7 @@ impl EnvPool {
                 .collect();
             let actions: Vec<f32> = local
                 .iter()
-                .flat_map(|&j| self.lanes[lanes[j as usize]].history[t])
+                .flat_map(|&j| self.lanes[lanes[j as usize]].history[t].iter().copied())
                 .collect();
             let s = c
                 .step(conn.request(pb::StepRequest {
@@ -655,10 +665,27 @@ impl EnvPool {
         Ok(lanes.iter().copied().zip(obs).collect())
     }
 
-    /// Steps the given global lanes (ascending, no duplicates) with one `[θ, v]` each.
-    pub async fn step(&mut self, lanes: &[usize], actions: &[[f32; 2]]) -> anyhow::Result<StepOut> {
+    /// Steps the given global lanes (ascending, no duplicates) with one action each: `[θ, v]`
+    /// in the paper's model, or `spec.action_dim` values (every UAV's) with a fleet or altitude
+    /// control.
+    pub async fn step<A: AsRef<[f32]>>(
+        &mut self,
+        lanes: &[usize],
+        actions: &[A],
+    ) -> anyhow::Result<StepOut> {
         let dim = self.obs_dim();
         let n = lanes.len();
+        let want = self.action_dim();
+        if actions.len() != n {
+            bail!("{} actions for {n} lanes", actions.len());
+        }
+        if let Some(a) = actions.iter().find(|a| a.as_ref().len() != want) {
+            bail!(
+                "an action of {} values; a lane's action has {want} ({})",
+                a.as_ref().len(),
+                self.spec.action_names.join(", ")
+            );
+        }
         let mut out = StepOut {
             obs: vec![0.0; n * dim],
             rewards: vec![0.0; n],
@@ -695,7 +722,10 @@ impl EnvPool {
                         .iter()
                         .filter_map(|&p| self.places[lanes[p]].map(|pl| pl.local))
                         .collect();
-                    let acts: Vec<f32> = ps.iter().flat_map(|&p| actions[p]).collect();
+                    let acts: Vec<f32> = ps
+                        .iter()
+                        .flat_map(|&p| actions[p].as_ref().iter().copied())
+                        .collect();
                     let req = pb::StepRequest {
                         group_id: group.map_or(0, |g| g.1),
                         actions: acts,
@@ -742,10 +772,10 @@ impl EnvPool {
         Ok(out)
     }
 
-    fn absorb(
+    fn absorb<A: AsRef<[f32]>>(
         &mut self,
         lanes: &[usize],
-        actions: &[[f32; 2]],
+        actions: &[A],
         ps: &[usize],
         g: usize,
         r: pb::StepResponse,
@@ -765,7 +795,9 @@ impl EnvPool {
             out.rewards[p] = r.rewards[j];
             out.terminated[p] = r.terminated[j];
             out.truncated[p] = r.truncated[j];
-            self.lanes[lanes[p]].history.push(actions[p]);
+            self.lanes[lanes[p]]
+                .history
+                .push(actions[p].as_ref().to_vec());
         }
         let group_lanes = &self.groups[g].as_ref().context("group")?.lanes;
         for f in r.finished {

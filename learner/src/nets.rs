@@ -19,11 +19,55 @@ use crate::aligned::Aligned;
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
-/// Shape of the network inputs implied by K and the trick switches.
+/// What the environment's observations and actions hold: K nodes and M UAVs, each with a
+/// position and, with altitude control, an altitude (MODEL §4, §8). A bare K is the paper's
+/// model: one UAV at a fixed altitude.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shape {
+    /// K.
+    pub k: usize,
+    /// M, UAVs per lane.
+    pub uavs: usize,
+    /// Each UAV's altitude is observed and chosen.
+    pub altitude: bool,
+}
+
+impl From<usize> for Shape {
+    fn from(k: usize) -> Self {
+        Self {
+            k,
+            uavs: 1,
+            altitude: false,
+        }
+    }
+}
+
+impl Shape {
+    /// Values per UAV in the observation and in the action: 2, or 3 with altitude.
+    pub fn per_uav(&self) -> usize {
+        2 + usize::from(self.altitude)
+    }
+
+    /// Action components: `[θ, v(, h)]` per UAV.
+    pub fn action_dim(&self) -> usize {
+        self.uavs * self.per_uav()
+    }
+
+    /// The server's observation length: `[b, c]`, the UAVs, ζ.
+    pub fn obs_dim(&self) -> usize {
+        2 * self.k + self.uavs * self.per_uav() + 1
+    }
+}
+
+/// Shape of the network inputs implied by the environment's [`Shape`] and the trick switches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct InputLayout {
     /// K.
     pub k: usize,
+    /// M, UAVs per lane.
+    pub uavs: usize,
+    /// Each UAV's altitude is observed and chosen.
+    pub altitude: bool,
     /// Trick 1: ζ is part of the state.
     pub information_enhancement: bool,
     /// Trick 3: the low-dimensional part passes a dense ReLU layer of 2K units first.
@@ -31,14 +75,40 @@ pub struct InputLayout {
 }
 
 impl InputLayout {
-    /// Length of the state the networks see: 2K + 3, or 2K + 2 without ζ.
+    /// The layout for `shape` with the tricks' switches.
+    pub fn new(shape: Shape, information_enhancement: bool, dimension_spread: bool) -> Self {
+        Self {
+            k: shape.k,
+            uavs: shape.uavs,
+            altitude: shape.altitude,
+            information_enhancement,
+            dimension_spread,
+        }
+    }
+
+    /// The environment's shape.
+    pub fn shape(&self) -> Shape {
+        Shape {
+            k: self.k,
+            uavs: self.uavs,
+            altitude: self.altitude,
+        }
+    }
+
+    /// Action components: 2 in the paper's model.
+    pub fn action_dim(&self) -> usize {
+        self.shape().action_dim()
+    }
+
+    /// Length of the state the networks see: 2K + 3 in the paper's model, or 2K + 2 without ζ.
     pub fn state_dim(&self) -> usize {
         2 * self.k + self.low_dim()
     }
 
-    /// Length of the low-dimensional part `[x/D, y/D(, ζ')]`.
+    /// Length of the low-dimensional part `[x/D, y/D(, ζ')]` (every UAV's position, and its
+    /// altitude with altitude control, then ζ).
     pub fn low_dim(&self) -> usize {
-        if self.information_enhancement { 3 } else { 2 }
+        self.uavs * self.shape().per_uav() + usize::from(self.information_enhancement)
     }
 
     /// Width of the first hidden layer's input: `[b, c]` plus the spread (2K) or the raw low part.
@@ -227,7 +297,8 @@ fn features(layout: &InputLayout, s: &Tensor, spread: Option<(&Tensor, &Tensor)>
     }
 }
 
-/// The deterministic policy π(s): two ReLU hidden layers and a tanh output of 2 values.
+/// The deterministic policy π(s): two ReLU hidden layers and a tanh output of one value per action
+/// component (2 in the paper's model).
 #[derive(Debug)]
 pub struct Actor {
     /// Input layout.
@@ -261,8 +332,9 @@ impl Actor {
         v.push(spec("l1.b", &[hidden], f));
         v.push(spec("l2.w", &[hidden, hidden], hidden));
         v.push(spec("l2.b", &[hidden], hidden));
-        v.push(spec("out.w", &[hidden, 2], hidden));
-        v.push(spec("out.b", &[2], hidden));
+        let a = layout.action_dim() as i64;
+        v.push(spec("out.w", &[hidden, a], hidden));
+        v.push(spec("out.b", &[a], hidden));
         v
     }
 
@@ -275,7 +347,7 @@ impl Actor {
         }
     }
 
-    /// π(s) in `[-1, 1]²` for states `[B, state_dim]`.
+    /// π(s) in `[-1, 1]^A` for states `[B, state_dim]`.
     pub fn forward(&self, s: &Tensor) -> Tensor {
         let p = &self.params.views;
         let (spread, rest) = if self.layout.dimension_spread {
@@ -315,7 +387,7 @@ impl TwinCritic {
 
     fn specs(layout: &InputLayout, hidden: i64) -> Vec<ParamSpec> {
         let mut v = Vec::new();
-        let f = layout.feature_dim() as i64 + 2;
+        let f = (layout.feature_dim() + layout.action_dim()) as i64;
         if layout.dimension_spread {
             let (lo, k2) = (layout.low_dim() as i64, 2 * layout.k as i64);
             v.push(spec("spread.w", &[2, lo, k2], lo));
@@ -348,7 +420,7 @@ impl TwinCritic {
         }
     }
 
-    /// `[Q1, Q2]` as `[2, B, 1]` for states `[B, state_dim]` and actions `[B, 2]`.
+    /// `[Q1, Q2]` as `[2, B, 1]` for states `[B, state_dim]` and actions `[B, A]`.
     pub fn forward(&self, s: &Tensor, a: &Tensor) -> Tensor {
         let (spread, p) = self.split();
         let b = s.size()[0];
@@ -359,18 +431,20 @@ impl TwinCritic {
                     .unsqueeze(0)
                     .expand([2, b, self.layout.low_dim() as i64], false);
                 let sp = bias.baddbmm(&lo, w, 1.0, 1.0).relu_();
+                let na = self.layout.action_dim() as i64;
                 let fixed = Tensor::cat(&[bc, a.shallow_clone()], 1).unsqueeze(0);
-                let fixed = fixed.expand([2, b, 2 * self.layout.k as i64 + 2], false);
+                let fixed = fixed.expand([2, b, 2 * self.layout.k as i64 + na], false);
                 // [b, c, spread, a]: the same order as the actor's features plus the action.
                 let (bc2, a2) = (
                     fixed.narrow(2, 0, 2 * self.layout.k as i64),
-                    fixed.narrow(2, 2 * self.layout.k as i64, 2),
+                    fixed.narrow(2, 2 * self.layout.k as i64, na),
                 );
                 Tensor::cat(&[bc2, sp, a2], 2)
             }
             None => {
                 let x = Tensor::cat(&[s.shallow_clone(), a.shallow_clone()], 1).unsqueeze(0);
-                x.expand([2, b, self.layout.state_dim() as i64 + 2], false)
+                let na = self.layout.action_dim() as i64;
+                x.expand([2, b, self.layout.state_dim() as i64 + na], false)
             }
         };
         let h1 = p[1].baddbmm(&x, &p[0], 1.0, 1.0).relu_();
@@ -379,7 +453,7 @@ impl TwinCritic {
     }
 }
 
-/// `b + h·w` for an output layer of two columns (`w` `[H, 2]`), as the transposed view of
+/// `b + h·w` for an output layer of a few columns (`w` `[H, A]`), as the transposed view of
 /// `b + wᵀ·hᵀ`: MKL's product with two output columns is about four times slower than the
 /// same product with two output rows.
 fn two_column_dense(h: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
@@ -394,8 +468,9 @@ pub fn forward_macs(layout: &InputLayout, hidden: i64, b: i64) -> (i64, i64) {
     } else {
         0
     };
-    let actor = b * (spread + f * hidden + hidden * hidden + hidden * 2);
-    let critic = b * (spread + (f + 2) * hidden + hidden * hidden + hidden);
+    let na = layout.action_dim() as i64;
+    let actor = b * (spread + f * hidden + hidden * hidden + hidden * na);
+    let critic = b * (spread + (f + na) * hidden + hidden * hidden + hidden);
     (actor, critic)
 }
 
@@ -405,11 +480,7 @@ mod tests {
     use rand::SeedableRng;
 
     fn layout() -> InputLayout {
-        InputLayout {
-            k: 4,
-            information_enhancement: true,
-            dimension_spread: true,
-        }
+        InputLayout::new(4.into(), true, true)
     }
 
     #[test]

@@ -13,7 +13,7 @@
 //! the matrix products, which is where the FLOPs are.
 //!
 //! Inputs are row-major: states are the first 2K + lo columns of the observations (row stride
-//! [`Dims::obs`]), actions are `[rows, 2]`. Each pass works on a shard of `rows` rows of a
+//! [`Dims::obs`]), actions are `[rows, na]` (`na = 2` in the paper's model). Each pass works on a shard of `rows` rows of a
 //! minibatch of `batch` rows; losses and gradients are the shard's part of the minibatch's (so
 //! the shards' parts add up to them).
 //!
@@ -33,8 +33,10 @@ pub struct Dims {
     pub k2: usize,
     /// Width of the low-dimensional part.
     pub lo: usize,
-    /// Input width of the actor's first layer (the critics' is `f + 2`).
+    /// Input width of the actor's first layer (the critics' is `f + na`).
     pub f: usize,
+    /// Action components (the actor's outputs): 2 in the paper's model.
+    pub na: usize,
     /// Hidden units per layer.
     pub h: usize,
     /// Trick 3: the low part passes the spread layer.
@@ -55,6 +57,7 @@ impl Dims {
             k2: 2 * layout.k,
             lo: layout.low_dim(),
             f: layout.feature_dim(),
+            na: layout.action_dim(),
             h: hidden,
             spread: layout.dimension_spread,
             obs,
@@ -67,7 +70,11 @@ impl Dims {
         if self.spread {
             v.extend([self.lo * self.k2, self.k2]);
         }
-        let (input, out) = if critic { (self.f + 2, 1) } else { (self.f, 2) };
+        let (input, out) = if critic {
+            (self.f + self.na, 1)
+        } else {
+            (self.f, self.na)
+        };
         v.extend([
             input * self.h,
             self.h,
@@ -329,7 +336,7 @@ pub fn critic_nets<'a>(d: &Dims, p: Flat<'a>) -> [Net<'a>; 2] {
 pub struct Workspace {
     /// The shapes, rows and precision (bf16: true) the buffers are sized for.
     dims: Option<(Dims, usize, bool)>,
-    /// The actor's input `[rows, f]` (with the spread layer), hidden outputs and output `[rows, 2]`.
+    /// The actor's input `[rows, f]` (with the spread layer), hidden outputs and output `[rows, na]`.
     x: Aligned,
     h1: Aligned,
     h2: Aligned,
@@ -340,7 +347,7 @@ pub struct Workspace {
     ch2: Aligned,
     q: Aligned,
     /// Gradients of hidden outputs, `[rows, h]`, of the spread output `[rows, 2K]`, of Q or of
-    /// the action `[rows, 2]`.
+    /// the action `[rows, na]`.
     d1: Aligned,
     d2: Aligned,
     dsp: Aligned,
@@ -369,12 +376,12 @@ impl Workspace {
         if matches!(self.dims, Some((dims, cap, h)) if dims == *d && cap >= rows && h == half) {
             return;
         }
-        let (h, cf) = (d.h, d.f + 2);
+        let (h, cf, na) = (d.h, d.f + d.na, d.na);
         let sizes = [
             (&mut self.x, rows * d.f),
             (&mut self.h1, rows * h),
             (&mut self.h2, rows * h),
-            (&mut self.a, rows * 2),
+            (&mut self.a, rows * na),
             (&mut self.cx, rows * cf),
             (&mut self.ch1, rows * h),
             (&mut self.ch2, rows * h),
@@ -382,9 +389,9 @@ impl Workspace {
             (&mut self.d1, rows * h),
             (&mut self.d2, rows * h),
             (&mut self.dsp, rows * d.k2),
-            (&mut self.dout, rows * 2),
-            (&mut self.wt, 2 * h),
-            (&mut self.gwt, 2 * h),
+            (&mut self.dout, rows * na),
+            (&mut self.wt, na * h),
+            (&mut self.gwt, na * h),
         ];
         for (buf, n) in sizes {
             buf.fit(n);
@@ -639,7 +646,7 @@ fn spread_backward(
     weight_grad(rows, low, (Op::of(dsp, dsp_h.as_deref(), k2), k2), gw);
 }
 
-/// π(s) for `rows` states into `ws.a` `[rows, 2]`, keeping the activations (and, with bf16
+/// π(s) for `rows` states into `ws.a` `[rows, na]`, keeping the activations (and, with bf16
 /// products, the bf16 copies of the input and the first hidden output).
 #[inline(always)]
 fn actor_forward(d: &Dims, p: &Net<'_>, s: &[f32], rows: usize, ws: &mut Workspace) {
@@ -680,21 +687,23 @@ fn actor_forward(d: &Dims, p: &Net<'_>, s: &[f32], rows: usize, ws: &mut Workspa
     );
     let h1 = Op::of(h1, half.then_some(&**h1_h), h);
     dense_relu(rows, (h1, h), (p.w2, p.b2.f), h2, None);
-    // The output layer's two columns as two dot products per row.
+    // The output layer's few columns as one dot product per row and column.
+    let na = d.na;
     for i in 0..h {
-        wt[i] = p.w3.f[2 * i];
-        wt[h + i] = p.w3.f[2 * i + 1];
+        for j in 0..na {
+            wt[j * h + i] = p.w3.f[na * i + j];
+        }
     }
     for r in 0..rows {
         let row = &h2[r * h..(r + 1) * h];
-        for j in 0..2 {
-            a[2 * r + j] = (p.b3.f[j] + dot(row, &wt[j * h..(j + 1) * h])).tanh();
+        for j in 0..na {
+            a[na * r + j] = (p.b3.f[j] + dot(row, &wt[j * h..(j + 1) * h])).tanh();
         }
     }
 }
 
 /// One critic's `Q(s, a)` for `rows` rows into `ws.q`, keeping the activations (and the bf16
-/// copies of the input and the first hidden output); the actions are `a` `[rows, 2]` (`None`:
+/// copies of the input and the first hidden output); the actions are `a` `[rows, na]` (`None`:
 /// `ws.a`).
 #[inline(always)]
 fn critic_forward(
@@ -705,7 +714,8 @@ fn critic_forward(
     rows: usize,
     ws: &mut Workspace,
 ) {
-    let (k2, f, h, cf) = (d.k2, d.f, d.h, d.f + 2);
+    let (k2, f, h, na) = (d.k2, d.f, d.h, d.na);
+    let cf = f + na;
     let half = p.w1.h.is_some();
     let Workspace {
         cx,
@@ -724,7 +734,7 @@ fn critic_forward(
     for r in 0..rows {
         let row = &mut cx[r * cf..(r + 1) * cf];
         row[..fixed].copy_from_slice(&s[r * d.obs..r * d.obs + fixed]);
-        row[f..].copy_from_slice(&a[2 * r..2 * r + 2]);
+        row[f..].copy_from_slice(&a[na * r..na * (r + 1)]);
     }
     if let Some(spread) = p.spread {
         spread_forward(d, spread, s, rows, (cx, cf), half.then_some(&mut **low_h));
@@ -747,23 +757,23 @@ fn critic_forward(
     }
 }
 
-/// π(s) in `[-1, 1]²` for the states of `obs` (`rows` rows) into `out` `[rows, 2]`, from the
+/// π(s) in `[-1, 1]^na` for the states of `obs` (`rows` rows) into `out` `[rows, na]`, from the
 /// actor's flat parameters.
 pub fn act(d: &Dims, actor: Flat<'_>, obs: &[f32], ws: &mut Workspace, out: &mut [f32]) {
     kernels::simd(
         #[inline(always)]
         move || {
-            let rows = out.len() / 2;
+            let rows = out.len() / d.na;
             ws.fit(d, rows, actor.h.is_some());
             actor_forward(d, &actor_net(d, actor), obs, rows, ws);
-            out.copy_from_slice(&ws.a[..2 * rows]);
+            out.copy_from_slice(&ws.a[..d.na * rows]);
         },
     )
 }
 
 /// The target policy's smoothed action `clip(π'(s') + clip(ε, ±c), ±1)` for the rows of
-/// `next_obs` into `a2` `[rows, 2]`, from the target actor's flat parameters; `noise` is `ε`
-/// `[rows, 2]`, already scaled.
+/// `next_obs` into `a2` `[rows, na]`, from the target actor's flat parameters; `noise` is `ε`
+/// `[rows, na]`, already scaled.
 pub fn target_actions(
     d: &Dims,
     rule: TargetRule,
@@ -775,11 +785,11 @@ pub fn target_actions(
     kernels::simd(
         #[inline(always)]
         move || {
-            let rows = a2.len() / 2;
+            let rows = a2.len() / d.na;
             ws.fit(d, rows, actor.h.is_some());
             actor_forward(d, &actor_net(d, actor), next_obs, rows, ws);
             let c = rule.noise_clip;
-            for ((out, a), e) in a2.iter_mut().zip(ws.a.iter()).zip(&noise[..2 * rows]) {
+            for ((out, a), e) in a2.iter_mut().zip(ws.a.iter()).zip(&noise[..d.na * rows]) {
                 *out = (*a + e.clamp(-c, c)).clamp(-1.0, 1.0);
             }
         },
@@ -847,7 +857,7 @@ pub fn target(
         #[inline(always)]
         move || {
             let rows = y.len();
-            let mut a2 = vec![0.0f32; 2 * rows];
+            let mut a2 = vec![0.0f32; d.na * rows];
             target_actions(d, rule, actor, (next_obs, noise), ws, &mut a2);
             let mut q = [vec![0.0f32; rows], vec![0.0f32; rows]];
             for (p, q) in critic_nets(d, critics).iter().zip(&mut q) {
@@ -876,7 +886,7 @@ pub struct CriticSlices<'a> {
 
 /// One critic's loss `mean((Q − y)²)` over a minibatch of `batch` rows, the part of it from the
 /// rows of `obs` returned and its gradient written into `g` (that critic's part of the flat
-/// gradient), for states (in `obs`), actions `act` `[rows, 2]` and targets `y` `[rows]`.
+/// gradient), for states (in `obs`), actions `act` `[rows, na]` and targets `y` `[rows]`.
 ///
 /// `step(i, p, g)` is called once for each parameter (`i` its place in [`Layers::parts`] order)
 /// as soon as its gradient is final and the pass no longer needs its value: the optimiser can
@@ -898,7 +908,7 @@ pub fn critic_loss_and_gradient(
                 h: mut ph,
                 mut g,
             } = c;
-            let (rows, h, cf) = (y.len(), d.h, d.f + 2);
+            let (rows, h, cf) = (y.len(), d.h, d.f + d.na);
             let half = ph.is_some();
             ws.fit(d, rows, half);
             let scale = (2.0 / batch as f64) as f32;
@@ -1014,7 +1024,8 @@ pub fn critic_loss_and_gradient(
 /// The actor loss `−mean Q1(s, π(s))` over a minibatch of `batch` rows, this shard's part of it
 /// returned and its gradient written into `grad` (the actor's flat gradient), for the states in
 /// `obs` (`rows` rows). Q1's weights are constants here: the backward pass carries through Q1
-/// only the gradient of the action, which enters Q1's first layer through its own two rows.
+/// only the gradient of the action, which enters Q1's first layer through its own rows (one per
+/// action component).
 pub fn actor_loss_and_gradient(
     d: &Dims,
     (actor, critics): (Flat<'_>, Flat<'_>),
@@ -1026,7 +1037,7 @@ pub fn actor_loss_and_gradient(
     kernels::simd(
         #[inline(always)]
         move || {
-            let (f, h) = (d.f, d.h);
+            let (f, h, na) = (d.f, d.h, d.na);
             let rows = obs.len() / d.obs;
             let half = actor.h.is_some();
             assert_eq!(
@@ -1085,35 +1096,39 @@ pub fn actor_loss_and_gradient(
             );
             relu_back((d1, h), (ch1, h), (rows, h), None, None);
             for r in 0..rows {
-                for j in 0..2 {
+                for j in 0..na {
                     let w = &q1.w1.f[(f + j) * h..(f + j + 1) * h];
-                    let out = a[2 * r + j];
-                    da[2 * r + j] = dot(&d1[r * h..(r + 1) * h], w) * (1.0 - out * out);
+                    let out = a[na * r + j];
+                    da[na * r + j] = dot(&d1[r * h..(r + 1) * h], w) * (1.0 - out * out);
                 }
             }
-            // π's output layer: d w by column, then interleaved as stored (`[h, 2]`).
+            // π's output layer: d w by column, then interleaved as stored (`[h, na]`).
             gwt.fill(0.0);
             for r in 0..rows {
                 let row = &h2[r * h..(r + 1) * h];
-                let (g0, g1) = gwt.split_at_mut(h);
-                axpy(g0, da[2 * r], row);
-                axpy(g1, da[2 * r + 1], row);
+                for (j, gj) in gwt[..na * h].chunks_exact_mut(h).enumerate() {
+                    axpy(gj, da[na * r + j], row);
+                }
             }
             for i in 0..h {
-                g.w3[2 * i] = gwt[i];
-                g.w3[2 * i + 1] = gwt[h + i];
+                for j in 0..na {
+                    g.w3[na * i + j] = gwt[j * h + i];
+                }
             }
-            for j in 0..2 {
-                g.b3[j] = (0..rows).map(|r| da[2 * r + j]).sum();
+            for j in 0..na {
+                g.b3[j] = (0..rows).map(|r| da[na * r + j]).sum();
             }
+            // d h2 = da·w3ᵀ, column by column in order: a₀w₀ + a₁w₁ + ….
             for r in 0..rows {
-                let (a0, a1) = (da[2 * r], da[2 * r + 1]);
-                for ((o, w0), w1) in d2[r * h..(r + 1) * h]
-                    .iter_mut()
-                    .zip(&wt[..h])
-                    .zip(&wt[h..])
-                {
-                    *o = a0 * w0 + a1 * w1;
+                let out = &mut d2[r * h..(r + 1) * h];
+                let a = &da[na * r..na * (r + 1)];
+                for (o, w0) in out.iter_mut().zip(&wt[..h]) {
+                    *o = a[0] * w0;
+                }
+                for (j, wj) in wt[h..na * h].chunks_exact(h).enumerate() {
+                    for (o, w) in out.iter_mut().zip(wj) {
+                        *o += a[j + 1] * w;
+                    }
                 }
             }
             relu_back(
@@ -1165,15 +1180,27 @@ mod tests {
     /// Hidden units that are not a multiple of the dot products' sixteen lanes.
     const HIDDEN: i64 = 20;
 
+    /// Every trick combination on the paper's shape, and both switches on two fleets: three
+    /// UAVs with altitude control (nine action components) and two at a fixed altitude.
     fn layouts() -> Vec<InputLayout> {
         let mut v = Vec::new();
         for dimension_spread in [true, false] {
             for information_enhancement in [true, false] {
-                v.push(InputLayout {
-                    k: 4,
+                v.push(InputLayout::new(
+                    4.into(),
                     information_enhancement,
                     dimension_spread,
-                });
+                ));
+            }
+        }
+        for (uavs, altitude) in [(3, true), (2, false)] {
+            for on in [true, false] {
+                let shape = crate::nets::Shape {
+                    k: 4,
+                    uavs,
+                    altitude,
+                };
+                v.push(InputLayout::new(shape, on, on));
             }
         }
         v
@@ -1203,14 +1230,15 @@ mod tests {
 
     fn case_sized(layout: InputLayout, hidden: i64, rows: i64, seed: u64) -> Case {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let obs_dim = 2 * layout.k as i64 + 3;
+        let obs_dim = layout.shape().obs_dim() as i64;
+        let na = layout.action_dim() as i64;
         Case {
             layout,
             dims: Dims::new(&layout, hidden as usize, obs_dim as usize),
             actor: Actor::new(layout, hidden, &mut rng),
             critic: TwinCritic::new(layout, hidden, &mut rng),
             obs: wave(rows, obs_dim, 0.37),
-            act: wave(rows, 2, 1.3),
+            act: wave(rows, na, 1.3),
             y: wave(rows, 1, 0.9) + 0.5,
         }
     }
@@ -1323,7 +1351,8 @@ mod tests {
             half: bool,
         ) -> (Vec<f32>, Vec<f32>) {
             let rows = self.obs.size()[0] as usize;
-            let (mut out, mut y) = (vec![0.0f32; 2 * rows], vec![0.0f32; rows]);
+            let na = self.layout.action_dim();
+            let (mut out, mut y) = (vec![0.0f32; na * rows], vec![0.0f32; rows]);
             let (ha, hc) = self.halves(half);
             let reads = [
                 self.actor.params.flat(),
@@ -1421,7 +1450,8 @@ mod tests {
     fn acting_equals_the_actors_forward_pass() {
         for layout in layouts() {
             let c = case(layout, 5, 7);
-            let mut out = vec![0.0f32; 10];
+            let na = layout.action_dim();
+            let mut out = vec![0.0f32; 5 * na];
             // SAFETY: the case's tensors are this test's alone.
             unsafe {
                 with_memory(&[c.actor.params.flat(), &c.obs], &[], |r, _| {
@@ -1435,7 +1465,7 @@ mod tests {
                 })
             };
             let want = c.actor.forward(&c.state());
-            assert_close(&Tensor::from_slice(&out).view([5, 2]), &want);
+            assert_close(&Tensor::from_slice(&out).view([5, na as i64]), &want);
         }
     }
 
@@ -1463,7 +1493,7 @@ mod tests {
                     noise_clip: 0.1,
                     done_or_terminated,
                 };
-                let noise = wave(6, 2, 2.1) * 0.6;
+                let noise = wave(6, layout.action_dim() as i64, 2.1) * 0.6;
                 let term = Tensor::from_slice(&[0.0f32, 1.0, 0.0, 0.0, 1.0, 0.0]).view([6, 1]);
                 let trunc = Tensor::from_slice(&[0.0f32, 0.0, 1.0, 0.0, 1.0, 0.0]).view([6, 1]);
                 let rew = wave(6, 1, 0.7);
@@ -1523,7 +1553,7 @@ mod tests {
         for layout in layouts() {
             // 21 rows: full vectors and a remainder in both directions.
             let c = case(layout, 21, 8);
-            let noise = wave(21, 2, 2.1) * 0.6;
+            let noise = wave(21, layout.action_dim() as i64, 2.1) * 0.6;
             let flags = wave(21, 1, 0.2).gt(0.0).to_kind(Kind::Float);
             for half in [false, true] {
                 let run = |s: Simd| {
@@ -1586,11 +1616,7 @@ mod tests {
         };
         let mut cases: Vec<Case> = layouts().into_iter().map(|l| case(l, 21, 9)).collect();
         for rows in [128, 256] {
-            let layout = InputLayout {
-                k: 25,
-                information_enhancement: true,
-                dimension_spread: true,
-            };
+            let layout = InputLayout::new(25.into(), true, true);
             cases.push(case_sized(layout, 400, rows, 10));
         }
         for c in &cases {
@@ -1614,7 +1640,7 @@ mod tests {
                 &what("actor gradient"),
             );
             assert_near(&[hl as f32], &[al as f32], TOL, &what("actor loss"));
-            let noise = wave(rows as i64, 2, 2.1) * 0.3;
+            let noise = wave(rows as i64, c.layout.action_dim() as i64, 2.1) * 0.3;
             let flags = wave(rows as i64, 1, 0.2).gt(0.3).to_kind(Kind::Float);
             let (out, y) = c.act_and_target((&noise, &flags), rule, false);
             let (hout, hy) = c.act_and_target((&noise, &flags), rule, true);

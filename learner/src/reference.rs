@@ -12,7 +12,7 @@ use tch::{Kind, Tensor};
 
 use crate::backend::{Backend, Named, Networks, UpdateStats, flat_values};
 use crate::config::{Td3Config, Tricks};
-use crate::nets::InputLayout;
+use crate::nets::{InputLayout, Shape};
 use crate::replay::Batch;
 
 /// A dense layer `y = x·w + b`, `w` `[in, out]`.
@@ -210,24 +210,25 @@ pub struct Reference {
 }
 
 impl Reference {
-    /// A fresh learner for K nodes with the hidden layers `hidden` (any number, any widths);
-    /// weights drawn from `rng` as PyTorch's `nn.Linear` draws them (actor, then Q1, then Q2);
-    /// targets start as copies.
+    /// A fresh learner for `shape` (K nodes, or K nodes and a fleet) with the hidden layers
+    /// `hidden` (any number, any widths); weights drawn from `rng` as PyTorch's `nn.Linear`
+    /// draws them (actor, then Q1, then Q2); targets start as copies.
     pub fn new(
-        k: usize,
+        shape: impl Into<Shape>,
         hidden: &[i64],
         cfg: &Td3Config,
         tricks: Tricks,
         rng: &mut ChaCha8Rng,
     ) -> Self {
-        let layout = InputLayout {
-            k,
-            information_enhancement: tricks.information_enhancement,
-            dimension_spread: tricks.dimension_spread,
-        };
-        let actor = Mlp::new(&layout, hidden, 0, 2, rng);
-        let q1 = Mlp::new(&layout, hidden, 2, 1, rng);
-        let q2 = Mlp::new(&layout, hidden, 2, 1, rng);
+        let layout = InputLayout::new(
+            shape.into(),
+            tricks.information_enhancement,
+            tricks.dimension_spread,
+        );
+        let na = layout.action_dim() as i64;
+        let actor = Mlp::new(&layout, hidden, 0, na, rng);
+        let q1 = Mlp::new(&layout, hidden, na, 1, rng);
+        let q2 = Mlp::new(&layout, hidden, na, 1, rng);
         let actor_opt = Adam::new(&actor.parameters(), cfg.actor_lr);
         let critic_params: Vec<&Tensor> =
             q1.parameters().into_iter().chain(q2.parameters()).collect();
@@ -533,20 +534,17 @@ mod tests {
     }
 
     /// A replay of varied transitions (some terminated, some truncated) and its minibatches.
-    fn replay(k: usize) -> Replay {
-        let dim = 2 * k + 3;
+    fn replay(shape: Shape) -> Replay {
+        let (dim, na) = (shape.obs_dim(), shape.action_dim());
         let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let mut r = Replay::new(64, dim);
+        let mut r = Replay::with_action_dim(64, dim, na);
         for i in 0..64 {
             let o: Vec<f32> = (0..dim).map(|_| rng.random::<f32>()).collect();
             let o2: Vec<f32> = (0..dim).map(|_| rng.random::<f32>()).collect();
-            let a = [
-                rng.random::<f32>() * 2.0 - 1.0,
-                rng.random::<f32>() * 2.0 - 1.0,
-            ];
+            let a: Vec<f32> = (0..na).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
             r.push(
                 &o,
-                a,
+                &a,
                 rng.random::<f32>() - 0.5,
                 &o2,
                 i % 7 == 0,
@@ -556,11 +554,11 @@ mod tests {
         r
     }
 
-    fn noise(rng: &mut ChaCha8Rng, rows: i64) -> Tensor {
-        let v: Vec<f32> = (0..rows * 2)
+    fn noise(rng: &mut ChaCha8Rng, rows: i64, na: usize) -> Tensor {
+        let v: Vec<f32> = (0..rows * na as i64)
             .map(|_| (rng.random::<f32>() - 0.5) * 1.6)
             .collect();
-        Tensor::from_slice(&v).view([rows, 2])
+        Tensor::from_slice(&v).view([rows, na as i64])
     }
 
     fn flat(n: &[Named]) -> Vec<f64> {
@@ -585,18 +583,27 @@ mod tests {
 
     #[test]
     fn the_reference_equals_the_fused_backend_on_the_same_weights_and_batches() {
-        let k = 4;
         let all_off = Tricks {
             information_enhancement: false,
             reward_shaping: false,
             dimension_spread: false,
             done_or_terminated: false,
         };
-        for tricks in [Tricks::default(), all_off] {
+        // The paper's shape, and a fleet of three with altitude control (nine action values).
+        let fleet = Shape {
+            k: 4,
+            uavs: 3,
+            altitude: true,
+        };
+        let cases = [Shape::from(4), fleet]
+            .into_iter()
+            .flat_map(|s| [(s, Tricks::default()), (s, all_off)]);
+        for (shape, tricks) in cases {
             let c = cfg();
-            let mut fused = Agent::new(k, &c, tricks, &mut ChaCha8Rng::seed_from_u64(1));
+            let na = shape.action_dim();
+            let mut fused = Agent::new(shape, &c, tricks, &mut ChaCha8Rng::seed_from_u64(1));
             let mut reference = Reference::new(
-                k,
+                shape,
                 &[c.hidden, c.hidden],
                 &c,
                 tricks,
@@ -615,7 +622,7 @@ mod tests {
             );
             let before = fused.networks();
 
-            let r = replay(k);
+            let r = replay(shape);
             let (mut brng, mut nrng) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(4));
             let b = r.sample(c.batch_size, &mut brng);
             let obs: Vec<f32> = Vec::<f32>::try_from(b.obs.reshape(-1)).unwrap();
@@ -628,7 +635,7 @@ mod tests {
                 "{tricks:?}: act differs by {}",
                 max_diff(&fa, &ra)
             );
-            let n = noise(&mut nrng, c.batch_size as i64);
+            let n = noise(&mut nrng, c.batch_size as i64, na);
             let fy = Vec::<f32>::try_from(fused.target(&b, &n).reshape(-1)).unwrap();
             let ry = Vec::<f32>::try_from(Backend::target(&reference, &b, &n).reshape(-1)).unwrap();
             assert!(
@@ -639,7 +646,7 @@ mod tests {
 
             for u in 0..6 {
                 let b = r.sample(c.batch_size, &mut brng);
-                let n = noise(&mut nrng, c.batch_size as i64);
+                let n = noise(&mut nrng, c.batch_size as i64, na);
                 let (fs, rs) = (
                     fused.update(&b, &n),
                     Backend::update(&mut reference, &b, &n),
@@ -734,7 +741,7 @@ mod tests {
         );
         assert_eq!(r.networks().critic[2].shape, vec![2, 4 * k as i64 + 2, 8]);
         // The critics fit one fixed minibatch (its target moves slowly with the targets).
-        let b = replay(k).sample(c.batch_size, &mut ChaCha8Rng::seed_from_u64(6));
+        let b = replay(Shape::from(k)).sample(c.batch_size, &mut ChaCha8Rng::seed_from_u64(6));
         let n = Tensor::zeros([c.batch_size as i64, 2], (Kind::Float, tch::Device::Cpu));
         let first = Backend::update(&mut r, &b, &n).critic_loss;
         let mut last = first;

@@ -12,7 +12,7 @@ use crate::kernels;
 pub struct Batch {
     /// States `[B, obs_dim]` (the server's full observation).
     pub obs: Tensor,
-    /// Actions in the actor's `[-1, 1]²` space, `[B, 2]`.
+    /// Actions in the actor's `[-1, 1]^A` space, `[B, A]` (A = 2 in the paper's model).
     pub act: Tensor,
     /// Rewards `[B, 1]`.
     pub rew: Tensor,
@@ -29,6 +29,8 @@ pub struct Batch {
 pub struct Replay {
     /// Observation length.
     pub dim: usize,
+    /// Action components, A.
+    pub act_dim: usize,
     /// Capacity, transitions.
     pub capacity: usize,
     /// Stored transitions (≤ capacity).
@@ -39,7 +41,7 @@ pub struct Replay {
     pub obs: Vec<f32>,
     /// `[capacity][dim]`.
     pub next_obs: Vec<f32>,
-    /// `[capacity][2]`.
+    /// `[capacity][act_dim]`.
     pub act: Vec<f32>,
     /// `[capacity]`.
     pub rew: Vec<f32>,
@@ -50,16 +52,22 @@ pub struct Replay {
 }
 
 impl Replay {
-    /// An empty buffer.
+    /// An empty buffer for the paper's two action components.
     pub fn new(capacity: usize, dim: usize) -> Self {
+        Self::with_action_dim(capacity, dim, 2)
+    }
+
+    /// An empty buffer for observations of `dim` and actions of `act_dim` values.
+    pub fn with_action_dim(capacity: usize, dim: usize, act_dim: usize) -> Self {
         Self {
             dim,
+            act_dim,
             capacity,
             len: 0,
             pos: 0,
             obs: vec![0.0; capacity * dim],
             next_obs: vec![0.0; capacity * dim],
-            act: vec![0.0; capacity * 2],
+            act: vec![0.0; capacity * act_dim],
             rew: vec![0.0; capacity],
             terminated: vec![0.0; capacity],
             truncated: vec![0.0; capacity],
@@ -70,16 +78,16 @@ impl Replay {
     pub fn push(
         &mut self,
         obs: &[f32],
-        act: [f32; 2],
+        act: impl AsRef<[f32]>,
         rew: f32,
         next_obs: &[f32],
         terminated: bool,
         truncated: bool,
     ) {
-        let (i, d) = (self.pos, self.dim);
+        let (i, d, a) = (self.pos, self.dim, self.act_dim);
         self.obs[i * d..(i + 1) * d].copy_from_slice(obs);
         self.next_obs[i * d..(i + 1) * d].copy_from_slice(next_obs);
-        self.act[i * 2..i * 2 + 2].copy_from_slice(&act);
+        self.act[i * a..(i + 1) * a].copy_from_slice(act.as_ref());
         self.rew[i] = rew;
         self.terminated[i] = f32::from(u8::from(terminated));
         self.truncated[i] = f32::from(u8::from(truncated));
@@ -89,7 +97,7 @@ impl Replay {
 
     /// `n` transitions drawn uniformly with replacement.
     pub fn sample(&self, n: usize, rng: &mut ChaCha8Rng) -> Batch {
-        let mut b = Batch::zeros(n, self.dim);
+        let mut b = Batch::zeros_for(n, self.dim, self.act_dim);
         self.sample_into(&mut b, rng);
         b
     }
@@ -99,12 +107,17 @@ impl Replay {
     /// made for this buffer's observation length, or when the buffer is empty.
     #[allow(unsafe_code)]
     pub fn sample_into(&self, b: &mut Batch, rng: &mut ChaCha8Rng) {
-        let (n, d) = (b.rows(), self.dim);
+        let (n, d, a) = (b.rows(), self.dim, self.act_dim);
         assert!(self.len > 0, "sampling an empty replay buffer");
         assert_eq!(
             b.obs.size(),
             [n as i64, d as i64],
             "a batch for observations of another length"
+        );
+        assert_eq!(
+            b.act.size(),
+            [n as i64, a as i64],
+            "a batch for actions of another length"
         );
         // SAFETY: the batch's fields are written under a unique borrow of the batch, and nothing else holds them.
         unsafe {
@@ -116,7 +129,7 @@ impl Replay {
                     obs[r * d..(r + 1) * d].copy_from_slice(&self.obs[i * d..(i + 1) * d]);
                     next_obs[r * d..(r + 1) * d]
                         .copy_from_slice(&self.next_obs[i * d..(i + 1) * d]);
-                    act[r * 2..r * 2 + 2].copy_from_slice(&self.act[i * 2..i * 2 + 2]);
+                    act[r * a..(r + 1) * a].copy_from_slice(&self.act[i * a..(i + 1) * a]);
                     rew[r] = self.rew[i];
                     term[r] = self.terminated[i];
                     trunc[r] = self.truncated[i];
@@ -127,12 +140,17 @@ impl Replay {
 }
 
 impl Batch {
-    /// `n` rows of zeros for observations of `dim` values.
+    /// `n` rows of zeros for observations of `dim` values and the paper's two action components.
     pub fn zeros(n: usize, dim: usize) -> Self {
+        Self::zeros_for(n, dim, 2)
+    }
+
+    /// `n` rows of zeros for observations of `dim` and actions of `act_dim` values.
+    pub fn zeros_for(n: usize, dim: usize, act_dim: usize) -> Self {
         let z = |w: usize| Tensor::zeros([n as i64, w as i64], (Kind::Float, Device::Cpu));
         Self {
             obs: z(dim),
-            act: z(2),
+            act: z(act_dim),
             rew: z(1),
             next_obs: z(dim),
             terminated: z(1),

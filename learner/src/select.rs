@@ -5,6 +5,7 @@ use tch::Tensor;
 
 use crate::backend::{Backend, Networks, UpdateStats};
 use crate::config::{BackendKind, Precision, Td3Config, Tricks};
+use crate::nets::Shape;
 use crate::reference::Reference;
 use crate::replay::Batch;
 use crate::td3::Agent;
@@ -22,12 +23,13 @@ impl Learner {
     /// A fresh learner of `cfg.backend`. Both draw the same initial weights from `rng` (the
     /// reference takes the fused backend's), so runs of the two differ only by their arithmetic.
     pub fn new(
-        k: usize,
+        shape: impl Into<Shape>,
         cfg: &Td3Config,
         tricks: Tricks,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self, String> {
-        let fused = Agent::new(k, cfg, tricks, rng);
+        let shape = shape.into();
+        let fused = Agent::new(shape, cfg, tricks, rng);
         match cfg.backend {
             BackendKind::Fused => Ok(Self::Fused(Box::new(fused))),
             BackendKind::Reference => {
@@ -38,7 +40,7 @@ impl Learner {
                     );
                 }
                 let mut r = Reference::new(
-                    k,
+                    shape,
                     &[cfg.hidden, cfg.hidden],
                     cfg,
                     tricks,

@@ -22,7 +22,7 @@ use crate::backend::{Backend, Named, Networks, flat_values};
 use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
 use crate::kernels;
-use crate::nets::{Actor, InputLayout, TwinCritic};
+use crate::nets::{Actor, InputLayout, Shape, TwinCritic};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
@@ -33,6 +33,54 @@ pub fn to_env_action(a: [f32; 2], v_max: f32) -> [f32; 2] {
         std::f32::consts::PI * (a[0] + 1.0),
         v_max * (a[1] + 1.0) / 2.0,
     ]
+}
+
+/// How the actor's tanh outputs become one lane's environment action: for every UAV
+/// [`to_env_action`]'s `[θ, v]` and, with altitude control, `h = h_min + (h_max − h_min)(a₂+1)/2`,
+/// clamped to the range (MODEL §5, §8).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActionMap {
+    /// v_max, m/s.
+    pub v_max: f32,
+    /// M, UAVs per lane.
+    pub uavs: usize,
+    /// `[h_min, h_max]`, m, with altitude control.
+    pub altitude: Option<(f32, f32)>,
+}
+
+impl ActionMap {
+    /// The paper's model: one UAV at a fixed altitude.
+    pub fn paper(v_max: f32) -> Self {
+        Self {
+            v_max,
+            uavs: 1,
+            altitude: None,
+        }
+    }
+
+    /// Components per lane.
+    pub fn dim(&self) -> usize {
+        self.uavs * (2 + usize::from(self.altitude.is_some()))
+    }
+
+    /// Appends the environment actions of the actor outputs `a` (whole lanes, row-major) to
+    /// `out`.
+    pub fn extend(&self, a: &[f32], out: &mut Vec<f32>) {
+        let per = 2 + usize::from(self.altitude.is_some());
+        for u in a.chunks_exact(per) {
+            out.extend(to_env_action([u[0], u[1]], self.v_max));
+            if let Some((lo, hi)) = self.altitude {
+                out.push((lo + (hi - lo) * (u[2] + 1.0) / 2.0).clamp(lo, hi));
+            }
+        }
+    }
+
+    /// The environment actions of the actor outputs `a` (whole lanes, row-major).
+    pub fn apply(&self, a: &[f32]) -> Vec<f32> {
+        let mut out = Vec::with_capacity(a.len());
+        self.extend(a, &mut out);
+        out
+    }
 }
 
 /// Actor, critics, targets and optimisers.
@@ -75,12 +123,18 @@ pub struct Agent {
 impl Agent {
     /// A fresh agent; initial weights drawn from `rng` (actor first, then the critics); the targets
     /// start as exact copies.
-    pub fn new(k: usize, cfg: &Td3Config, tricks: Tricks, rng: &mut ChaCha8Rng) -> Self {
-        let layout = InputLayout {
-            k,
-            information_enhancement: tricks.information_enhancement,
-            dimension_spread: tricks.dimension_spread,
-        };
+    pub fn new(
+        shape: impl Into<Shape>,
+        cfg: &Td3Config,
+        tricks: Tricks,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
+        let shape = shape.into();
+        let layout = InputLayout::new(
+            shape,
+            tricks.information_enhancement,
+            tricks.dimension_spread,
+        );
         let mut actor = Actor::new(layout, cfg.hidden, rng);
         let mut critic = TwinCritic::new(layout, cfg.hidden, rng);
         // With bf16 products every network keeps a bf16 copy of its weights (the targets too,
@@ -90,7 +144,7 @@ impl Agent {
         critic.params.keep_half(half);
         let actor_target = actor.deep_clone();
         let critic_target = critic.deep_clone();
-        let dims = Dims::new(&layout, cfg.hidden as usize, 2 * k + 3);
+        let dims = Dims::new(&layout, cfg.hidden as usize, shape.obs_dim());
         let numels = (
             actor.params.numel() as usize,
             critic.params.numel() as usize,
@@ -160,7 +214,8 @@ impl Agent {
         state(&self.layout, &self.tricks, obs)
     }
 
-    /// π(s) for a row-major batch of observations, in `[-1, 1]²`, without gradients.
+    /// π(s) for a row-major batch of observations, in `[-1, 1]^A` (`A` action components per
+    /// row), without gradients.
     pub fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
         assert_eq!(
             obs.len(),
@@ -168,7 +223,7 @@ impl Agent {
             "act: {n} observations of {} values",
             self.dims.obs
         );
-        let mut out = vec![0.0f32; 2 * n];
+        let mut out = vec![0.0f32; self.dims.na * n];
         let mut ws = lock(&self.workspaces[0]);
         let h = self.actor.params.half();
         // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
@@ -182,7 +237,7 @@ impl Agent {
 
     /// The TD target `y = r + (1 − d)·γ·min(Q1', Q2')(s', clip(π'(s') + clip(ε, ±c), ±1))`, where
     /// `d` is *terminated* (trick 4) or *terminated or truncated* (trick 4 off). `noise` is `ε`
-    /// already scaled by the target-noise std, `[B, 2]`.
+    /// already scaled by the target-noise std, `[B, A]`.
     pub fn target(&self, b: &Batch, noise: &Tensor) -> Tensor {
         let rows = b.rew.numel();
         let mut y = vec![0.0f32; rows];
@@ -234,17 +289,17 @@ impl Agent {
         let ranges = row_ranges(batch as i64, n);
         let (d, rule, ws) = (&self.dims, self.target_rule(), &self.workspaces);
         // The target policy's actions, rows split over the threads.
-        let mut a2 = vec![0.0f32; 2 * batch];
+        let mut a2 = vec![0.0f32; self.dims.na * batch];
         let reads = [self.actor_target.params.flat(), &b.next_obs, noise];
         let h = self.actor_target.params.half();
         // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
         unsafe {
             kernels::with_memory(&reads, &[], |r, _| {
-                let out = shard_parts(&mut a2, &ranges, 2);
+                let out = shard_parts(&mut a2, &ranges, d.na);
                 let actor = Flat { f: r[0], h };
                 self.shards.each(&|i| {
                     let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
-                    let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], 2));
+                    let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], d.na));
                     passes::target_actions(d, rule, actor, input, &mut ws, &mut out);
                     Some(())
                 });

@@ -263,26 +263,29 @@ impl Policy for Scan {
         self.paths.set(lane, self.track.clone());
     }
 
-    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
-        let dim = obs.len() / lanes.len().max(1);
-        lanes
-            .iter()
-            .zip(obs.chunks_exact(dim))
-            .map(|(&lane, o)| {
-                let (pos, _) = self.geo.read(o);
-                let target = match self.paths.next(lane, pos, ARRIVED) {
-                    Some(w) => w,
-                    None => {
-                        // Track done but nodes left (a fading miss): fly it again, backwards.
-                        let mut back = self.track.clone();
-                        back.reverse();
-                        self.paths.set(lane, back);
-                        self.paths.next(lane, pos, ARRIVED).unwrap_or(pos)
-                    }
-                };
-                self.geo.towards(pos, target)
-            })
-            .collect()
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
+        let out: Vec<[f32; 2]> = {
+            let dim = obs.len() / lanes.len().max(1);
+            lanes
+                .iter()
+                .zip(obs.chunks_exact(dim))
+                .map(|(&lane, o)| {
+                    let (pos, _) = self.geo.read(o);
+                    let target = match self.paths.next(lane, pos, ARRIVED) {
+                        Some(w) => w,
+                        None => {
+                            // Track done but nodes left (a fading miss): fly it again, backwards.
+                            let mut back = self.track.clone();
+                            back.reverse();
+                            self.paths.set(lane, back);
+                            self.paths.next(lane, pos, ARRIVED).unwrap_or(pos)
+                        }
+                    };
+                    self.geo.towards(pos, target)
+                })
+                .collect()
+        };
+        out.into_iter().map(Vec::from).collect()
     }
 }
 
@@ -456,17 +459,20 @@ impl Policy for Aco {
             .set(lane, order.iter().map(|&i| self.geo.nodes[i]).collect());
     }
 
-    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
-        let dim = obs.len() / lanes.len().max(1);
-        lanes
-            .iter()
-            .zip(obs.chunks_exact(dim))
-            .map(|(&lane, o)| {
-                let (pos, _) = self.geo.read(o);
-                let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
-                self.geo.towards(pos, target)
-            })
-            .collect()
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
+        let out: Vec<[f32; 2]> = {
+            let dim = obs.len() / lanes.len().max(1);
+            lanes
+                .iter()
+                .zip(obs.chunks_exact(dim))
+                .map(|(&lane, o)| {
+                    let (pos, _) = self.geo.read(o);
+                    let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
+                    self.geo.towards(pos, target)
+                })
+                .collect()
+        };
+        out.into_iter().map(Vec::from).collect()
     }
 }
 
@@ -582,37 +588,40 @@ impl Policy for Rrt {
         self.target[lane] = None;
     }
 
-    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
-        let dim = obs.len() / lanes.len().max(1);
-        let mut out = Vec::with_capacity(lanes.len());
-        for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
-            let (pos, served) = self.geo.read(o);
-            // A target served meanwhile (or reached) ends its leg; served nodes leave the order.
-            if self.target[lane].is_some_and(|t| served[t]) {
-                self.target[lane] = None;
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
+        let out: Vec<[f32; 2]> = {
+            let dim = obs.len() / lanes.len().max(1);
+            let mut out = Vec::with_capacity(lanes.len());
+            for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
+                let (pos, served) = self.geo.read(o);
+                // A target served meanwhile (or reached) ends its leg; served nodes leave the order.
+                if self.target[lane].is_some_and(|t| served[t]) {
+                    self.target[lane] = None;
+                }
+                if self.target[lane].is_none()
+                    && let Some(next) = self.order.pop_unserved(lane, &served)
+                {
+                    let goal = self.geo.nodes[next];
+                    let (side, step) = (self.geo.side, self.geo.step);
+                    let path = rrt_path(
+                        pos,
+                        goal,
+                        side,
+                        step,
+                        &self.blocked,
+                        &self.cfg,
+                        &mut self.rng,
+                    );
+                    self.paths.set(lane, path);
+                    self.target[lane] = Some(next);
+                }
+                // At the node but not yet served (fading): wait there.
+                let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
+                out.push(self.geo.towards(pos, target));
             }
-            if self.target[lane].is_none()
-                && let Some(next) = self.order.pop_unserved(lane, &served)
-            {
-                let goal = self.geo.nodes[next];
-                let (side, step) = (self.geo.side, self.geo.step);
-                let path = rrt_path(
-                    pos,
-                    goal,
-                    side,
-                    step,
-                    &self.blocked,
-                    &self.cfg,
-                    &mut self.rng,
-                );
-                self.paths.set(lane, path);
-                self.target[lane] = Some(next);
-            }
-            // At the node but not yet served (fading): wait there.
-            let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
-            out.push(self.geo.towards(pos, target));
-        }
-        out
+            out
+        };
+        out.into_iter().map(Vec::from).collect()
     }
 }
 
@@ -940,31 +949,34 @@ impl Policy for Oracle {
     /// takes the new plan when the rest of the current one no longer covers them (fading refused
     /// a service) or costs more steps (a service came early); otherwise it keeps the current plan,
     /// so two plans of equal cost cannot take turns.
-    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
-        let dim = obs.len() / lanes.len().max(1);
-        let mut out = Vec::with_capacity(lanes.len());
-        for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
-            let (pos, served) = self.geo.read(o);
-            let todo: Vec<usize> = (0..served.len()).filter(|&k| !served[k]).collect();
-            if self.plans.len() <= lane {
-                self.plans.resize(lane + 1, Vec::new());
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
+        let out: Vec<[f32; 2]> = {
+            let dim = obs.len() / lanes.len().max(1);
+            let mut out = Vec::with_capacity(lanes.len());
+            for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
+                let (pos, served) = self.geo.read(o);
+                let todo: Vec<usize> = (0..served.len()).filter(|&k| !served[k]).collect();
+                if self.plans.len() <= lane {
+                    self.plans.resize(lane + 1, Vec::new());
+                }
+                let mut current = std::mem::take(&mut self.plans[lane]);
+                current.retain(|e| !served[e.0]);
+                // A point reached whose node fading refused stays the first point: wait there.
+                let fresh = self.plan(pos, &todo);
+                let cost = |pl: &[(usize, P2)]| {
+                    self.tour_cost(pos, &pl.iter().map(|e| e.1).collect::<Vec<_>>())
+                };
+                let keep = !current.is_empty()
+                    && self.covers_all(pos, &current, &todo)
+                    && cost(&current) <= cost(&fresh) + 1e-9;
+                let plan = if keep { current } else { fresh };
+                let goal = plan.first().map_or(pos, |e| e.1);
+                self.plans[lane] = plan;
+                out.push(self.geo.towards(pos, goal));
             }
-            let mut current = std::mem::take(&mut self.plans[lane]);
-            current.retain(|e| !served[e.0]);
-            // A point reached whose node fading refused stays the first point: wait there.
-            let fresh = self.plan(pos, &todo);
-            let cost = |pl: &[(usize, P2)]| {
-                self.tour_cost(pos, &pl.iter().map(|e| e.1).collect::<Vec<_>>())
-            };
-            let keep = !current.is_empty()
-                && self.covers_all(pos, &current, &todo)
-                && cost(&current) <= cost(&fresh) + 1e-9;
-            let plan = if keep { current } else { fresh };
-            let goal = plan.first().map_or(pos, |e| e.1);
-            self.plans[lane] = plan;
-            out.push(self.geo.towards(pos, goal));
-        }
-        out
+            out
+        };
+        out.into_iter().map(Vec::from).collect()
     }
 }
 
@@ -989,25 +1001,28 @@ impl Policy for Greedy {
         "greedy".into()
     }
 
-    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
-        let dim = obs.len() / lanes.len().max(1);
-        obs.chunks_exact(dim)
-            .map(|o| {
-                let (pos, served) = self.geo.read(o);
-                let nearest = self
-                    .geo
-                    .nodes
-                    .iter()
-                    .zip(&served)
-                    .filter(|(_, s)| !**s)
-                    .map(|(p, _)| *p)
-                    .min_by(|a, b| dist(pos, *a).total_cmp(&dist(pos, *b)));
-                match nearest {
-                    Some(goal) => self.geo.towards(pos, goal),
-                    None => [0.0, 0.0],
-                }
-            })
-            .collect()
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
+        let out: Vec<[f32; 2]> = {
+            let dim = obs.len() / lanes.len().max(1);
+            obs.chunks_exact(dim)
+                .map(|o| {
+                    let (pos, served) = self.geo.read(o);
+                    let nearest = self
+                        .geo
+                        .nodes
+                        .iter()
+                        .zip(&served)
+                        .filter(|(_, s)| !**s)
+                        .map(|(p, _)| *p)
+                        .min_by(|a, b| dist(pos, *a).total_cmp(&dist(pos, *b)));
+                    match nearest {
+                        Some(goal) => self.geo.towards(pos, goal),
+                        None => [0.0, 0.0],
+                    }
+                })
+                .collect()
+        };
+        out.into_iter().map(Vec::from).collect()
     }
 }
 
@@ -1020,6 +1035,14 @@ pub fn by_name(
     cfg: &ScenarioConfig,
     b: &BaselineConfig,
 ) -> anyhow::Result<Box<dyn Policy>> {
+    if cfg.num_uavs != 1 || cfg.altitude_control {
+        anyhow::bail!(
+            "the {name} baseline flies one UAV at a fixed altitude: it does not support num_uavs = {} \
+             or altitude_control = {} yet (MODEL §8)",
+            cfg.num_uavs,
+            cfg.altitude_control
+        );
+    }
     let world = World::new(cfg.clone()).map_err(|e| anyhow::anyhow!("scenario: {e}"))?;
     Ok(match name {
         "scan" => Box::new(Scan::new(cfg, &world, b)),

@@ -53,11 +53,7 @@ pub struct BenchArgs {
 /// training (forward + backward ≈ 3× forward, both critics), and every `delay` updates the actor
 /// (π forward + backward ≈ 3×, Q1 forward + input-only backward ≈ 2×).
 pub fn update_flops(k: usize, hidden: i64, batch: i64, delay: u64) -> f64 {
-    let layout = uavdc_learner::nets::InputLayout {
-        k,
-        information_enhancement: true,
-        dimension_spread: true,
-    };
+    let layout = uavdc_learner::nets::InputLayout::new(k.into(), true, true);
     let (a, c) = forward_macs(&layout, hidden, batch);
     let (a, c) = (a as f64, c as f64);
     let per = a + 2.0 * c + 6.0 * c + (3.0 * a + 2.0 * c) / delay as f64;

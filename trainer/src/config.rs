@@ -4,6 +4,8 @@
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
+use uavdc_learner::nets::Shape;
+use uavdc_learner::td3::ActionMap;
 use uavdc_sim::ScenarioConfig;
 
 pub use uavdc_learner::config::{BackendKind, Precision, Td3Config, Tricks};
@@ -122,6 +124,27 @@ impl TrainConfig {
         let text = std::fs::read_to_string(path)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    }
+
+    /// What the observations and actions hold: K nodes, the fleet, altitude control.
+    pub fn shape(&self) -> Shape {
+        Shape {
+            k: self.scenario.k() as usize,
+            uavs: self.scenario.num_uavs as usize,
+            altitude: self.scenario.altitude_control,
+        }
+    }
+
+    /// How the actor's outputs become the scenario's actions (MODEL §5, §8).
+    pub fn action_map(&self) -> ActionMap {
+        let s = &self.scenario;
+        ActionMap {
+            v_max: s.max_speed as f32,
+            uavs: s.num_uavs as usize,
+            altitude: s
+                .altitude_control
+                .then(|| (s.altitude_min() as f32, s.altitude_max as f32)),
+        }
     }
 
     /// The scenario the servers run: the configured one with reward shaping set by trick 2.

@@ -6,15 +6,15 @@ use uavdc_proto::v1 as pb;
 
 use crate::envs::Envs;
 use crate::envs::{EnvPool, LaneState, RetryPolicy};
-use uavdc_learner::td3::{Agent, to_env_action};
+use uavdc_learner::td3::{ActionMap, Agent};
 
 /// A policy that drives lanes: given the stepped lanes and their observations `[n][obs_dim]`,
-/// one `[θ, v]` per lane.
+/// one lane's action each (`[θ, v]` in the paper's model, every UAV's with a fleet).
 pub trait Policy {
     /// A short name for reports.
     fn name(&self) -> String;
     /// Actions for `lanes` (global lane indices) from their observations.
-    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]>;
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>>;
     /// A lane starts a new episode (map-aware planners reset their plan).
     fn start_episode(&mut self, _lane: usize, _obs: &[f32]) {}
 }
@@ -24,8 +24,8 @@ pub trait Policy {
 pub struct Td3Policy {
     /// The trained agent.
     pub agent: Agent,
-    /// v_max of the scenario.
-    pub v_max: f32,
+    /// How its outputs become the scenario's actions.
+    pub map: ActionMap,
 }
 
 impl Policy for Td3Policy {
@@ -33,11 +33,11 @@ impl Policy for Td3Policy {
         "td3".into()
     }
 
-    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<[f32; 2]> {
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
         self.agent
             .act(obs, lanes.len())
-            .chunks_exact(2)
-            .map(|a| to_env_action([a[0], a[1]], self.v_max))
+            .chunks_exact(self.map.dim())
+            .map(|a| self.map.apply(a))
             .collect()
     }
 }
@@ -96,9 +96,14 @@ pub struct EvalEpisode {
     pub served: u32,
     /// Return.
     pub episode_return: f64,
-    /// The UAV's positions (start first), m, when trajectories were requested.
+    /// The UAV's positions (start first), m, when trajectories were requested (the first UAV's
+    /// with a fleet).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub trajectory: Vec<[f64; 2]>,
+    /// With a fleet or altitude control, every UAV's `[x, y, h]` (start first), m, when
+    /// trajectories were requested.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub uav_trajectories: Vec<Vec<[f64; 3]>>,
 }
 
 /// The report of one evaluation.
@@ -264,13 +269,33 @@ pub fn evaluate(
     let mut current = obs;
     let mut active: Vec<usize> = (0..n).collect();
     let mut done: Vec<Option<EvalEpisode>> = vec![None; n];
-    let mut paths: Vec<Vec<[f64; 2]>> = vec![Vec::new(); n];
-    // Positions are read back from the observation's x/D, y/D.
-    let pos = |o: &[f32]| [f64::from(o[dim - 3]) * area, f64::from(o[dim - 2]) * area];
+    // Positions are read back from the observation: every UAV's x/D, y/D (and h/h_max) after
+    // [b, c] (MODEL §4, §8).
+    let uavs = described.num_uavs.unwrap_or(1) as usize;
+    let altitude = described.altitude_control.unwrap_or(false);
+    let fixed_h = described.altitude.unwrap_or(0.0);
+    let h_max = described.altitude_max.unwrap_or(fixed_h);
+    let per = 2 + usize::from(altitude);
+    let first = dim - 1 - uavs * per;
+    let fleet = uavs > 1 || altitude;
+    let read = |o: &[f32]| -> Vec<[f64; 3]> {
+        o[first..dim - 1]
+            .chunks_exact(per)
+            .map(|u| {
+                let h = if altitude {
+                    f64::from(u[2]) * h_max
+                } else {
+                    fixed_h
+                };
+                [f64::from(u[0]) * area, f64::from(u[1]) * area, h]
+            })
+            .collect()
+    };
+    let mut paths: Vec<Vec<Vec<[f64; 3]>>> = vec![Vec::new(); n];
     for (i, o) in current.chunks_exact(dim).enumerate() {
         policy.start_episode(i, o);
         if trajectories {
-            paths[i].push(pos(o));
+            paths[i].push(read(o));
         }
     }
     while !active.is_empty() {
@@ -278,7 +303,7 @@ pub fn evaluate(
         let out = envs.rt.block_on(pool.step(&active, &acts))?;
         if trajectories {
             for (j, &lane) in active.iter().enumerate() {
-                paths[lane].push(pos(&out.obs[j * dim..(j + 1) * dim]));
+                paths[lane].push(read(&out.obs[j * dim..(j + 1) * dim]));
             }
         }
         for f in &out.finished {
@@ -295,8 +320,16 @@ pub fn evaluate(
                 los_ratio: m.los_service_ratio,
                 served: m.served,
                 episode_return: m.episode_return,
-                trajectory: std::mem::take(&mut paths[f.lane]),
+                trajectory: paths[f.lane].iter().map(|p| [p[0][0], p[0][1]]).collect(),
+                uav_trajectories: if fleet {
+                    (0..uavs)
+                        .map(|u| paths[f.lane].iter().map(|p| p[u]).collect())
+                        .collect()
+                } else {
+                    Vec::new()
+                },
             });
+            paths[f.lane].clear();
         }
         let keep: Vec<usize> = (0..active.len())
             .filter(|&j| done[active[j]].is_none())

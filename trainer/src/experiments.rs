@@ -468,7 +468,7 @@ fn eval_td3(envs: &Envs, cfg: &TrainConfig, dir: &Path) -> anyhow::Result<EvalRe
     let (agent, c) = load_actor(&resolve_checkpoint(dir))?;
     let mut p = Td3Policy {
         agent,
-        v_max: c.scenario.max_speed as f32,
+        map: c.action_map(),
     };
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
     evaluate(
@@ -508,7 +508,9 @@ fn eval_baseline(
 }
 
 /// The experiments, by id.
-pub const ALL: [&str; 9] = ["e1", "e2", "e3", "e4", "e5", "e6", "e6-nlos", "e7", "e8"];
+pub const ALL: [&str; 11] = [
+    "e1", "e2", "e3", "e4", "e5", "e6", "e6-nlos", "e7", "e8", "e9", "e10",
+];
 
 /// η_NLoS of the E6 variant in which NLoS links close: at the default altitude and power, the
 /// NLoS coverage radius is then about half the LoS one (≈ 93 m against 187 m); at the paper's
@@ -776,6 +778,66 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                 }],
                 baselines: false,
                 show: Show::Trajectory,
+            }
+        }
+        "e9" => {
+            // Beyond the paper (MODEL §8): the fleet size. M = 1 is the K sweep's run.
+            let k = if p == Preset::Quick { 5 } else { 40 };
+            let ms: Vec<u32> = match p {
+                Preset::Quick => vec![1, 2],
+                Preset::Paper => vec![1, 2, 3],
+            };
+            Plan {
+                title: format!("E9: completion time vs fleet size M at K = {k}"),
+                x_name: "M",
+                jobs: ms
+                    .into_iter()
+                    .map(|m| {
+                        let mut c = with_k(&base, k);
+                        c.scenario.num_uavs = m;
+                        Job {
+                            name: if m == 1 {
+                                format!("k{k}")
+                            } else {
+                                format!("k{k}-m{m}")
+                            },
+                            x: f64::from(m),
+                            label: "td3".into(),
+                            cfg: c,
+                        }
+                    })
+                    .collect(),
+                // The baselines fly one UAV (their fleet versions are not written yet).
+                baselines: false,
+                show: Show::Sweep(Metric::Time),
+            }
+        }
+        "e10" => {
+            // Beyond the paper (MODEL §8): the fixed altitude against altitude control, which
+            // starts at the same altitude. The fixed arm is the K sweep's run.
+            let k = if p == Preset::Quick { 5 } else { 25 };
+            let fixed = with_k(&base, k);
+            let mut control = fixed.clone();
+            control.scenario.altitude_control = true;
+            Plan {
+                title: format!("E10: fixed altitude against altitude control at K = {k}"),
+                x_name: "arm",
+                jobs: vec![
+                    Job {
+                        name: format!("k{k}"),
+                        x: 0.0,
+                        label: "fixed-altitude".into(),
+                        cfg: fixed,
+                    },
+                    Job {
+                        name: format!("k{k}-altitude-control"),
+                        x: 1.0,
+                        label: "altitude-control".into(),
+                        cfg: control,
+                    },
+                ],
+                baselines: false,
+                show: Show::Ablation,
             }
         }
         other => bail!(

@@ -45,7 +45,8 @@ enum Cmd {
     Eval(EvalArgs),
     /// Plot a run's learning curves (and an evaluation's trajectories) as PNG.
     Plot(PlotArgs),
-    /// Run one of the paper's experiments (E1–E8): train, evaluate, tabulate, plot; resumable.
+    /// Run one of the experiments (the paper's E1–E8, and E9–E10 beyond it): train, evaluate,
+    /// tabulate, plot; resumable.
     Experiment(ExperimentArgs),
     /// Benchmark TD3 updates against PyTorch eager and a large matmul.
     Bench(bench::BenchArgs),
@@ -55,7 +56,8 @@ enum Cmd {
 
 #[derive(Debug, Args)]
 struct ExperimentArgs {
-    /// e1 … e8 (the paper's experiments), or e6-nlos (E6 with NLoS links that close).
+    /// e1 … e8 (the paper's experiments), e6-nlos (E6 with NLoS links that close), e9 (fleet
+    /// size M) or e10 (fixed altitude against altitude control).
     id: String,
     /// Budget: quick (minutes) or paper (the paper's budgets).
     #[arg(long, value_enum, default_value_t = experiments::Preset::Quick)]
@@ -319,9 +321,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                             return Ok(ExitCode::from(64));
                         }
                         agent.set_precision(p);
-                        let v_max = cfg.scenario.max_speed as f32;
+                        let map = cfg.action_map();
                         (
-                            Box::new(Td3Policy { agent, v_max }),
+                            Box::new(Td3Policy { agent, map }),
                             cfg,
                             ckpt.with_file_name("eval.json"),
                         )

@@ -176,6 +176,27 @@ pub fn learning_curves(records: &[EpisodeRecord], out: &Path) -> anyhow::Result<
 
 /// One trajectory on the map, top view.
 pub fn trajectory(map: &MapInfo, path: &[[f64; 2]], title: &str, out: &Path) -> anyhow::Result<()> {
+    let one: Vec<[f64; 3]> = path.iter().map(|p| [p[0], p[1], 0.0]).collect();
+    fleet_trajectory(map, &[one], title, out)
+}
+
+/// The colour of UAV `u`'s path: blue for the first (the single UAV's colour), then the palette.
+fn uav_colour(u: usize) -> RGBColor {
+    if u == 0 {
+        BLUE
+    } else {
+        PALETTE[u % PALETTE.len()]
+    }
+}
+
+/// Every UAV's trajectory (`paths[u]`: `[x, y, h]` per step) on the map, top view, one colour
+/// per UAV with a legend when there are several.
+pub fn fleet_trajectory(
+    map: &MapInfo,
+    paths: &[Vec<[f64; 3]>],
+    title: &str,
+    out: &Path,
+) -> anyhow::Result<()> {
     font();
     let draw = || -> Result<(), Err> {
         let root = BitMapBackend::new(out, (800, 800)).into_drawing_area();
@@ -199,17 +220,33 @@ pub fn trajectory(map: &MapInfo, path: &[[f64; 2]], title: &str, out: &Path) -> 
             let g = (230.0 - 170.0 * b[4] / hmax) as u8;
             Rectangle::new([(b[0], b[1]), (b[2], b[3])], RGBColor(g, g, g).filled())
         }))?;
-        let pts: Vec<(f64, f64)> = path.iter().map(|p| (p[0], p[1])).collect();
-        chart.draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2)))?;
-        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, BLUE.filled())))?;
-        if let Some(&s) = pts.first() {
-            chart.draw_series(std::iter::once(TriangleMarker::new(s, 9, GREEN.filled())))?;
+        for (u, path) in paths.iter().enumerate() {
+            let c = uav_colour(u);
+            let pts: Vec<(f64, f64)> = path.iter().map(|p| (p[0], p[1])).collect();
+            let line = chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?;
+            if paths.len() > 1 {
+                line.label(format!("UAV {}", u + 1)).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
+            }
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, c.filled())))?;
+            if let Some(&s) = pts.first() {
+                chart.draw_series(std::iter::once(TriangleMarker::new(s, 9, GREEN.filled())))?;
+            }
         }
         chart.draw_series(
             map.nodes
                 .iter()
                 .map(|n| Cross::new((n[0], n[1]), 6, RED.stroke_width(2))),
         )?;
+        if paths.len() > 1 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 12))
+                .draw()?;
+        }
         root.present()?;
         Ok(())
     };
@@ -249,12 +286,18 @@ pub fn run_plots(run_dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
                     "incomplete"
                 }
             );
-            trajectory(&map, &ep.trajectory, &title, &out)?;
-            written.push(out);
-            // The 3D view flies at the run's altitude (from its config.toml).
-            let cfg = crate::config::TrainConfig::from_path(&run_dir.join("config.toml"))?;
             let out3 = run_dir.join("trajectory-3d.png");
-            trajectory_3d(&map, &ep.trajectory, cfg.scenario.altitude, &title, &out3)?;
+            if ep.uav_trajectories.is_empty() {
+                trajectory(&map, &ep.trajectory, &title, &out)?;
+                // The 3D view flies at the run's altitude (from its config.toml).
+                let cfg = crate::config::TrainConfig::from_path(&run_dir.join("config.toml"))?;
+                trajectory_3d(&map, &ep.trajectory, cfg.scenario.altitude, &title, &out3)?;
+            } else {
+                // A fleet, or altitude control: every UAV, at the altitudes it flew.
+                fleet_trajectory(&map, &ep.uav_trajectories, &title, &out)?;
+                fleet_trajectory_3d(&map, &ep.uav_trajectories, &title, &out3)?;
+            }
+            written.push(out);
             written.push(out3);
         }
     }
@@ -393,12 +436,25 @@ pub fn trajectory_3d(
     title: &str,
     out: &Path,
 ) -> anyhow::Result<()> {
+    let one: Vec<[f64; 3]> = path.iter().map(|p| [p[0], p[1], altitude]).collect();
+    fleet_trajectory_3d(map, &[one], title, out)
+}
+
+/// A 3D view of the city, the nodes and every UAV's path at the altitudes it flew
+/// (`paths[u]`: `[x, y, h]` per step), one colour per UAV.
+pub fn fleet_trajectory_3d(
+    map: &MapInfo,
+    paths: &[Vec<[f64; 3]>],
+    title: &str,
+    out: &Path,
+) -> anyhow::Result<()> {
     font();
     let draw = || -> Result<(), Err> {
         let root = BitMapBackend::new(out, (900, 800)).into_drawing_area();
         root.fill(&WHITE)?;
         let d = map.area_side;
-        let top = altitude * 1.1;
+        let highest = paths.iter().flatten().map(|p| p[2]).fold(1.0, f64::max);
+        let top = highest * 1.1;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 18))
             .margin(10)
@@ -427,10 +483,12 @@ pub fn trajectory_3d(
                 .iter()
                 .map(|n| Circle::new((n[0], 0.0, n[1]), 4, RED.filled())),
         )?;
-        let pts: Vec<(f64, f64, f64)> = path.iter().map(|p| (p[0], altitude, p[1])).collect();
-        chart.draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2)))?;
-        if let Some(&s) = pts.first() {
-            chart.draw_series(std::iter::once(Circle::new(s, 6, GREEN.filled())))?;
+        for (u, path) in paths.iter().enumerate() {
+            let pts: Vec<(f64, f64, f64)> = path.iter().map(|p| (p[0], p[2], p[1])).collect();
+            chart.draw_series(LineSeries::new(pts.clone(), uav_colour(u).stroke_width(2)))?;
+            if let Some(&s) = pts.first() {
+                chart.draw_series(std::iter::once(Circle::new(s, 6, GREEN.filled())))?;
+            }
         }
         root.present()?;
         Ok(())

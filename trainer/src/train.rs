@@ -25,7 +25,7 @@ use crate::metrics::{EpisodeRecord, MetricsWriter};
 use uavdc_learner::nets::to_vec;
 use uavdc_learner::reference::{Moments, Reference};
 use uavdc_learner::replay::{Batch, Replay};
-use uavdc_learner::td3::{Agent, to_env_action};
+use uavdc_learner::td3::Agent;
 use uavdc_learner::{Backend, Learner};
 
 /// The checkpoint file of a run directory.
@@ -186,7 +186,8 @@ impl Trainer {
             r.next_obs[..len * d].to_vec(),
             vec![len, d],
         );
-        put("replay.act", r.act[..len * 2].to_vec(), vec![len, 2]);
+        let na = r.act_dim;
+        put("replay.act", r.act[..len * na].to_vec(), vec![len, na]);
         put("replay.rew", r.rew[..len].to_vec(), vec![len]);
         put("replay.terminated", r.terminated[..len].to_vec(), vec![len]);
         put("replay.truncated", r.truncated[..len].to_vec(), vec![len]);
@@ -242,18 +243,21 @@ impl Trainer {
     ) -> anyhow::Result<Vec<EpisodeRecord>> {
         let lanes = pool.num_lanes();
         let dim = pool.obs_dim();
-        let v_max = pool.spec.action_high.get(1).copied().unwrap_or(20.0);
+        let map = self.cfg.action_map();
+        let na = map.dim();
         let mean = self.agent.act(obs, lanes);
         let mut norm = Vec::with_capacity(lanes);
-        for m in mean.chunks_exact(2) {
-            let mut a = [0f32; 2];
-            for (j, x) in a.iter_mut().enumerate() {
-                let e: f64 = self.explore.sample(StandardNormal);
-                *x = (f64::from(m[j]) + self.sigma * e).clamp(-1.0, 1.0) as f32;
-            }
+        for m in mean.chunks_exact(na) {
+            let a: Vec<f32> = m
+                .iter()
+                .map(|&x| {
+                    let e: f64 = self.explore.sample(StandardNormal);
+                    (f64::from(x) + self.sigma * e).clamp(-1.0, 1.0) as f32
+                })
+                .collect();
             norm.push(a);
         }
-        let env_actions: Vec<[f32; 2]> = norm.iter().map(|&a| to_env_action(a, v_max)).collect();
+        let env_actions: Vec<Vec<f32>> = norm.iter().map(|a| map.apply(a)).collect();
         let all: Vec<usize> = (0..lanes).collect();
         let out = envs.rt.block_on(pool.step(&all, &env_actions))?;
         for i in 0..lanes {
@@ -263,7 +267,7 @@ impl Trainer {
             };
             self.replay.push(
                 &obs[i * dim..(i + 1) * dim],
-                norm[i],
+                &norm[i],
                 out.rewards[i] as f32,
                 next,
                 out.terminated[i],
@@ -278,10 +282,10 @@ impl Trainer {
             }
             let started = Instant::now();
             self.replay.sample_into(&mut self.batch, &mut self.update);
-            let noise: Vec<f32> = (0..t.batch_size * 2)
+            let noise: Vec<f32> = (0..t.batch_size * na)
                 .map(|_| (self.update.sample::<f64, _>(StandardNormal) * t.target_noise) as f32)
                 .collect();
-            let noise = Tensor::from_slice(&noise).view([t.batch_size as i64, 2]);
+            let noise = Tensor::from_slice(&noise).view([t.batch_size as i64, na as i64]);
             let s = self.agent.update(&self.batch, &noise);
             self.update_time += started.elapsed();
             tracing::trace!(
@@ -420,7 +424,7 @@ fn counters(l: &Learner) -> Moments {
 /// checkpoints are the fused backend's format, written and read through one.
 fn as_fused(r: &Reference, cfg: &TrainConfig) -> anyhow::Result<Agent> {
     let mut a = Agent::new(
-        cfg.scenario.k() as usize,
+        cfg.shape(),
         &cfg.td3,
         cfg.tricks,
         &mut rng(cfg.seed, STREAM_INIT),
@@ -495,7 +499,8 @@ fn restore_replay(r: &mut Replay, t: &Tensors, s: &State) -> anyhow::Result<()> 
     }
     r.obs[..len * d].copy_from_slice(get("replay.obs")?);
     r.next_obs[..len * d].copy_from_slice(get("replay.next_obs")?);
-    r.act[..len * 2].copy_from_slice(get("replay.act")?);
+    let na = r.act_dim;
+    r.act[..len * na].copy_from_slice(get("replay.act")?);
     r.rew[..len].copy_from_slice(get("replay.rew")?);
     r.terminated[..len].copy_from_slice(get("replay.terminated")?);
     r.truncated[..len].copy_from_slice(get("replay.truncated")?);
@@ -545,9 +550,20 @@ struct PolicyState {
     dimension_spread: bool,
     /// The maps from the actor's `[-1, 1]²` to `[θ, v]`.
     v_max: f64,
+    /// M, UAVs per lane: the actor outputs `[θ, v(, h)]` for each (absent in files of the
+    /// single-UAV trainer: 1).
+    #[serde(default = "one_uav")]
+    num_uavs: usize,
+    /// `[h_min, h_max]` with altitude control: the map of each UAV's third output (MODEL §8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    altitude_range: Option<[f64; 2]>,
     episodes: u64,
     updates: u64,
     commit: String,
+}
+
+fn one_uav() -> usize {
+    1
 }
 
 /// Writes the actor of the checkpoint at `checkpoint` to `out` as a policy-only safetensors file:
@@ -573,12 +589,12 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
     }
     // A probe for other implementations of the policy (the Python client's, say): observations
     // drawn in [0, 1] and this trainer's deterministic actions on them.
-    let dim = 2 * agent.layout.k + 3;
+    let (dim, na) = (agent.layout.shape().obs_dim(), agent.layout.action_dim());
     let mut g = rng(0, STREAM_INIT);
     let probe: Vec<f32> = (0..PROBE_ROWS * dim).map(|_| g.random::<f32>()).collect();
     let acts = agent.act(&probe, PROBE_ROWS);
     t.insert("probe.obs".into(), (probe, vec![PROBE_ROWS, dim]));
-    t.insert("probe.actions".into(), (acts, vec![PROBE_ROWS, 2]));
+    t.insert("probe.actions".into(), (acts, vec![PROBE_ROWS, na]));
     let l = agent.layout;
     let meta = PolicyState {
         format: "uavdc.policy".into(),
@@ -592,6 +608,10 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
         information_enhancement: l.information_enhancement,
         dimension_spread: l.dimension_spread,
         v_max: cfg.scenario.max_speed,
+        num_uavs: l.uavs,
+        altitude_range: l
+            .altitude
+            .then(|| [cfg.scenario.altitude_min(), cfg.scenario.altitude_max]),
         episodes,
         updates: agent.updates,
         commit: crate::COMMIT.into(),
@@ -614,7 +634,7 @@ fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64)> {
     {
         let cfg = p.config;
         let mut agent = Agent::new(
-            cfg.scenario.k() as usize,
+            cfg.shape(),
             &cfg.td3,
             cfg.tricks,
             &mut rng(cfg.seed, STREAM_INIT),
@@ -643,9 +663,8 @@ fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64)> {
         return Ok((agent, cfg, p.episodes));
     }
     let s: State = serde_json::from_str(&state).context("checkpoint state")?;
-    let k = s.config.scenario.k() as usize;
     let mut agent = Agent::new(
-        k,
+        s.config.shape(),
         &s.config.td3,
         s.config.tricks,
         &mut rng(s.config.seed, STREAM_INIT),
@@ -713,13 +732,13 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     tch::set_num_threads(threads);
     tch::manual_seed(cfg.seed as i64);
 
-    let k = cfg.scenario.k() as usize;
-    let dim = 2 * k + 3;
+    let shape = cfg.shape();
+    let (k, dim) = (shape.k, shape.obs_dim());
     cfg.td3
         .precision
         .check_supported()
         .map_err(|e| anyhow::anyhow!("td3.precision: {e}"))?;
-    let mut agent = Learner::new(k, &cfg.td3, cfg.tricks, &mut rng(cfg.seed, STREAM_INIT))
+    let mut agent = Learner::new(shape, &cfg.td3, cfg.tricks, &mut rng(cfg.seed, STREAM_INIT))
         .map_err(|e| anyhow::anyhow!("invalid config: {e}"))?;
     agent.set_threads(threads as usize);
     info!(
@@ -727,6 +746,8 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         precision = %cfg.td3.precision,
         backend = ?cfg.td3.backend,
         k,
+        uavs = shape.uavs,
+        altitude_control = shape.altitude,
         hidden = cfg.td3.hidden,
         "training"
     );
@@ -736,7 +757,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         // spin on the cores the update needs. (The reference backend's update is libtorch's.)
         tch::set_num_threads(1);
     }
-    let mut replay = Replay::new(cfg.td3.replay_capacity, dim);
+    let mut replay = Replay::with_action_dim(cfg.td3.replay_capacity, dim, shape.action_dim());
     let mut explore = rng(cfg.seed, STREAM_EXPLORE);
     let mut update = rng(cfg.seed, STREAM_UPDATE);
     let lanes: Vec<LaneState>;
@@ -811,7 +832,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let mut tr = Trainer {
         cfg: cfg.clone(),
         agent,
-        batch: Batch::zeros(cfg.td3.batch_size, dim),
+        batch: Batch::zeros_for(cfg.td3.batch_size, dim, shape.action_dim()),
         replay,
         explore,
         update,

@@ -31,6 +31,7 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
         let row = match id {
             "e4" => "no-reward-shaping",
             "e7" => "gamma=0.8",
+            "e10" => "altitude-control",
             _ => "td3",
         };
         assert!(table.contains(row), "{id}: {table}");

@@ -270,3 +270,100 @@ fn a_run_over_two_servers_survives_losing_one_and_matches_a_run_without_failure(
         std::fs::remove_dir_all(reference),
     );
 }
+
+/// A fleet of two UAVs with altitude control (MODEL §8): the joint action trains, resumes bit
+/// for bit, evaluates with every UAV's trajectory, ships as a policy file that names the fleet,
+/// and plots one path per UAV; the baselines refuse it by name.
+#[test]
+fn a_fleet_with_altitude_control_trains_resumes_exactly_evaluates_and_plots() {
+    let fleet = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.scenario.num_uavs = 2;
+        c.scenario.altitude_control = true;
+        c.scenario.min_separation = Some(20.0);
+        c
+    };
+    let (a, b) = (tmp("fleet-full"), tmp("fleet-split"));
+    train(fleet(&a, 8), false, false).unwrap();
+    train(fleet(&b, 3), false, false).unwrap();
+    train(fleet(&b, 8), true, false).unwrap();
+    assert_resumed_exactly(&a, &b);
+    // The replay holds the joint action: 2 UAVs × [θ, v, h].
+    let t = tensors(&a);
+    assert_eq!(t["replay.act"].1[1], 6);
+    // The actor's output layer has one unit per component.
+    let (agent, cfg) = uavdc_trainer::train::load_actor(&checkpoint_path(&a)).unwrap();
+    assert_eq!(agent.layout.action_dim(), 6);
+    assert_eq!(cfg.scenario.num_uavs, 2);
+
+    let trainer = env!("CARGO_BIN_EXE_trainer");
+    let run = |args: &[&str]| {
+        let out = Command::new(trainer).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let text = run(&[
+        "eval",
+        "--checkpoint",
+        a.to_str().unwrap(),
+        "--episodes",
+        "2",
+    ]);
+    assert!(text.contains("over 2 episodes"), "{text}");
+    let report: uavdc_trainer::eval::EvalReport =
+        serde_json::from_str(&std::fs::read_to_string(a.join("eval.json")).unwrap()).unwrap();
+    for e in &report.per_episode {
+        assert_eq!(e.uav_trajectories.len(), 2);
+        for path in &e.uav_trajectories {
+            assert_eq!(path.len(), e.steps as usize + 1);
+            // Every altitude within [h_min, h_max] = [60, 200]; the start at 95 m (read back from
+            // the observation's h/h_max, a float32).
+            assert!((path[0][2] - 95.0).abs() < 1e-4, "{:?}", path[0]);
+            assert!(
+                path.iter()
+                    .all(|p| (60.0 - 1e-3..=200.0 + 1e-3).contains(&p[2]))
+            );
+        }
+        assert_eq!(
+            e.trajectory,
+            e.uav_trajectories[0]
+                .iter()
+                .map(|p| [p[0], p[1]])
+                .collect::<Vec<_>>()
+        );
+    }
+    let plotted = run(&["plot", "--run-dir", a.to_str().unwrap()]);
+    assert!(
+        a.join("trajectory.png").exists() && a.join("trajectory-3d.png").exists(),
+        "{plotted}"
+    );
+    // The policy-only file records the fleet and evaluates alike.
+    let policy = a.join("policy.safetensors");
+    uavdc_trainer::train::write_policy(&checkpoint_path(&a), &policy).unwrap();
+    let (_, meta) = checkpoint::read(&policy).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    assert_eq!(meta["num_uavs"], 2);
+    assert_eq!(meta["altitude_range"], serde_json::json!([60.0, 200.0]));
+    let (p, _) = uavdc_trainer::train::load_actor(&policy).unwrap();
+    assert_eq!(p.layout.action_dim(), 6);
+    // The baselines fly one UAV: refused, naming the setting.
+    let out = Command::new(trainer)
+        .args([
+            "eval",
+            "--checkpoint",
+            a.to_str().unwrap(),
+            "--baselines",
+            "--episodes",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("num_uavs = 2"), "{err}");
+    let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
+}

@@ -32,41 +32,6 @@ fn random_actions(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
         .collect()
 }
 
-/// Runs `steps` batched steps and collects every output bit.
-fn trace(cfg: ScenarioConfig, lanes: usize, steps: usize) -> Vec<u64> {
-    let mut env = VecEnv::new(world(cfg), lanes, Autoreset::SameStep);
-    let mut obs = Vec::new();
-    let seeds: Vec<u64> = (0..lanes as u64).map(|s| s * 1000 + 3).collect();
-    env.reset(None, &seeds, &mut obs, None).unwrap();
-    let mut bits: Vec<u64> = obs.iter().map(|v| u64::from(v.to_bits())).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(99);
-    let mut out = StepBatch::default();
-    for _ in 0..steps {
-        let a = random_actions(&mut rng, lanes);
-        env.step(&a, &mut out, true).unwrap();
-        bits.extend(out.obs.iter().map(|v| u64::from(v.to_bits())));
-        bits.extend(out.rewards.iter().map(|v| v.to_bits()));
-        bits.extend(out.terminated.iter().map(|&v| u64::from(v)));
-        bits.extend(out.truncated.iter().map(|&v| u64::from(v)));
-        for f in &out.finished {
-            let m = f.metrics;
-            bits.extend([
-                m.completion_time.to_bits(),
-                m.flight_energy.to_bits(),
-                m.path_length.to_bits(),
-                m.episode_return.to_bits(),
-                m.los_service_ratio.to_bits(),
-                f.next_seed,
-            ]);
-        }
-        for i in &out.infos {
-            bits.extend(i.snr_db.iter().map(|v| u64::from(v.to_bits())));
-            bits.push(i.energy.to_bits());
-        }
-    }
-    bits
-}
-
 #[test]
 fn runs_are_bitwise_identical() {
     let cfg = ScenarioConfig {
@@ -74,17 +39,19 @@ fn runs_are_bitwise_identical() {
         scenario_seed: 5,
         ..Default::default()
     };
-    let a = trace(cfg.clone(), 8, 600);
-    let b = trace(cfg.clone(), 8, 600);
-    assert_eq!(a.len(), b.len());
-    assert!(a == b, "the runs must be bitwise identical");
-    let c = trace(
+    let a = full_trace(cfg.clone(), 600, 22.0);
+    assert_eq!(
+        a,
+        full_trace(cfg.clone(), 600, 22.0),
+        "the runs must be bitwise identical"
+    );
+    let c = full_trace(
         ScenarioConfig {
             scenario_seed: 6,
             ..cfg
         },
-        8,
         600,
+        22.0,
     );
     assert_ne!(a, c, "another scenario seed gives another run");
 }

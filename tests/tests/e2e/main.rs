@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod bad_input;
+mod fleet;
 mod services;
 mod session;
 mod unary;

@@ -79,7 +79,11 @@ def test_describe(client):
         assert d.coverage_radius == pytest.approx(187, abs=2)  # MODEL §2: ~187 m at H = 95 m
         assert d.scenario["altitude"] == 95 and d.scenario["scenario_seed"] == 3 and d.area_side == 1000
         assert d.scenario["propulsion"]["blade_power"] == pytest.approx(79.8563)
-        assert d.lanes == [{"active": False, "x": d.lanes[0]["x"], "y": d.lanes[0]["y"], "steps": 0, "seed": 0}]
+        lane = d.lanes[0]
+        want = {"active": False, "x": lane["x"], "y": lane["y"], "steps": 0, "seed": 0, "uavs": lane["uavs"]}
+        assert d.lanes == [want]
+        # One UAV (MODEL §8): the lane's position is its position.
+        assert len(lane["uavs"]) == 1 and (lane["uavs"][0]["x"], lane["uavs"][0]["y"]) == (lane["x"], lane["y"])
         with client.create_group(num_nodes=9, scenario_seed=4) as other:
             assert not np.array_equal(other.describe().nodes, d.nodes)
 

@@ -10,6 +10,10 @@
 - :func:`load_policy` / :class:`TD3Policy`: a trained TD3-TDCTM policy from the trainer's policy
   file (``models/<name>/``), numpy only.
 - :class:`LocalServer`: start an ``env-server`` binary as a child process.
+
+A fleet of UAVs and flight in three dimensions (``num_uavs=M``, ``altitude_control=True``;
+``docs/MODEL.md`` §8) are scenario keywords like the others: the spaces, actions and infos follow
+the group's spec (``GroupSpec.num_uavs``, ``action_dim``, ``action_names``, ``altitude_range``).
 """
 
 from ._registration import ENV_ID, register_envs

@@ -227,6 +227,10 @@ class Group:
     observation_high = property(lambda self: self.spec.observation_high)
     action_low = property(lambda self: self.spec.action_low)
     action_high = property(lambda self: self.spec.action_high)
+    action_dim = property(lambda self: self.spec.action_dim)
+    action_names = property(lambda self: self.spec.action_names)
+    num_uavs = property(lambda self: self.spec.num_uavs)
+    altitude_control = property(lambda self: self.spec.altitude_control)
     autoreset = property(lambda self: self.spec.autoreset)
 
     def _call(self, kind: str, call: str, msg):
@@ -262,12 +266,19 @@ class Group:
         lane_list = None if lanes is None else [operator.index(x) for x in lanes]
         n = self.num_lanes if lane_list is None else len(lane_list)
         a = np.asarray(actions, dtype=np.float32)
-        if a.shape != (n, 2):
-            if n == 1 and a.shape == (2,):
-                a = a.reshape(1, 2)
+        spec = self.spec
+        d, m, per = spec.action_dim, spec.num_uavs, spec.uav_action_dim
+        if a.shape != (n, d):
+            if n == 1 and a.shape == (d,):
+                a = a.reshape(1, d)
+            elif a.shape == (n, m, per):
+                a = a.reshape(n, d)
             else:
+                names = ", ".join(spec.action_names) or f"{d} values"
+                per_uav = f", {m} UAVs x {per}" if m > 1 else ""
                 raise ValueError(
-                    f"actions must have shape ({n}, 2) ([theta, v] per stepped lane, {n} lane(s)), got shape {a.shape}"
+                    f"actions must have shape ({n}, {d}) ([{names}] per stepped lane{per_uav}, {n} lane(s)), "
+                    f"got shape {a.shape}"
                 )
         for x in lane_list or ():
             if not 0 <= x < (1 << 32):
@@ -300,9 +311,12 @@ class Group:
     def step(self, actions: Any, want_info: bool = False, lanes: Iterable[int] | None = None) -> StepResult:
         """Advances every lane (or only ``lanes``, in that order) by one action.
 
-        ``actions`` is ``(n, 2)`` of ``[theta, v]`` for the n stepped lanes (a ``(2,)`` vector is
-        accepted when one lane is stepped). The result's per-lane arrays follow the stepped lanes'
-        order; ``EpisodeEnd.lane`` is always the group's lane index.
+        ``actions`` is ``(n, action_dim)`` for the n stepped lanes: ``[theta, v]`` in the paper's
+        model, ``[theta_m, v_m(, h_m)]`` for each of the M UAVs in turn with a fleet
+        (``spec.action_names``); ``(n, M, 2 or 3)`` is accepted too, and an ``(action_dim,)``
+        vector when one lane is stepped. The server refuses an altitude outside ``[h_min, h_max]``
+        (:class:`InvalidArgumentError`, the call changes nothing). The result's per-lane arrays
+        follow the stepped lanes' order; ``EpisodeEnd.lane`` is always the group's lane index.
         """
         req, n = self._step_request(actions, want_info, lanes)
         return self._step_result(self._call("step", "Step", req), n, want_info)
@@ -343,5 +357,9 @@ class Group:
                 raise
 
     def __repr__(self) -> str:
-        return f"uavdc.Group(id={self.id}, lanes={self.num_lanes}, K={self.num_nodes}, obs_dim={self.obs_dim})"
+        fleet = f", M={self.num_uavs}" if self.num_uavs != 1 else ""
+        alt = ", altitude_control" if self.altitude_control else ""
+        return (
+            f"uavdc.Group(id={self.id}, lanes={self.num_lanes}, K={self.num_nodes}{fleet}{alt}, obs_dim={self.obs_dim})"
+        )
 

@@ -22,27 +22,48 @@ def observation_space(spec: GroupSpec) -> spaces.Box:
 
 
 def action_space(spec: GroupSpec) -> spaces.Box:
-    """The Box of one lane's action ``[theta, v]``: ``[0, 2pi] x [0, v_max]``, float32."""
+    """The Box of one lane's action, the spec's bounds: ``[0, 2π] × [0, v_max]`` per UAV (and
+    ``[h_min, h_max]`` with altitude control), ``(action_dim,)`` float32."""
     return spaces.Box(low=spec.action_low, high=spec.action_high, dtype=np.float32)
 
 
-def normalized_action_space(shape: tuple[int, ...] = (2,)) -> spaces.Box:
-    """The normalised action box ``[-1, 1]²`` (what the trainer's actor outputs), float32."""
+def normalized_action_space(shape: int | tuple[int, ...] = (2,)) -> spaces.Box:
+    """The normalised action box ``[-1, 1]^d`` (what the trainer's actor outputs), float32: ``d = 2``
+    in the paper's model, the spec's ``action_dim`` for a fleet or with altitude control."""
+    if isinstance(shape, (int, np.integer)):
+        shape = (int(shape),)
     return spaces.Box(low=-1.0, high=1.0, shape=shape, dtype=np.float32)
 
 
-def to_env_action(a: np.ndarray, v_max: float) -> np.ndarray:
-    """Maps normalised actions in ``[-1, 1]²`` (last axis) to ``[θ, v]`` exactly as the trainer maps
-    its actor's tanh outputs: ``θ = π(a₀ + 1)``, ``v = v_max(a₁ + 1)/2``, in float32. Values
-    outside ``[-1, 1]`` are clipped first; non-finite ones pass through for the server to refuse."""
+def to_env_action(a: np.ndarray, v_max: float, altitude: tuple[float, float] | None = None) -> np.ndarray:
+    """Maps normalised actions in ``[-1, 1]`` to environment actions exactly as the trainer maps
+    its actor's tanh outputs, in float32.
+
+    The last axis holds ``[a₀, a₁]`` per UAV (``M × 2`` values), or with ``altitude=(h_min, h_max)``
+    ``[a₀, a₁, a₂]`` per UAV (``M × 3``). Each UAV's ``θ = π(a₀ + 1)``, ``v = v_max(a₁ + 1)/2`` and
+    ``h = h_min + (h_max − h_min)(a₂ + 1)/2`` clamped to ``[h_min, h_max]``. Pass the bounds as the
+    spec sends them (``GroupSpec.altitude_range``). Values outside ``[-1, 1]`` are clipped first;
+    non-finite ones pass through for the server to refuse."""
     a = np.asarray(a, dtype=np.float32)
-    if a.shape[-1:] != (2,):
-        raise ValueError(f"normalised actions need 2 components on the last axis, got shape {a.shape}")
+    per = 2 if altitude is None else 3
+    d = a.shape[-1] if a.ndim else 0
+    if d == 0 or d % per:
+        what = "[θ, v]" if altitude is None else "[θ, v, h] (altitude given)"
+        raise ValueError(
+            f"normalised actions need {per} components ({what}) per UAV on the last axis, got shape {a.shape}"
+        )
     a = np.where(np.isfinite(a), np.clip(a, np.float32(-1.0), np.float32(1.0)), a).astype(np.float32)
-    out = np.empty_like(a)
-    out[..., 0] = np.float32(math.pi) * (a[..., 0] + np.float32(1.0))
-    out[..., 1] = np.float32(v_max) * (a[..., 1] + np.float32(1.0)) / np.float32(2.0)
-    return out
+    u = a.reshape(*a.shape[:-1], d // per, per)
+    out = np.empty_like(u)
+    one, two = np.float32(1.0), np.float32(2.0)
+    out[..., 0] = np.float32(math.pi) * (u[..., 0] + one)
+    out[..., 1] = np.float32(v_max) * (u[..., 1] + one) / two
+    if altitude is not None:
+        lo, hi = np.float32(altitude[0]), np.float32(altitude[1])
+        h = lo + (hi - lo) * (u[..., 2] + one) / two
+        # Clamped as the trainer does (f32::clamp), against float32 rounding at the ends.
+        out[..., 2] = np.where(np.isfinite(u[..., 2]), np.clip(h, lo, hi), u[..., 2])
+    return out.reshape(a.shape)
 
 
 class _GroupEnv:
@@ -57,6 +78,7 @@ class _GroupEnv:
     group: Group
     normalize_actions: bool
     v_max: float
+    altitude_range: tuple[float, float] | None
 
     def _open_group(
         self,
@@ -91,9 +113,25 @@ class _GroupEnv:
                 self.client.close()
             raise
         spec = self.group.spec
-        self.v_max = float(spec.action_high[1])
-        act_space = normalized_action_space() if self.normalize_actions else action_space(spec)
+        self.v_max = spec.v_max
+        self.altitude_range = spec.altitude_range
+        act_space = normalized_action_space((spec.action_dim,)) if self.normalize_actions else action_space(spec)
         return spec, observation_space(spec), act_space
+
+    def _env_actions(self, actions, n: int) -> np.ndarray:
+        """``n`` lanes' actions as ``(n, action_dim)`` float32, mapped from ``[-1, 1]`` when the env
+        normalises them; a wrong count per lane raises :class:`ValueError` naming the shape."""
+        spec = self.group.spec
+        d = spec.action_dim
+        a = np.asarray(actions, dtype=np.float32)
+        # One lane: any array of its d values; several: one row of d values (or M x 2|3) per lane.
+        if a.size != n * d or (n > 1 and a.shape[0] != n):
+            names = ", ".join(spec.action_names)
+            raise ValueError(f"actions: expected {n} x {d} values ([{names}] per lane), got shape {a.shape}")
+        a = a.reshape(n, d)
+        if self.normalize_actions:
+            a = to_env_action(a, self.v_max, self.altitude_range)
+        return a
 
     def describe(self):
         """The group's :class:`uavdc.Description` (map, nodes, coverage radius, lane state)."""
@@ -113,23 +151,31 @@ class _GroupEnv:
 
 
 class UavdcEnv(_GroupEnv, gym.Env):
-    """One UAV data-collection environment, simulated by an ``env-server``.
+    """One UAV data-collection environment (one lane: a UAV, or a fleet), simulated by an ``env-server``.
 
     Args:
         address: ``host:port`` of the server (ignored when ``client`` is given).
         client: an existing :class:`uavdc.Client` to use (not closed by :meth:`close`).
         timeout, credentials, token, use_session: passed to :class:`uavdc.Client`.
-        normalize_actions: act in ``Box([-1, -1], [1, 1])`` instead of ``[0, 2π] × [0, v_max]``,
-            mapped as the trainer's actor maps its outputs (:func:`uavdc.to_env_action`), so that a
-            policy trained here and the shipped TD3 policies speak the same actions. SB3 and
-            gymnasium's checkers recommend such a box for continuous control.
-        **scenario: ``Scenario`` fields (``num_nodes=25``, ``max_steps=200``, ...).
+        normalize_actions: act in ``Box(-1, 1, shape=(action_dim,))`` instead of the physical
+            bounds (``[0, 2π] × [0, v_max]`` per UAV, and ``[h_min, h_max]`` with altitude
+            control), mapped as the trainer's actor maps its outputs (:func:`uavdc.to_env_action`),
+            so that a policy trained here and the shipped TD3 policies speak the same actions. SB3
+            and gymnasium's checkers recommend such a box for continuous control.
+        **scenario: ``Scenario`` fields (``num_nodes=25``, ``max_steps=200``, ``num_uavs=3``,
+            ``altitude_control=True``, ...).
+
+    The spaces follow the server's spec: the observation is ``2K + 3`` values in the paper's
+    model, ``2K + 2M + 1`` with ``num_uavs = M`` and ``2K + 3M + 1`` with altitude control; the
+    action ``[θ, v]``, or ``[θ_m, v_m(, h_m)]`` for each UAV in turn (``server_spec.action_names``).
 
     ``reset(seed=s)`` runs the episode with seed ``s`` and reseeds ``np_random``; ``reset()``
     draws the episode seed from ``np_random``. ``step`` returns the per-step details in ``info``
     (``x, y, pheromone, snr_db, los, served_now, hover_time, step_time, step_energy,
-    boundary_violation, elapsed_time, energy, steps, served_total``) and, on the step that ends the
-    episode, ``info["metrics"]`` (the server's episode metrics) and ``info["episode_seed"]``.
+    boundary_violation, elapsed_time, energy, steps, served_total``, and ``uavs``: one dict per UAV
+    with ``x, y, altitude, hover_time, step_energy, energy, served_now, boundary_violation``) and,
+    on the step that ends the episode, ``info["metrics"]`` (the server's episode metrics) and
+    ``info["episode_seed"]``.
     Stepping after the end without a reset raises :class:`uavdc.errors.FailedPreconditionError`.
     """
 
@@ -184,10 +230,7 @@ class UavdcEnv(_GroupEnv, gym.Env):
         return obs[0], info
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float32).reshape(1, 2)
-        if self.normalize_actions:
-            a = to_env_action(a, self.v_max)
-        r = self.group.step(a, want_info=True)
+        r = self.group.step(self._env_actions(action, 1), want_info=True)
         info = r.infos[0]
         if r.finished:
             end = r.finished[0]

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .client import Description, Group, next_episode_seed
+from .client import Description, Group, GroupSpec, next_episode_seed
 from .vector import UavdcVectorEnv
 
 __all__ = ["GreedyNearestPolicy", "RandomPolicy", "rollout", "evaluate", "plot_map"]
@@ -17,28 +17,51 @@ Policy = Callable[[np.ndarray], Any]
 
 
 class RandomPolicy:
-    """Uniform random actions ``[theta, v]`` in ``[0, 2pi) x [0, v_max]``; works on one
-    observation ``(obs_dim,)`` or a batch ``(n, obs_dim)``."""
+    """Uniform random actions ``[theta, v]`` in ``[0, 2pi) x [0, v_max]`` for each of ``num_uavs``
+    UAVs (and ``h`` in ``altitude_range = (h_min, h_max)`` when given: altitude control); works on
+    one observation ``(obs_dim,)`` or a batch ``(n, obs_dim)``. :meth:`for_spec` reads all three
+    from a :class:`uavdc.GroupSpec`."""
 
-    def __init__(self, v_max: float = 20.0, seed: int | None = None):
+    def __init__(
+        self,
+        v_max: float = 20.0,
+        seed: int | None = None,
+        *,
+        num_uavs: int = 1,
+        altitude_range: tuple[float, float] | None = None,
+    ):
         self.v_max = float(v_max)
+        self.num_uavs = int(num_uavs)
+        self.altitude_range = altitude_range
         self.rng = np.random.default_rng(seed)
+
+    @classmethod
+    def for_spec(cls, spec: GroupSpec, seed: int | None = None) -> RandomPolicy:
+        return cls(spec.v_max, seed, num_uavs=spec.num_uavs, altitude_range=spec.altitude_range)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)
-        shape = obs.shape[:-1] + (2,)
+        per = 2 if self.altitude_range is None else 3
+        shape = obs.shape[:-1] + (self.num_uavs, per)
         a = self.rng.random(shape, dtype=np.float32)
         a[..., 0] *= np.float32(2 * math.pi)
         a[..., 1] *= np.float32(self.v_max)
-        return a
+        if self.altitude_range is not None:
+            lo, hi = np.float32(self.altitude_range[0]), np.float32(self.altitude_range[1])
+            a[..., 2] = np.clip(lo + a[..., 2] * (hi - lo), lo, hi)
+        return a.reshape(obs.shape[:-1] + (self.num_uavs * per,))
 
 
 class GreedyNearestPolicy:
     """Flies at up to ``v_max`` towards the nearest node not yet served (``c_k = 0`` in the
     observation), slowing down to stop on it; hovers when every node is served.
 
+    With a fleet (``num_uavs = M``), UAV by UAV, each takes the nearest unserved node that no
+    earlier UAV has taken (the nearest unserved one when none is left); with altitude control
+    every UAV flies at the scenario's ``altitude`` (clipped to ``[h_min, h_max]``).
+
     Built from a :class:`uavdc.Description` (``group.describe()`` / ``env.describe()``), since the
-    observation carries the UAV position (``x/D, y/D``) and the served flags but not the node
+    observation carries the UAV positions (``x/D, y/D``) and the served flags but not the node
     positions. Works on one observation or a batch.
     """
 
@@ -48,25 +71,43 @@ class GreedyNearestPolicy:
         self.area_side = description.area_side
         self.v_max = float(description.scenario["max_speed"])
         self.flight_time = float(description.scenario["flight_time"])
+        spec = description.spec
+        self.num_uavs = spec.num_uavs
+        self.altitude: np.float32 | None = None
+        if spec.altitude_range is not None:
+            lo, hi = np.float32(spec.altitude_range[0]), np.float32(spec.altitude_range[1])
+            self.altitude = np.clip(np.float32(description.scenario["altitude"]), lo, hi)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)
         single = obs.ndim == 1
         o = obs.reshape(-1, obs.shape[-1])
-        k = self.k
+        k, m = self.k, self.num_uavs
+        per_obs = 2 if self.altitude is None else 3
         served = o[:, k : 2 * k] > 0.5
-        pos = o[:, 2 * k : 2 * k + 2] * self.area_side
-        delta = self.nodes[None, :, :] - pos[:, None, :]  # (n, K, 2)
-        dist = np.hypot(delta[..., 0], delta[..., 1])
-        dist = np.where(served, np.inf, dist)
-        target = np.argmin(dist, axis=1)
         rows = np.arange(len(o))
-        d = delta[rows, target]
-        left = dist[rows, target]
-        theta = np.mod(np.arctan2(d[:, 1], d[:, 0]), 2 * math.pi)
-        # Every node served: no target (infinite distance), hover.
-        v = np.minimum(self.v_max, np.where(np.isfinite(left), left, 0.0) / self.flight_time)
-        a = np.stack([theta, v], axis=1).astype(np.float32)
+        taken = np.zeros_like(served)
+        out = []
+        for u in range(m):
+            at = 2 * k + u * per_obs
+            pos = o[:, at : at + 2] * self.area_side
+            delta = self.nodes[None, :, :] - pos[:, None, :]  # (n, K, 2)
+            dist = np.hypot(delta[..., 0], delta[..., 1])
+            free = np.where(served | taken, np.inf, dist)
+            # Every unserved node taken by an earlier UAV: the nearest unserved one.
+            dist = np.where(np.isfinite(free).any(axis=1, keepdims=True), free, np.where(served, np.inf, dist))
+            target = np.argmin(dist, axis=1)
+            left = dist[rows, target]
+            taken[rows[np.isfinite(left)], target[np.isfinite(left)]] = True
+            d = delta[rows, target]
+            theta = np.mod(np.arctan2(d[:, 1], d[:, 0]), 2 * math.pi)
+            # Every node served: no target (infinite distance), hover.
+            v = np.minimum(self.v_max, np.where(np.isfinite(left), left, 0.0) / self.flight_time)
+            cols = [theta.astype(np.float32), v.astype(np.float32)]
+            if self.altitude is not None:
+                cols.append(np.full(len(o), self.altitude, dtype=np.float32))
+            out.extend(cols)
+        a = np.stack(out, axis=1).astype(np.float32)
         return a[0] if single else a
 
 
@@ -74,21 +115,30 @@ def _base(env):
     return getattr(env, "unwrapped", env)
 
 
+def _positions(info: dict[str, Any], fleet: bool):
+    if not fleet:
+        return (info["x"], info["y"])
+    return [(u["x"], u["y"], u["altitude"]) for u in info["uavs"]]
+
+
 def rollout(env, policy: Policy, seed: int | None = None) -> dict[str, Any]:
     """Runs one episode of a :class:`uavdc.UavdcEnv` (possibly wrapped) with ``policy``.
 
-    Returns ``trajectory`` ((steps+1, 2) positions in m, start first), ``rewards``, ``served``
-    (bool per node at the end), ``metrics`` (the server's episode metrics), ``seed`` and
-    ``infos`` (the per-step info dicts).
+    Returns ``trajectory`` (positions in m, start first: ``(steps+1, 2)`` in the paper's model,
+    ``(steps+1, M, 3)`` with ``x, y, altitude`` of every UAV for a fleet or with altitude
+    control), ``rewards``, ``served`` (bool per node at the end), ``metrics`` (the server's
+    episode metrics), ``seed`` and ``infos`` (the per-step info dicts).
     """
     base = _base(env)
-    k = base.server_spec.num_nodes
+    spec = base.server_spec
+    k = spec.num_nodes
+    fleet = spec.num_uavs != 1 or spec.altitude_control
     obs, info = env.reset(seed=seed)
-    traj = [(info["x"], info["y"])]
+    traj = [_positions(info, fleet)]
     rewards, infos = [], []
     while True:
         obs, r, terminated, truncated, info = env.step(policy(obs))
-        traj.append((info["x"], info["y"]))
+        traj.append(_positions(info, fleet))
         rewards.append(r)
         infos.append(info)
         if terminated or truncated:
@@ -114,7 +164,7 @@ def evaluate(
     starts with seed ``seed + i`` and runs ``episodes // n`` (+1 for the first ``episodes % n``
     lanes) episodes, each next seed being :func:`uavdc.next_episode_seed` of the previous;
     results are ordered by lane, then episode. ``policy`` maps one observation to one action, or
-    with ``vectorized=True`` a batch ``(n, obs_dim)`` to ``(n, 2)`` actions (groups only).
+    with ``vectorized=True`` a batch ``(n, obs_dim)`` to ``(n, action_dim)`` actions (groups only).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -157,6 +207,24 @@ def _evaluate_group(group: Group, policy: Policy, episodes: int, seed: int, vect
     return [m for lane in results for m in lane]
 
 
+# Path colours of a fleet (matplotlib's tab10 without the greys and the node colours' green/red).
+_UAV_COLORS = ("tab:orange", "tab:purple", "tab:cyan", "tab:brown", "tab:pink", "tab:olive", "tab:blue")
+
+
+def _paths(trajectory: Any) -> list[np.ndarray]:
+    """Each UAV's path, ``(T, 2)`` or ``(T, 3)``, from a ``(T, 2|3)`` or ``(T, M, 2|3)`` trajectory."""
+    t = np.asarray(trajectory, dtype=np.float64)
+    if t.ndim == 3 and t.shape[2] in (2, 3):
+        return [t[:, m, :] for m in range(t.shape[1])]
+    if t.ndim == 2 and t.shape[1] in (2, 3):
+        return [t]
+    if t.ndim == 1 and t.size % 2 == 0:
+        return [t.reshape(-1, 2)]
+    raise ValueError(
+        f"trajectory: expected shape (T, 2), (T, 3), (T, M, 2) or (T, M, 3) (x, y[, altitude] in m), got {t.shape}"
+    )
+
+
 def plot_map(
     description: Description,
     trajectory: np.ndarray | None = None,
@@ -168,8 +236,12 @@ def plot_map(
     title: str | None = None,
 ):
     """Draws the map of ``description`` (from ``describe()``): buildings shaded by height, nodes
-    (green served / red unserved when ``served`` is given, else blue), the UAV path
-    ``trajectory`` ((n, 2) metres) with its start (triangle) and end (square). Returns the axes."""
+    (green served / red unserved when ``served`` is given, else blue), and the UAV paths of
+    ``trajectory`` (metres) with their starts (triangles) and ends (squares). Returns the axes.
+
+    ``trajectory`` is one UAV's path ``(T, 2)`` (or ``(T, 3)`` with its altitude), or a fleet's
+    ``(T, M, 2)`` / ``(T, M, 3)`` (``x, y, altitude``, as :func:`uavdc.rollout` returns): one
+    coloured path per UAV, named in the legend (with the altitudes it flew at, when given)."""
     try:
         import matplotlib.pyplot as plt
         from matplotlib.collections import PatchCollection
@@ -202,10 +274,18 @@ def plot_map(
         for x, y in nodes:
             ax.add_patch(Circle((x, y), description.coverage_radius, fill=False, lw=0.5, ls=":", color="tab:blue"))
     if trajectory is not None:
-        t = np.asarray(trajectory, dtype=np.float64).reshape(-1, 2)
-        ax.plot(t[:, 0], t[:, 1], "-", color="tab:orange", lw=1.6, zorder=4, label="UAV path")
-        ax.plot(t[0, 0], t[0, 1], "^", color="tab:orange", mec="k", ms=10, zorder=5, label="start")
-        ax.plot(t[-1, 0], t[-1, 1], "s", color="tab:orange", mec="k", ms=7, zorder=5, label="end")
+        paths = _paths(trajectory)
+        one = len(paths) == 1
+        for m, t in enumerate(paths):
+            color = "tab:orange" if one else _UAV_COLORS[m % len(_UAV_COLORS)]
+            label = "UAV path" if one else f"UAV {m + 1}"
+            if t.shape[1] == 3 and len(t):
+                lo, hi = float(t[:, 2].min()), float(t[:, 2].max())
+                label += f" ({lo:.0f} m)" if round(lo) == round(hi) else f" ({lo:.0f}–{hi:.0f} m)"
+            ax.plot(t[:, 0], t[:, 1], "-", color=color, lw=1.6, zorder=4, label=label)
+            first = m == 0
+            ax.plot(t[0, 0], t[0, 1], "^", color=color, mec="k", ms=10, zorder=5, label="start" if first else None)
+            ax.plot(t[-1, 0], t[-1, 1], "s", color=color, mec="k", ms=7, zorder=5, label="end" if first else None)
     ax.set_xlim(0, side)
     ax.set_ylim(0, side)
     ax.set_aspect("equal")

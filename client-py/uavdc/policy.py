@@ -36,9 +36,18 @@ class TD3Policy:
     them, to ``[θ, v]`` actions (``θ = π(a₀+1)``, ``v = v_max(a₁+1)/2``); :meth:`normalized`
     gives the actor's own outputs in ``[-1, 1]²``.
 
-    Attributes: ``k`` (nodes), ``v_max``, ``information_enhancement`` and ``dimension_spread``
-    (the tricks that shape the actor's input), ``config`` (the run's training config, a dict),
-    ``params`` (name → float32 array), ``episodes`` and ``updates`` (how long it trained).
+    A fleet policy (MODEL §8: ``num_uavs = M``, ``altitude_control``) reads ``2K + M(2 + alt) + 1``
+    values and outputs ``M × 2`` (or ``M × 3``) components, mapped per UAV by
+    :func:`uavdc.to_env_action`; with altitude control its ``altitude_range`` (``(h_min, h_max)``,
+    from the file or set from the env's ``GroupSpec.altitude_range``) maps the third. The shape
+    is read from the policy's metadata (``uavs``/``num_uavs``, ``altitude``/``altitude_control``)
+    or its config's scenario; files without them are the paper's model, one UAV at a fixed
+    altitude.
+
+    Attributes: ``k`` (nodes), ``num_uavs``, ``altitude_control``, ``altitude_range``, ``v_max``,
+    ``information_enhancement`` and ``dimension_spread`` (the tricks that shape the actor's
+    input), ``config`` (the run's training config, a dict), ``params`` (name → float32 array),
+    ``episodes`` and ``updates`` (how long it trained).
     """
 
     def __init__(self, params: dict[str, np.ndarray], meta: dict[str, Any]):
@@ -51,7 +60,19 @@ class TD3Policy:
         self.dimension_spread = bool(meta["dimension_spread"])
         self.episodes = int(meta.get("episodes", 0))
         self.updates = int(meta.get("updates", 0))
-        self.obs_dim = 2 * self.k + 3
+        scenario = self.config.get("scenario") or {}
+        uavs = meta.get("uavs", meta.get("num_uavs", scenario.get("num_uavs")))
+        self.num_uavs = int(uavs) if uavs is not None else 1
+        alt = meta.get("altitude", meta.get("altitude_control", scenario.get("altitude_control")))
+        self.altitude_control = bool(alt)
+        rng = meta.get("altitude_range")
+        self.altitude_range: tuple[float, float] | None = (
+            (float(rng[0]), float(rng[1])) if self.altitude_control and rng is not None else None
+        )
+        per = 3 if self.altitude_control else 2
+        self.action_dim = self.num_uavs * per
+        # The paper's model: 2K + 3.
+        self.obs_dim = 2 * self.k + self.num_uavs * per + 1
         # The trainer's own actions on 16 observations, when the file carries them:
         # (observations (16, 2K+3), actor outputs (16, 2) in [-1, 1]²).
         self.probe: tuple[np.ndarray, np.ndarray] | None = None
@@ -61,10 +82,18 @@ class TD3Policy:
         missing = [n for n in need if n not in self.params]
         if missing:
             raise ValueError(f"policy lacks the actor parameter(s) {missing}")
+        out_dim = self.params["out.w"].shape[-1]
+        if out_dim != self.action_dim:
+            raise ValueError(
+                f"the actor outputs {out_dim} values; a policy for {self.num_uavs} UAV(s)"
+                f"{' with altitude control' if self.altitude_control else ''} outputs {self.action_dim}"
+            )
 
     def __repr__(self) -> str:
+        fleet = f", num_uavs={self.num_uavs}" if self.num_uavs != 1 else ""
+        alt = ", altitude_control=True" if self.altitude_control else ""
         return (
-            f"TD3Policy(k={self.k}, hidden={self.params['l1.w'].shape[1]}, "
+            f"TD3Policy(k={self.k}{fleet}{alt}, hidden={self.params['l1.w'].shape[1]}, "
             f"episodes={self.episodes}, updates={self.updates})"
         )
 
@@ -77,6 +106,11 @@ class TD3Policy:
             m = self.config["scenario"]["map"]
             s["explicit_map"] = {"buildings": m["buildings"], "nodes": m["nodes"]}
         s["reward_shaping"] = bool(self.config["tricks"]["reward_shaping"])
+        # A fleet policy's shape, wherever its file records it (the paper's model sets nothing).
+        if self.num_uavs != 1:
+            s["num_uavs"] = self.num_uavs
+        if self.altitude_control:
+            s["altitude_control"] = True
         return s
 
     @property
@@ -86,12 +120,16 @@ class TD3Policy:
         return {"episodes": int(e["episodes"]), "seed": int(e["seed"])}
 
     def normalized(self, obs: np.ndarray) -> np.ndarray:
-        """The actor's outputs in ``[-1, 1]²`` for one observation or a batch."""
+        """The actor's outputs in ``[-1, 1]`` (``action_dim`` of them) for one observation or a batch."""
         o = np.asarray(obs, dtype=np.float32)
         single = o.ndim == 1
         o = o.reshape(-1, o.shape[-1])
         if o.shape[1] != self.obs_dim:
-            raise ValueError(f"observations of {o.shape[1]} values; this policy (K = {self.k}) reads {self.obs_dim}")
+            fleet = f", M = {self.num_uavs}" if self.num_uavs != 1 else ""
+            alt = ", altitude control" if self.altitude_control else ""
+            raise ValueError(
+                f"observations of {o.shape[1]} values; this policy (K = {self.k}{fleet}{alt}) reads {self.obs_dim}"
+            )
         p, k2 = self.params, 2 * self.k
         s = o if self.information_enhancement else o[:, :-1]
         if self.dimension_spread:
@@ -104,7 +142,12 @@ class TD3Policy:
         return a[0] if single else a
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return to_env_action(self.normalized(obs), self.v_max)
+        if self.altitude_control and self.altitude_range is None:
+            raise ValueError(
+                "this policy chooses altitudes: set policy.altitude_range = (h_min, h_max), e.g. "
+                "from the env's spec (group.spec.altitude_range)"
+            )
+        return to_env_action(self.normalized(obs), self.v_max, self.altitude_range)
 
 
 def load_policy(path: str | os.PathLike[str]) -> TD3Policy:

@@ -19,6 +19,7 @@ __all__ = [
     "Description",
     "next_episode_seed",
     "info_to_dict",
+    "uav_info_to_dict",
     "metrics_to_dict",
 ]
 
@@ -39,6 +40,7 @@ _INFO_KEYS = (
     "energy",
     "steps",
     "served_total",
+    "uavs",
 )
 _METRIC_KEYS = tuple(f.name for f in pb.EpisodeMetrics.DESCRIPTOR.fields)
 
@@ -64,8 +66,27 @@ def _obs(buf: bytes, rows: int, obs_dim: int) -> np.ndarray:
     return a.reshape(rows, obs_dim).astype(np.float32, copy=True)
 
 
+def uav_info_to_dict(u: pb.UavInfo) -> dict[str, Any]:
+    """One ``UavInfo`` as a dict: ``x, y, altitude`` (m), ``hover_time`` (s), ``step_energy`` and
+    ``energy`` (J), ``served_now`` (the nodes it served in the step, int64 array) and
+    ``boundary_violation`` (its move was cancelled)."""
+    return {
+        "x": u.x,
+        "y": u.y,
+        "altitude": u.altitude,
+        "hover_time": u.hover_time,
+        "step_energy": u.step_energy,
+        "energy": u.energy,
+        "served_now": np.array(u.served_now, dtype=np.int64),
+        "boundary_violation": u.boundary_violation,
+    }
+
+
 def info_to_dict(info: pb.StepInfo) -> dict[str, Any]:
-    """A ``StepInfo`` as a dict: scalars as Python numbers, per-node fields as numpy arrays."""
+    """A ``StepInfo`` as a dict: scalars as Python numbers, per-node fields as numpy arrays, and
+    ``uavs`` a list with one :func:`uav_info_to_dict` per UAV of the lane (MODEL §8). With a fleet
+    the lane-level ``x, y`` are the first UAV's, ``snr_db``/``los`` each node's best link, and the
+    times, energies and violation flag the fleet's."""
     return {
         "x": info.x,
         "y": info.y,
@@ -81,6 +102,7 @@ def info_to_dict(info: pb.StepInfo) -> dict[str, Any]:
         "energy": info.energy,
         "steps": info.steps,
         "served_total": info.served_total,
+        "uavs": [uav_info_to_dict(u) for u in info.uavs],
     }
 
 
@@ -91,7 +113,13 @@ def metrics_to_dict(m: pb.EpisodeMetrics) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class GroupSpec:
-    """The ``EnvSpec`` of a group."""
+    """The ``EnvSpec`` of a group.
+
+    One lane's action holds ``action_dim`` values named ``action_names``, bounded by
+    ``action_low``/``action_high``: ``[theta, v]`` in the paper's model, and with a fleet of
+    ``num_uavs = M`` UAVs (and ``altitude_control``) ``[theta_m, v_m(, h_m)]`` for each UAV in turn
+    (MODEL §8). :attr:`altitude_range` is ``(h_min, h_max)`` with altitude control, else ``None``.
+    """
 
     protocol_version: int
     num_nodes: int
@@ -105,9 +133,34 @@ class GroupSpec:
     action_high: np.ndarray
     autoreset: bool
     autoreset_rule: str
+    num_uavs: int = 1
+    altitude_control: bool = False
+    action_dim: int = 2
+    action_names: tuple[str, ...] = ("theta", "v")
+
+    @property
+    def uav_action_dim(self) -> int:
+        """Action values per UAV: 2 (``theta, v``), or 3 with altitude control (``h``)."""
+        return 3 if self.altitude_control else 2
+
+    @property
+    def v_max(self) -> float:
+        """The speed bound ``v_max`` (m/s), as sent (float32)."""
+        return float(self.action_high[1])
+
+    @property
+    def altitude_range(self) -> tuple[float, float] | None:
+        """``(h_min, h_max)`` in m, as sent (float32 values), with altitude control; else ``None``."""
+        if not self.altitude_control:
+            return None
+        return float(self.action_low[2]), float(self.action_high[2])
 
     @classmethod
     def from_proto(cls, s: pb.EnvSpec) -> GroupSpec:
+        # A server from before MODEL §8 sends none of num_uavs, action_dim, action_names: one UAV.
+        num_uavs = s.num_uavs or 1
+        action_dim = s.action_dim or len(s.action_low)
+        action_names = tuple(s.action_names) or (("theta", "v") if action_dim == 2 else ())
         return cls(
             protocol_version=s.protocol_version,
             num_nodes=s.num_nodes,
@@ -121,6 +174,10 @@ class GroupSpec:
             action_high=np.array(s.action_high, dtype=np.float32),
             autoreset=s.autoreset == pb.AUTORESET_SAME_STEP,
             autoreset_rule=s.autoreset_rule,
+            num_uavs=num_uavs,
+            altitude_control=s.altitude_control,
+            action_dim=action_dim,
+            action_names=action_names,
         )
 
 
@@ -161,7 +218,9 @@ class Description:
     buildings: np.ndarray  # (n_buildings, 5): x0, y0, x1, y1, height (m)
     nodes: np.ndarray  # (K, 2): x, y (m)
     coverage_radius: float  # horizontal LoS coverage radius, m
-    lanes: list[dict[str, Any]]  # per lane: active, x, y, steps, seed
+    # Per lane: active, x, y (the first UAV's), steps, seed, and uavs: every UAV's
+    # {x, y, altitude} (m), in order (np.array(d) of [[u["x"], u["y"], u["altitude"]] ...] to plot).
+    lanes: list[dict[str, Any]]
 
     @property
     def area_side(self) -> float:
@@ -181,5 +240,15 @@ class Description:
                 scenario[fd.name] = getattr(r.scenario, fd.name)
         buildings = np.array([[b.x0, b.y0, b.x1, b.y1, b.height] for b in r.buildings], dtype=np.float64).reshape(-1, 5)
         nodes = np.array([[p.x, p.y] for p in r.nodes], dtype=np.float64).reshape(-1, 2)
-        lanes = [{"active": s.active, "x": s.x, "y": s.y, "steps": s.steps, "seed": s.seed} for s in r.lanes]
+        lanes = [
+            {
+                "active": s.active,
+                "x": s.x,
+                "y": s.y,
+                "steps": s.steps,
+                "seed": s.seed,
+                "uavs": [{"x": u.x, "y": u.y, "altitude": u.altitude} for u in s.uavs],
+            }
+            for s in r.lanes
+        ]
         return cls(GroupSpec.from_proto(r.spec), scenario, buildings, nodes, r.coverage_radius, lanes)

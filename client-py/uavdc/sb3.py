@@ -37,8 +37,8 @@ class UavdcVecEnv(VecEnv):
     Args:
         num_envs: lanes of the group.
         address, client, timeout, credentials, token, use_session: as for :class:`uavdc.UavdcVectorEnv`.
-        normalize_actions: act in ``[-1, 1]²`` per lane (SB3's recommendation for continuous
-            control), mapped as the trainer's actor maps its outputs.
+        normalize_actions: act in ``[-1, 1]^action_dim`` per lane (SB3's recommendation for
+            continuous control), mapped as the trainer's actor maps its outputs.
         **scenario: ``Scenario`` fields.
 
     ``seed(s)`` gives lane ``i`` the episode seed ``s + i`` at the next ``reset()``; without it

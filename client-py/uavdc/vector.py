@@ -9,16 +9,20 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .client import Client, GroupSpec
-from .env import _SEED_HIGH, _GroupEnv, to_env_action
+from .env import _SEED_HIGH, _GroupEnv
 
 __all__ = ["UavdcVectorEnv"]
 
 
 def _vector_info(info: dict[str, Any]) -> dict[str, Any]:
-    """``served_now`` varies in length between lanes: batch it as an object array of tuples."""
-    if "served_now" in info:
+    """``served_now`` varies in length between lanes: batch it as an object array of tuples; and
+    ``uavs`` as an object array holding each lane's tuple of per-UAV dicts."""
+    if "served_now" in info or "uavs" in info:
         info = dict(info)
-        info["served_now"] = tuple(int(i) for i in info["served_now"])
+        if "served_now" in info:
+            info["served_now"] = tuple(int(i) for i in info["served_now"])
+        if "uavs" in info:
+            info["uavs"] = tuple(info["uavs"])
     return info
 
 
@@ -32,14 +36,15 @@ class UavdcVectorEnv(_GroupEnv, VectorEnv):
     ``info["final_info"]`` (a vector info dict with ``metrics``, ``episode_seed``,
     ``next_episode_seed``, and with ``want_info`` the final step's details;
     ``info["_final_info"]`` the mask). With ``want_info``, per-node arrays are batched to
-    ``(num_envs, K)``, and ``served_now`` (its length varies) is an object array of tuples. The next episode's seed is
+    ``(num_envs, K)``, ``served_now`` (its length varies) is an object array of tuples and
+    ``uavs`` an object array of each lane's tuple of per-UAV dicts. The next episode's seed is
     :func:`uavdc.next_episode_seed` of the ended one.
 
     Args:
         num_envs: lanes of the group.
         address, client, timeout, credentials, token, use_session: as for :class:`uavdc.UavdcEnv`.
         want_info: also return the per-step details of every lane in ``info`` (bigger replies).
-        normalize_actions: act in ``[-1, 1]²`` per lane, as for :class:`uavdc.UavdcEnv`.
+        normalize_actions: act in ``[-1, 1]^action_dim`` per lane, as for :class:`uavdc.UavdcEnv`.
         **scenario: ``Scenario`` fields.
 
     ``reset(seed=s)`` gives lane ``i`` the seed ``s + i``; ``reset(seed=[s0, s1, ...])`` one seed per
@@ -138,9 +143,7 @@ class UavdcVectorEnv(_GroupEnv, VectorEnv):
         client. :meth:`step_wait` returns what :meth:`step` would."""
         if getattr(self, "_pending", None) is not None:
             raise RuntimeError("step_async() twice without step_wait()")
-        if self.normalize_actions:
-            actions = to_env_action(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 2), self.v_max)
-        self._pending = self.group.step_async(actions, want_info=self.want_info)
+        self._pending = self.group.step_async(self._env_actions(actions, self.num_envs), want_info=self.want_info)
 
     def step_wait(self):
         pending = getattr(self, "_pending", None)

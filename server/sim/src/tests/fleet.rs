@@ -135,7 +135,11 @@ fn a_fleet_run_is_bitwise_identical_run_to_run_and_a_lane_is_independent_of_its_
             bits.extend(out.obs.iter().map(|v| v.to_bits()));
             bits.extend(out.rewards.iter().map(|v| v.to_bits() as u32));
             bits.extend(out.infos.iter().map(|i| i.energy.to_bits() as u32));
-            lane2.push((a[18..27].to_vec(), out.obs[2 * 70..3 * 70].to_vec(), out.rewards[2]));
+            lane2.push((
+                a[18..27].to_vec(),
+                out.obs[2 * 70..3 * 70].to_vec(),
+                out.rewards[2],
+            ));
         }
         (bits, lane2)
     };
@@ -299,7 +303,10 @@ fn a_move_that_breaks_the_separation_is_cancelled_like_a_boundary_violation() {
     let near = |a: f64, b: f64| (a - b).abs() < 1e-9;
     lane.step(&w, &[pi, 4.0, 0.0, 8.0]);
     let i = lane.info();
-    assert!(near(i.uavs[0].x, 490.0) && near(i.uavs[1].x, 550.0), "{i:?}");
+    assert!(
+        near(i.uavs[0].x, 490.0) && near(i.uavs[1].x, 550.0),
+        "{i:?}"
+    );
     assert!(!i.boundary_violation);
     lane.step(&w, &[0.0, 4.0, 0.0, 8.0]);
     assert!(near(lane.info().uavs[0].x, 500.0));
@@ -485,5 +492,10 @@ fn fleet_settings_are_validated_by_name() {
         altitude: 55.0,
         ..fleet(1, true)
     };
-    assert!(low.validate().unwrap_err().to_string().contains("altitude:"));
+    assert!(
+        low.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("altitude:")
+    );
 }

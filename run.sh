@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The main job on the embedded default: installs what it needs, then a short TD3-TDCTM training
-# run (configs/quickstart.toml) against an env-server the trainer starts for you, the paper's
+# The main job on the embedded default: installs what it needs (scripts/setup.sh: the lean set-up,
+# only the libtorch the trainer links), then a short TD3-TDCTM training run
+# (configs/quickstart.toml) against an env-server the trainer starts for you, the paper's
 # 25-episode evaluation of the trained policy next to Scan, ACO, RRT, Greedy and the Oracle on the
 # same scenario and episodes, and the plots (learning curves, a trajectory).
 # Usage: ./run.sh [RUN_DIR]   (default: runs/quickstart-<date>-<time>)

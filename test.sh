@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The whole test suite, from a fresh machine: installs what it needs, then lints, Rust tests
-# (unit, property, determinism, end-to-end over real gRPC) and the Python client's tests against a
-# real env-server binary.
+# The whole test suite, from a fresh machine: installs what it needs (scripts/setup.sh --python:
+# the whole of PyTorch, which Stable-Baselines3 imports, and the Python client), then lints, Rust
+# tests (unit, property, determinism, end-to-end over real gRPC) and the Python client's tests
+# against a real env-server binary.
 set -euo pipefail
 cd "$(dirname "$0")"
 scripts/setup.sh --python

@@ -9,17 +9,32 @@ batch 256, K nodes, policy delay 2. Two modes:
   matrix products, float32 weights, losses and optimiser), and `torch.optim.Adam(fused=True)`: what a
   PyTorch user picks for bf16 training on a CPU.
 
-Prints one JSON line: {"updates_per_s": ..., "mode": ...}.
+Prints one JSON line: {"updates_per_s": ..., "mode": ...}. With `--check` it only checks that
+torch imports. Where it does not (the default set-up, `scripts/setup.sh`, installs only the
+libtorch that the trainer links, with which `import torch` fails), it says so on stderr and exits
+with status 3.
 """
 
 import argparse
 import contextlib
 import json
+import sys
 import time
 
-import torch
-import torch.nn as nn
-import torch.nn.functional as F
+try:
+    import torch
+    import torch.nn as nn
+    import torch.nn.functional as F
+except Exception as e:  # ImportError, or OSError/ValueError for a missing CUDA library
+    first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    print(
+        f"the PyTorch reference needs `import torch` in {sys.executable}, which fails ({first}). "
+        "`scripts/setup.sh --python` adds the rest of PyTorch 2.15.0 to .venv (the default set-up has "
+        "only the libtorch the trainer links); or give `trainer bench` --python PATH to a Python with "
+        "torch, or --no-pytorch.",
+        file=sys.stderr,
+    )
+    sys.exit(3)
 
 
 class Spread(nn.Module):
@@ -63,7 +78,10 @@ def main():
     p.add_argument("--hidden", type=int, default=400)
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--mode", choices=["eager", "autocast-fused"], default="eager")
+    p.add_argument("--check", action="store_true", help="only check that torch imports")
     a = p.parse_args()
+    if a.check:
+        return
     fused = a.mode == "autocast-fused"
 
     def amp():

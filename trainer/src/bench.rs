@@ -5,7 +5,7 @@
 //! Adam); the achieved GFLOP/s next to a 2048² matmul of the same precision on the same threads;
 //! and the share of a short real training run's wall-clock spent outside updates.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
@@ -221,18 +221,34 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Updates per second of the PyTorch reference in `mode` (`eager` or `autocast-fused`).
-fn pytorch(
-    python: &PathBuf,
-    mode: &str,
-    k: usize,
-    threads: i32,
-    seconds: f64,
-) -> anyhow::Result<f64> {
+/// Runs the PyTorch reference script with `args`; its output once it succeeded. The script exits
+/// with status 3 and says how to get torch where `import torch` fails (the default set-up).
+fn reference(python: &Path, args: &[&str]) -> anyhow::Result<std::process::Output> {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench/td3_update.py");
     let out = Command::new(python)
         .arg(&script)
-        .args([
+        .args(args)
+        .output()
+        .with_context(|| {
+            format!(
+                "cannot run {} {} for the PyTorch reference (`scripts/setup.sh --python` sets up .venv with PyTorch; or --python PATH, or --no-pytorch)",
+                python.display(),
+                script.display()
+            )
+        })?;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    match out.status.code() {
+        Some(0) => Ok(out),
+        Some(3) => bail!("{}", stderr.trim()),
+        _ => bail!("{} failed: {stderr}", script.display()),
+    }
+}
+
+/// Updates per second of the PyTorch reference in `mode` (`eager` or `autocast-fused`).
+fn pytorch(python: &Path, mode: &str, k: usize, threads: i32, seconds: f64) -> anyhow::Result<f64> {
+    let out = reference(
+        python,
+        &[
             "--k",
             &k.to_string(),
             "--threads",
@@ -241,16 +257,8 @@ fn pytorch(
             &seconds.to_string(),
             "--mode",
             mode,
-        ])
-        .output()
-        .with_context(|| format!("cannot run {} {}", python.display(), script.display()))?;
-    if !out.status.success() {
-        bail!(
-            "{} failed: {}",
-            script.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
+        ],
+    )?;
     let text = String::from_utf8_lossy(&out.stdout);
     let v: serde_json::Value =
         serde_json::from_str(text.trim()).with_context(|| format!("unexpected output: {text}"))?;
@@ -333,6 +341,10 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         .python
         .clone()
         .unwrap_or_else(|| PathBuf::from(".venv/bin/python"));
+    if !a.no_pytorch {
+        // Before our measurements, so that a Python without torch is reported at once.
+        reference(&python, &["--check"])?;
+    }
     let precisions = if a.precision.is_empty() {
         let mut v = vec![Precision::F32];
         match Precision::Bf16.check_supported() {

@@ -264,28 +264,20 @@ impl Policy for Scan {
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
-        let out: Vec<[f32; 2]> = {
-            let dim = obs.len() / lanes.len().max(1);
-            lanes
-                .iter()
-                .zip(obs.chunks_exact(dim))
-                .map(|(&lane, o)| {
-                    let (pos, _) = self.geo.read(o);
-                    let target = match self.paths.next(lane, pos, ARRIVED) {
-                        Some(w) => w,
-                        None => {
-                            // Track done but nodes left (a fading miss): fly it again, backwards.
-                            let mut back = self.track.clone();
-                            back.reverse();
-                            self.paths.set(lane, back);
-                            self.paths.next(lane, pos, ARRIVED).unwrap_or(pos)
-                        }
-                    };
-                    self.geo.towards(pos, target)
-                })
-                .collect()
-        };
-        out.into_iter().map(Vec::from).collect()
+        per_lane(lanes, obs, |lane, o| {
+            let (pos, _) = self.geo.read(o);
+            let target = match self.paths.next(lane, pos, ARRIVED) {
+                Some(w) => w,
+                None => {
+                    // Track done but nodes left (a fading miss): fly it again, backwards.
+                    let mut back = self.track.clone();
+                    back.reverse();
+                    self.paths.set(lane, back);
+                    self.paths.next(lane, pos, ARRIVED).unwrap_or(pos)
+                }
+            };
+            self.geo.towards(pos, target)
+        })
     }
 }
 
@@ -460,19 +452,11 @@ impl Policy for Aco {
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
-        let out: Vec<[f32; 2]> = {
-            let dim = obs.len() / lanes.len().max(1);
-            lanes
-                .iter()
-                .zip(obs.chunks_exact(dim))
-                .map(|(&lane, o)| {
-                    let (pos, _) = self.geo.read(o);
-                    let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
-                    self.geo.towards(pos, target)
-                })
-                .collect()
-        };
-        out.into_iter().map(Vec::from).collect()
+        per_lane(lanes, obs, |lane, o| {
+            let (pos, _) = self.geo.read(o);
+            let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
+            self.geo.towards(pos, target)
+        })
     }
 }
 
@@ -589,39 +573,33 @@ impl Policy for Rrt {
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
-        let out: Vec<[f32; 2]> = {
-            let dim = obs.len() / lanes.len().max(1);
-            let mut out = Vec::with_capacity(lanes.len());
-            for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
-                let (pos, served) = self.geo.read(o);
-                // A target served meanwhile (or reached) ends its leg; served nodes leave the order.
-                if self.target[lane].is_some_and(|t| served[t]) {
-                    self.target[lane] = None;
-                }
-                if self.target[lane].is_none()
-                    && let Some(next) = self.order.pop_unserved(lane, &served)
-                {
-                    let goal = self.geo.nodes[next];
-                    let (side, step) = (self.geo.side, self.geo.step);
-                    let path = rrt_path(
-                        pos,
-                        goal,
-                        side,
-                        step,
-                        &self.blocked,
-                        &self.cfg,
-                        &mut self.rng,
-                    );
-                    self.paths.set(lane, path);
-                    self.target[lane] = Some(next);
-                }
-                // At the node but not yet served (fading): wait there.
-                let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
-                out.push(self.geo.towards(pos, target));
+        per_lane(lanes, obs, |lane, o| {
+            let (pos, served) = self.geo.read(o);
+            // A target served meanwhile (or reached) ends its leg; served nodes leave the order.
+            if self.target[lane].is_some_and(|t| served[t]) {
+                self.target[lane] = None;
             }
-            out
-        };
-        out.into_iter().map(Vec::from).collect()
+            if self.target[lane].is_none()
+                && let Some(next) = self.order.pop_unserved(lane, &served)
+            {
+                let goal = self.geo.nodes[next];
+                let (side, step) = (self.geo.side, self.geo.step);
+                let path = rrt_path(
+                    pos,
+                    goal,
+                    side,
+                    step,
+                    &self.blocked,
+                    &self.cfg,
+                    &mut self.rng,
+                );
+                self.paths.set(lane, path);
+                self.target[lane] = Some(next);
+            }
+            // At the node but not yet served (fading): wait there.
+            let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
+            self.geo.towards(pos, target)
+        })
     }
 }
 
@@ -950,33 +928,27 @@ impl Policy for Oracle {
     /// a service) or costs more steps (a service came early); otherwise it keeps the current plan,
     /// so two plans of equal cost cannot take turns.
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
-        let out: Vec<[f32; 2]> = {
-            let dim = obs.len() / lanes.len().max(1);
-            let mut out = Vec::with_capacity(lanes.len());
-            for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
-                let (pos, served) = self.geo.read(o);
-                let todo: Vec<usize> = (0..served.len()).filter(|&k| !served[k]).collect();
-                if self.plans.len() <= lane {
-                    self.plans.resize(lane + 1, Vec::new());
-                }
-                let mut current = std::mem::take(&mut self.plans[lane]);
-                current.retain(|e| !served[e.0]);
-                // A point reached whose node fading refused stays the first point: wait there.
-                let fresh = self.plan(pos, &todo);
-                let cost = |pl: &[(usize, P2)]| {
-                    self.tour_cost(pos, &pl.iter().map(|e| e.1).collect::<Vec<_>>())
-                };
-                let keep = !current.is_empty()
-                    && self.covers_all(pos, &current, &todo)
-                    && cost(&current) <= cost(&fresh) + 1e-9;
-                let plan = if keep { current } else { fresh };
-                let goal = plan.first().map_or(pos, |e| e.1);
-                self.plans[lane] = plan;
-                out.push(self.geo.towards(pos, goal));
+        per_lane(lanes, obs, |lane, o| {
+            let (pos, served) = self.geo.read(o);
+            let todo: Vec<usize> = (0..served.len()).filter(|&k| !served[k]).collect();
+            if self.plans.len() <= lane {
+                self.plans.resize(lane + 1, Vec::new());
             }
-            out
-        };
-        out.into_iter().map(Vec::from).collect()
+            let mut current = std::mem::take(&mut self.plans[lane]);
+            current.retain(|e| !served[e.0]);
+            // A point reached whose node fading refused stays the first point: wait there.
+            let fresh = self.plan(pos, &todo);
+            let cost = |pl: &[(usize, P2)]| {
+                self.tour_cost(pos, &pl.iter().map(|e| e.1).collect::<Vec<_>>())
+            };
+            let keep = !current.is_empty()
+                && self.covers_all(pos, &current, &todo)
+                && cost(&current) <= cost(&fresh) + 1e-9;
+            let plan = if keep { current } else { fresh };
+            let goal = plan.first().map_or(pos, |e| e.1);
+            self.plans[lane] = plan;
+            self.geo.towards(pos, goal)
+        })
     }
 }
 
@@ -1002,28 +974,37 @@ impl Policy for Greedy {
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
-        let out: Vec<[f32; 2]> = {
-            let dim = obs.len() / lanes.len().max(1);
-            obs.chunks_exact(dim)
-                .map(|o| {
-                    let (pos, served) = self.geo.read(o);
-                    let nearest = self
-                        .geo
-                        .nodes
-                        .iter()
-                        .zip(&served)
-                        .filter(|(_, s)| !**s)
-                        .map(|(p, _)| *p)
-                        .min_by(|a, b| dist(pos, *a).total_cmp(&dist(pos, *b)));
-                    match nearest {
-                        Some(goal) => self.geo.towards(pos, goal),
-                        None => [0.0, 0.0],
-                    }
-                })
-                .collect()
-        };
-        out.into_iter().map(Vec::from).collect()
+        per_lane(lanes, obs, |_, o| {
+            let (pos, served) = self.geo.read(o);
+            let nearest = self
+                .geo
+                .nodes
+                .iter()
+                .zip(&served)
+                .filter(|(_, s)| !**s)
+                .map(|(p, _)| *p)
+                .min_by(|a, b| dist(pos, *a).total_cmp(&dist(pos, *b)));
+            match nearest {
+                Some(goal) => self.geo.towards(pos, goal),
+                None => [0.0, 0.0],
+            }
+        })
     }
+}
+
+/// One `[θ, v]` per lane from `f(lane, its observation)`, in order, as [`Policy::actions`]
+/// returns them.
+fn per_lane(
+    lanes: &[usize],
+    obs: &[f32],
+    mut f: impl FnMut(usize, &[f32]) -> [f32; 2],
+) -> Vec<Vec<f32>> {
+    let dim = obs.len() / lanes.len().max(1);
+    lanes
+        .iter()
+        .zip(obs.chunks_exact(dim))
+        .map(|(&lane, o)| f(lane, o).to_vec())
+        .collect()
 }
 
 /// The baselines by name, in the order the tables show them.

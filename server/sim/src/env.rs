@@ -317,7 +317,6 @@ impl Lane {
     /// current positions, UAV by UAV and node by node (MODEL §2; step order (2)).
     fn sense(&mut self, w: &World) {
         let ch = &w.channel;
-        self.covered.fill(false);
         for (u, uav) in self.uavs.iter().enumerate() {
             let h = uav.h;
             let h2 = h * h;
@@ -331,7 +330,9 @@ impl Lane {
                 let i = u * w.k + k;
                 self.los[i] = los;
                 self.snr[i] = snr;
-                self.covered[k] |= snr >= ch.threshold;
+                // The first UAV sets b_k, the others add theirs.
+                let covered = snr >= ch.threshold;
+                self.covered[k] = covered || (u > 0 && self.covered[k]);
             }
         }
     }
@@ -472,11 +473,13 @@ impl Lane {
                 }
             }
         }
+        // A node listed twice (only possible with several UAVs) is in adjacent slots.
         let must_choose = self.load.iter().any(|&l| l > cap)
-            || self
-                .candidates
-                .windows(2)
-                .any(|p| p[0] as usize % k == p[1] as usize % k);
+            || (self.uavs.len() > 1
+                && self
+                    .candidates
+                    .windows(2)
+                    .any(|p| p[0] as usize % k == p[1] as usize % k));
         if must_choose {
             let snr = &self.snr;
             self.candidates.sort_unstable_by(|&a, &b| {

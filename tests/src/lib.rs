@@ -1,7 +1,8 @@
 //! Helpers shared by the end-to-end tests: start a real server on `127.0.0.1:0`, connect a real
 //! gRPC client, and decode replies.
 //!
-//! Layout: [`TestServer`] (server + client), [`obs`] (unpack observations), [`scenario`].
+//! Layout: [`TestServer`] (server + client, and lockstep calls against the library's own lanes),
+//! [`obs`] (unpack observations), [`scenario`].
 
 use tonic::transport::Channel;
 use uavdc_proto::v1 as pb;
@@ -43,6 +44,59 @@ impl TestServer {
             .expect("client connects")
             .max_decoding_message_size(256 << 20)
             .max_encoding_message_size(256 << 20)
+    }
+
+    /// Resets every lane of group `id` over the wire and `local` (its [`local_twin`]) with `seeds`,
+    /// and checks that both give the same observations.
+    pub async fn reset_both(
+        &mut self,
+        id: u64,
+        local: &mut uavdc_sim::VecEnv,
+        seeds: &[u64],
+    ) -> pb::ResetResponse {
+        let r = self
+            .client
+            .reset(pb::ResetRequest {
+                group_id: id,
+                seeds: seeds.to_vec(),
+                ..Default::default()
+            })
+            .await
+            .expect("reset")
+            .into_inner();
+        let mut want = Vec::new();
+        local
+            .reset(None, seeds, &mut want, None)
+            .expect("local reset");
+        assert_eq!(obs(&r.obs), want, "reset observations");
+        r
+    }
+
+    /// Steps every lane of group `id` over the wire and `local` into `batch` with `actions`, and
+    /// checks that both give the same observation bits; returns the wire's reply for more checks.
+    pub async fn step_both(
+        &mut self,
+        id: u64,
+        local: &mut uavdc_sim::VecEnv,
+        actions: &[f32],
+        want_info: bool,
+        batch: &mut uavdc_sim::StepBatch,
+    ) -> pb::StepResponse {
+        let got = self
+            .client
+            .step(pb::StepRequest {
+                lanes: vec![],
+                group_id: id,
+                actions: actions.to_vec(),
+                want_info,
+            })
+            .await
+            .expect("step")
+            .into_inner();
+        local.step(actions, batch, want_info).expect("local step");
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&obs(&got.obs)), bits(&batch.obs), "step observations");
+        got
     }
 
     /// Creates a group and returns its id and spec.

@@ -6,7 +6,7 @@ use tonic::Code;
 use uavdc_proto::v1 as pb;
 use uavdc_server::{Limits, ServerConfig};
 use uavdc_sim::StepBatch;
-use uavdc_tests::{TestServer, local_twin, obs};
+use uavdc_tests::{TestServer, local_twin};
 
 /// Three UAVs with altitude control, 30 m apart at least, K = 15 on 600 m.
 fn fleet() -> pb::Scenario {
@@ -53,37 +53,13 @@ async fn a_fleet_over_the_wire_equals_the_library_with_every_uavs_info() {
     assert_eq!(spec.action_high[2], 200.0);
     assert_eq!(spec.observation[32].name, "h_1/h_max");
     let mut local = local_twin(&sc, 2);
-    let r = s
-        .client
-        .reset(pb::ResetRequest {
-            group_id: id,
-            seeds: vec![3, 4],
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    let mut want = Vec::new();
-    local.reset(None, &[3, 4], &mut want, None).unwrap();
-    assert_eq!(obs(&r.obs), want);
+    s.reset_both(id, &mut local, &[3, 4]).await;
     let mut batch = StepBatch::default();
     let mut ended = 0;
     for t in 0..120 {
-        let a = fleet_actions(t, 2);
         let got = s
-            .client
-            .step(pb::StepRequest {
-                lanes: vec![],
-                group_id: id,
-                actions: a.clone(),
-                want_info: true,
-            })
-            .await
-            .unwrap()
-            .into_inner();
-        local.step(&a, &mut batch, true).unwrap();
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&obs(&got.obs)), bits(&batch.obs), "step {t}");
+            .step_both(id, &mut local, &fleet_actions(t, 2), true, &mut batch)
+            .await;
         assert_eq!(got.rewards, batch.rewards);
         for (g, w) in got.infos.iter().zip(&batch.infos) {
             assert_eq!(g.uavs.len(), 3);
@@ -125,15 +101,7 @@ async fn bad_fleet_requests_are_refused_by_name_and_change_nothing() {
     let sc = fleet();
     let (id, _) = s.create(sc.clone(), 2).await;
     let mut local = local_twin(&sc, 2);
-    s.client
-        .reset(pb::ResetRequest {
-            group_id: id,
-            seeds: vec![1, 2],
-            ..Default::default()
-        })
-        .await
-        .unwrap();
-    local.reset(None, &[1, 2], &mut Vec::new(), None).unwrap();
+    s.reset_both(id, &mut local, &[1, 2]).await;
     let step = |actions: Vec<f32>| pb::StepRequest {
         lanes: vec![],
         group_id: id,
@@ -187,9 +155,7 @@ async fn bad_fleet_requests_are_refused_by_name_and_change_nothing() {
         e.message()
     );
     // None of it changed the group: the next good step equals the library's.
-    let a = fleet_actions(1, 2);
-    let got = s.client.step(step(a.clone())).await.unwrap().into_inner();
     let mut batch = StepBatch::default();
-    local.step(&a, &mut batch, false).unwrap();
-    assert_eq!(obs(&got.obs), batch.obs);
+    s.step_both(id, &mut local, &fleet_actions(1, 2), false, &mut batch)
+        .await;
 }

@@ -51,38 +51,14 @@ async fn the_wire_equals_the_library_bit_for_bit() {
     };
     let (id, spec) = s.create(sc.clone(), 4).await;
     let mut local = local_twin(&sc, 4);
-    let seeds = vec![5, 6, 7, 8];
-    let r = s
-        .client
-        .reset(pb::ResetRequest {
-            group_id: id,
-            seeds: seeds.clone(),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    let mut want = Vec::new();
-    local.reset(None, &seeds, &mut want, None).unwrap();
-    assert_eq!(obs(&r.obs), want);
+    s.reset_both(id, &mut local, &[5, 6, 7, 8]).await;
     let mut batch = StepBatch::default();
     let mut finished = 0;
     for t in 0..300 {
         let a = actions(t, 4);
         let got = s
-            .client
-            .step(pb::StepRequest {
-                lanes: vec![],
-                group_id: id,
-                actions: a.clone(),
-                want_info: t % 50 == 0,
-            })
-            .await
-            .unwrap()
-            .into_inner();
-        local.step(&a, &mut batch, t % 50 == 0).unwrap();
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&obs(&got.obs)), bits(&batch.obs), "step {t}");
+            .step_both(id, &mut local, &a, t % 50 == 0, &mut batch)
+            .await;
         assert_eq!(
             got.rewards.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
             batch
@@ -218,34 +194,10 @@ async fn large_groups_step_off_the_async_workers_with_the_same_bits() {
     let (id, _) = s.create(scenario(25), 128).await;
     let mut local = local_twin(&scenario(25), 128);
     let seeds: Vec<u64> = (0..128).collect();
-    let r = s
-        .client
-        .reset(pb::ResetRequest {
-            group_id: id,
-            seeds: seeds.clone(),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    let mut want = Vec::new();
-    local.reset(None, &seeds, &mut want, None).unwrap();
-    assert_eq!(obs(&r.obs), want);
+    s.reset_both(id, &mut local, &seeds).await;
     let mut batch = StepBatch::default();
     for t in 0..5 {
-        let a = actions(t, 128);
-        let got = s
-            .client
-            .step(pb::StepRequest {
-                lanes: vec![],
-                group_id: id,
-                actions: a.clone(),
-                want_info: false,
-            })
-            .await
-            .unwrap()
-            .into_inner();
-        local.step(&a, &mut batch, false).unwrap();
-        assert_eq!(obs(&got.obs), batch.obs);
+        s.step_both(id, &mut local, &actions(t, 128), false, &mut batch)
+            .await;
     }
 }

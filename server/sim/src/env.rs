@@ -186,8 +186,7 @@ pub struct Lane {
     load: Vec<u32>,
     /// The fleet's moves of the current step (scratch, reused).
     moves: Vec<Move>,
-    /// The last step's fleet hover time and step time.
-    last_hover: f64,
+    /// The last step's duration, δ_ft plus the fleet's hover time.
     last_step_time: f64,
 }
 
@@ -217,7 +216,6 @@ impl Lane {
             candidates: Vec::with_capacity(m * k),
             load: vec![0; m],
             moves: Vec::with_capacity(m),
-            last_hover: 0.0,
             last_step_time: 0.0,
         }
     }
@@ -308,7 +306,6 @@ impl Lane {
         self.served.fill(false);
         self.served_now.clear();
         self.served_by.clear();
-        self.last_hover = 0.0;
         self.last_step_time = 0.0;
         self.sense(world);
     }
@@ -403,7 +400,7 @@ impl Lane {
         // (3) Serve (MODEL §3, §8).
         self.serve(w);
         // (4) Hover until the slowest served node of the fleet has uploaded its file.
-        let hover = self.uavs.iter().fold(0.0, |h: f64, u| h.max(u.last_hover));
+        let hover = self.fleet_hover();
         let newly = self.served_now.len() as u32;
         self.served_count += newly;
         // (5) Pheromone, time, energy, step count.
@@ -425,7 +422,6 @@ impl Lane {
         self.elapsed += step_time;
         self.energy += step_energy;
         self.steps += 1;
-        self.last_hover = hover;
         self.last_step_time = step_time;
         // (6) The end, and the reward.
         let terminated = self.served_count as usize == w.k;
@@ -449,6 +445,11 @@ impl Lane {
             terminated,
             truncated,
         }
+    }
+
+    /// The fleet's hover time of the last step: its slowest UAV's (0 before the first step).
+    fn fleet_hover(&self) -> f64 {
+        self.uavs.iter().fold(0.0, |h: f64, u| h.max(u.last_hover))
     }
 
     /// Assigns covered, unserved nodes to UAVs: each node to at most one UAV, each UAV at most
@@ -586,7 +587,7 @@ impl Lane {
                 .collect(),
             los: (0..k).map(|n| self.los[best(n)]).collect(),
             served_now: self.served_now.clone(),
-            hover_time: self.last_hover,
+            hover_time: self.fleet_hover(),
             step_time: self.last_step_time,
             step_energy: self.uavs.iter().map(|u| u.last_energy).sum(),
             boundary_violation: self.uavs.iter().any(|u| u.last_violation),

@@ -9,8 +9,9 @@ use uavdc_tests::{TestServer, local_twin, obs, scenario};
 
 use crate::unary::actions;
 
+/// Checks that `r` was refused with `code` and a message containing `needle`.
 #[track_caller]
-fn refused<T: std::fmt::Debug>(
+pub(crate) fn refused<T: std::fmt::Debug>(
     r: Result<tonic::Response<T>, tonic::Status>,
     code: Code,
     needle: &str,
@@ -24,7 +25,7 @@ fn refused<T: std::fmt::Debug>(
     );
 }
 
-fn create(sc: pb::Scenario, lanes: u32) -> pb::CreateGroupRequest {
+pub(crate) fn create(sc: pb::Scenario, lanes: u32) -> pb::CreateGroupRequest {
     pb::CreateGroupRequest {
         scenario: Some(sc),
         num_lanes: lanes,
@@ -32,7 +33,7 @@ fn create(sc: pb::Scenario, lanes: u32) -> pb::CreateGroupRequest {
     }
 }
 
-fn step(id: u64, actions: Vec<f32>) -> pb::StepRequest {
+pub(crate) fn step(id: u64, actions: Vec<f32>) -> pb::StepRequest {
     pb::StepRequest {
         lanes: vec![],
         group_id: id,

@@ -8,6 +8,8 @@ use uavdc_server::{Limits, ServerConfig};
 use uavdc_sim::StepBatch;
 use uavdc_tests::{TestServer, local_twin};
 
+use crate::bad_input::{create, refused, step};
+
 /// Three UAVs with altitude control, 30 m apart at least, K = 15 on 600 m.
 fn fleet() -> pb::Scenario {
     pb::Scenario {
@@ -102,24 +104,8 @@ async fn bad_fleet_requests_are_refused_by_name_and_change_nothing() {
     let (id, _) = s.create(sc.clone(), 2).await;
     let mut local = local_twin(&sc, 2);
     s.reset_both(id, &mut local, &[1, 2]).await;
-    let step = |actions: Vec<f32>| pb::StepRequest {
-        lanes: vec![],
-        group_id: id,
-        actions,
-        want_info: false,
-    };
-    let refused =
-        |r: Result<tonic::Response<pb::StepResponse>, tonic::Status>, code: Code, needle: &str| {
-            let e = r.expect_err("refused");
-            assert_eq!(e.code(), code, "{}", e.message());
-            assert!(
-                e.message().contains(needle),
-                "{:?} lacks {needle:?}",
-                e.message()
-            );
-        };
     // Today's two values per lane, to a fleet: the count names the layout.
-    let r = s.client.step(step(vec![0.0, 1.0, 0.0, 1.0])).await;
+    let r = s.client.step(step(id, vec![0.0, 1.0, 0.0, 1.0])).await;
     refused(
         r,
         Code::InvalidArgument,
@@ -128,7 +114,7 @@ async fn bad_fleet_requests_are_refused_by_name_and_change_nothing() {
     // An altitude above h_max, in lane 1's second UAV.
     let mut a = fleet_actions(0, 2);
     a[9 + 5] = 250.0;
-    let r = s.client.step(step(a)).await;
+    let r = s.client.step(step(id, a)).await;
     refused(
         r,
         Code::InvalidArgument,
@@ -139,20 +125,10 @@ async fn bad_fleet_requests_are_refused_by_name_and_change_nothing() {
         num_uavs: Some(5),
         ..fleet()
     };
-    let e = s
-        .client
-        .create_group(pb::CreateGroupRequest {
-            scenario: Some(big),
-            num_lanes: 1,
-            autoreset: 0,
-        })
-        .await
-        .expect_err("over the limit");
-    assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
-    assert!(
-        e.message().contains("scenario.num_uavs") && e.message().contains("--max-uavs"),
-        "{}",
-        e.message()
+    refused(
+        s.client.create_group(create(big, 1)).await,
+        Code::ResourceExhausted,
+        "scenario.num_uavs: M = 5 exceeds 4 UAVs per lane (server limit --max-uavs)",
     );
     // None of it changed the group: the next good step equals the library's.
     let mut batch = StepBatch::default();

@@ -13,6 +13,21 @@
 //!   a covering tour over candidate points (generalised TSP with dynamic programming for the
 //!   points, 2-opt and or-opt for the order, nodes covered on the way dropped) and flies it.
 //!
+//! With a fleet (MODEL §8) every planner shares the work out between the UAVs, and with one UAV
+//! each flies exactly as above:
+//! - Scan cuts the area into M horizontal bands, each flown like the whole area's track, a band
+//!   to each UAV so that the longest flight to a band's start is shortest.
+//! - ACO and RRT split the ACO tour into M parts of balanced flight (route first, split second:
+//!   [`split_tour`]) and order each part again by ACO from its UAV's start; each UAV flies its
+//!   part, RRT dropping nodes any UAV served.
+//! - Greedy sends every UAV to the nearest unserved node no other UAV heads for
+//!   ([`distinct_goals`]).
+//! - The Oracle splits its node set the same way ([`split_tour`] over a 2-opt tour) and plans one
+//!   covering tour per UAV over its part, again at every step.
+//!
+//! With altitude control they hold the scenario's altitude (where every episode starts). None plans
+//! around `min_separation`: a move it cancels is tried again at the next step.
+//!
 //! All are seeded and deterministic; every parameter comes from [`BaselineConfig`].
 
 use rand::{RngExt, SeedableRng};
@@ -87,6 +102,13 @@ struct Geometry {
     step: f64,
     v_max: f64,
     flight_time: f64,
+    /// M, the UAVs of a lane.
+    uavs: usize,
+    /// Observation values per UAV: `x/D, y/D`, and `h/h_max` with altitude control.
+    stride: usize,
+    /// With altitude control, the altitude every UAV asks for: the scenario's `altitude`, where
+    /// each episode starts.
+    hold: Option<f32>,
 }
 
 impl Geometry {
@@ -97,17 +119,41 @@ impl Geometry {
             step: cfg.max_speed * cfg.flight_time,
             v_max: cfg.max_speed,
             flight_time: cfg.flight_time,
+            uavs: cfg.num_uavs.max(1) as usize,
+            stride: cfg.uav_obs_dim(),
+            hold: cfg.altitude_control.then_some(cfg.altitude as f32),
         }
     }
 
-    /// The UAV position and the served flags of a lane's observation.
-    fn read(&self, obs: &[f32]) -> (P2, Vec<bool>) {
+    /// Every UAV's position and the served flags of a lane's observation.
+    fn read(&self, obs: &[f32]) -> (Vec<P2>, Vec<bool>) {
         let k = self.nodes.len();
-        let pos = [
-            f64::from(obs[2 * k]) * self.side,
-            f64::from(obs[2 * k + 1]) * self.side,
-        ];
+        let pos = (0..self.uavs)
+            .map(|m| {
+                let i = 2 * k + m * self.stride;
+                [
+                    f64::from(obs[i]) * self.side,
+                    f64::from(obs[i + 1]) * self.side,
+                ]
+            })
+            .collect();
         (pos, obs[k..2 * k].iter().map(|&c| c > 0.5).collect())
+    }
+
+    /// Where the state of UAV `m` of `lane` is kept in the planners' per-UAV queues.
+    fn slot(&self, lane: usize, m: usize) -> usize {
+        lane * self.uavs + m
+    }
+
+    /// A lane's action from every UAV's `[θ, v]`, each followed by the held altitude with
+    /// altitude control.
+    fn action(&self, moves: &[[f32; 2]]) -> Vec<f32> {
+        let mut a = Vec::with_capacity(moves.len() * 3);
+        for &[theta, v] in moves {
+            a.extend([theta, v]);
+            a.extend(self.hold);
+        }
+        a
     }
 
     /// `[θ, v]` towards `to`, landing on it when it is within one move.
@@ -123,24 +169,25 @@ impl Geometry {
     }
 }
 
-/// Per-lane waypoint queues, shared by the planners that fly fixed paths.
+/// Per-UAV waypoint queues (indexed by [`Geometry::slot`]), shared by the planners that fly
+/// fixed paths.
 #[derive(Clone, Debug, Default)]
 struct Waypoints {
-    lanes: Vec<Vec<P2>>,
+    slots: Vec<Vec<P2>>,
 }
 
 impl Waypoints {
-    fn set(&mut self, lane: usize, path: Vec<P2>) {
-        if self.lanes.len() <= lane {
-            self.lanes.resize(lane + 1, Vec::new());
+    fn set(&mut self, slot: usize, path: Vec<P2>) {
+        if self.slots.len() <= slot {
+            self.slots.resize(slot + 1, Vec::new());
         }
         // Stored reversed: the next waypoint is the last element.
-        self.lanes[lane] = path.into_iter().rev().collect();
+        self.slots[slot] = path.into_iter().rev().collect();
     }
 
     /// The next waypoint after dropping those already reached (within `tol`).
-    fn next(&mut self, lane: usize, pos: P2, tol: f64) -> Option<P2> {
-        let q = self.lanes.get_mut(lane)?;
+    fn next(&mut self, slot: usize, pos: P2, tol: f64) -> Option<P2> {
+        let q = self.slots.get_mut(slot)?;
         while let Some(&w) = q.last() {
             if dist(w, pos) <= tol {
                 q.pop();
@@ -152,13 +199,14 @@ impl Waypoints {
     }
 }
 
-/// Per-lane visiting orders from ACO, shared by the planners that drop served nodes.
+/// Per-UAV visiting orders from ACO (indexed by [`Geometry::slot`]), shared by the planners that
+/// drop served nodes.
 #[derive(Debug)]
 struct VisitOrder {
     cfg: BaselineConfig,
     rng: ChaCha8Rng,
-    /// Per lane: the nodes left to visit, next one last.
-    lanes: Vec<Vec<usize>>,
+    /// Per UAV: the nodes left to visit, next one last.
+    slots: Vec<Vec<usize>>,
 }
 
 impl VisitOrder {
@@ -166,23 +214,43 @@ impl VisitOrder {
         Self {
             cfg: cfg.clone(),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
-            lanes: Vec::new(),
+            slots: Vec::new(),
         }
     }
 
-    /// Plans a lane's order: the ACO tour over `nodes` from `pos`.
-    fn plan(&mut self, lane: usize, pos: P2, nodes: &[P2]) -> Vec<usize> {
-        if self.lanes.len() <= lane {
-            self.lanes.resize(lane + 1, Vec::new());
+    /// Plans the orders of a lane's UAVs, which start at `starts`: one UAV flies the ACO tour
+    /// over `nodes`; a fleet splits that tour ([`split_tour`]) and each UAV flies the ACO tour of
+    /// its part from its own start. Returns every UAV's order.
+    fn plan(&mut self, lane: usize, starts: &[P2], nodes: &[P2]) -> Vec<Vec<usize>> {
+        let m = starts.len();
+        let tour = aco_tour(starts[0], nodes, &self.cfg, &mut self.rng);
+        let parts = if m == 1 {
+            vec![tour]
+        } else {
+            split_tour(starts, nodes, &tour)
+                .into_iter()
+                .zip(starts)
+                .map(|(part, &start)| {
+                    let pts: Vec<P2> = part.iter().map(|&i| nodes[i]).collect();
+                    aco_tour(start, &pts, &self.cfg, &mut self.rng)
+                        .into_iter()
+                        .map(|j| part[j])
+                        .collect()
+                })
+                .collect()
+        };
+        if self.slots.len() < (lane + 1) * m {
+            self.slots.resize((lane + 1) * m, Vec::new());
         }
-        let order = aco_tour(pos, nodes, &self.cfg, &mut self.rng);
-        self.lanes[lane] = order.iter().rev().copied().collect();
-        order
+        for (u, order) in parts.iter().enumerate() {
+            self.slots[lane * m + u] = order.iter().rev().copied().collect();
+        }
+        parts
     }
 
-    /// The next node of a lane's order that is not served yet (served ones are dropped).
-    fn next_unserved(&mut self, lane: usize, served: &[bool]) -> Option<usize> {
-        let order = self.lanes.get_mut(lane)?;
+    /// The next node of a UAV's order that is not served yet (served ones are dropped).
+    fn next_unserved(&mut self, slot: usize, served: &[bool]) -> Option<usize> {
+        let order = self.slots.get_mut(slot)?;
         while order.last().is_some_and(|&k| served[k]) {
             order.pop();
         }
@@ -190,11 +258,132 @@ impl VisitOrder {
     }
 
     /// Removes and returns that node.
-    fn pop_unserved(&mut self, lane: usize, served: &[bool]) -> Option<usize> {
-        let next = self.next_unserved(lane, served)?;
-        self.lanes[lane].pop();
+    fn pop_unserved(&mut self, slot: usize, served: &[bool]) -> Option<usize> {
+        let next = self.next_unserved(slot, served)?;
+        self.slots[slot].pop();
         Some(next)
     }
+}
+
+/// The most UAVs whose every order [`split_tour`] and the band assignment of [`Scan`] try; larger
+/// fleets take one order chosen greedily.
+const MAX_PERMUTED: usize = 6;
+
+/// Every permutation of `0..m`, in lexicographic order.
+fn permutations(m: usize) -> Vec<Vec<usize>> {
+    let mut p: Vec<usize> = (0..m).collect();
+    let mut out = vec![p.clone()];
+    while let Some(i) = (1..m).rev().find(|&i| p[i - 1] < p[i]) {
+        let j = (i..m).rev().find(|&j| p[j] > p[i - 1]).unwrap_or(i);
+        p.swap(i - 1, j);
+        p[i..].reverse();
+        out.push(p.clone());
+    }
+    out
+}
+
+/// Splits the open tour `order` over `pts` into one contiguous part per UAV (an mTSP heuristic:
+/// route first, split second). A UAV flies from its start in `starts` to the nearer end of its
+/// part and along it; the split and the UAVs' order along the tour are those whose longest such
+/// flight is shortest (dynamic programming over the cuts, for every order of up to
+/// [`MAX_PERMUTED`] UAVs; a larger fleet in the order of the tour position of each UAV's nearest
+/// node). Returns each UAV's part, in flying order from the end it reaches first; a part may be
+/// empty. With one UAV the part is `order`.
+pub fn split_tour(starts: &[P2], pts: &[P2], order: &[usize]) -> Vec<Vec<usize>> {
+    let (m, n) = (starts.len(), order.len());
+    if m <= 1 {
+        return vec![order.to_vec(); m];
+    }
+    // prefix[i]: the tour's length from order[0] to order[i].
+    let mut prefix = vec![0.0; n];
+    for i in 1..n {
+        prefix[i] = prefix[i - 1] + dist(pts[order[i - 1]], pts[order[i]]);
+    }
+    // UAV u over order[i..j].
+    let flight = |u: usize, i: usize, j: usize| {
+        if i == j {
+            0.0
+        } else {
+            prefix[j - 1] - prefix[i]
+                + dist(starts[u], pts[order[i]]).min(dist(starts[u], pts[order[j - 1]]))
+        }
+    };
+    let orders = if m <= MAX_PERMUTED {
+        permutations(m)
+    } else {
+        let nearest = |u: usize| {
+            (0..n)
+                .min_by(|&a, &b| {
+                    dist(starts[u], pts[order[a]]).total_cmp(&dist(starts[u], pts[order[b]]))
+                })
+                .unwrap_or(0)
+        };
+        let mut by_tour: Vec<usize> = (0..m).collect();
+        by_tour.sort_by_key(|&u| nearest(u));
+        vec![by_tour]
+    };
+    let mut best: Option<(f64, Vec<usize>, Vec<usize>)> = None;
+    for uavs in orders {
+        // f[t][j]: the shortest longest flight of the first t UAVs over order[..j]; cut[t][j]
+        // where the t-th one's part starts.
+        let mut f = vec![vec![f64::INFINITY; n + 1]; m + 1];
+        let mut cut = vec![vec![0; n + 1]; m + 1];
+        f[0][0] = 0.0;
+        for t in 0..m {
+            for j in 0..=n {
+                for i in 0..=j {
+                    let c = f[t][i].max(flight(uavs[t], i, j));
+                    if c < f[t + 1][j] {
+                        f[t + 1][j] = c;
+                        cut[t + 1][j] = i;
+                    }
+                }
+            }
+        }
+        if best.as_ref().is_none_or(|b| f[m][n] < b.0) {
+            let mut cuts = vec![n; m + 1];
+            for t in (1..=m).rev() {
+                cuts[t - 1] = cut[t][cuts[t]];
+            }
+            best = Some((f[m][n], uavs, cuts));
+        }
+    }
+    let mut parts = vec![Vec::new(); m];
+    if let Some((_, uavs, cuts)) = best {
+        for (t, &u) in uavs.iter().enumerate() {
+            let mut part = order[cuts[t]..cuts[t + 1]].to_vec();
+            if let (Some(&a), Some(&b)) = (part.first(), part.last())
+                && dist(starts[u], pts[b]) < dist(starts[u], pts[a])
+            {
+                part.reverse();
+            }
+            parts[u] = part;
+        }
+    }
+    parts
+}
+
+/// Every UAV's goal for greedy flight: the pair of UAV and unserved node closest together is taken
+/// first (ties: lower node, then lower UAV), then the closest of the rest, until every UAV has a
+/// node or none is left (a UAV without one gets `None`). With one UAV: its nearest unserved node.
+pub fn distinct_goals(pos: &[P2], nodes: &[P2], served: &[bool]) -> Vec<Option<usize>> {
+    let mut goals = vec![None; pos.len()];
+    let mut taken = served.to_vec();
+    for _ in 0..pos.len() {
+        let mut best: Option<(f64, usize, usize)> = None;
+        for (k, q) in nodes.iter().enumerate().filter(|(k, _)| !taken[*k]) {
+            for (u, p) in pos.iter().enumerate().filter(|(u, _)| goals[*u].is_none()) {
+                let d = dist(*p, *q);
+                if best.is_none_or(|b| d < b.0) {
+                    best = Some((d, u, k));
+                }
+            }
+        }
+        let Some((_, u, k)) = best else { break };
+        goals[u] = Some(k);
+        taken[k] = true;
+    }
+    goals
 }
 
 /// Arrival tolerance: the observation carries positions as f32 fractions of the side.
@@ -203,29 +392,85 @@ const ARRIVED: f64 = 0.05;
 /// How far inside the border the scan track turns, m.
 const EDGE: f64 = 0.5;
 
-/// The lawn-mower scan (MODEL §6).
+/// The lawn-mower scan (MODEL §6); a fleet flies one band of the area per UAV.
 #[derive(Debug)]
 pub struct Scan {
     geo: Geometry,
-    track: Vec<P2>,
+    /// Per band (M of them, bottom to top): its track.
+    bands: Vec<Vec<P2>>,
+    /// Per UAV ([`Geometry::slot`]): the band it flies.
+    band_of: Vec<usize>,
     paths: Waypoints,
 }
 
 impl Scan {
-    /// The track for `cfg`: an even number of horizontal strips at most `scan_spacing · r` apart,
-    /// r the LoS coverage radius at the altitude.
+    /// The tracks for `cfg`: the area cut into `num_uavs` horizontal bands of equal height, each
+    /// with an even number of strips at most `scan_spacing · r` apart, r the LoS coverage radius
+    /// at the altitude (one band: the whole area).
     pub fn new(cfg: &ScenarioConfig, world: &World, b: &BaselineConfig) -> Self {
         let geo = Geometry::new(cfg, world);
+        let spacing = b.scan_spacing * world.coverage_radius();
+        let (side, m) = (cfg.area_side, geo.uavs);
+        let bands = (0..m)
+            .map(|i| {
+                let edge = |i: usize| {
+                    if i == m {
+                        side
+                    } else {
+                        i as f64 * side / m as f64
+                    }
+                };
+                scan_band(side, edge(i), edge(i + 1), spacing)
+            })
+            .collect();
         Self {
-            track: scan_track(cfg.area_side, b.scan_spacing * world.coverage_radius()),
             geo,
+            bands,
+            band_of: Vec::new(),
             paths: Waypoints::default(),
         }
     }
 
-    /// The track's corner points.
+    /// The track of the first band: the whole area's with one UAV.
     pub fn track(&self) -> &[P2] {
-        &self.track
+        &self.bands[0]
+    }
+
+    /// Every band's track, bottom to top.
+    pub fn bands(&self) -> &[Vec<P2>] {
+        &self.bands
+    }
+
+    /// Which band each UAV flies from `starts`: the assignment whose longest flight from a start
+    /// to its band's first corner is shortest (every assignment for up to [`MAX_PERMUTED`] UAVs;
+    /// a larger fleet takes the bands in the order of its UAVs' starts from the bottom).
+    pub fn assign(&self, starts: &[P2]) -> Vec<usize> {
+        let m = starts.len();
+        let approach = |u: usize, band: usize| dist(starts[u], self.bands[band][0]);
+        if m > MAX_PERMUTED {
+            let mut by_y: Vec<usize> = (0..m).collect();
+            by_y.sort_by(|&a, &b| starts[a][1].total_cmp(&starts[b][1]));
+            let mut band_of = vec![0; m];
+            for (band, u) in by_y.into_iter().enumerate() {
+                band_of[u] = band;
+            }
+            return band_of;
+        }
+        let longest = |p: &[usize]| {
+            p.iter()
+                .enumerate()
+                .map(|(u, &band)| approach(u, band))
+                .fold(0.0, f64::max)
+        };
+        let mut best = (0..m).collect::<Vec<_>>();
+        let mut best_len = longest(&best);
+        for p in permutations(m) {
+            let len = longest(&p);
+            if len < best_len {
+                (best, best_len) = (p, len);
+            }
+        }
+        best
     }
 }
 
@@ -233,7 +478,12 @@ impl Scan {
 /// within `spacing / 2` of the track), starting at the lower-left corner and ending at the
 /// upper-left one.
 pub fn scan_track(side: f64, spacing: f64) -> Vec<P2> {
-    let mut n = (side / spacing.max(1e-6)).ceil().max(1.0) as usize;
+    scan_band(side, 0.0, side, spacing)
+}
+
+/// The boustrophedon of [`scan_track`] over the band `[0, side] × [y0, y1]`.
+pub fn scan_band(side: f64, y0: f64, y1: f64, spacing: f64) -> Vec<P2> {
+    let mut n = ((y1 - y0) / spacing.max(1e-6)).ceil().max(1.0) as usize;
     if n % 2 == 1 {
         n += 1;
     }
@@ -242,7 +492,7 @@ pub fn scan_track(side: f64, spacing: f64) -> Vec<P2> {
     let (lo, hi) = (EDGE.min(side / 2.0), (side - EDGE).max(side / 2.0));
     let mut pts = Vec::with_capacity(2 * n);
     for i in 0..n {
-        let y = (i as f64 + 0.5) * side / n as f64;
+        let y = y0 + (i as f64 + 0.5) * (y1 - y0) / n as f64;
         if i % 2 == 0 {
             pts.push([lo, y]);
             pts.push([hi, y]);
@@ -259,24 +509,38 @@ impl Policy for Scan {
         "scan".into()
     }
 
-    fn start_episode(&mut self, lane: usize, _obs: &[f32]) {
-        self.paths.set(lane, self.track.clone());
+    fn start_episode(&mut self, lane: usize, obs: &[f32]) {
+        let (starts, _) = self.geo.read(obs);
+        let m = self.geo.uavs;
+        if self.band_of.len() < (lane + 1) * m {
+            self.band_of.resize((lane + 1) * m, 0);
+        }
+        for (u, band) in self.assign(&starts).into_iter().enumerate() {
+            let slot = self.geo.slot(lane, u);
+            self.band_of[slot] = band;
+            self.paths.set(slot, self.bands[band].clone());
+        }
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
         per_lane(lanes, obs, |lane, o| {
             let (pos, _) = self.geo.read(o);
-            let target = match self.paths.next(lane, pos, ARRIVED) {
-                Some(w) => w,
-                None => {
-                    // Track done but nodes left (a fading miss): fly it again, backwards.
-                    let mut back = self.track.clone();
-                    back.reverse();
-                    self.paths.set(lane, back);
-                    self.paths.next(lane, pos, ARRIVED).unwrap_or(pos)
-                }
-            };
-            self.geo.towards(pos, target)
+            let mut moves = Vec::with_capacity(pos.len());
+            for (u, &p) in pos.iter().enumerate() {
+                let slot = self.geo.slot(lane, u);
+                let target = match self.paths.next(slot, p, ARRIVED) {
+                    Some(w) => w,
+                    None => {
+                        // Track done but nodes left (a fading miss): fly it again, backwards.
+                        let mut back = self.bands[self.band_of[slot]].clone();
+                        back.reverse();
+                        self.paths.set(slot, back);
+                        self.paths.next(slot, p, ARRIVED).unwrap_or(p)
+                    }
+                };
+                moves.push(self.geo.towards(p, target));
+            }
+            self.geo.action(&moves)
         })
     }
 }
@@ -445,17 +709,26 @@ impl Policy for Aco {
     }
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
-        let (pos, _) = self.geo.read(obs);
-        let order = self.order.plan(lane, pos, &self.geo.nodes);
-        self.paths
-            .set(lane, order.iter().map(|&i| self.geo.nodes[i]).collect());
+        let (starts, _) = self.geo.read(obs);
+        let orders = self.order.plan(lane, &starts, &self.geo.nodes);
+        for (u, order) in orders.iter().enumerate() {
+            let path = order.iter().map(|&i| self.geo.nodes[i]).collect();
+            self.paths.set(self.geo.slot(lane, u), path);
+        }
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
         per_lane(lanes, obs, |lane, o| {
             let (pos, _) = self.geo.read(o);
-            let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
-            self.geo.towards(pos, target)
+            let mut moves = Vec::with_capacity(pos.len());
+            for (u, &p) in pos.iter().enumerate() {
+                let target = self
+                    .paths
+                    .next(self.geo.slot(lane, u), p, ARRIVED)
+                    .unwrap_or(p);
+                moves.push(self.geo.towards(p, target));
+            }
+            self.geo.action(&moves)
         })
     }
 }
@@ -532,7 +805,7 @@ pub struct Rrt {
     rng: ChaCha8Rng,
     blocked: Vec<[f64; 4]>,
     order: VisitOrder,
-    /// Per lane: the current leg's target node.
+    /// Per UAV ([`Geometry::slot`]): the current leg's target node.
     target: Vec<Option<usize>>,
     paths: Waypoints,
 }
@@ -564,41 +837,43 @@ impl Policy for Rrt {
     }
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
-        let (pos, _) = self.geo.read(obs);
-        if self.target.len() <= lane {
-            self.target.resize(lane + 1, None);
+        let (starts, _) = self.geo.read(obs);
+        let m = self.geo.uavs;
+        if self.target.len() < (lane + 1) * m {
+            self.target.resize((lane + 1) * m, None);
         }
-        self.order.plan(lane, pos, &self.geo.nodes);
-        self.target[lane] = None;
+        self.order.plan(lane, &starts, &self.geo.nodes);
+        for u in 0..m {
+            self.target[self.geo.slot(lane, u)] = None;
+        }
     }
 
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
         per_lane(lanes, obs, |lane, o| {
             let (pos, served) = self.geo.read(o);
-            // A target served meanwhile (or reached) ends its leg; served nodes leave the order.
-            if self.target[lane].is_some_and(|t| served[t]) {
-                self.target[lane] = None;
+            let mut moves = Vec::with_capacity(pos.len());
+            for (u, &p) in pos.iter().enumerate() {
+                let slot = self.geo.slot(lane, u);
+                // A target served meanwhile (by any UAV, or reached) ends its leg; served nodes
+                // leave the order.
+                if self.target[slot].is_some_and(|t| served[t]) {
+                    self.target[slot] = None;
+                }
+                if self.target[slot].is_none()
+                    && let Some(next) = self.order.pop_unserved(slot, &served)
+                {
+                    let goal = self.geo.nodes[next];
+                    let (side, step) = (self.geo.side, self.geo.step);
+                    let path =
+                        rrt_path(p, goal, side, step, &self.blocked, &self.cfg, &mut self.rng);
+                    self.paths.set(slot, path);
+                    self.target[slot] = Some(next);
+                }
+                // At the node but not yet served (fading): wait there.
+                let target = self.paths.next(slot, p, ARRIVED).unwrap_or(p);
+                moves.push(self.geo.towards(p, target));
             }
-            if self.target[lane].is_none()
-                && let Some(next) = self.order.pop_unserved(lane, &served)
-            {
-                let goal = self.geo.nodes[next];
-                let (side, step) = (self.geo.side, self.geo.step);
-                let path = rrt_path(
-                    pos,
-                    goal,
-                    side,
-                    step,
-                    &self.blocked,
-                    &self.cfg,
-                    &mut self.rng,
-                );
-                self.paths.set(lane, path);
-                self.target[lane] = Some(next);
-            }
-            // At the node but not yet served (fading): wait there.
-            let target = self.paths.next(lane, pos, ARRIVED).unwrap_or(pos);
-            self.geo.towards(pos, target)
+            self.geo.action(&moves)
         })
     }
 }
@@ -619,6 +894,10 @@ impl Policy for Rrt {
 ///
 /// It flies the tour and plans again at every step, from where the UAV is, over the nodes still
 /// unserved (a service refused by fading, or one that came early, re-shapes the rest).
+///
+/// A fleet shares the nodes out at the start of an episode: the 2-opt tour from UAV 1's start,
+/// split by [`split_tour`]; each UAV then plans and flies its own part as above (a node another
+/// UAV served on its way leaves every plan).
 #[derive(Debug)]
 pub struct Oracle {
     geo: Geometry,
@@ -630,7 +909,9 @@ pub struct Oracle {
     /// Per node: the candidate points the planner chooses from (a coarser subset of its region).
     candidates: Vec<Vec<usize>>,
     rounds: usize,
-    /// Per lane: the tour being flown, (node, point) pairs.
+    /// Per UAV ([`Geometry::slot`]): the nodes it is to serve (every node with one UAV).
+    parts: Vec<Vec<usize>>,
+    /// Per UAV: the tour being flown, (node, point) pairs.
     plans: Vec<Vec<(usize, P2)>>,
 }
 
@@ -681,6 +962,7 @@ impl Oracle {
             covers,
             candidates,
             rounds: b.oracle_rounds,
+            parts: Vec::new(),
             plans: Vec::new(),
         }
     }
@@ -864,6 +1146,31 @@ impl Oracle {
         }
     }
 
+    /// The move of the UAV in `slot` at `pos`: it plans its tour again over its part's unserved
+    /// nodes and takes the new plan when the rest of the current one no longer covers them
+    /// (fading refused a service) or costs more steps (a service came early); otherwise it keeps
+    /// the current plan, so two plans of equal cost cannot take turns.
+    fn fly(&mut self, slot: usize, pos: P2, served: &[bool]) -> [f32; 2] {
+        let todo: Vec<usize> = self.parts[slot]
+            .iter()
+            .copied()
+            .filter(|&k| !served[k])
+            .collect();
+        let mut current = std::mem::take(&mut self.plans[slot]);
+        current.retain(|e| !served[e.0]);
+        // A point reached whose node fading refused stays the first point: wait there.
+        let fresh = self.plan(pos, &todo);
+        let cost =
+            |pl: &[(usize, P2)]| self.tour_cost(pos, &pl.iter().map(|e| e.1).collect::<Vec<_>>());
+        let keep = !current.is_empty()
+            && self.covers_all(pos, &current, &todo)
+            && cost(&current) <= cost(&fresh) + 1e-9;
+        let plan = if keep { current } else { fresh };
+        let goal = plan.first().map_or(pos, |e| e.1);
+        self.plans[slot] = plan;
+        self.geo.towards(pos, goal)
+    }
+
     /// Plans the tour from `start` over the nodes `todo`.
     fn plan(&self, start: P2, todo: &[usize]) -> Vec<(usize, P2)> {
         let k = todo.len();
@@ -916,44 +1223,50 @@ impl Policy for Oracle {
         "oracle".into()
     }
 
-    fn start_episode(&mut self, lane: usize, _obs: &[f32]) {
-        if self.plans.len() <= lane {
-            self.plans.resize(lane + 1, Vec::new());
+    fn start_episode(&mut self, lane: usize, obs: &[f32]) {
+        let (starts, _) = self.geo.read(obs);
+        let m = self.geo.uavs;
+        if self.plans.len() < (lane + 1) * m {
+            self.plans.resize((lane + 1) * m, Vec::new());
+            self.parts.resize((lane + 1) * m, Vec::new());
         }
-        self.plans[lane].clear();
+        let nodes = &self.geo.nodes;
+        let parts = if m == 1 {
+            vec![(0..nodes.len()).collect()]
+        } else {
+            let mut tour = nearest_neighbour_tour(starts[0], nodes);
+            two_opt(starts[0], nodes, &mut tour);
+            split_tour(&starts, nodes, &tour)
+        };
+        for (u, part) in parts.into_iter().enumerate() {
+            let slot = self.geo.slot(lane, u);
+            self.plans[slot].clear();
+            self.parts[slot] = part;
+        }
     }
 
-    /// Every step plans the tour again from where the UAV is over the nodes still unserved, and
-    /// takes the new plan when the rest of the current one no longer covers them (fading refused
-    /// a service) or costs more steps (a service came early); otherwise it keeps the current plan,
-    /// so two plans of equal cost cannot take turns.
+    /// Every step each UAV plans again ([`Oracle::fly`]).
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
         per_lane(lanes, obs, |lane, o| {
             let (pos, served) = self.geo.read(o);
-            let todo: Vec<usize> = (0..served.len()).filter(|&k| !served[k]).collect();
-            if self.plans.len() <= lane {
-                self.plans.resize(lane + 1, Vec::new());
+            let mut moves = Vec::with_capacity(pos.len());
+            for (u, &p) in pos.iter().enumerate() {
+                let slot = self.geo.slot(lane, u);
+                if self.plans.len() <= slot {
+                    // A lane that started no episode: every node is the UAV's.
+                    self.plans.resize(slot + 1, Vec::new());
+                    self.parts.resize(slot + 1, (0..served.len()).collect());
+                }
+                moves.push(self.fly(slot, p, &served));
             }
-            let mut current = std::mem::take(&mut self.plans[lane]);
-            current.retain(|e| !served[e.0]);
-            // A point reached whose node fading refused stays the first point: wait there.
-            let fresh = self.plan(pos, &todo);
-            let cost = |pl: &[(usize, P2)]| {
-                self.tour_cost(pos, &pl.iter().map(|e| e.1).collect::<Vec<_>>())
-            };
-            let keep = !current.is_empty()
-                && self.covers_all(pos, &current, &todo)
-                && cost(&current) <= cost(&fresh) + 1e-9;
-            let plan = if keep { current } else { fresh };
-            let goal = plan.first().map_or(pos, |e| e.1);
-            self.plans[lane] = plan;
-            self.geo.towards(pos, goal)
+            self.geo.action(&moves)
         })
     }
 }
 
 /// Greedy flight: at every step, towards the nearest node not yet served, at up to v_max,
-/// landing on it; hovers once every node is served. Knows the node positions only.
+/// landing on it; hovers once every node is served. Knows the node positions only. A fleet's UAVs
+/// head for distinct nodes ([`distinct_goals`]); one left without a node hovers.
 #[derive(Debug)]
 pub struct Greedy {
     geo: Geometry,
@@ -976,34 +1289,31 @@ impl Policy for Greedy {
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
         per_lane(lanes, obs, |_, o| {
             let (pos, served) = self.geo.read(o);
-            let nearest = self
-                .geo
-                .nodes
-                .iter()
-                .zip(&served)
-                .filter(|(_, s)| !**s)
-                .map(|(p, _)| *p)
-                .min_by(|a, b| dist(pos, *a).total_cmp(&dist(pos, *b)));
-            match nearest {
-                Some(goal) => self.geo.towards(pos, goal),
-                None => [0.0, 0.0],
-            }
+            let moves: Vec<[f32; 2]> = distinct_goals(&pos, &self.geo.nodes, &served)
+                .into_iter()
+                .zip(&pos)
+                .map(|(goal, &p)| match goal {
+                    Some(k) => self.geo.towards(p, self.geo.nodes[k]),
+                    None => [0.0, 0.0],
+                })
+                .collect();
+            self.geo.action(&moves)
         })
     }
 }
 
-/// One `[θ, v]` per lane from `f(lane, its observation)`, in order, as [`Policy::actions`]
+/// Every lane's action from `f(lane, its observation)`, in order, as [`Policy::actions`]
 /// returns them.
 fn per_lane(
     lanes: &[usize],
     obs: &[f32],
-    mut f: impl FnMut(usize, &[f32]) -> [f32; 2],
+    mut f: impl FnMut(usize, &[f32]) -> Vec<f32>,
 ) -> Vec<Vec<f32>> {
     let dim = obs.len() / lanes.len().max(1);
     lanes
         .iter()
         .zip(obs.chunks_exact(dim))
-        .map(|(&lane, o)| f(lane, o).to_vec())
+        .map(|(&lane, o)| f(lane, o))
         .collect()
 }
 
@@ -1016,14 +1326,6 @@ pub fn by_name(
     cfg: &ScenarioConfig,
     b: &BaselineConfig,
 ) -> anyhow::Result<Box<dyn Policy>> {
-    if cfg.num_uavs != 1 || cfg.altitude_control {
-        anyhow::bail!(
-            "the {name} baseline flies one UAV at a fixed altitude: it does not support num_uavs = {} \
-             or altitude_control = {} yet (MODEL §8)",
-            cfg.num_uavs,
-            cfg.altitude_control
-        );
-    }
     let world = World::new(cfg.clone()).map_err(|e| anyhow::anyhow!("scenario: {e}"))?;
     Ok(match name {
         "scan" => Box::new(Scan::new(cfg, &world, b)),
@@ -1091,6 +1393,150 @@ mod tests {
                 assert!(d <= r + 1e-9, "{p:?} is {d} m from the track");
             }
         }
+    }
+
+    #[test]
+    fn permutations_are_every_order_once() {
+        assert_eq!(permutations(1), vec![vec![0]]);
+        let p = permutations(3);
+        assert_eq!(
+            p,
+            vec![
+                vec![0, 1, 2],
+                vec![0, 2, 1],
+                vec![1, 0, 2],
+                vec![1, 2, 0],
+                vec![2, 0, 1],
+                vec![2, 1, 0]
+            ]
+        );
+        assert_eq!(permutations(5).len(), 120);
+    }
+
+    /// A UAV's flight over its part: to the part's first node, then along it.
+    fn flight(start: P2, pts: &[P2], part: &[usize]) -> f64 {
+        tour_length(start, pts, part)
+    }
+
+    #[test]
+    fn split_tour_gives_every_node_to_one_uav_and_shortens_the_longest_flight() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for m in [1, 2, 3, 7] {
+            for _ in 0..10 {
+                let pts: Vec<P2> = (0..30)
+                    .map(|_| [rng.random::<f64>() * 1000.0, rng.random::<f64>() * 1000.0])
+                    .collect();
+                let starts: Vec<P2> = (0..m)
+                    .map(|_| [rng.random::<f64>() * 1000.0, rng.random::<f64>() * 1000.0])
+                    .collect();
+                let mut order = nearest_neighbour_tour(starts[0], &pts);
+                two_opt(starts[0], &pts, &mut order);
+                let parts = split_tour(&starts, &pts, &order);
+                assert_eq!(parts.len(), m);
+                if m == 1 {
+                    assert_eq!(parts[0], order);
+                    continue;
+                }
+                let mut all: Vec<usize> = parts.iter().flatten().copied().collect();
+                all.sort_unstable();
+                assert_eq!(all, (0..30).collect::<Vec<_>>(), "a partition");
+                let longest = (0..m)
+                    .map(|u| flight(starts[u], &pts, &parts[u]))
+                    .fold(0.0, f64::max);
+                // Any one UAV flying the whole tour (from its nearer end) is a split too.
+                let alone = (0..m)
+                    .map(|u| {
+                        let mut back = order.clone();
+                        back.reverse();
+                        flight(starts[u], &pts, &order).min(flight(starts[u], &pts, &back))
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                assert!(longest < alone, "{longest} vs {alone}");
+            }
+        }
+    }
+
+    #[test]
+    fn split_tour_sends_each_uav_to_the_cluster_beside_it() {
+        // Two clusters of three nodes in opposite corners; UAV 0 starts by the upper-right one.
+        let pts = vec![
+            [10.0, 10.0],
+            [20.0, 10.0],
+            [10.0, 20.0],
+            [990.0, 990.0],
+            [980.0, 990.0],
+            [990.0, 980.0],
+        ];
+        let starts = [[1000.0, 1000.0], [0.0, 0.0]];
+        let order = nearest_neighbour_tour(starts[0], &pts);
+        let mut parts = split_tour(&starts, &pts, &order);
+        for p in &mut parts {
+            p.sort_unstable();
+        }
+        assert_eq!(parts, vec![vec![3, 4, 5], vec![0, 1, 2]]);
+    }
+
+    #[test]
+    fn distinct_goals_send_the_uavs_to_different_nodes() {
+        let nodes = [[0.0, 0.0], [100.0, 0.0], [500.0, 0.0]];
+        // Both UAVs are nearest to node 0; UAV 1 is nearer, so UAV 0 takes node 1.
+        let pos = [[40.0, 0.0], [10.0, 0.0]];
+        assert_eq!(
+            distinct_goals(&pos, &nodes, &[false; 3]),
+            vec![Some(1), Some(0)]
+        );
+        assert_eq!(
+            distinct_goals(&pos, &nodes, &[true, false, true]),
+            vec![Some(1), None],
+            "one node left: the UAV nearer to it goes, the other hovers"
+        );
+        assert_eq!(
+            distinct_goals(&pos[..1], &nodes, &[true, false, false]),
+            vec![Some(1)]
+        );
+    }
+
+    #[test]
+    fn a_fleet_scan_covers_the_whole_area_in_bands() {
+        let cfg = ScenarioConfig {
+            num_uavs: 3,
+            ..ScenarioConfig::default()
+        };
+        let world = World::new(cfg.clone()).unwrap();
+        let r = world.coverage_radius();
+        let scan = Scan::new(&cfg, &world, &BaselineConfig::default());
+        assert_eq!(scan.bands().len(), 3);
+        for (i, band) in scan.bands().iter().enumerate() {
+            let (y0, y1) = (i as f64 * 1000.0 / 3.0, (i + 1) as f64 * 1000.0 / 3.0);
+            assert!(band.iter().all(|p| p[1] > y0 && p[1] < y1), "band {i}");
+            assert_eq!(band.first().unwrap()[0], EDGE, "starts on the left");
+            assert_eq!(band.last().unwrap()[0], EDGE, "ends on the left");
+        }
+        let seg_dist = |p: P2, a: P2, b: P2| {
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12))
+                .clamp(0.0, 1.0);
+            dist(p, [a[0] + t * dx, a[1] + t * dy])
+        };
+        for i in 0..=100 {
+            for j in 0..=100 {
+                let p = [i as f64 * 10.0, j as f64 * 10.0];
+                let d = scan
+                    .bands()
+                    .iter()
+                    .flat_map(|b| b.windows(2).map(|w| seg_dist(p, w[0], w[1])))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(d <= r / 2.0 + EDGE, "{p:?} is {d} m from every band");
+            }
+        }
+        // The UAV at the top takes the top band, the one at the bottom the bottom band.
+        let starts = [[500.0, 990.0], [500.0, 10.0], [500.0, 500.0]];
+        assert_eq!(scan.assign(&starts), vec![2, 0, 1]);
+        assert_eq!(
+            scan_band(1000.0, 0.0, 1000.0, 77.0),
+            scan_track(1000.0, 77.0),
+            "one band is the whole area's track"
+        );
     }
 
     #[test]

@@ -807,8 +807,8 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                         }
                     })
                     .collect(),
-                // The baselines fly one UAV (their fleet versions are not written yet).
-                baselines: false,
+                // The fleet baselines share the nodes out between the UAVs (MODEL §6).
+                baselines: true,
                 show: Show::Sweep(Metric::Time),
             }
         }

@@ -115,6 +115,19 @@ def test_unary_and_session_agree(address):
         assert stream.ping(b"abc") == b"abc"
 
 
+def test_a_dns_target_reaches_the_server_behind_the_name(server):
+    # gRPC's own resolver: `dns:///localhost:PORT` resolves to the loopback address the server
+    # listens on (and possibly ::1, where nothing listens; pick_first tries the next).
+    port = server.address.rsplit(":", 1)[1]
+    named_address = f"dns:///localhost:{port}"
+    with uavdc.Client(server.address, timeout=10) as direct, uavdc.Client(named_address, timeout=10) as named:
+        a = direct.create_group(num_lanes=2, num_nodes=5)
+        b = named.create_group(num_lanes=2, num_nodes=5)
+        assert np.array_equal(a.reset([5, 6]), b.reset([5, 6]))
+        act = np.array([[0.5, 12.0], [3.0, 20.0]], dtype=np.float32)
+        assert np.array_equal(a.step(act).obs, b.step(act).obs)
+
+
 # ---------------------------------------------------------------------------------------------
 # Errors
 

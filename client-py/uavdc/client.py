@@ -75,7 +75,10 @@ class Client:
     """A connection to an ``env-server``.
 
     Args:
-        address: ``host:port`` of the server.
+        address: ``host:port`` of the server, or any gRPC target, e.g. ``dns:///NAME:PORT``
+            (gRPC's own resolver: the client talks to one of the name's addresses, and its groups
+            live on that server; the Rust trainer's ``--env dns:///…`` spreads lanes over all of
+            them instead).
         timeout: seconds allowed for connecting and for each unary call. Calls on the Session
             stream wait for their reply without a per-call deadline (the stream fails when the
             connection does).

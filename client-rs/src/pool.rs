@@ -11,11 +11,17 @@
 //! A `dns:` target among the URLs ([`DnsTarget`]) stands for every address behind its name. The
 //! pool re-resolves it every [`RetryPolicy::resolve_every`] (in the background: a step never
 //! waits for DNS) and at once whenever no usable server is left. An address new to the answer
-//! joins (lanes placed from then on, and lanes rebuilt after a failure, go to the least loaded
-//! server, so to it first); an address that left the answer is dropped like a failed server (its
-//! lanes are rebuilt exactly elsewhere, its groups closed in the background); one that comes
-//! back gets a clean record, and so does one still listed that the pool had given up on, at a
-//! periodic re-resolution only (so that the pool can still give up).
+//! joins; an address that left the answer is dropped like a failed server (its lanes are rebuilt
+//! exactly elsewhere, its groups closed in the background); one that comes back gets a clean
+//! record, and so does one still listed that the pool had given up on, at a periodic
+//! re-resolution only (so that the pool can still give up).
+//!
+//! Lanes placed, and lanes rebuilt after a failure, go to the least loaded server. After a server
+//! joined or came back, the pool also moves running lanes onto it: at each step, while the most
+//! and the least loaded usable servers differ by more than one lane, half the difference moves,
+//! taken from the stepped lanes of the most loaded server with the shortest histories (the
+//! cheapest to replay), each rebuilt exactly as after a failure. A group left with no lanes is
+//! closed in the background.
 
 use std::net::IpAddr;
 use std::time::{Duration, Instant};
@@ -170,6 +176,8 @@ pub struct EnvPool {
     retry: RetryPolicy,
     opts: ConnectOptions,
     discovery: Discovery,
+    /// A server joined or came back, and the lanes may not be spread evenly yet.
+    rebalance: bool,
 }
 
 impl Drop for EnvPool {
@@ -251,6 +259,7 @@ impl EnvPool {
             retry,
             opts,
             discovery,
+            rebalance: false,
         };
         let mut obs = vec![Vec::new(); n];
         // Contiguous blocks: server s first gets lanes [s·n/S, (s+1)·n/S).
@@ -318,13 +327,68 @@ impl EnvPool {
         !s.gone && s.failures < self.retry.max_failures
     }
 
+    /// Lanes living on server `srv` (a group keeps the lanes moved away from it, unstepped).
     fn load(&self, srv: usize) -> usize {
-        self.groups
+        self.places
             .iter()
             .flatten()
-            .filter(|g| g.server == srv)
-            .map(|g| g.lanes.len())
-            .sum()
+            .filter(|p| {
+                self.groups[p.group]
+                    .as_ref()
+                    .is_some_and(|g| g.server == srv)
+            })
+            .count()
+    }
+
+    /// Moves lanes of `stepped` from the most loaded usable server towards the least loaded one
+    /// (see the module's doc): they lose their place and are rebuilt at once by the step. Ends the
+    /// rebalancing once the loads differ by at most one lane.
+    fn rebalance(&mut self, stepped: &[usize]) {
+        let now = Instant::now();
+        let ready: Vec<(usize, usize)> = (0..self.servers.len())
+            .filter(|&s| self.usable(s) && self.servers[s].retry_at.is_none_or(|t| t <= now))
+            .map(|s| (self.load(s), s))
+            .collect();
+        let (Some(&(most, from)), Some(&(least, _))) = (
+            ready
+                .iter()
+                .max_by_key(|&&(l, s)| (l, std::cmp::Reverse(s))),
+            ready.iter().min(),
+        ) else {
+            self.rebalance = false;
+            return;
+        };
+        if most <= least + 1 {
+            self.rebalance = false;
+            return;
+        }
+        let mut movable: Vec<usize> = stepped
+            .iter()
+            .copied()
+            .filter(|&l| {
+                self.places[l]
+                    .and_then(|p| self.groups[p.group].as_ref())
+                    .is_some_and(|g| g.server == from)
+            })
+            .collect();
+        movable.sort_by_key(|&l| (self.lanes[l].history.len(), l));
+        movable.truncate((most - least) / 2);
+        let mut left = Vec::new();
+        for &l in &movable {
+            if let Some(p) = self.places[l].take() {
+                left.push(p.group);
+            }
+        }
+        left.sort_unstable();
+        left.dedup();
+        info!(server = %self.servers[from].url, lanes = movable.len(), "moving lanes to a less loaded server");
+        for g in left {
+            if !self.places.iter().flatten().any(|p| p.group == g)
+                && let Some(group) = self.groups[g].take()
+            {
+                self.close_in_background(group.server, vec![group.id]);
+            }
+        }
     }
 
     /// Re-resolves every `dns:` target now and follows the answers (see the module's doc); an
@@ -408,12 +472,14 @@ impl EnvPool {
                         s.gone = false;
                         s.failures = 0;
                         s.retry_at = None;
+                        self.rebalance = true;
                     }
                 }
                 None => {
                     let s = discovered(&target, t, *ip, &self.opts)?;
                     info!(server = %s.url, target = %target.target(), "environment server joined");
                     self.servers.push(s);
+                    self.rebalance = true;
                 }
             }
         }
@@ -442,17 +508,25 @@ impl EnvPool {
                 ids.push(g.id);
             }
         }
-        if close && !ids.is_empty() {
-            let conn = self.servers[srv].conn.clone();
-            tokio::spawn(async move {
-                for id in ids {
-                    let _ = conn
-                        .raw()
-                        .close(conn.request(pb::CloseRequest { group_id: id }))
-                        .await;
-                }
-            });
+        if close {
+            self.close_in_background(srv, ids);
         }
+    }
+
+    /// Closes the groups `ids` of server `srv` in the background (best effort).
+    fn close_in_background(&self, srv: usize, ids: Vec<u64>) {
+        if ids.is_empty() {
+            return;
+        }
+        let conn = self.servers[srv].conn.clone();
+        tokio::spawn(async move {
+            for id in ids {
+                let _ = conn
+                    .raw()
+                    .close(conn.request(pb::CloseRequest { group_id: id }))
+                    .await;
+            }
+        });
     }
 
     fn mark_failed(&mut self, srv: usize, why: &str) {
@@ -694,6 +768,9 @@ impl EnvPool {
             finished: Vec::new(),
         };
         self.poll_discovery().await?;
+        if self.rebalance {
+            self.rebalance(lanes);
+        }
         let mut pending: Vec<usize> = (0..n).collect(); // positions in `lanes`
         while !pending.is_empty() {
             // Lanes whose server failed are placed again first.

@@ -211,16 +211,32 @@ fn the_pool_spreads_over_every_address_and_follows_the_record_set_bit_for_bit() 
             seen.push(step(&mut p, t).await);
         }
 
-        // 127.0.0.3 joins; then 127.0.0.1's server stops (still listed): its lanes are rebuilt
-        // on the newcomer.
+        // 127.0.0.3 joins: at the next step half the running lanes move onto it (rebuilt
+        // exactly), and the lanes stay where they are from then on; then 127.0.0.1's server stops
+        // (still listed): its lanes are rebuilt on the newcomer.
         let c = server_on(3, port).await;
         dns.set(&[loopback(1), loopback(3)]);
         p.refresh().await.unwrap();
         assert_eq!(p.live_servers(), 2);
         assert_eq!(p.servers()[2].url, url(3, port));
-        for t in 50..60 {
+        assert_eq!(
+            lanes_on(&p, &url(3, port)),
+            0,
+            "nothing moves before a step"
+        );
+        seen.push(step(&mut p, 50).await);
+        let moved: Vec<Option<String>> = (0..LANES)
+            .map(|l| p.lane_server(l).map(str::to_owned))
+            .collect();
+        assert_eq!(lanes_on(&p, &url(1, port)), LANES / 2, "{:?}", p.servers());
+        assert_eq!(lanes_on(&p, &url(3, port)), LANES / 2, "{:?}", p.servers());
+        for t in 51..60 {
             seen.push(step(&mut p, t).await);
         }
+        let stayed: Vec<Option<String>> = (0..LANES)
+            .map(|l| p.lane_server(l).map(str::to_owned))
+            .collect();
+        assert_eq!(moved, stayed, "balanced lanes stay put");
         a.shutdown().await.unwrap();
         for t in 60..80 {
             seen.push(step(&mut p, t).await);
@@ -267,7 +283,11 @@ fn the_pool_re_resolves_in_the_background_and_when_no_server_is_left() {
         dns.set(&[loopback(1), loopback(2)]);
         assert_eq!(p.live_servers(), 1);
         until(&mut p, &mut seen, &mut t, |p| p.live_servers() == 2).await;
-        // Lanes placed from now on go to the newcomer: 127.0.0.1 leaves, its lanes move.
+        // The newcomer takes half the lanes at the next step.
+        seen.push(step(&mut p, t).await);
+        t += 1;
+        assert_eq!(lanes_on(&p, &url(2, port)), LANES / 2, "{:?}", p.servers());
+        // 127.0.0.1 leaves: its lanes move too.
         dns.set(&[loopback(2)]);
         until(&mut p, &mut seen, &mut t, |p| {
             lanes_on(p, &url(2, port)) == LANES

@@ -19,6 +19,11 @@ if cargo tree --locked -p uavdc-client -e normal --prefix none | grep -E '^(uavd
   echo "uavdc-client (without its embedded feature) must not depend on the crates above" >&2
   exit 1
 fi
+echo "== the planners depend on neither the server crate nor libtorch"
+if cargo tree --locked -p uavdc-planners -e normal --prefix none | grep -E '^(uavdc-server|tch|torch-sys) '; then
+  echo "uavdc-planners must not depend on the crates above" >&2
+  exit 1
+fi
 echo "== cargo test"
 cargo test --locked --workspace
 echo "== ruff check (client-py, docker/tests, scripts, trainer/bench)"

@@ -7,9 +7,11 @@
 //! - [`convert`]: observation packing, and with the `sim` feature the conversions between the
 //!   messages and the simulation core's types.
 //! - [`auth`]: the token-file format that the server and the clients share.
+//! - [`layout`]: where each field of a lane's observation lies, read from the spec.
 
 pub mod auth;
 pub mod convert;
+pub mod layout;
 
 /// The generated code of package `uavdc.v1`.
 #[allow(

@@ -2,6 +2,7 @@
 //! seeds `seed, seed+1, …`), all lanes in parallel with autoreset off; mean ± std of the metrics.
 
 use serde::{Deserialize, Serialize};
+use uavdc_proto::layout::ObsLayout;
 use uavdc_proto::v1 as pb;
 
 use crate::envs::Envs;
@@ -17,6 +18,12 @@ pub trait Policy {
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>>;
     /// A lane starts a new episode (map-aware planners reset their plan).
     fn start_episode(&mut self, _lane: usize, _obs: &[f32]) {}
+    /// The evaluation has connected: `described` is its group's Describe reply (the scenario,
+    /// the map, the spec), called once before the first episode starts. The planners are built
+    /// here; a learned policy needs nothing of it.
+    fn bind(&mut self, _described: &pb::DescribeResponse) -> anyhow::Result<()> {
+        Ok(())
+    }
 }
 
 /// The deterministic TD3 policy: π(s), no noise.
@@ -249,9 +256,10 @@ pub fn evaluate(
         RetryPolicy::default(),
     ))?;
     let dim = pool.obs_dim();
-    let described = envs
-        .rt
-        .block_on(pool.describe())?
+    let reply = envs.rt.block_on(pool.describe())?;
+    policy.bind(&reply)?;
+    let layout = ObsLayout::from_spec(&pool.spec)?;
+    let described = reply
         .scenario
         .ok_or_else(|| anyhow::anyhow!("Describe carried no scenario"))?;
     let area = described
@@ -269,25 +277,19 @@ pub fn evaluate(
     let mut current = obs;
     let mut active: Vec<usize> = (0..n).collect();
     let mut done: Vec<Option<EvalEpisode>> = vec![None; n];
-    // Positions are read back from the observation: every UAV's x/D, y/D (and h/h_max) after
-    // [b, c] (MODEL §4, §8).
-    let uavs = described.num_uavs.unwrap_or(1) as usize;
-    let altitude = described.altitude_control.unwrap_or(false);
+    // Positions are read back from the observation, each UAV's fields found by name in the
+    // spec (MODEL §4, §8).
+    let uavs = layout.uavs.len();
     let fixed_h = described.altitude.unwrap_or(0.0);
     let h_max = described.altitude_max.unwrap_or(fixed_h);
-    let per = 2 + usize::from(altitude);
-    let first = dim - 1 - uavs * per;
-    let fleet = uavs > 1 || altitude;
+    let fleet = uavs > 1 || described.altitude_control.unwrap_or(false);
     let read = |o: &[f32]| -> Vec<[f64; 3]> {
-        o[first..dim - 1]
-            .chunks_exact(per)
+        layout
+            .uavs
+            .iter()
             .map(|u| {
-                let h = if altitude {
-                    f64::from(u[2]) * h_max
-                } else {
-                    fixed_h
-                };
-                [f64::from(u[0]) * area, f64::from(u[1]) * area, h]
+                let h = u.h.map_or(fixed_h, |i| f64::from(o[i]) * h_max);
+                [f64::from(o[u.x]) * area, f64::from(o[u.y]) * area, h]
             })
             .collect()
     };

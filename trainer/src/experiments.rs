@@ -494,7 +494,7 @@ fn eval_baseline(
         return Ok(serde_json::from_str(&std::fs::read_to_string(&path)?)?);
     }
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-    let mut p = baselines::by_name(policy, &cfg.env_scenario(), &cfg.baselines)?;
+    let mut p = baselines::by_name(policy, &cfg.baselines)?;
     let report = evaluate(
         envs,
         scenario,

@@ -337,7 +337,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                             eprintln!("trainer: invalid config: {e}");
                             return Ok(ExitCode::from(64));
                         }
-                        let policy = baselines::by_name(name, &cfg.env_scenario(), &cfg.baselines)?;
+                        let policy = baselines::by_name(name, &cfg.baselines)?;
                         (
                             policy,
                             cfg,
@@ -370,7 +370,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let mut others = Vec::new();
             if a.baselines {
                 for name in baseline_names.iter().filter(|n| **n != report.policy) {
-                    let mut b = baselines::by_name(name, &cfg.env_scenario(), &cfg.baselines)?;
+                    let mut b = baselines::by_name(name, &cfg.baselines)?;
                     let scenario =
                         uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
                     others.push(evaluate(

@@ -30,7 +30,7 @@ fn evaluate_all(cfg: &ScenarioConfig) -> Vec<(&'static str, EvalReport)> {
     let reports = uavdc_trainer::baselines::NAMES
         .into_iter()
         .map(|name| {
-            let mut policy = by_name(name, cfg, &b).unwrap();
+            let mut policy = by_name(name, &b).unwrap();
             let r = evaluate(&envs, scenario.clone(), policy.as_mut(), 5, 100, true).unwrap();
             (name, r)
         })
@@ -58,7 +58,7 @@ fn every_baseline_completes_every_episode_of_a_small_scenario() {
     for (name, t) in times.iter().filter(|t| t.0 != "oracle") {
         assert!(*t > oracle, "{name} {t} vs oracle {oracle}");
     }
-    assert!(by_name("nope", &small(), &BaselineConfig::default()).is_err());
+    assert!(by_name("nope", &BaselineConfig::default()).is_err());
 }
 
 /// Steps and energy of the five episodes of [`evaluate_all`] on [`small`], flown by the
@@ -175,7 +175,7 @@ fn the_oracle_is_clearly_faster_than_greedy_flight_on_the_default_scenario() {
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg, true);
     let b = BaselineConfig::default();
     let mean = |name: &str| {
-        let mut policy = by_name(name, &cfg, &b).unwrap();
+        let mut policy = by_name(name, &b).unwrap();
         let r = evaluate(
             &envs,
             scenario.clone(),

@@ -1,0 +1,392 @@
+//! The full-information yardstick.
+
+use crate::geometry::{Geometry, P2, dist, per_lane};
+use crate::tour::{nearest_neighbour_tour, split_tour, two_opt};
+use crate::{BaselineConfig, Planner, Scene};
+
+/// The full-information yardstick: a planned covering tour flown step by step.
+///
+/// It knows the map, the nodes and the mean channel (|h̃|² = 1). On a candidate grid it finds,
+/// with the scenario's exact LoS, the points that cover each node with a margin over the SNR
+/// threshold (so fading rarely breaks them). For every episode it plans from the UAV's start a
+/// generalised travelling-salesman tour, measured in steps of at most `v_max·δ_ft` (every leg
+/// costs its whole steps): a visiting order of the nodes and one candidate point per node,
+/// improved in rounds of
+/// - dynamic programming over the order for the points (the best point of every node's region
+///   given its neighbours),
+/// - local search over the order with the points fixed (2-opt, or-opt moves of 1–3 nodes),
+/// - dropping every node that the tour's step endpoints already cover on the way (flown as
+///   planned: straight legs at v_max, landing on each point).
+///
+/// It flies the tour and plans again at every step, from where the UAV is, over the nodes still
+/// unserved (a service refused by fading, or one that came early, re-shapes the rest).
+///
+/// A fleet shares the nodes out at the start of an episode: the 2-opt tour from UAV 1's start,
+/// split by [`split_tour`]; each UAV then plans and flies its own part as above (a node another
+/// UAV served on its way leaves every plan).
+#[derive(Debug)]
+pub struct Oracle {
+    geo: Geometry,
+    /// Grid spacing (m) and points per side.
+    spacing: f64,
+    n: usize,
+    /// Per grid point (row-major, `i·n + j` at `[i·g, j·g]`): the nodes it covers.
+    covers: Vec<Vec<u16>>,
+    /// Per node: the candidate points the planner chooses from (a coarser subset of its region).
+    candidates: Vec<Vec<usize>>,
+    rounds: usize,
+    /// Per UAV ([`Geometry::slot`]): the nodes it is to serve (every node with one UAV).
+    parts: Vec<Vec<usize>>,
+    /// Per UAV: the tour being flown, (node, point) pairs.
+    plans: Vec<Vec<(usize, P2)>>,
+}
+
+/// Stride (in grid points) of the planner's candidate subset of each region.
+const CANDIDATE_STRIDE: usize = 2;
+
+impl Oracle {
+    /// Precomputes the coverage of every grid point with the scenario's exact LoS.
+    pub fn new(scene: &Scene, b: &BaselineConfig) -> Self {
+        let (cfg, world) = (&scene.world.cfg, &scene.world);
+        let geo = Geometry::new(scene);
+        let g = b.oracle_grid.max(1.0);
+        let n = (cfg.area_side / g).floor() as usize + 1;
+        let h = cfg.altitude;
+        let ch = &world.channel;
+        let need = ch.threshold * 10f64.powf(b.oracle_margin_db / 10.0);
+        let mut covers = vec![Vec::new(); n * n];
+        let mut regions = vec![Vec::new(); geo.nodes.len()];
+        let mut candidates = vec![Vec::new(); geo.nodes.len()];
+        for i in 0..n {
+            for j in 0..n {
+                let p = [i as f64 * g, j as f64 * g];
+                for (k, q) in geo.nodes.iter().enumerate() {
+                    let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + h * h;
+                    // Out of reach even in LoS: no LoS query needed.
+                    if ch.snr(d2, true, 1.0) < need {
+                        continue;
+                    }
+                    let los = world.grid.los(q[0], q[1], p[0], p[1], h);
+                    if ch.snr(d2, los, 1.0) >= need {
+                        covers[i * n + j].push(k as u16);
+                        regions[k].push(i * n + j);
+                        if i % CANDIDATE_STRIDE == 0 && j % CANDIDATE_STRIDE == 0 {
+                            candidates[k].push(i * n + j);
+                        }
+                    }
+                }
+            }
+        }
+        for k in 0..geo.nodes.len() {
+            if candidates[k].is_empty() {
+                candidates[k] = regions[k].clone();
+            }
+        }
+        Self {
+            geo,
+            spacing: g,
+            n,
+            covers,
+            candidates,
+            rounds: b.oracle_rounds,
+            parts: Vec::new(),
+            plans: Vec::new(),
+        }
+    }
+
+    fn point(&self, idx: usize) -> P2 {
+        [
+            (idx / self.n) as f64 * self.spacing,
+            (idx % self.n) as f64 * self.spacing,
+        ]
+    }
+
+    /// The nodes a UAV at `p` is taken to cover: those every grid point around `p` covers (the
+    /// grid point itself when `p` is one). A coverage region is a disk cut by building shadows,
+    /// so a node covered at the four corners of a 10 m cell is nearly always covered inside it
+    /// (a shadow edge could still cut a corner; the margin and the re-planning absorb that).
+    fn covered_at(&self, p: P2, out: &mut [bool]) {
+        let lo = |x: f64| ((x / self.spacing).floor().max(0.0) as usize).min(self.n - 1);
+        let hi = |x: f64| ((x / self.spacing).ceil().max(0.0) as usize).min(self.n - 1);
+        let (i0, i1, j0, j1) = (lo(p[0]), hi(p[0]), lo(p[1]), hi(p[1]));
+        'node: for &k in &self.covers[i0 * self.n + j0] {
+            for (i, j) in [(i0, j1), (i1, j0), (i1, j1)] {
+                if !self.covers[i * self.n + j].contains(&k) {
+                    continue 'node;
+                }
+            }
+            out[k as usize] = true;
+        }
+    }
+
+    /// Steps of a straight leg of length `d` (whole steps; a hair of length to break ties).
+    fn leg(&self, a: P2, b: P2) -> f64 {
+        let d = dist(a, b) / self.geo.step;
+        (d - 1e-9).ceil().max(0.0) + 1e-3 * d
+    }
+
+    /// Steps of flying `pts` from `start`; a tour that starts where the UAV is waits one step
+    /// there.
+    fn tour_cost(&self, start: P2, pts: &[P2]) -> f64 {
+        let mut at = start;
+        let mut c = 0.0;
+        for &p in pts {
+            c += self.leg(at, p);
+            at = p;
+        }
+        if pts.first().is_some_and(|&p| dist(start, p) <= 1e-9) {
+            c += 1.0;
+        }
+        c
+    }
+
+    /// The step endpoints of flying `pts` in order from `start`, landing on each point (a first
+    /// point where the UAV is: one step of waiting there).
+    fn endpoints(&self, start: P2, pts: &[P2]) -> Vec<P2> {
+        let mut out = Vec::new();
+        if pts.first().is_some_and(|&p| dist(start, p) <= 1e-9) {
+            out.push(start);
+        }
+        let mut at = start;
+        for &p in pts {
+            loop {
+                let d = dist(at, p);
+                if d <= 1e-9 {
+                    break;
+                }
+                at = if d <= self.geo.step {
+                    p
+                } else {
+                    let f = self.geo.step / d;
+                    [at[0] + (p[0] - at[0]) * f, at[1] + (p[1] - at[1]) * f]
+                };
+                out.push(at);
+            }
+        }
+        out
+    }
+
+    /// Whether flying `plan` from `start` covers every node of `todo`.
+    fn covers_all(&self, start: P2, plan: &[(usize, P2)], todo: &[usize]) -> bool {
+        let pts: Vec<P2> = plan.iter().map(|e| e.1).collect();
+        let mut seen = vec![false; self.geo.nodes.len()];
+        for e in self.endpoints(start, &pts) {
+            self.covered_at(e, &mut seen);
+        }
+        // A node no grid point covers (out of reach with the margin) cannot be planned for: it is
+        // left to the end of the flight, and must not stop the plan of the others.
+        todo.iter()
+            .all(|&k| seen[k] || self.candidates[k].is_empty())
+    }
+
+    /// The best candidate point of every node for a fixed order (dynamic programming).
+    fn best_points(&self, start: P2, order: &[usize]) -> Vec<P2> {
+        if order.is_empty() {
+            return Vec::new();
+        }
+        let cand = |k: usize| -> Vec<P2> {
+            if self.candidates[k].is_empty() {
+                vec![self.geo.nodes[k]]
+            } else {
+                self.candidates[k].iter().map(|&i| self.point(i)).collect()
+            }
+        };
+        let mut layers: Vec<Vec<P2>> = Vec::with_capacity(order.len());
+        let mut back: Vec<Vec<usize>> = Vec::with_capacity(order.len());
+        let first = cand(order[0]);
+        let mut cost: Vec<f64> = first.iter().map(|&p| self.leg(start, p)).collect();
+        back.push(vec![0; first.len()]);
+        layers.push(first);
+        for &k in &order[1..] {
+            let pts = cand(k);
+            let prev = layers.last().map_or(&[][..], |v| v.as_slice());
+            let mut next = Vec::with_capacity(pts.len());
+            let mut from = Vec::with_capacity(pts.len());
+            for &p in &pts {
+                let (arg, c) = prev
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &q)| (i, cost[i] + self.leg(q, p)))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .unwrap_or((0, 0.0));
+                next.push(c);
+                from.push(arg);
+            }
+            cost = next;
+            back.push(from);
+            layers.push(pts);
+        }
+        let mut i = cost
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(0, |m| m.0);
+        let mut out = vec![[0.0; 2]; order.len()];
+        for l in (0..order.len()).rev() {
+            out[l] = layers[l][i];
+            i = back[l][i];
+        }
+        out
+    }
+
+    /// 2-opt and or-opt over the order with the points fixed, until neither improves.
+    fn improve_order(&self, start: P2, plan: &mut Vec<(usize, P2)>) {
+        let cost =
+            |pl: &[(usize, P2)]| self.tour_cost(start, &pl.iter().map(|e| e.1).collect::<Vec<_>>());
+        let mut best = cost(plan);
+        let mut improved = true;
+        while improved {
+            improved = false;
+            let n = plan.len();
+            for i in 0..n {
+                for j in i + 1..n {
+                    plan[i..=j].reverse();
+                    let c = cost(plan);
+                    if c + 1e-9 < best {
+                        best = c;
+                        improved = true;
+                    } else {
+                        plan[i..=j].reverse();
+                    }
+                }
+            }
+            for len in 1..=3.min(n) {
+                for i in 0..=n - len {
+                    for to in 0..=n - len {
+                        if to == i {
+                            continue;
+                        }
+                        let mut cand = plan.clone();
+                        let seg: Vec<(usize, P2)> = cand.drain(i..i + len).collect();
+                        for (o, e) in seg.into_iter().enumerate() {
+                            cand.insert(to + o, e);
+                        }
+                        let c = cost(&cand);
+                        if c + 1e-9 < best {
+                            best = c;
+                            *plan = cand;
+                            improved = true;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The move of the UAV in `slot` at `pos`: it plans its tour again over its part's unserved
+    /// nodes and takes the new plan when the rest of the current one no longer covers them
+    /// (fading refused a service) or costs more steps (a service came early); otherwise it keeps
+    /// the current plan, so two plans of equal cost cannot take turns.
+    fn fly(&mut self, slot: usize, pos: P2, served: &[bool]) -> [f32; 2] {
+        let todo: Vec<usize> = self.parts[slot]
+            .iter()
+            .copied()
+            .filter(|&k| !served[k])
+            .collect();
+        let mut current = std::mem::take(&mut self.plans[slot]);
+        current.retain(|e| !served[e.0]);
+        // A point reached whose node fading refused stays the first point: wait there.
+        let fresh = self.plan(pos, &todo);
+        let cost =
+            |pl: &[(usize, P2)]| self.tour_cost(pos, &pl.iter().map(|e| e.1).collect::<Vec<_>>());
+        let keep = !current.is_empty()
+            && self.covers_all(pos, &current, &todo)
+            && cost(&current) <= cost(&fresh) + 1e-9;
+        let plan = if keep { current } else { fresh };
+        let goal = plan.first().map_or(pos, |e| e.1);
+        self.plans[slot] = plan;
+        self.geo.towards(pos, goal)
+    }
+
+    /// Plans the tour from `start` over the nodes `todo`.
+    fn plan(&self, start: P2, todo: &[usize]) -> Vec<(usize, P2)> {
+        let k = todo.len();
+        let pts: Vec<P2> = todo.iter().map(|&i| self.geo.nodes[i]).collect();
+        let mut order: Vec<usize> = nearest_neighbour_tour(start, &pts)
+            .into_iter()
+            .map(|i| todo[i])
+            .collect();
+        let mut plan: Vec<(usize, P2)> = order
+            .iter()
+            .zip(self.best_points(start, &order))
+            .map(|(&n, p)| (n, p))
+            .collect();
+        let mut best = self.tour_cost(start, &plan.iter().map(|e| e.1).collect::<Vec<_>>());
+        for _ in 0..self.rounds.max(1) {
+            self.improve_order(start, &mut plan);
+            // Drop the nodes the tour covers on its way anyway, the costliest detour first.
+            let mut i = plan.len();
+            while i > 0 {
+                i -= 1;
+                let mut without = plan.clone();
+                without.remove(i);
+                if self.covers_all(start, &without, todo) {
+                    plan = without;
+                }
+            }
+            order = plan.iter().map(|e| e.0).collect();
+            let pts = self.best_points(start, &order);
+            let mut next: Vec<(usize, P2)> = order.iter().copied().zip(pts).collect();
+            if !self.covers_all(start, &next, todo) {
+                // The moved points lost an incidental service: keep the covering plan.
+                next = plan.clone();
+            }
+            let c = self.tour_cost(start, &next.iter().map(|e| e.1).collect::<Vec<_>>());
+            // A round that no longer shortens the tour ends the search.
+            if c + 1e-9 >= best {
+                plan = next;
+                break;
+            }
+            best = best.min(c);
+            plan = next;
+        }
+        debug_assert!(plan.len() <= k);
+        plan
+    }
+}
+
+impl Planner for Oracle {
+    fn name(&self) -> &'static str {
+        "oracle"
+    }
+
+    fn start_episode(&mut self, lane: usize, obs: &[f32]) {
+        let (starts, _) = self.geo.read(obs);
+        let m = self.geo.uavs;
+        if self.plans.len() < (lane + 1) * m {
+            self.plans.resize((lane + 1) * m, Vec::new());
+            self.parts.resize((lane + 1) * m, Vec::new());
+        }
+        let nodes = &self.geo.nodes;
+        let parts = if m == 1 {
+            vec![(0..nodes.len()).collect()]
+        } else {
+            let mut tour = nearest_neighbour_tour(starts[0], nodes);
+            two_opt(starts[0], nodes, &mut tour);
+            split_tour(&starts, nodes, &tour)
+        };
+        for (u, part) in parts.into_iter().enumerate() {
+            let slot = self.geo.slot(lane, u);
+            self.plans[slot].clear();
+            self.parts[slot] = part;
+        }
+    }
+
+    /// Every step each UAV plans again ([`Oracle::fly`]).
+    fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
+        per_lane(lanes, obs, |lane, o| {
+            let (pos, served) = self.geo.read(o);
+            let mut moves = Vec::with_capacity(pos.len());
+            for (u, &p) in pos.iter().enumerate() {
+                let slot = self.geo.slot(lane, u);
+                if self.plans.len() <= slot {
+                    // A lane that started no episode: every node is the UAV's.
+                    self.plans.resize(slot + 1, Vec::new());
+                    self.parts.resize(slot + 1, (0..served.len()).collect());
+                }
+                moves.push(self.fly(slot, p, &served));
+            }
+            self.geo.action(&moves)
+        })
+    }
+}

@@ -91,8 +91,10 @@ fn symbols() -> &'static Symbols {
     })
 }
 
-/// Whether the BLAS the learner needs is in the process: `sgemm_` and MKL's two thread settings
-/// always, `cblas_gemm_bf16bf16f32` for bf16 products. The error names every missing symbol.
+/// Whether the BLAS the learner needs is in the process and takes the integers it is called with:
+/// `sgemm_` and MKL's two thread settings always, `cblas_gemm_bf16bf16f32` for bf16 products (the
+/// error names every missing symbol), `sgemm_` with LP64 (32-bit) integers ([`probe_lp64`]), and
+/// the bf16 product computing a known one right.
 pub fn check(bf16: bool) -> Result<(), String> {
     let s = symbols();
     let mut missing = Vec::new();
@@ -106,10 +108,84 @@ pub fn check(bf16: bool) -> Result<(), String> {
             missing.push(name);
         }
     }
-    if missing.is_empty() {
+    if !missing.is_empty() {
+        return Err(missing_message(&missing));
+    }
+    probe_lp64(need(s.sgemm, "sgemm_"))?;
+    if bf16 {
+        probe_bf16()?;
+    }
+    Ok(())
+}
+
+/// An integer argument stored in 64 bits: `[low, high]` as two `i32`s, aligned for an `i64`.
+/// An LP64 BLAS reads the first `i32`; an ILP64 one reads all 64 bits.
+#[repr(C, align(8))]
+struct Int64Slot([i32; 2]);
+
+/// Whether `sgemm` takes LP64 (32-bit) integers, as every call here passes them: a 2 × 2 product
+/// whose `m` is stored with its high word set and whose `lda` is 2. Read as 32 bits (LP64), `m` is
+/// 2 and the product comes out right; read as 64 bits (ILP64, on this little-endian target),
+/// `m` exceeds `lda`, the BLAS refuses the call as invalid and `C` keeps its marker.
+fn probe_lp64(sgemm: Sgemm) -> Result<(), String> {
+    let two = Int64Slot([2, 0]);
+    let m = Int64Slot([2, 1]);
+    let no = b'N' as c_char;
+    // Column-major A = [[1, 2], [3, 4]] and B = [[5, 6], [7, 8]] (rows), so C = A·B.
+    let a = [1.0f32, 3.0, 2.0, 4.0];
+    let b = [5.0f32, 7.0, 6.0, 8.0];
+    let mut c = [-1.0f32; 4];
+    let (alpha, beta) = (1.0f32, 0.0f32);
+    // SAFETY: the operands are 2 × 2 with leading dimension 2 for an LP64 BLAS; an ILP64 one
+    // reads each integer from its 8-byte slot, finds m > lda and returns without touching C.
+    unsafe {
+        sgemm(
+            &no,
+            &no,
+            m.0.as_ptr(),
+            two.0.as_ptr(),
+            two.0.as_ptr(),
+            &alpha,
+            a.as_ptr(),
+            two.0.as_ptr(),
+            b.as_ptr(),
+            two.0.as_ptr(),
+            &beta,
+            c.as_mut_ptr(),
+            two.0.as_ptr(),
+        );
+    }
+    if c == [19.0, 43.0, 22.0, 50.0] {
         Ok(())
     } else {
-        Err(missing_message(&missing))
+        Err(format!(
+            "the BLAS's sgemm_ does not take LP64 (32-bit) integers, the interface the learner calls (a known 2 × 2 product gave {c:?}): it needs the LP64 MKL that PyTorch's x86-64 wheels build into libtorch_cpu (scripts/setup.sh installs it)"
+        ))
+    }
+}
+
+/// Whether `cblas_gemm_bf16bf16f32` computes a known product of small integers (exact in bf16).
+fn probe_bf16() -> Result<(), String> {
+    let bf = |v: &[f32]| -> Vec<u16> { v.iter().map(|x| (x.to_bits() >> 16) as u16).collect() };
+    let (a, b) = (bf(&[1.0, 2.0, 3.0, 4.0]), bf(&[5.0, 6.0, 7.0, 8.0]));
+    let mut c = [-1.0f32; 4];
+    gemm_bf16(
+        2,
+        2,
+        2,
+        1.0,
+        Mat::new(&a, 2),
+        Mat::new(&b, 2),
+        0.0,
+        &mut c,
+        2,
+    );
+    if c == [19.0, 22.0, 43.0, 50.0] {
+        Ok(())
+    } else {
+        Err(format!(
+            "the BLAS's cblas_gemm_bf16bf16f32 computed a known 2 × 2 product as {c:?}: it is not the LP64 MKL the learner assumes (scripts/setup.sh installs it)"
+        ))
     }
 }
 
@@ -321,6 +397,79 @@ mod tests {
             e.contains("lacks cblas_gemm_bf16bf16f32") && e.contains("setup.sh"),
             "{e}"
         );
+    }
+
+    /// A column-major sgemm over LP64 integers (no transposes), like the real one.
+    unsafe extern "C" fn lp64_sgemm(
+        _ta: *const c_char,
+        _tb: *const c_char,
+        m: *const i32,
+        n: *const i32,
+        k: *const i32,
+        alpha: *const f32,
+        a: *const f32,
+        lda: *const i32,
+        b: *const f32,
+        ldb: *const i32,
+        beta: *const f32,
+        c: *mut f32,
+        ldc: *const i32,
+    ) {
+        // SAFETY: the probe's arguments, read as the LP64 interface defines them.
+        unsafe {
+            let (m, n, k) = (*m as usize, *n as usize, *k as usize);
+            let (lda, ldb, ldc) = (*lda as usize, *ldb as usize, *ldc as usize);
+            for j in 0..n {
+                for i in 0..m {
+                    let dot: f32 = (0..k)
+                        .map(|l| *a.add(i + l * lda) * *b.add(l + j * ldb))
+                        .sum();
+                    let out = c.add(i + j * ldc);
+                    *out = *alpha * dot + *beta * if *beta == 0.0 { 0.0 } else { *out };
+                }
+            }
+        }
+    }
+
+    /// What an ILP64 sgemm does with the probe: each integer read as 64 bits, and a call with
+    /// `m > lda` refused as invalid (the reference BLAS's parameter check) without touching C.
+    unsafe extern "C" fn ilp64_sgemm(
+        _ta: *const c_char,
+        _tb: *const c_char,
+        m: *const i32,
+        _n: *const i32,
+        _k: *const i32,
+        _alpha: *const f32,
+        _a: *const f32,
+        lda: *const i32,
+        _b: *const f32,
+        _ldb: *const i32,
+        _beta: *const f32,
+        c: *mut f32,
+        _ldc: *const i32,
+    ) {
+        // SAFETY: the probe stores every integer in an 8-byte, 8-aligned slot.
+        let (m, lda) = unsafe { (*m.cast::<i64>(), *lda.cast::<i64>()) };
+        if m > lda.max(1) {
+            return;
+        }
+        // SAFETY: not reached by the probe; a valid call would write C.
+        unsafe { *c = f32::NAN };
+    }
+
+    #[test]
+    fn the_probe_tells_an_lp64_blas_from_an_ilp64_one() {
+        assert_eq!(probe_lp64(lp64_sgemm), Ok(()));
+        let e = probe_lp64(ilp64_sgemm).unwrap_err();
+        assert!(
+            e.contains("LP64") && e.contains("[-1.0, -1.0, -1.0, -1.0]"),
+            "{e}"
+        );
+        // The BLAS in this process (libtorch's MKL) passes both probes.
+        assert_eq!(probe_lp64(need(symbols().sgemm, "sgemm_")), Ok(()));
+        if symbols().gemm_bf16.is_some() {
+            assert_eq!(probe_bf16(), Ok(()));
+        }
     }
 
     fn vals(n: usize, s: f32) -> Vec<f32> {

@@ -59,6 +59,14 @@ impl Geometry {
         lane * self.uavs + m
     }
 
+    /// Makes the per-UAV vector `v` long enough for every UAV of `lane`, new slots holding `fill`.
+    pub(crate) fn cover<T: Clone>(&self, v: &mut Vec<T>, lane: usize, fill: T) {
+        let n = (lane + 1) * self.uavs;
+        if v.len() < n {
+            v.resize(n, fill);
+        }
+    }
+
     /// A lane's action from every UAV's `[θ, v]`, each followed by the held altitude with
     /// altitude control.
     pub(crate) fn action(&self, moves: &[[f32; 2]]) -> Vec<f32> {

@@ -68,7 +68,7 @@ pub use tour::{
 
 use uavdc_proto::layout::{LayoutError, ObsLayout};
 use uavdc_proto::v1 as pb;
-use uavdc_sim::{Building, ConfigError, ExplicitMap, Point, ScenarioConfig, World};
+use uavdc_sim::{ConfigError, ScenarioConfig, World};
 
 /// A planner driving lanes: the same contract as the trainer's evaluation policies.
 pub trait Planner: std::fmt::Debug {
@@ -128,20 +128,7 @@ impl Scene {
             .ok_or(PlannerError::Describe("scenario"))?;
         let mut cfg = uavdc_proto::convert::scenario_from_proto(Some(scenario));
         cfg.num_nodes = None;
-        cfg.map = Some(ExplicitMap {
-            buildings: d
-                .buildings
-                .iter()
-                .map(|b| Building {
-                    x0: b.x0,
-                    y0: b.y0,
-                    x1: b.x1,
-                    y1: b.y1,
-                    height: b.height,
-                })
-                .collect(),
-            nodes: d.nodes.iter().map(|p| Point { x: p.x, y: p.y }).collect(),
-        });
+        cfg.map = Some(uavdc_proto::convert::map_from_proto(&d.buildings, &d.nodes));
         let world = World::new(cfg)?;
         let layout = ObsLayout::from_spec(spec)?;
         if layout.served.len() != world.num_nodes() {

@@ -353,10 +353,8 @@ impl Planner for Oracle {
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (starts, _) = self.geo.read(obs);
         let m = self.geo.uavs;
-        if self.plans.len() < (lane + 1) * m {
-            self.plans.resize((lane + 1) * m, Vec::new());
-            self.parts.resize((lane + 1) * m, Vec::new());
-        }
+        self.geo.cover(&mut self.plans, lane, Vec::new());
+        self.geo.cover(&mut self.parts, lane, Vec::new());
         let nodes = &self.geo.nodes;
         let parts = if m == 1 {
             vec![(0..nodes.len()).collect()]

@@ -113,12 +113,9 @@ impl Planner for Rrt {
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (starts, _) = self.geo.read(obs);
-        let m = self.geo.uavs;
-        if self.target.len() < (lane + 1) * m {
-            self.target.resize((lane + 1) * m, None);
-        }
+        self.geo.cover(&mut self.target, lane, None);
         self.order.plan(lane, &starts, &self.geo.nodes);
-        for u in 0..m {
+        for u in 0..self.geo.uavs {
             self.target[self.geo.slot(lane, u)] = None;
         }
     }

@@ -124,10 +124,7 @@ impl Planner for Scan {
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (starts, _) = self.geo.read(obs);
-        let m = self.geo.uavs;
-        if self.band_of.len() < (lane + 1) * m {
-            self.band_of.resize((lane + 1) * m, 0);
-        }
+        self.geo.cover(&mut self.band_of, lane, 0);
         for (u, band) in self.assign(&starts).into_iter().enumerate() {
             let slot = self.geo.slot(lane, u);
             self.band_of[slot] = band;
@@ -164,6 +161,31 @@ mod tests {
 
     use super::*;
 
+    /// The point of a 10 m grid over the default 1 km square farthest from every track, and how
+    /// far it is from the nearest.
+    fn farthest(tracks: &[Vec<P2>]) -> (P2, f64) {
+        let seg_dist = |p: P2, a: P2, b: P2| {
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12))
+                .clamp(0.0, 1.0);
+            dist(p, [a[0] + t * dx, a[1] + t * dy])
+        };
+        let mut worst = ([0.0, 0.0], 0.0);
+        for i in 0..=100 {
+            for j in 0..=100 {
+                let p = [i as f64 * 10.0, j as f64 * 10.0];
+                let d = tracks
+                    .iter()
+                    .flat_map(|t| t.windows(2).map(|w| seg_dist(p, w[0], w[1])))
+                    .fold(f64::INFINITY, f64::min);
+                if d > worst.1 {
+                    worst = (p, d);
+                }
+            }
+        }
+        worst
+    }
+
     #[test]
     fn scan_track_covers_the_whole_area() {
         let cfg = ScenarioConfig::default();
@@ -177,22 +199,8 @@ mod tests {
             track.first().unwrap()[1] < track.last().unwrap()[1],
             "from bottom to top"
         );
-        let seg_dist = |p: P2, a: P2, b: P2| {
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12))
-                .clamp(0.0, 1.0);
-            dist(p, [a[0] + t * dx, a[1] + t * dy])
-        };
-        for i in 0..=100 {
-            for j in 0..=100 {
-                let p = [i as f64 * 10.0, j as f64 * 10.0];
-                let d = track
-                    .windows(2)
-                    .map(|w| seg_dist(p, w[0], w[1]))
-                    .fold(f64::INFINITY, f64::min);
-                assert!(d <= r + 1e-9, "{p:?} is {d} m from the track");
-            }
-        }
+        let (p, d) = farthest(&[track]);
+        assert!(d <= r + 1e-9, "{p:?} is {d} m from the track");
     }
 
     #[test]
@@ -212,23 +220,8 @@ mod tests {
             assert_eq!(band.first().unwrap()[0], EDGE, "starts on the left");
             assert_eq!(band.last().unwrap()[0], EDGE, "ends on the left");
         }
-        let seg_dist = |p: P2, a: P2, b: P2| {
-            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-            let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12))
-                .clamp(0.0, 1.0);
-            dist(p, [a[0] + t * dx, a[1] + t * dy])
-        };
-        for i in 0..=100 {
-            for j in 0..=100 {
-                let p = [i as f64 * 10.0, j as f64 * 10.0];
-                let d = scan
-                    .bands()
-                    .iter()
-                    .flat_map(|b| b.windows(2).map(|w| seg_dist(p, w[0], w[1])))
-                    .fold(f64::INFINITY, f64::min);
-                assert!(d <= r / 2.0 + EDGE, "{p:?} is {d} m from every band");
-            }
-        }
+        let (p, d) = farthest(scan.bands());
+        assert!(d <= r / 2.0 + EDGE, "{p:?} is {d} m from every band");
         // The UAV at the top takes the top band, the one at the bottom the bottom band.
         let starts = [[500.0, 990.0], [500.0, 10.0], [500.0, 500.0]];
         assert_eq!(scan.assign(&starts), vec![2, 0, 1]);

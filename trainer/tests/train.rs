@@ -350,7 +350,8 @@ fn a_fleet_with_altitude_control_trains_resumes_exactly_evaluates_and_plots() {
     assert_eq!(meta["altitude_range"], serde_json::json!([60.0, 200.0]));
     let (p, _) = uavdc_trainer::train::load_actor(&policy).unwrap();
     assert_eq!(p.layout.action_dim(), 6);
-    // The baselines fly one UAV: refused, naming the setting.
+    // Every baseline flies the fleet too, on the same episode: the server takes each one's
+    // actions, two UAVs' [θ, v, h] per lane with h held at the start altitude.
     let out = Command::new(trainer)
         .args([
             "eval",
@@ -362,8 +363,20 @@ fn a_fleet_with_altitude_control_trains_resumes_exactly_evaluates_and_plots() {
         ])
         .output()
         .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("num_uavs = 2"), "{err}");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let others: Vec<uavdc_trainer::eval::EvalReport> =
+        serde_json::from_str(&std::fs::read_to_string(a.join("eval-baselines.json")).unwrap())
+            .unwrap();
+    let names: Vec<&str> = others.iter().map(|r| r.policy.as_str()).collect();
+    assert_eq!(names, uavdc_trainer::baselines::NAMES);
+    assert!(
+        others
+            .iter()
+            .all(|r| r.episodes == 1 && r.per_episode[0].steps > 0)
+    );
     let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
 }

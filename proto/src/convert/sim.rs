@@ -66,22 +66,27 @@ pub fn scenario_from_proto(s: Option<&pb::Scenario>) -> ScenarioConfig {
         );
     }
     if let Some(m) = &s.explicit_map {
-        c.map = Some(ExplicitMap {
-            buildings: m
-                .buildings
-                .iter()
-                .map(|b| Building {
-                    x0: b.x0,
-                    y0: b.y0,
-                    x1: b.x1,
-                    y1: b.y1,
-                    height: b.height,
-                })
-                .collect(),
-            nodes: m.nodes.iter().map(|p| Point { x: p.x, y: p.y }).collect(),
-        });
+        c.map = Some(map_from_proto(&m.buildings, &m.nodes));
     }
     c
+}
+
+/// An explicit map from the wire's buildings and nodes (a request's `explicit_map`, or the map a
+/// Describe reply lists).
+pub fn map_from_proto(buildings: &[pb::Building], nodes: &[pb::Point]) -> ExplicitMap {
+    ExplicitMap {
+        buildings: buildings
+            .iter()
+            .map(|b| Building {
+                x0: b.x0,
+                y0: b.y0,
+                x1: b.x1,
+                y1: b.y1,
+                height: b.height,
+            })
+            .collect(),
+        nodes: nodes.iter().map(|p| Point { x: p.x, y: p.y }).collect(),
+    }
 }
 
 /// A request scenario for `c`: every field set. With `with_map`, the explicit map too.

@@ -317,9 +317,13 @@ impl EnvPool {
 
     /// The URL of the server lane `lane` lives on now (`None` while it waits to be rebuilt).
     pub fn lane_server(&self, lane: usize) -> Option<&str> {
+        Some(&self.servers[self.server_of(lane)?].url)
+    }
+
+    /// The server lane `lane` lives on now (`None` while it waits to be rebuilt).
+    fn server_of(&self, lane: usize) -> Option<usize> {
         let place = self.places.get(lane).copied().flatten()?;
-        let g = self.groups[place.group].as_ref()?;
-        Some(&self.servers[g.server].url)
+        Some(self.groups[place.group].as_ref()?.server)
     }
 
     fn usable(&self, srv: usize) -> bool {
@@ -327,16 +331,15 @@ impl EnvPool {
         !s.gone && s.failures < self.retry.max_failures
     }
 
+    /// Usable and not backing off at `now`: lanes may be placed on it at once.
+    fn ready(&self, srv: usize, now: Instant) -> bool {
+        self.usable(srv) && self.servers[srv].retry_at.is_none_or(|t| t <= now)
+    }
+
     /// Lanes living on server `srv` (a group keeps the lanes moved away from it, unstepped).
     fn load(&self, srv: usize) -> usize {
-        self.places
-            .iter()
-            .flatten()
-            .filter(|p| {
-                self.groups[p.group]
-                    .as_ref()
-                    .is_some_and(|g| g.server == srv)
-            })
+        (0..self.places.len())
+            .filter(|&l| self.server_of(l) == Some(srv))
             .count()
     }
 
@@ -346,7 +349,7 @@ impl EnvPool {
     fn rebalance(&mut self, stepped: &[usize]) {
         let now = Instant::now();
         let ready: Vec<(usize, usize)> = (0..self.servers.len())
-            .filter(|&s| self.usable(s) && self.servers[s].retry_at.is_none_or(|t| t <= now))
+            .filter(|&s| self.ready(s, now))
             .map(|s| (self.load(s), s))
             .collect();
         let (Some(&(most, from)), Some(&(least, _))) = (
@@ -365,11 +368,7 @@ impl EnvPool {
         let mut movable: Vec<usize> = stepped
             .iter()
             .copied()
-            .filter(|&l| {
-                self.places[l]
-                    .and_then(|p| self.groups[p.group].as_ref())
-                    .is_some_and(|g| g.server == from)
-            })
+            .filter(|&l| self.server_of(l) == Some(from))
             .collect();
         movable.sort_by_key(|&l| (self.lanes[l].history.len(), l));
         movable.truncate((most - least) / 2);
@@ -600,7 +599,7 @@ impl EnvPool {
         let ready: Vec<usize> = usable
             .iter()
             .copied()
-            .filter(|&i| self.servers[i].retry_at.is_none_or(|t| t <= now))
+            .filter(|&i| self.ready(i, now))
             .collect();
         if let Some(p) = prefer.filter(|p| ready.contains(p)) {
             return Ok(p);

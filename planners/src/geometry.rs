@@ -59,11 +59,12 @@ impl Geometry {
         lane * self.uavs + m
     }
 
-    /// Makes the per-UAV vector `v` long enough for every UAV of `lane`, new slots holding `fill`.
-    pub(crate) fn cover<T: Clone>(&self, v: &mut Vec<T>, lane: usize, fill: T) {
+    /// Makes the per-UAV vector `v` long enough for every UAV of `lane`, new slots made by `fill`
+    /// (called only for them).
+    pub(crate) fn cover<T>(&self, v: &mut Vec<T>, lane: usize, fill: impl FnMut() -> T) {
         let n = (lane + 1) * self.uavs;
         if v.len() < n {
-            v.resize(n, fill);
+            v.resize_with(n, fill);
         }
     }
 

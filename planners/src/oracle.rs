@@ -353,8 +353,8 @@ impl Planner for Oracle {
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (starts, _) = self.geo.read(obs);
         let m = self.geo.uavs;
-        self.geo.cover(&mut self.plans, lane, Vec::new());
-        self.geo.cover(&mut self.parts, lane, Vec::new());
+        self.geo.cover(&mut self.plans, lane, Vec::new);
+        self.geo.cover(&mut self.parts, lane, Vec::new);
         let nodes = &self.geo.nodes;
         let parts = if m == 1 {
             vec![(0..nodes.len()).collect()]
@@ -374,15 +374,13 @@ impl Planner for Oracle {
     fn actions(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
         per_lane(lanes, obs, |lane, o| {
             let (pos, served) = self.geo.read(o);
+            // A lane that started no episode: every node is each UAV's.
+            self.geo.cover(&mut self.plans, lane, Vec::new);
+            let k = served.len();
+            self.geo.cover(&mut self.parts, lane, || (0..k).collect());
             let mut moves = Vec::with_capacity(pos.len());
             for (u, &p) in pos.iter().enumerate() {
-                let slot = self.geo.slot(lane, u);
-                if self.plans.len() <= slot {
-                    // A lane that started no episode: every node is the UAV's.
-                    self.plans.resize(slot + 1, Vec::new());
-                    self.parts.resize(slot + 1, (0..served.len()).collect());
-                }
-                moves.push(self.fly(slot, p, &served));
+                moves.push(self.fly(self.geo.slot(lane, u), p, &served));
             }
             self.geo.action(&moves)
         })

@@ -113,7 +113,7 @@ impl Planner for Rrt {
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (starts, _) = self.geo.read(obs);
-        self.geo.cover(&mut self.target, lane, None);
+        self.geo.cover(&mut self.target, lane, || None);
         self.order.plan(lane, &starts, &self.geo.nodes);
         for u in 0..self.geo.uavs {
             self.target[self.geo.slot(lane, u)] = None;

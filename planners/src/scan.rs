@@ -124,7 +124,7 @@ impl Planner for Scan {
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
         let (starts, _) = self.geo.read(obs);
-        self.geo.cover(&mut self.band_of, lane, 0);
+        self.geo.cover(&mut self.band_of, lane, || 0);
         for (u, band) in self.assign(&starts).into_iter().enumerate() {
             let slot = self.geo.slot(lane, u);
             self.band_of[slot] = band;
@@ -142,7 +142,9 @@ impl Planner for Scan {
                     Some(w) => w,
                     None => {
                         // Track done but nodes left (a fading miss): fly it again, backwards.
-                        let mut back = self.bands[self.band_of[slot]].clone();
+                        // A lane that started no episode flies UAV u's band u.
+                        let band = self.band_of.get(slot).copied().unwrap_or(u);
+                        let mut back = self.bands[band].clone();
                         back.reverse();
                         self.paths.set(slot, back);
                         self.paths.next(slot, p, ARRIVED).unwrap_or(p)

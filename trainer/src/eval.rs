@@ -287,9 +287,10 @@ pub fn evaluate(
         layout
             .uavs
             .iter()
-            .map(|u| {
-                let h = u.h.map_or(fixed_h, |i| f64::from(o[i]) * h_max);
-                [f64::from(o[u.x]) * area, f64::from(o[u.y]) * area, h]
+            .enumerate()
+            .map(|(m, u)| {
+                let [x, y] = layout.position(o, m, area);
+                [x, y, u.h.map_or(fixed_h, |i| f64::from(o[i]) * h_max)]
             })
             .collect()
     };

@@ -68,3 +68,42 @@ def test_refuses_what_is_not_a_policy(tmp_path):
     policy = uavdc.load_policy(smallest())
     with pytest.raises(ValueError, match="reads"):
         policy.normalized(np.zeros(3, dtype=np.float32))
+
+
+def test_reads_any_number_of_hidden_layers(tmp_path):
+    from safetensors.numpy import save_file
+
+    k, rng = 3, np.random.default_rng(1)
+    shapes = {"spread.w": (3, 6), "spread.b": (6,), "l1.w": (12, 8), "l1.b": (8,), "l2.w": (8, 5), "l2.b": (5,),
+              "l3.w": (5, 7), "l3.b": (7,), "out.w": (7, 2), "out.b": (2,)}
+    p = {n: rng.uniform(-0.5, 0.5, s).astype(np.float32) for n, s in shapes.items()}
+    meta = {"format": "uavdc.policy", "version": 1, "params": list(shapes), "k": k, "information_enhancement": True,
+            "dimension_spread": True, "v_max": 20.0, "episodes": 1, "updates": 1,
+            "config": {"scenario": {"num_nodes": k}, "tricks": {"reward_shaping": True},
+                       "eval": {"episodes": 5, "seed": 0}}}
+
+    def write(params, name, listed=None):
+        path = tmp_path / name
+        save_file({f"actor.{n}": v for n, v in params.items()}, str(path),
+                  metadata={"uavdc.state": json.dumps({**meta, "params": listed or list(params)})})
+        return path
+
+    policy = uavdc.load_policy(write(p, "deep.safetensors"))
+    assert policy.hidden == [8, 5, 7]
+    assert "hidden=[8, 5, 7]" in repr(policy)
+    obs = rng.random((4, 2 * k + 3), dtype=np.float32)
+
+    def relu(v):
+        return np.maximum(v, 0)
+
+    x = np.concatenate([obs[:, :6], relu(obs[:, 6:] @ p["spread.w"] + p["spread.b"])], axis=1)
+    h = relu(relu(relu(x @ p["l1.w"] + p["l1.b"]) @ p["l2.w"] + p["l2.b"]) @ p["l3.w"] + p["l3.b"])
+    np.testing.assert_allclose(policy.normalized(obs), np.tanh(h @ p["out.w"] + p["out.b"]), rtol=1e-5, atol=1e-6)
+    gap = {n: v for n, v in p.items() if not n.startswith("l2.")}
+    with pytest.raises(ValueError, match=r"after a missing layer"):
+        uavdc.load_policy(write(gap, "gap.safetensors"))
+    with pytest.raises(ValueError, match=r"lists actor parameter\(s\) \['l2.w', 'l2.b'\] that it does not hold"):
+        uavdc.load_policy(write(gap, "listed.safetensors", listed=list(p)))
+    none = {n: v for n, v in p.items() if not n.startswith("l")}
+    with pytest.raises(ValueError, match=r"lacks the actor parameter\(s\) \['l1.w'\]"):
+        uavdc.load_policy(write(none, "none.safetensors"))

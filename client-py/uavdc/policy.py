@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,9 @@ class TD3Policy:
     or its config's scenario; files without them are the paper's model, one UAV at a fixed
     altitude.
 
+    The actor has as many hidden layers as the file holds (``l1`` … ``lN``; two in the paper's
+    model); ``hidden`` lists their widths.
+
     Attributes: ``k`` (nodes), ``num_uavs``, ``altitude_control``, ``altitude_range``, ``v_max``,
     ``information_enhancement`` and ``dimension_spread`` (the tricks that shape the actor's
     input), ``config`` (the run's training config, a dict), ``params`` (name → float32 array),
@@ -76,12 +80,23 @@ class TD3Policy:
         # The trainer's own actions on 16 observations, when the file carries them:
         # (observations (16, 2K+3), actor outputs (16, 2) in [-1, 1]²).
         self.probe: tuple[np.ndarray, np.ndarray] | None = None
-        need = ["l1.w", "l1.b", "l2.w", "l2.b", "out.w", "out.b"]
+        # The hidden layers l1, l2, … as many as the file holds (two in the paper's model).
+        self.layers: list[str] = []
+        while f"l{len(self.layers) + 1}.w" in self.params:
+            self.layers.append(f"l{len(self.layers) + 1}")
+        need = [f"{n}.{p}" for n in [*self.layers, "out"] for p in "wb"]
+        if not self.layers:
+            need = ["l1.w", *need]
         if self.dimension_spread:
             need = ["spread.w", "spread.b", *need]
         missing = [n for n in need if n not in self.params]
         if missing:
             raise ValueError(f"policy lacks the actor parameter(s) {missing}")
+        stray = sorted(
+            n for n in self.params if re.fullmatch(r"l\d+\.[wb]", n) and n.split(".")[0] not in self.layers
+        )
+        if stray:
+            raise ValueError(f"policy has the layer parameter(s) {stray} after a missing layer")
         out_dim = self.params["out.w"].shape[-1]
         if out_dim != self.action_dim:
             raise ValueError(
@@ -93,9 +108,14 @@ class TD3Policy:
         fleet = f", num_uavs={self.num_uavs}" if self.num_uavs != 1 else ""
         alt = ", altitude_control=True" if self.altitude_control else ""
         return (
-            f"TD3Policy(k={self.k}{fleet}{alt}, hidden={self.params['l1.w'].shape[1]}, "
+            f"TD3Policy(k={self.k}{fleet}{alt}, hidden={self.hidden}, "
             f"episodes={self.episodes}, updates={self.updates})"
         )
+
+    @property
+    def hidden(self) -> list[int]:
+        """The units of each hidden layer, first to last."""
+        return [int(self.params[f"{n}.w"].shape[1]) for n in self.layers]
 
     @property
     def scenario(self) -> dict[str, Any]:
@@ -136,8 +156,9 @@ class TD3Policy:
             x = np.concatenate([s[:, :k2], _relu(s[:, k2:] @ p["spread.w"] + p["spread.b"])], axis=1)
         else:
             x = s
-        h = _relu(x @ p["l1.w"] + p["l1.b"])
-        h = _relu(h @ p["l2.w"] + p["l2.b"])
+        h = x
+        for n in self.layers:
+            h = _relu(h @ p[f"{n}.w"] + p[f"{n}.b"])
         a = np.tanh(h @ p["out.w"] + p["out.b"]).astype(np.float32)
         return a[0] if single else a
 
@@ -175,6 +196,9 @@ def load_policy(path: str | os.PathLike[str]) -> TD3Policy:
                 f"{p}: a {meta.get('format', 'training checkpoint')!r} file, not a policy file; "
                 "export the run's policy with `trainer export`"
             )
+        absent = [n for n in meta["params"] if f"actor.{n}" not in f.keys()]
+        if absent:
+            raise ValueError(f"{p}: its metadata lists actor parameter(s) {absent} that it does not hold")
         params = {name: f.get_tensor(f"actor.{name}") for name in meta["params"]}
         policy = TD3Policy(params, meta)
         if "probe.obs" in f.keys():

@@ -14,15 +14,13 @@
 //! Run: `cargo build --release -p uavdc-server && cargo bench -p uavdc-client --bench env-bench`
 //! (options after `--`, e.g. `-- --k 40 --seconds 10`).
 
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Parser;
 use uavdc_client::pb::session_request::Kind as Rq;
-use uavdc_client::{ConnectOptions, Connection, Session, pb};
+use uavdc_client::{ConnectOptions, Connection, ServerProcess, Session, pb};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -103,28 +101,10 @@ fn server_binary() -> anyhow::Result<PathBuf> {
         })
 }
 
-fn spawn_server() -> anyhow::Result<(Child, String)> {
+fn spawn_server() -> anyhow::Result<ServerProcess> {
     let server = server_binary()?;
-    let mut child = Command::new(&server)
-        .args(["--addr", "127.0.0.1:0", "--log", "warn"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .with_context(|| {
-            format!(
-                "cannot start {} (build it with the same profile)",
-                server.display()
-            )
-        })?;
-    let mut line = String::new();
-    let stdout = child.stdout.take().context("no stdout")?;
-    BufReader::new(stdout).read_line(&mut line)?;
-    let addr = line
-        .trim()
-        .strip_prefix("env-server listening on ")
-        .with_context(|| format!("unexpected first line from env-server: {line:?}"))?
-        .to_owned();
-    Ok((child, format!("http://{addr}")))
+    ServerProcess::local(&server, &["--log", "warn"])
+        .with_context(|| format!("{} (build it with the same profile)", server.display()))
 }
 
 async fn bench(args: &Args, url: String) -> anyhow::Result<()> {
@@ -212,21 +192,18 @@ fn main() -> anyhow::Result<()> {
     if args.iters < 10 || args.seconds.is_nan() || args.seconds <= 0.0 || args.lanes == 0 {
         bail!("--iters must be >= 10, --seconds > 0, --lanes >= 1");
     }
-    let (child, url) = match &args.addr {
+    // A server of its own is stopped when this returns (dropped).
+    let (_own, url) = match &args.addr {
         Some(a) => (None, a.clone()),
         None => {
-            let (c, u) = spawn_server()?;
-            (Some(c), u)
+            let s = spawn_server()?;
+            let url = s.url();
+            (Some(s), url)
         }
     };
     // The client gets one thread; the server process has the rest.
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let result = rt.block_on(bench(&args, url));
-    if let Some(mut c) = child {
-        let _ = c.kill();
-        let _ = c.wait();
-    }
-    result
+    rt.block_on(bench(&args, url))
 }

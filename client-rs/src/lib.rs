@@ -8,7 +8,8 @@
 //!   exactly on another server (reset with its seed, replay its actions). Its servers may be
 //!   discovered: a [`DnsTarget`] (`dns:///NAME:PORT`) stands for every address behind a name, and
 //!   the pool follows the name as servers come and go.
-//! - [`embedded::LocalServer`] (feature `embedded`): an env-server inside this process.
+//! - [`embedded::LocalServer`] (feature `embedded`): an env-server inside this process;
+//!   [`ServerProcess`]: an `env-server` binary as a child process on a free port.
 //!
 //! Every group creation checks that the server speaks this crate's [`PROTOCOL_VERSION`].
 //!
@@ -34,12 +35,14 @@ mod discovery;
 #[cfg(feature = "embedded")]
 pub mod embedded;
 mod pool;
+mod process;
 mod session;
 
 pub use client::{Client, Group, Step};
 pub use connect::{ConnectOptions, Connection, MAX_MESSAGE_BYTES};
 pub use discovery::{DNS_FORMS, DnsTarget};
 pub use pool::{EnvPool, Finished, LaneState, RetryPolicy, ServerState, StepOut};
+pub use process::{LISTENING, ServerProcess};
 pub use session::{Session, SessionGroup};
 pub use uavdc_proto::PROTOCOL_VERSION;
 pub use uavdc_proto::convert::{pack_f32, unpack_f32};

@@ -84,7 +84,8 @@ fn main() {
         .copy();
     let ags: Vec<Tensor> = (0..threads).map(|_| a_share.rand_like()).collect();
     let mut a_opt = uavdc_learner::adam::Adam::new(&a_share, 1e-4);
-    let d = Dims::new(&agent.layout, cfg.hidden as usize, dim);
+    let hidden: Vec<usize> = cfg.hidden.layers().iter().map(|&w| w as usize).collect();
+    let d = Dims::new(&agent.layout, &hidden, dim);
     let rule = TargetRule {
         gamma: cfg.gamma as f32,
         noise_clip: cfg.target_noise_clip as f32,

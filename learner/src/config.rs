@@ -9,8 +9,9 @@ pub use crate::bf16::Precision;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Td3Config {
-    /// Units in each of the two hidden layers of the actor and the critics.
-    pub hidden: i64,
+    /// The hidden layers of the actor and of each critic: `400` (two layers of 400 units, the
+    /// paper's) or a list of widths, first to last (`[400, 300]`).
+    pub hidden: Hidden,
     /// Actor learning rate.
     pub actor_lr: f64,
     /// Critic learning rate.
@@ -54,10 +55,103 @@ pub enum BackendKind {
     Reference,
 }
 
+/// The networks' hidden layers, as a config writes them: one width for the paper's two layers of
+/// that width, or a list with one width per layer. It is written back as it was read, so a run's
+/// recorded config (and the experiments' job keys) stay as they were.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[serde(untagged)]
+pub enum Hidden {
+    /// Two hidden layers of this many units.
+    Width(i64),
+    /// One hidden layer per entry, first to last.
+    Layers(Vec<i64>),
+}
+
+impl Hidden {
+    /// The layers' widths, first to last.
+    pub fn layers(&self) -> Vec<i64> {
+        match self {
+            Self::Width(w) => vec![*w, *w],
+            Self::Layers(v) => v.clone(),
+        }
+    }
+
+    /// What is wrong with these layers for a network (none: at least one layer, at most
+    /// [`Self::MAX_LAYERS`], each of 1 ..= [`Self::MAX_WIDTH`] units).
+    pub fn problem(&self) -> Option<String> {
+        let v = self.layers();
+        if v.is_empty() || v.len() > Self::MAX_LAYERS {
+            return Some(format!(
+                "must list 1 to {} layers, not {}",
+                Self::MAX_LAYERS,
+                v.len()
+            ));
+        }
+        v.iter()
+            .position(|w| !(1..=Self::MAX_WIDTH).contains(w))
+            .map(|i| {
+                format!(
+                    "layer {} has {} units: each must have 1 to {}",
+                    i + 1,
+                    v[i],
+                    Self::MAX_WIDTH
+                )
+            })
+    }
+
+    /// The most hidden layers a network may have.
+    pub const MAX_LAYERS: usize = 16;
+    /// The most units a hidden layer may have.
+    pub const MAX_WIDTH: i64 = 1 << 16;
+}
+
+impl From<i64> for Hidden {
+    fn from(w: i64) -> Self {
+        Self::Width(w)
+    }
+}
+
+impl std::fmt::Display for Hidden {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Width(w) => write!(f, "{w}"),
+            Self::Layers(v) => write!(f, "{v:?}"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Hidden {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = Hidden;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a width (two hidden layers of it) or a list of widths, one per layer")
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Hidden, E> {
+                Ok(Hidden::Width(v))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Hidden, E> {
+                i64::try_from(v)
+                    .map(Hidden::Width)
+                    .map_err(|_| E::custom(format!("{v} units is too many")))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut a: A) -> Result<Hidden, A::Error> {
+                let mut v = Vec::new();
+                while let Some(w) = a.next_element::<i64>()? {
+                    v.push(w);
+                }
+                Ok(Hidden::Layers(v))
+            }
+        }
+        d.deserialize_any(Visit)
+    }
+}
+
 impl Default for Td3Config {
     fn default() -> Self {
         Self {
-            hidden: 400,
+            hidden: Hidden::Width(400),
             actor_lr: 1e-4,
             critic_lr: 1e-4,
             batch_size: 256,

@@ -40,5 +40,5 @@ pub mod shards;
 pub mod td3;
 
 pub use backend::Backend;
-pub use config::{BackendKind, Precision, Td3Config, Tricks};
+pub use config::{BackendKind, Hidden, Precision, Td3Config, Tricks};
 pub use select::Learner;

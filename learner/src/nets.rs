@@ -286,6 +286,46 @@ fn spec(name: &str, shape: &[i64], fan_in: i64) -> ParamSpec {
     }
 }
 
+/// The specs of a network of `hidden` layers from `inputs` features to `outputs` values, after
+/// the spread layer when trick 3 is on: names `spread.*`, `l1.*` … `lN.*`, `out.*`, each weight
+/// `[in, out]` and each bias `[out]` behind the leading dimensions `stack` (`[2]`: both critics).
+fn layer_specs(
+    layout: &InputLayout,
+    hidden: &[i64],
+    (inputs, outputs): (i64, i64),
+    stack: &[i64],
+) -> Vec<ParamSpec> {
+    let shape = |dims: &[i64]| [stack, dims].concat();
+    // A stacked bias is `[2, 1, out]`, so that it broadcasts over a batched product's rows.
+    let bias = |n: i64| {
+        if stack.is_empty() {
+            shape(&[n])
+        } else {
+            shape(&[1, n])
+        }
+    };
+    let mut v = Vec::new();
+    if layout.dimension_spread {
+        let (lo, k2) = (layout.low_dim() as i64, 2 * layout.k as i64);
+        v.push(spec("spread.w", &shape(&[lo, k2]), lo));
+        v.push(spec("spread.b", &bias(k2), lo));
+    }
+    let mut widths = vec![inputs];
+    widths.extend_from_slice(hidden);
+    widths.push(outputs);
+    let n = widths.len() - 1;
+    for (i, w) in widths.windows(2).enumerate() {
+        let name = if i + 1 == n {
+            "out".to_owned()
+        } else {
+            format!("l{}", i + 1)
+        };
+        v.push(spec(&format!("{name}.w"), &shape(&[w[0], w[1]]), w[0]));
+        v.push(spec(&format!("{name}.b"), &bias(w[1]), w[0]));
+    }
+    v
+}
+
 /// `relu(low·Ws + bs)` concatenated after `[b, c]` (trick 3), or the raw state.
 fn features(layout: &InputLayout, s: &Tensor, spread: Option<(&Tensor, &Tensor)>) -> Tensor {
     match spread {
@@ -297,20 +337,22 @@ fn features(layout: &InputLayout, s: &Tensor, spread: Option<(&Tensor, &Tensor)>
     }
 }
 
-/// The deterministic policy π(s): two ReLU hidden layers and a tanh output of one value per action
-/// component (2 in the paper's model).
+/// The deterministic policy π(s): ReLU hidden layers (two in the paper's model) and a tanh output
+/// of one value per action component (2 in the paper's model).
 #[derive(Debug)]
 pub struct Actor {
     /// Input layout.
     pub layout: InputLayout,
-    /// Parameters: [spread.w, spread.b,] l1.w, l1.b, l2.w, l2.b, out.w, out.b; weights `[in, out]`.
+    /// Parameters: [spread.w, spread.b,] l1.w, l1.b, …, lN.w, lN.b, out.w, out.b; weights
+    /// `[in, out]`.
     pub params: ParamSet,
     specs: Vec<ParamSpec>,
 }
 
 impl Actor {
-    /// A freshly initialised actor with `hidden` units per hidden layer.
-    pub fn new(layout: InputLayout, hidden: i64, rng: &mut ChaCha8Rng) -> Self {
+    /// A freshly initialised actor with the hidden layers `hidden` (units of each, first to
+    /// last).
+    pub fn new(layout: InputLayout, hidden: &[i64], rng: &mut ChaCha8Rng) -> Self {
         let specs = Self::specs(&layout, hidden);
         let params = ParamSet::new(&specs, rng);
         Self {
@@ -320,22 +362,9 @@ impl Actor {
         }
     }
 
-    fn specs(layout: &InputLayout, hidden: i64) -> Vec<ParamSpec> {
-        let mut v = Vec::new();
+    fn specs(layout: &InputLayout, hidden: &[i64]) -> Vec<ParamSpec> {
         let f = layout.feature_dim() as i64;
-        if layout.dimension_spread {
-            let (lo, k2) = (layout.low_dim() as i64, 2 * layout.k as i64);
-            v.push(spec("spread.w", &[lo, k2], lo));
-            v.push(spec("spread.b", &[k2], lo));
-        }
-        v.push(spec("l1.w", &[f, hidden], f));
-        v.push(spec("l1.b", &[hidden], f));
-        v.push(spec("l2.w", &[hidden, hidden], hidden));
-        v.push(spec("l2.b", &[hidden], hidden));
-        let a = layout.action_dim() as i64;
-        v.push(spec("out.w", &[hidden, a], hidden));
-        v.push(spec("out.b", &[a], hidden));
-        v
+        layer_specs(layout, hidden, (f, layout.action_dim() as i64), &[])
     }
 
     /// A copy with its own storage.
@@ -355,10 +384,13 @@ impl Actor {
         } else {
             (None, &p[..])
         };
-        let x = features(&self.layout, s, spread);
-        let h = rest[1].addmm(&x, &rest[0]).relu_();
-        let h = rest[3].addmm(&h, &rest[2]).relu_();
-        two_column_dense(&h, &rest[4], &rest[5]).tanh_()
+        let (hidden, out) = rest.split_at(rest.len() - 2);
+        let h = hidden
+            .chunks_exact(2)
+            .fold(features(&self.layout, s, spread), |x, l| {
+                l[1].addmm(&x, &l[0]).relu_()
+            });
+        two_column_dense(&h, &out[0], &out[1]).tanh_()
     }
 }
 
@@ -367,15 +399,16 @@ impl Actor {
 pub struct TwinCritic {
     /// Input layout.
     pub layout: InputLayout,
-    /// Parameters: [spread.w [2,lo,2K], spread.b [2,1,2K],] l1.w [2,F+2,H], l1.b [2,1,H],
-    /// l2.w [2,H,H], l2.b [2,1,H], out.w [2,H,1], out.b [2,1,1].
+    /// Parameters: [spread.w [2,lo,2K], spread.b [2,1,2K],] l1.w [2,F+A,H1], l1.b [2,1,H1],
+    /// l2.w [2,H1,H2], l2.b [2,1,H2], …, out.w [2,HN,1], out.b [2,1,1].
     pub params: ParamSet,
     specs: Vec<ParamSpec>,
 }
 
 impl TwinCritic {
-    /// Two freshly initialised critics (Q1 drawn first, then Q2, layer by layer).
-    pub fn new(layout: InputLayout, hidden: i64, rng: &mut ChaCha8Rng) -> Self {
+    /// Two freshly initialised critics with the hidden layers `hidden` (Q1 drawn first, then Q2,
+    /// layer by layer).
+    pub fn new(layout: InputLayout, hidden: &[i64], rng: &mut ChaCha8Rng) -> Self {
         let specs = Self::specs(&layout, hidden);
         let params = ParamSet::new(&specs, rng);
         Self {
@@ -385,21 +418,9 @@ impl TwinCritic {
         }
     }
 
-    fn specs(layout: &InputLayout, hidden: i64) -> Vec<ParamSpec> {
-        let mut v = Vec::new();
+    fn specs(layout: &InputLayout, hidden: &[i64]) -> Vec<ParamSpec> {
         let f = (layout.feature_dim() + layout.action_dim()) as i64;
-        if layout.dimension_spread {
-            let (lo, k2) = (layout.low_dim() as i64, 2 * layout.k as i64);
-            v.push(spec("spread.w", &[2, lo, k2], lo));
-            v.push(spec("spread.b", &[2, 1, k2], lo));
-        }
-        v.push(spec("l1.w", &[2, f, hidden], f));
-        v.push(spec("l1.b", &[2, 1, hidden], f));
-        v.push(spec("l2.w", &[2, hidden, hidden], hidden));
-        v.push(spec("l2.b", &[2, 1, hidden], hidden));
-        v.push(spec("out.w", &[2, hidden, 1], hidden));
-        v.push(spec("out.b", &[2, 1, 1], hidden));
-        v
+        layer_specs(layout, hidden, (f, 1), &[2])
     }
 
     /// A copy with its own storage.
@@ -447,9 +468,11 @@ impl TwinCritic {
                 x.expand([2, b, self.layout.state_dim() as i64 + na], false)
             }
         };
-        let h1 = p[1].baddbmm(&x, &p[0], 1.0, 1.0).relu_();
-        let h2 = p[3].baddbmm(&h1, &p[2], 1.0, 1.0).relu_();
-        p[5].baddbmm(&h2, &p[4], 1.0, 1.0)
+        let (hidden, out) = p.split_at(p.len() - 2);
+        let h = hidden
+            .chunks_exact(2)
+            .fold(x, |x, l| l[1].baddbmm(&x, &l[0], 1.0, 1.0).relu_());
+        out[1].baddbmm(&h, &out[0], 1.0, 1.0)
     }
 }
 
@@ -460,8 +483,9 @@ fn two_column_dense(h: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
     b.view([-1, 1]).addmm(&w.tr().contiguous(), &h.tr()).tr()
 }
 
-/// Multiply-adds of one forward pass of the actor and of one critic at batch `b` (for GFLOP/s).
-pub fn forward_macs(layout: &InputLayout, hidden: i64, b: i64) -> (i64, i64) {
+/// Multiply-adds of one forward pass of the actor and of one critic with the hidden layers
+/// `hidden` at batch `b` (for GFLOP/s).
+pub fn forward_macs(layout: &InputLayout, hidden: &[i64], b: i64) -> (i64, i64) {
     let f = layout.feature_dim() as i64;
     let spread = if layout.dimension_spread {
         layout.low_dim() as i64 * 2 * layout.k as i64
@@ -469,8 +493,14 @@ pub fn forward_macs(layout: &InputLayout, hidden: i64, b: i64) -> (i64, i64) {
         0
     };
     let na = layout.action_dim() as i64;
-    let actor = b * (spread + f * hidden + hidden * hidden + hidden * na);
-    let critic = b * (spread + (f + na) * hidden + hidden * hidden + hidden);
+    let dense = |inputs: i64, outputs: i64| {
+        let mut widths = vec![inputs];
+        widths.extend_from_slice(hidden);
+        widths.push(outputs);
+        widths.windows(2).map(|w| w[0] * w[1]).sum::<i64>()
+    };
+    let actor = b * (spread + dense(f, na));
+    let critic = b * (spread + dense(f + na, 1));
     (actor, critic)
 }
 
@@ -486,7 +516,7 @@ mod tests {
     #[test]
     fn init_is_bounded_like_pytorch_linear() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let a = Actor::new(layout(), 32, &mut rng);
+        let a = Actor::new(layout(), &[32, 32], &mut rng);
         let w = to_vec(&a.params.views[2]); // l1.w, fan_in = 4K = 16
         let bound = 1.0 / 16f32.sqrt();
         assert!(w.iter().all(|v| v.abs() <= bound));
@@ -497,7 +527,7 @@ mod tests {
     #[test]
     fn fused_critics_differ() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let c = TwinCritic::new(layout(), 16, &mut rng);
+        let c = TwinCritic::new(layout(), &[16, 16], &mut rng);
         let s = Tensor::rand([5, 11], (Kind::Float, tch::Device::Cpu));
         let a = Tensor::rand([5, 2], (Kind::Float, tch::Device::Cpu));
         let q = c.forward(&s, &a);
@@ -508,7 +538,7 @@ mod tests {
     #[test]
     fn gradients_reach_the_flat_storage() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let actor = Actor::new(layout(), 8, &mut rng);
+        let actor = Actor::new(layout(), &[8, 8], &mut rng);
         let s = Tensor::rand([3, 11], (Kind::Float, tch::Device::Cpu));
         let mut grads = Vec::new();
         for _ in 0..2 {

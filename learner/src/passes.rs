@@ -12,10 +12,14 @@
 //! gradient is written straight into its place in the network's flat gradient. What is left is
 //! the matrix products, which is where the FLOPs are.
 //!
+//! The networks are built from their list of layers ([`Dims::hidden`]): the optional spread
+//! layer, any number of hidden layers of any widths, then the output layer. Every pass walks that
+//! list; nothing in them assumes a depth.
+//!
 //! Inputs are row-major: states are the first 2K + lo columns of the observations (row stride
-//! [`Dims::obs`]), actions are `[rows, na]` (`na = 2` in the paper's model). Each pass works on a shard of `rows` rows of a
-//! minibatch of `batch` rows; losses and gradients are the shard's part of the minibatch's (so
-//! the shards' parts add up to them).
+//! [`Dims::obs`]), actions are `[rows, na]` (`na = 2` in the paper's model). Each pass works on a
+//! shard of `rows` rows of a minibatch of `batch` rows; losses and gradients are the shard's part
+//! of the minibatch's (so the shards' parts add up to them).
 //!
 //! [`Actor::forward`]: crate::nets::Actor::forward
 //! [`TwinCritic::forward`]: crate::nets::TwinCritic::forward
@@ -27,7 +31,7 @@ use crate::kernels;
 use crate::nets::InputLayout;
 
 /// The networks' shapes, as the passes need them.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Dims {
     /// 2K: the width of `[b, c]` and of the spread layer.
     pub k2: usize,
@@ -37,8 +41,8 @@ pub struct Dims {
     pub f: usize,
     /// Action components (the actor's outputs): 2 in the paper's model.
     pub na: usize,
-    /// Hidden units per layer.
-    pub h: usize,
+    /// Units of each hidden layer, first to last (at least one layer).
+    pub hidden: Vec<usize>,
     /// Trick 3: the low part passes the spread layer.
     pub spread: bool,
     /// Row stride of the observations.
@@ -46,22 +50,37 @@ pub struct Dims {
 }
 
 impl Dims {
-    /// The shapes for `layout`, `hidden` units and observations of `obs` values per row.
-    pub fn new(layout: &InputLayout, hidden: usize, obs: usize) -> Self {
+    /// The shapes for `layout`, the hidden layers `hidden` and observations of `obs` values per
+    /// row.
+    pub fn new(layout: &InputLayout, hidden: &[usize], obs: usize) -> Self {
         assert!(
             obs >= layout.state_dim(),
             "observations of {obs} values cannot hold a state of {}",
             layout.state_dim()
+        );
+        assert!(
+            !hidden.is_empty() && hidden.iter().all(|&h| h > 0),
+            "hidden layers {hidden:?}: at least one, none empty"
         );
         Self {
             k2: 2 * layout.k,
             lo: layout.low_dim(),
             f: layout.feature_dim(),
             na: layout.action_dim(),
-            h: hidden,
+            hidden: hidden.to_vec(),
             spread: layout.dimension_spread,
             obs,
         }
+    }
+
+    /// Width of the last hidden layer (the output layer's input).
+    fn last(&self) -> usize {
+        self.hidden[self.hidden.len() - 1]
+    }
+
+    /// Width of the widest hidden layer.
+    fn widest(&self) -> usize {
+        self.hidden.iter().copied().max().unwrap_or(0)
     }
 
     /// Sizes of one network's parameters in storage order (one critic's for `critic`).
@@ -75,14 +94,12 @@ impl Dims {
         } else {
             (self.f, self.na)
         };
-        v.extend([
-            input * self.h,
-            self.h,
-            self.h * self.h,
-            self.h,
-            self.h * out,
-            out,
-        ]);
+        let mut widths = vec![input];
+        widths.extend(&self.hidden);
+        widths.push(out);
+        for w in widths.windows(2) {
+            v.extend([w[0] * w[1], w[1]]);
+        }
         v
     }
 
@@ -104,16 +121,13 @@ pub struct TargetRule {
     pub done_or_terminated: bool,
 }
 
-/// One network's parameters (or gradients, or optimiser moments), as slices in storage order.
+/// One network's parameters (or gradients, or optimiser moments), as slices in storage order:
+/// the spread layer's weight and bias, then each dense layer's, the output layer last.
 #[derive(Debug)]
 pub struct Layers<T> {
     spread: Option<(T, T)>,
-    w1: T,
-    b1: T,
-    w2: T,
-    b2: T,
-    w3: T,
-    b3: T,
+    /// `(w, b)` of each hidden layer, first to last, then of the output layer.
+    dense: Vec<(T, T)>,
 }
 
 impl<T> Layers<&mut [T]> {
@@ -121,12 +135,11 @@ impl<T> Layers<&mut [T]> {
     pub fn reborrow(&mut self) -> Layers<&mut [T]> {
         Layers {
             spread: self.spread.as_mut().map(|(w, b)| (&mut **w, &mut **b)),
-            w1: &mut *self.w1,
-            b1: &mut *self.b1,
-            w2: &mut *self.w2,
-            b2: &mut *self.b2,
-            w3: &mut *self.w3,
-            b3: &mut *self.b3,
+            dense: self
+                .dense
+                .iter_mut()
+                .map(|(w, b)| (&mut **w, &mut **b))
+                .collect(),
         }
     }
 
@@ -134,12 +147,7 @@ impl<T> Layers<&mut [T]> {
     pub fn as_ref(&self) -> Layers<&[T]> {
         Layers {
             spread: self.spread.as_ref().map(|(w, b)| (&**w, &**b)),
-            w1: &*self.w1,
-            b1: &*self.b1,
-            w2: &*self.w2,
-            b2: &*self.b2,
-            w3: &*self.w3,
-            b3: &*self.b3,
+            dense: self.dense.iter().map(|(w, b)| (&**w, &**b)).collect(),
         }
     }
 }
@@ -147,32 +155,35 @@ impl<T> Layers<&mut [T]> {
 impl<T> Layers<T> {
     /// The slices in storage order.
     pub fn parts(self) -> Vec<T> {
-        let mut v = Vec::with_capacity(8);
-        if let Some((w, b)) = self.spread {
+        let mut v = Vec::with_capacity(2 * self.dense.len() + 2);
+        for (w, b) in self.spread.into_iter().chain(self.dense) {
             v.extend([w, b]);
         }
-        v.extend([self.w1, self.b1, self.w2, self.b2, self.w3, self.b3]);
         v
     }
 
+    /// Place of the weight of dense layer `i` (the output layer: the last) in [`parts`] order.
+    ///
+    /// [`parts`]: Self::parts
+    fn at(&self, i: usize) -> usize {
+        2 * i + if self.spread.is_some() { 2 } else { 0 }
+    }
+
     fn new(parts: Vec<T>, spread: bool) -> Self {
+        assert!(
+            parts.len().is_multiple_of(2) && parts.len() >= 4,
+            "a weight and a bias per layer"
+        );
         let mut it = parts.into_iter();
-        let mut next = move || it.next().expect("one slice per parameter");
-        let spread = if spread {
-            let w = next();
-            Some((w, next()))
-        } else {
-            None
-        };
-        let (w1, b1, w2, b2, w3, b3) = (next(), next(), next(), next(), next(), next());
+        let mut pairs = Vec::new();
+        while let (Some(w), Some(b)) = (it.next(), it.next()) {
+            pairs.push((w, b));
+        }
+        let mut pairs = pairs.into_iter();
+        let spread = if spread { pairs.next() } else { None };
         Self {
             spread,
-            w1,
-            b1,
-            w2,
-            b2,
-            w3,
-            b3,
+            dense: pairs.collect(),
         }
     }
 }
@@ -281,6 +292,23 @@ impl<'a> Param<'a> {
 /// A network's parameters as a pass reads them.
 pub type Net<'a> = Layers<Param<'a>>;
 
+impl<'a> Net<'a> {
+    /// The hidden layers' `(w, b)`, first to last.
+    fn hidden(&self) -> &[(Param<'a>, Param<'a>)] {
+        &self.dense[..self.dense.len() - 1]
+    }
+
+    /// The output layer's `(w, b)`.
+    fn output(&self) -> (Param<'a>, Param<'a>) {
+        self.dense[self.dense.len() - 1]
+    }
+
+    /// Whether the products run in bf16.
+    fn half(&self) -> bool {
+        self.dense[0].0.h.is_some()
+    }
+}
+
 /// A network's (or both critics') flat parameters and, for bf16 products, their flat bf16 copy.
 #[derive(Clone, Copy, Debug)]
 pub struct Flat<'a> {
@@ -299,12 +327,12 @@ impl<'a> Flat<'a> {
 
 /// The parameters of `f` with their bf16 copies `h` beside them.
 fn net<'a>(f: Layers<&'a [f32]>, h: Option<Layers<&'a [u16]>>, spread: bool) -> Net<'a> {
+    let fs = f.parts();
     let hs: Vec<Option<&[u16]>> = match h {
         Some(h) => h.parts().into_iter().map(Some).collect(),
-        None => vec![None; 8],
+        None => vec![None; fs.len()],
     };
-    let parts = f
-        .parts()
+    let parts = fs
         .into_iter()
         .zip(hs)
         .map(|(f, h)| Param { f, h })
@@ -331,41 +359,59 @@ pub fn critic_nets<'a>(d: &Dims, p: Flat<'a>) -> [Net<'a>; 2] {
     [net(f1, h1, d.spread), net(f2, h2, d.spread)]
 }
 
+/// One network's activations in a [`Workspace`]: its input, each hidden layer's output, and the
+/// bf16 copies of those that enter a product (the input and every hidden output but the last;
+/// empty with `f32` products).
+#[derive(Debug, Default)]
+struct Acts {
+    /// The input: `[rows, f]` for the actor (with the spread layer), `[rows, f + na]` for a critic.
+    x: Aligned,
+    /// Each hidden layer's output `[rows, hidden[i]]`.
+    h: Vec<Aligned>,
+    x_h: Aligned<u16>,
+    h_h: Vec<Aligned<u16>>,
+}
+
+impl Acts {
+    fn fit(&mut self, d: &Dims, rows: usize, input: usize, half: bool) {
+        let n = d.hidden.len();
+        self.h.resize_with(n, Aligned::default);
+        self.h_h.resize_with(n, Aligned::default);
+        self.x.fit(rows * input);
+        let r = if half { rows } else { 0 };
+        self.x_h.fit(r * input);
+        for (i, &w) in d.hidden.iter().enumerate() {
+            self.h[i].fit(rows * w);
+            self.h_h[i].fit(if i + 1 < n { r * w } else { 0 });
+        }
+    }
+}
+
 /// One update thread's buffers, sized for a shard's rows and reused from update to update.
 #[derive(Debug, Default)]
 pub struct Workspace {
     /// The shapes, rows and precision (bf16: true) the buffers are sized for.
     dims: Option<(Dims, usize, bool)>,
-    /// The actor's input `[rows, f]` (with the spread layer), hidden outputs and output `[rows, na]`.
-    x: Aligned,
-    h1: Aligned,
-    h2: Aligned,
+    /// The actor's activations, and its output `[rows, na]`.
+    actor: Acts,
     a: Aligned,
-    /// A critic's input `[rows, f + 2]`, hidden outputs and output `[rows]`.
-    cx: Aligned,
-    ch1: Aligned,
-    ch2: Aligned,
+    /// A critic's activations, and its output `[rows]`.
+    critic: Acts,
     q: Aligned,
-    /// Gradients of hidden outputs, `[rows, h]`, of the spread output `[rows, 2K]`, of Q or of
-    /// the action `[rows, na]`.
-    d1: Aligned,
-    d2: Aligned,
+    /// Gradients of hidden outputs, `[rows, hidden[i]]`: layer `i`'s in `dh[i % 2]`, so that a
+    /// layer's and the one below it never share a buffer. Then those of the spread output
+    /// `[rows, 2K]` and of Q or of the action `[rows, na]`.
+    dh: [Aligned; 2],
     dsp: Aligned,
     dout: Aligned,
-    /// The actor's output weights by column, and their gradient's, `[2, h]`.
+    /// The actor's output weights by column, and their gradient's, `[na, last hidden]`.
     wt: Aligned,
     gwt: Aligned,
-    /// With bf16 products, the bf16 copies of the matrices that enter one: the actor's and a
-    /// critic's inputs and first hidden outputs, the low part of the state `[rows, lo]`, and
-    /// the gradients above (empty with `f32` products). Each is written once, by the pass that
-    /// makes the `f32` values, and read by every product that takes them.
-    x_h: Aligned<u16>,
-    h1_h: Aligned<u16>,
-    cx_h: Aligned<u16>,
-    ch1_h: Aligned<u16>,
+    /// With bf16 products, the bf16 copies of the low part of the state `[rows, lo]` and of the
+    /// gradients above (empty with `f32` products). Each is written once, by the pass that makes
+    /// the `f32` values, and read by every product that takes them.
     low_h: Aligned<u16>,
-    d1_h: Aligned<u16>,
-    d2_h: Aligned<u16>,
+    dh_h: [Aligned<u16>; 2],
     dsp_h: Aligned<u16>,
 }
 
@@ -373,47 +419,53 @@ impl Workspace {
     /// Sizes the buffers for at least `rows` rows, with the bf16 copies when `half` (a no-op
     /// when they already are).
     fn fit(&mut self, d: &Dims, rows: usize, half: bool) {
-        if matches!(self.dims, Some((dims, cap, h)) if dims == *d && cap >= rows && h == half) {
+        if matches!(&self.dims, Some((dims, cap, h)) if dims == d && *cap >= rows && *h == half) {
             return;
         }
-        let (h, cf, na) = (d.h, d.f + d.na, d.na);
+        let (wide, na) = (d.widest(), d.na);
+        self.actor.fit(d, rows, d.f, half);
+        self.critic.fit(d, rows, d.f + na, half);
         let sizes = [
-            (&mut self.x, rows * d.f),
-            (&mut self.h1, rows * h),
-            (&mut self.h2, rows * h),
             (&mut self.a, rows * na),
-            (&mut self.cx, rows * cf),
-            (&mut self.ch1, rows * h),
-            (&mut self.ch2, rows * h),
             (&mut self.q, rows),
-            (&mut self.d1, rows * h),
-            (&mut self.d2, rows * h),
             (&mut self.dsp, rows * d.k2),
             (&mut self.dout, rows * na),
-            (&mut self.wt, na * h),
-            (&mut self.gwt, na * h),
+            (&mut self.wt, na * d.last()),
+            (&mut self.gwt, na * d.last()),
         ];
         for (buf, n) in sizes {
             buf.fit(n);
         }
         let r = if half { rows } else { 0 };
-        let halves = [
-            (&mut self.x_h, r * d.f),
-            (&mut self.h1_h, r * h),
-            (&mut self.cx_h, r * cf),
-            (&mut self.ch1_h, r * h),
-            (&mut self.low_h, r * d.lo),
-            (&mut self.d1_h, r * h),
-            (&mut self.d2_h, r * h),
-            (&mut self.dsp_h, r * d.k2),
-        ];
+        for (d, h) in self.dh.iter_mut().zip(&mut self.dh_h) {
+            d.fit(rows * wide);
+            h.fit(r * wide);
+        }
+        let halves = [(&mut self.low_h, r * d.lo), (&mut self.dsp_h, r * d.k2)];
         for (buf, n) in halves {
             buf.fit(n);
         }
-        self.dims = Some((*d, rows, half));
+        self.dims = Some((d.clone(), rows, half));
     }
 }
 
+/// A hidden output's gradient buffer and its bf16 copy.
+type GradBuf<'a> = (&'a mut [f32], &'a mut [u16]);
+
+/// Layer `i`'s gradient buffer (and its bf16 copy) and the one below it's, from a workspace's
+/// alternating pair.
+fn grad_pair<'a>(
+    (dh, dh_h): (&'a mut [Aligned; 2], &'a mut [Aligned<u16>; 2]),
+    i: usize,
+) -> (GradBuf<'a>, GradBuf<'a>) {
+    let ([d0, d1], [h0, h1]) = (dh, dh_h);
+    let (even, odd) = ((&mut **d0, &mut **h0), (&mut **d1, &mut **h1));
+    if i.is_multiple_of(2) {
+        (even, odd)
+    } else {
+        (odd, even)
+    }
+}
 /// A product's operand: an `f32` matrix, or a bf16 one (bit patterns).
 #[derive(Clone, Copy, Debug)]
 enum Op<'a> {
@@ -608,15 +660,11 @@ fn spread_forward(
     bias_relu(&mut x[d.k2..], ldx, rows, b.f, None);
 }
 
-/// The bf16 buffers of the spread layer's backward pass.
-struct SpreadHalves<'a> {
-    dsp: Option<&'a mut [u16]>,
-    low: Option<&'a mut [u16]>,
-}
-
-/// The spread layer's gradients from `d1`, the gradient of the first hidden layer's
-/// pre-activation: back through the first layer's spread rows of `w1`, the ReLU (outputs in
-/// columns `[2K, 4K)` of `x`) and into `(gw, gb)`.
+/// The spread layer's gradients `(gw, gb)` (none: there is no spread layer, and nothing to do)
+/// from `d1`, the gradient of the first hidden layer's pre-activation: back through the first
+/// layer's spread rows of `w1`, the ReLU (outputs in columns `[2K, 4K)` of `x`) and the product
+/// with the low part of the states `s`, in the workspace's buffers `dsp` (and with bf16
+/// products, `dsp_h` and `low_h`).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn spread_backward(
@@ -626,40 +674,63 @@ fn spread_backward(
     s: &[f32],
     rows: usize,
     d1: Op<'_>,
-    (dsp, halves): (&mut [f32], SpreadHalves<'_>),
-    (gw, gb): (&mut [f32], &mut [f32]),
+    (dsp, dsp_h, low_h, half): (&mut [f32], &mut [u16], &mut [u16], bool),
+    grads: Option<&mut (&mut [f32], &mut [f32])>,
 ) {
-    let (k2, h) = (d.k2, d.h);
+    let Some((gw, gb)) = grads else {
+        return;
+    };
+    let (k2, h) = (d.k2, d.hidden[0]);
     input_grad(rows, (d1, h), (w1.skip(k2 * h), k2), dsp);
-    let SpreadHalves {
-        dsp: mut dsp_h,
-        low,
-    } = halves;
     relu_back(
         (dsp, k2),
         (&x[k2..], ldx),
         (rows, k2),
-        Some(gb),
-        dsp_h.as_deref_mut(),
+        Some(&mut **gb),
+        half.then_some(&mut *dsp_h),
     );
-    let low = low_part(d, s, rows, low);
-    weight_grad(rows, low, (Op::of(dsp, dsp_h.as_deref(), k2), k2), gw);
+    let low = low_part(d, s, rows, half.then_some(low_h));
+    weight_grad(rows, low, (Op::of(dsp, half_of(half, dsp_h), k2), k2), gw);
+}
+
+/// The hidden layers `relu(x·w + b)` of `layers` in turn, from `input` (`k` columns) into the
+/// outputs `h` (with bf16 products, also into `h_h` the bf16 copy of every output but the last:
+/// the next layer's product reads it).
+#[inline(always)]
+fn hidden_forward(
+    rows: usize,
+    (input, k): (Op<'_>, usize),
+    layers: &[(Param<'_>, Param<'_>)],
+    (h, h_h): (&mut [Aligned], &mut [Aligned<u16>]),
+    half: bool,
+) {
+    let n = layers.len();
+    for (i, &(w, b)) in layers.iter().enumerate() {
+        let (below, here) = h.split_at_mut(i);
+        let (below_h, here_h) = h_h.split_at_mut(i);
+        let x = match i {
+            0 => (input, k),
+            _ => {
+                let k = layers[i - 1].1.f.len();
+                let x = Op::of(&below[i - 1][..], half_of(half, &below_h[i - 1]), k);
+                (x, k)
+            }
+        };
+        let copy = (half && i + 1 < n).then_some(&mut *here_h[0]);
+        dense_relu(rows, x, (w, b.f), &mut here[0], copy);
+    }
 }
 
 /// π(s) for `rows` states into `ws.a` `[rows, na]`, keeping the activations (and, with bf16
-/// products, the bf16 copies of the input and the first hidden output).
+/// products, the bf16 copies of those that enter a product).
 #[inline(always)]
 fn actor_forward(d: &Dims, p: &Net<'_>, s: &[f32], rows: usize, ws: &mut Workspace) {
-    let (k2, f, h) = (d.k2, d.f, d.h);
-    let half = p.w1.h.is_some();
+    let (k2, f) = (d.k2, d.f);
+    let half = p.half();
     let Workspace {
-        x,
-        h1,
-        h2,
+        actor: Acts { x, h, x_h, h_h },
         a,
         wt,
-        x_h,
-        h1_h,
         low_h,
         ..
     } = ws;
@@ -678,33 +749,26 @@ fn actor_forward(d: &Dims, p: &Net<'_>, s: &[f32], rows: usize, ws: &mut Workspa
     } else {
         Op::F32(Mat::new(input.0, input.1))
     };
-    dense_relu(
-        rows,
-        (input, f),
-        (p.w1, p.b1.f),
-        h1,
-        half.then_some(&mut **h1_h),
-    );
-    let h1 = Op::of(h1, half.then_some(&**h1_h), h);
-    dense_relu(rows, (h1, h), (p.w2, p.b2.f), h2, None);
+    hidden_forward(rows, (input, f), p.hidden(), (h, h_h), half);
     // The output layer's few columns as one dot product per row and column.
-    let na = d.na;
-    for i in 0..h {
+    let (w, b) = p.output();
+    let (last, na) = (d.last(), d.na);
+    for i in 0..last {
         for j in 0..na {
-            wt[j * h + i] = p.w3.f[na * i + j];
+            wt[j * last + i] = w.f[na * i + j];
         }
     }
+    let top = &h[h.len() - 1];
     for r in 0..rows {
-        let row = &h2[r * h..(r + 1) * h];
+        let row = &top[r * last..(r + 1) * last];
         for j in 0..na {
-            a[na * r + j] = (p.b3.f[j] + dot(row, &wt[j * h..(j + 1) * h])).tanh();
+            a[na * r + j] = (b.f[j] + dot(row, &wt[j * last..(j + 1) * last])).tanh();
         }
     }
 }
 
 /// One critic's `Q(s, a)` for `rows` rows into `ws.q`, keeping the activations (and the bf16
-/// copies of the input and the first hidden output); the actions are `a` `[rows, na]` (`None`:
-/// `ws.a`).
+/// copies of those that enter a product); the actions are `a` `[rows, na]` (`None`: `ws.a`).
 #[inline(always)]
 fn critic_forward(
     d: &Dims,
@@ -714,17 +778,19 @@ fn critic_forward(
     rows: usize,
     ws: &mut Workspace,
 ) {
-    let (k2, f, h, na) = (d.k2, d.f, d.h, d.na);
+    let (k2, f, na) = (d.k2, d.f, d.na);
     let cf = f + na;
-    let half = p.w1.h.is_some();
+    let half = p.half();
     let Workspace {
-        cx,
-        ch1,
-        ch2,
+        critic:
+            Acts {
+                x: cx,
+                h,
+                x_h: cx_h,
+                h_h,
+            },
         q,
         a: own,
-        cx_h,
-        ch1_h,
         low_h,
         ..
     } = ws;
@@ -743,17 +809,12 @@ fn critic_forward(
         bf16::convert(cx, cx_h);
     }
     let input = Op::of(cx, half.then_some(&**cx_h), cf);
-    dense_relu(
-        rows,
-        (input, cf),
-        (p.w1, p.b1.f),
-        ch1,
-        half.then_some(&mut **ch1_h),
-    );
-    let ch1 = Op::of(ch1, half.then_some(&**ch1_h), h);
-    dense_relu(rows, (ch1, h), (p.w2, p.b2.f), ch2, None);
+    hidden_forward(rows, (input, cf), p.hidden(), (h, h_h), half);
+    let (w, b) = p.output();
+    let last = d.last();
+    let top = &h[h.len() - 1];
     for r in 0..rows {
-        q[r] = p.b3.f[0] + dot(&ch2[r * h..(r + 1) * h], p.w3.f);
+        q[r] = b.f[0] + dot(&top[r * last..(r + 1) * last], w.f);
     }
 }
 
@@ -808,13 +869,12 @@ pub fn target_q(
         #[inline(always)]
         move || {
             let rows = q.len();
-            ws.fit(d, rows, critic.w1.h.is_some());
+            ws.fit(d, rows, critic.half());
             critic_forward(d, critic, next_obs, Some(a2), rows, ws);
             q.copy_from_slice(&ws.q[..rows]);
         },
     )
 }
-
 /// The TD target `y = r + (1 − d)·γ·min(Q1', Q2')` into `y`, where `d` is *terminated* (trick 4)
 /// or *terminated or truncated*; the minimum is NaN where either Q is.
 pub fn td_target(
@@ -908,7 +968,7 @@ pub fn critic_loss_and_gradient(
                 h: mut ph,
                 mut g,
             } = c;
-            let (rows, h, cf) = (y.len(), d.h, d.f + d.na);
+            let (rows, cf) = (y.len(), d.f + d.na);
             let half = ph.is_some();
             ws.fit(d, rows, half);
             let scale = (2.0 / batch as f64) as f32;
@@ -918,19 +978,19 @@ pub fn critic_loss_and_gradient(
                 critic_forward(d, &read, obs, Some(act), rows, ws);
             }
             let Workspace {
-                cx,
-                ch1,
-                ch2,
+                critic:
+                    Acts {
+                        x: cx,
+                        h: ch,
+                        x_h: cx_h,
+                        h_h: ch_h,
+                    },
                 q,
-                d1,
-                d2,
+                dh,
+                dh_h,
                 dsp,
                 dout: dq,
-                cx_h,
-                ch1_h,
                 low_h,
-                d1_h,
-                d2_h,
                 dsp_h,
                 ..
             } = ws;
@@ -939,86 +999,114 @@ pub fn critic_loss_and_gradient(
                 loss += f64::from(diff) * f64::from(diff);
                 dq[r] = diff * scale;
             }
-            // Where w1 … b3 are in `parts` order.
-            let at = if d.spread { 2 } else { 0 };
-            // The output layer: d w = ch2ᵀ·dq, d b = Σ dq, d ch2 = dq·wᵀ (an outer product).
-            g.b3[0] = dq[..rows].iter().sum();
-            g.w3.fill(0.0);
-            for r in 0..rows {
-                axpy(g.w3, dq[r], &ch2[r * h..(r + 1) * h]);
-            }
-            for r in 0..rows {
-                let s = dq[r];
-                for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(p.w3.iter()) {
-                    *o = s * w;
-                }
-            }
+            let (n, last) = (d.hidden.len(), d.last());
             // Each parameter is stepped (and its bf16 copy refreshed) once the pass is done with it.
             let mut stepped = |i: usize, p: &mut [f32], h: Option<&mut [u16]>, g: &[f32]| {
                 step(i, p, g);
                 mirror(h, p);
             };
-            stepped(at + 4, p.w3, ph.as_mut().map(|h| &mut *h.w3), g.w3);
-            stepped(at + 5, p.b3, ph.as_mut().map(|h| &mut *h.b3), g.b3);
-            relu_back(
-                (d2, h),
-                (ch2, h),
-                (rows, h),
-                Some(g.b2),
-                half.then_some(&mut **d2_h),
-            );
-            let w2 = Param {
-                f: &*p.w2,
-                h: ph.as_ref().map(|h| &*h.w2),
-            };
-            let d2 = Op::of(d2, half_of(half, d2_h), h);
-            input_grad(rows, (d2, h), (w2, h), d1);
-            weight_grad(
-                rows,
-                (Op::of(ch1, half_of(half, ch1_h), h), h),
-                (d2, h),
-                g.w2,
-            );
-            stepped(at + 2, p.w2, ph.as_mut().map(|h| &mut *h.w2), g.w2);
-            stepped(at + 3, p.b2, ph.as_mut().map(|h| &mut *h.b2), g.b2);
-            relu_back(
-                (d1, h),
-                (ch1, h),
-                (rows, h),
-                Some(g.b1),
-                half.then_some(&mut **d1_h),
-            );
-            let d1 = Op::of(d1, half_of(half, d1_h), h);
-            weight_grad(
-                rows,
-                (Op::of(cx, half_of(half, cx_h), cf), cf),
-                (d1, h),
-                g.w1,
-            );
-            if let Some((gw, gb)) = g.spread.as_mut() {
-                let w1 = Param {
-                    f: &*p.w1,
-                    h: ph.as_ref().map(|h| &*h.w1),
-                };
-                let halves = SpreadHalves {
-                    dsp: half.then_some(&mut **dsp_h),
-                    low: half.then_some(&mut **low_h),
-                };
-                spread_backward(d, w1, (&cx[..], cf), obs, rows, d1, (dsp, halves), (gw, gb));
+            // The output layer (dense layer `n`): d w = hᵀ·dq, d b = Σ dq, d h = dq·wᵀ (an outer
+            // product), for the last hidden output h.
+            {
+                let top = &ch[n - 1];
+                let (gw, gb) = &mut g.dense[n];
+                gb[0] = dq[..rows].iter().sum();
+                gw.fill(0.0);
+                for r in 0..rows {
+                    axpy(gw, dq[r], &top[r * last..(r + 1) * last]);
+                }
+                let ((dtop, _), _) = grad_pair((&mut *dh, &mut *dh_h), n - 1);
+                for r in 0..rows {
+                    let s = dq[r];
+                    let out = &mut dtop[r * last..(r + 1) * last];
+                    for (o, w) in out.iter_mut().zip(p.dense[n].0.iter()) {
+                        *o = s * w;
+                    }
+                }
+                let at = p.at(n);
+                let (pw, pb) = &mut p.dense[n];
+                let (hw, hb) = halves_of(ph.as_mut().map(|h| &mut h.dense[n]));
+                stepped(at, pw, hw, gw);
+                stepped(at + 1, pb, hb, gb);
             }
-            stepped(at, p.w1, ph.as_mut().map(|h| &mut *h.w1), g.w1);
-            stepped(at + 1, p.b1, ph.as_mut().map(|h| &mut *h.b1), g.b1);
-            if let (Some((pw, pb)), Some((gw, gb))) = (p.spread.as_mut(), g.spread.as_ref()) {
-                let (hw, hb) = match ph.as_mut().and_then(|h| h.spread.as_mut()) {
-                    Some((hw, hb)) => (Some(&mut **hw), Some(&mut **hb)),
-                    None => (None, None),
+            // The hidden layers, last to first.
+            for i in (0..n).rev() {
+                let (grad, (below, _)) = grad_pair((&mut *dh, &mut *dh_h), i);
+                let (gw, gb) = &mut g.dense[i];
+                let w = Param {
+                    f: &*p.dense[i].0,
+                    h: ph.as_ref().map(|h| &*h.dense[i].0),
                 };
+                let x = match i {
+                    0 => (Op::of(cx, half_of(half, cx_h), cf), cf),
+                    _ => {
+                        let k = d.hidden[i - 1];
+                        (Op::of(&ch[i - 1][..], half_of(half, &ch_h[i - 1]), k), k)
+                    }
+                };
+                let layer = (&ch[i][..], d.hidden[i]);
+                let down = (i > 0).then_some((w, below));
+                let di = hidden_backward(rows, grad, layer, half, x, (gw, gb), down);
+                if i == 0 {
+                    let bufs = (&mut **dsp, &mut **dsp_h, &mut **low_h, half);
+                    let grads = g.spread.as_mut();
+                    spread_backward(d, w, (&cx[..], cf), obs, rows, di, bufs, grads);
+                }
+                let at = p.at(i);
+                let (pw, pb) = &mut p.dense[i];
+                let (hw, hb) = halves_of(ph.as_mut().map(|h| &mut h.dense[i]));
+                stepped(at, pw, hw, gw);
+                stepped(at + 1, pb, hb, gb);
+            }
+            if let (Some((pw, pb)), Some((gw, gb))) = (p.spread.as_mut(), g.spread.as_ref()) {
+                let (hw, hb) = halves_of(ph.as_mut().and_then(|h| h.spread.as_mut()));
                 stepped(0, pw, hw, gw);
                 stepped(1, pb, hb, gb);
             }
             loss / batch as f64
         },
     )
+}
+
+/// Back through a hidden layer whose output is `out` (`n` columns) and input `x` (`k` columns),
+/// from the gradient of its output in `di` (with bf16 products, its bf16 copy goes to `di_h`):
+/// ReLU backward in place, the bias gradient `gb` (its column sums), the weight gradient
+/// `gw ← xᵀ·di` and, when there is a layer below, the gradient of that layer's output
+/// `below ← di·wᵀ` (`w` this layer's weight). Returns `di` as an operand.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn hidden_backward<'a>(
+    rows: usize,
+    (di, di_h): GradBuf<'a>,
+    (out, n): (&[f32], usize),
+    half: bool,
+    (x, k): (Op<'_>, usize),
+    (gw, gb): (&mut [f32], &mut [f32]),
+    below: Option<(Param<'_>, &mut [f32])>,
+) -> Op<'a> {
+    relu_back(
+        (&mut *di, n),
+        (out, n),
+        (rows, n),
+        Some(gb),
+        half.then_some(&mut *di_h),
+    );
+    let d = Op::of(di, half_of(half, di_h), n);
+    weight_grad(rows, (x, k), (d, n), gw);
+    if let Some((w, below)) = below {
+        input_grad(rows, (d, n), (w, k), below);
+    }
+    d
+}
+
+/// A layer's `(w, b)` bf16 copies, when there are.
+fn halves_of<'a>(
+    h: Option<&'a mut (&mut [u16], &mut [u16])>,
+) -> (Option<&'a mut [u16]>, Option<&'a mut [u16]>) {
+    match h {
+        Some((w, b)) => (Some(&mut **w), Some(&mut **b)),
+        None => (None, None),
+    }
 }
 
 /// The actor loss `−mean Q1(s, π(s))` over a minibatch of `batch` rows, this shard's part of it
@@ -1037,7 +1125,7 @@ pub fn actor_loss_and_gradient(
     kernels::simd(
         #[inline(always)]
         move || {
-            let (f, h, na) = (d.f, d.h, d.na);
+            let (f, na) = (d.f, d.na);
             let rows = obs.len() / d.obs;
             let half = actor.h.is_some();
             assert_eq!(
@@ -1047,120 +1135,127 @@ pub fn actor_loss_and_gradient(
             );
             ws.fit(d, rows, half);
             let (p, [q1, _]) = (actor_net(d, actor), critic_nets(d, critics));
-            let g = actor_layers(d, grad);
+            let mut g = actor_layers(d, grad);
             actor_forward(d, &p, obs, rows, ws);
             critic_forward(d, &q1, obs, None, rows, ws);
             let Workspace {
-                x,
-                h1,
-                h2,
+                actor:
+                    Acts {
+                        x,
+                        h: ah,
+                        x_h,
+                        h_h: ah_h,
+                    },
+                critic: Acts { h: ch, .. },
                 a,
-                ch1,
-                ch2,
                 q,
-                d1,
-                d2,
+                dh,
+                dh_h,
                 dsp,
                 dout: da,
                 wt,
                 gwt,
-                x_h,
-                h1_h,
                 low_h,
-                d1_h,
-                d2_h,
                 dsp_h,
                 ..
             } = ws;
             let scale = -1.0 / batch as f64;
             let loss = q[..rows].iter().map(|&v| f64::from(v)).sum::<f64>() * scale;
+            let (n, last) = (d.hidden.len(), d.last());
             // Back through Q1 to the action: d loss / d Q1 is the same on every row.
             let scale = scale as f32;
-            for r in 0..rows {
-                for (o, w) in d2[r * h..(r + 1) * h].iter_mut().zip(q1.w3.f.iter()) {
-                    *o = w * scale;
-                }
-            }
-            relu_back(
-                (d2, h),
-                (ch2, h),
-                (rows, h),
-                None,
-                half.then_some(&mut **d2_h),
-            );
-            input_grad(
-                rows,
-                (Op::of(d2, half_of(half, d2_h), h), h),
-                (q1.w2, h),
-                d1,
-            );
-            relu_back((d1, h), (ch1, h), (rows, h), None, None);
-            for r in 0..rows {
-                for j in 0..na {
-                    let w = &q1.w1.f[(f + j) * h..(f + j + 1) * h];
-                    let out = a[na * r + j];
-                    da[na * r + j] = dot(&d1[r * h..(r + 1) * h], w) * (1.0 - out * out);
-                }
-            }
-            // π's output layer: d w by column, then interleaved as stored (`[h, na]`).
-            gwt.fill(0.0);
-            for r in 0..rows {
-                let row = &h2[r * h..(r + 1) * h];
-                for (j, gj) in gwt[..na * h].chunks_exact_mut(h).enumerate() {
-                    axpy(gj, da[na * r + j], row);
-                }
-            }
-            for i in 0..h {
-                for j in 0..na {
-                    g.w3[na * i + j] = gwt[j * h + i];
-                }
-            }
-            for j in 0..na {
-                g.b3[j] = (0..rows).map(|r| da[na * r + j]).sum();
-            }
-            // d h2 = da·w3ᵀ, column by column in order: a₀w₀ + a₁w₁ + ….
-            for r in 0..rows {
-                let out = &mut d2[r * h..(r + 1) * h];
-                let a = &da[na * r..na * (r + 1)];
-                for (o, w0) in out.iter_mut().zip(&wt[..h]) {
-                    *o = a[0] * w0;
-                }
-                for (j, wj) in wt[h..na * h].chunks_exact(h).enumerate() {
-                    for (o, w) in out.iter_mut().zip(wj) {
-                        *o += a[j + 1] * w;
+            {
+                let ((dtop, _), _) = grad_pair((&mut *dh, &mut *dh_h), n - 1);
+                for r in 0..rows {
+                    let out = &mut dtop[r * last..(r + 1) * last];
+                    for (o, w) in out.iter_mut().zip(q1.output().0.f.iter()) {
+                        *o = w * scale;
                     }
                 }
             }
-            relu_back(
-                (d2, h),
-                (h2, h),
-                (rows, h),
-                Some(g.b2),
-                half.then_some(&mut **d2_h),
-            );
-            let d2 = Op::of(d2, half_of(half, d2_h), h);
-            weight_grad(rows, (Op::of(h1, half_of(half, h1_h), h), h), (d2, h), g.w2);
-            input_grad(rows, (d2, h), (p.w2, h), d1);
-            relu_back(
-                (d1, h),
-                (h1, h),
-                (rows, h),
-                Some(g.b1),
-                half.then_some(&mut **d1_h),
-            );
-            let d1 = Op::of(d1, half_of(half, d1_h), h);
-            let input = match (half, d.spread) {
-                (true, _) => Op::Bf16(Mat::new(x_h, f)),
-                (false, true) => Op::F32(Mat::new(x, f)),
-                (false, false) => Op::F32(Mat::new(obs, d.obs)),
-            };
-            weight_grad(rows, (input, f), (d1, h), g.w1);
-            if let Some(spread) = g.spread {
-                let halves = SpreadHalves {
-                    dsp: half.then_some(&mut **dsp_h),
-                    low: half.then_some(&mut **low_h),
+            for i in (1..n).rev() {
+                let (wi, k) = (d.hidden[i], d.hidden[i - 1]);
+                let ((di, di_h), (below, _)) = grad_pair((&mut *dh, &mut *dh_h), i);
+                relu_back(
+                    (di, wi),
+                    (&ch[i][..], wi),
+                    (rows, wi),
+                    None,
+                    half.then_some(&mut *di_h),
+                );
+                let di = Op::of(di, half_of(half, di_h), wi);
+                input_grad(rows, (di, wi), (q1.dense[i].0, k), below);
+            }
+            let h0 = d.hidden[0];
+            {
+                let ((d0, _), _) = grad_pair((&mut *dh, &mut *dh_h), 0);
+                relu_back((d0, h0), (&ch[0][..], h0), (rows, h0), None, None);
+                let w1 = q1.dense[0].0.f;
+                for r in 0..rows {
+                    for j in 0..na {
+                        let w = &w1[(f + j) * h0..(f + j + 1) * h0];
+                        let out = a[na * r + j];
+                        da[na * r + j] = dot(&d0[r * h0..(r + 1) * h0], w) * (1.0 - out * out);
+                    }
+                }
+            }
+            // π's output layer: d w by column, then interleaved as stored (`[last, na]`).
+            {
+                let top = &ah[n - 1];
+                gwt.fill(0.0);
+                for r in 0..rows {
+                    let row = &top[r * last..(r + 1) * last];
+                    for (j, gj) in gwt[..na * last].chunks_exact_mut(last).enumerate() {
+                        axpy(gj, da[na * r + j], row);
+                    }
+                }
+                let (gw, gb) = &mut g.dense[n];
+                for i in 0..last {
+                    for j in 0..na {
+                        gw[na * i + j] = gwt[j * last + i];
+                    }
+                }
+                for j in 0..na {
+                    gb[j] = (0..rows).map(|r| da[na * r + j]).sum();
+                }
+            }
+            // d h = da·wᵀ for the last hidden output, column by column in order: a₀w₀ + a₁w₁ + ….
+            {
+                let ((dtop, _), _) = grad_pair((&mut *dh, &mut *dh_h), n - 1);
+                for r in 0..rows {
+                    let out = &mut dtop[r * last..(r + 1) * last];
+                    let a = &da[na * r..na * (r + 1)];
+                    for (o, w0) in out.iter_mut().zip(&wt[..last]) {
+                        *o = a[0] * w0;
+                    }
+                    for (j, wj) in wt[last..na * last].chunks_exact(last).enumerate() {
+                        for (o, w) in out.iter_mut().zip(wj) {
+                            *o += a[j + 1] * w;
+                        }
+                    }
+                }
+            }
+            // π's hidden layers, last to first.
+            for i in (0..n).rev() {
+                let (grad, (below, _)) = grad_pair((&mut *dh, &mut *dh_h), i);
+                let (gw, gb) = &mut g.dense[i];
+                let input = match (i, half, d.spread) {
+                    (0, true, _) => (Op::Bf16(Mat::new(x_h, f)), f),
+                    (0, false, true) => (Op::F32(Mat::new(x, f)), f),
+                    (0, false, false) => (Op::F32(Mat::new(obs, d.obs)), f),
+                    _ => {
+                        let k = d.hidden[i - 1];
+                        (Op::of(&ah[i - 1][..], half_of(half, &ah_h[i - 1]), k), k)
+                    }
                 };
-                spread_backward(d, p.w1, (&x[..], f), obs, rows, d1, (dsp, halves), spread);
+                let layer = (&ah[i][..], d.hidden[i]);
+                let down = (i > 0).then_some((p.dense[i].0, below));
+                let di = hidden_backward(rows, grad, layer, half, input, (gw, gb), down);
+                if i == 0 {
+                    let bufs = (&mut **dsp, &mut **dsp_h, &mut **low_h, half);
+                    let (w1, grads) = (p.dense[0].0, g.spread.as_mut());
+                    spread_backward(d, w1, (&x[..], f), obs, rows, di, bufs, grads);
+                }
             }
             loss
         },
@@ -1178,7 +1273,11 @@ mod tests {
     use tch::{Kind, Tensor};
 
     /// Hidden units that are not a multiple of the dot products' sixteen lanes.
-    const HIDDEN: i64 = 20;
+    const HIDDEN: &[i64] = &[20, 20];
+
+    /// Layer lists besides the paper's two equal layers: one layer, and three of unequal widths
+    /// (a wider one after a narrower one, so that no buffer is sized by the first or the last).
+    const ARCHITECTURES: [&[i64]; 3] = [HIDDEN, &[19], &[20, 13, 17]];
 
     /// Every trick combination on the paper's shape, and both switches on two fleets: three
     /// UAVs with altitude control (nine action components) and two at a fixed altitude.
@@ -1224,23 +1323,34 @@ mod tests {
         y: Tensor,
     }
 
-    fn case(layout: InputLayout, rows: i64, seed: u64) -> Case {
-        case_sized(layout, HIDDEN, rows, seed)
-    }
-
-    fn case_sized(layout: InputLayout, hidden: i64, rows: i64, seed: u64) -> Case {
+    fn case_sized(layout: InputLayout, hidden: &[i64], rows: i64, seed: u64) -> Case {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let obs_dim = layout.shape().obs_dim() as i64;
         let na = layout.action_dim() as i64;
         Case {
             layout,
-            dims: Dims::new(&layout, hidden as usize, obs_dim as usize),
+            dims: Dims::new(&layout, &widths(hidden), obs_dim as usize),
             actor: Actor::new(layout, hidden, &mut rng),
             critic: TwinCritic::new(layout, hidden, &mut rng),
             obs: wave(rows, obs_dim, 0.37),
             act: wave(rows, na, 1.3),
             y: wave(rows, 1, 0.9) + 0.5,
         }
+    }
+
+    fn widths(hidden: &[i64]) -> Vec<usize> {
+        hidden.iter().map(|&w| w as usize).collect()
+    }
+
+    /// Every layout with every architecture.
+    fn cases(rows: i64, seed: u64) -> Vec<Case> {
+        let mut v = Vec::new();
+        for layout in layouts() {
+            for hidden in ARCHITECTURES {
+                v.push(case_sized(layout, hidden, rows, seed));
+            }
+        }
+        v
     }
 
     impl Case {
@@ -1252,7 +1362,7 @@ mod tests {
             let r = |t: &Tensor| t.narrow(0, lo, n).contiguous();
             Case {
                 layout: self.layout,
-                dims: self.dims,
+                dims: self.dims.clone(),
                 actor: self.actor.deep_clone(),
                 critic: self.critic.deep_clone(),
                 obs: r(&self.obs),
@@ -1420,8 +1530,7 @@ mod tests {
 
     #[test]
     fn the_critic_pass_equals_autograd() {
-        for layout in layouts() {
-            let c = case(layout, 6, 3);
+        for c in cases(6, 3) {
             let (loss, grad) = c.critic_pass(6, false);
             let taped = (c.critic.forward(&c.state(), &c.act) - c.y.unsqueeze(0))
                 .square()
@@ -1433,8 +1542,7 @@ mod tests {
 
     #[test]
     fn the_actor_pass_equals_autograd_through_q1_only() {
-        for layout in layouts() {
-            let c = case(layout, 6, 4);
+        for c in cases(6, 4) {
             let (loss, grad) = c.actor_pass(6, false);
             let s = c.state();
             let taped = -c
@@ -1448,9 +1556,8 @@ mod tests {
 
     #[test]
     fn acting_equals_the_actors_forward_pass() {
-        for layout in layouts() {
-            let c = case(layout, 5, 7);
-            let na = layout.action_dim();
+        for c in cases(5, 7) {
+            let na = c.layout.action_dim();
             let mut out = vec![0.0f32; 5 * na];
             // SAFETY: the case's tensors are this test's alone.
             unsafe {
@@ -1471,23 +1578,25 @@ mod tests {
 
     #[test]
     fn shard_parts_add_up_to_the_minibatch() {
-        let c = case(layouts()[0], 7, 5);
-        let parts = [c.rows(0, 3), c.rows(3, 4)];
-        type Pass = fn(&Case, usize, bool) -> (f64, Tensor);
-        for pass in [Case::critic_pass as Pass, Case::actor_pass] {
-            let (loss, grad) = pass(&c, 7, false);
-            let (l0, g0) = pass(&parts[0], 7, false);
-            let (l1, g1) = pass(&parts[1], 7, false);
-            assert!((l0 + l1 - loss).abs() < 1e-6, "{l0} + {l1} vs {loss}");
-            assert_close(&(g0 + g1), &grad);
+        for hidden in ARCHITECTURES {
+            let c = case_sized(layouts()[0], hidden, 7, 5);
+            let parts = [c.rows(0, 3), c.rows(3, 4)];
+            type Pass = fn(&Case, usize, bool) -> (f64, Tensor);
+            for pass in [Case::critic_pass as Pass, Case::actor_pass] {
+                let (loss, grad) = pass(&c, 7, false);
+                let (l0, g0) = pass(&parts[0], 7, false);
+                let (l1, g1) = pass(&parts[1], 7, false);
+                assert!((l0 + l1 - loss).abs() < 1e-6, "{l0} + {l1} vs {loss}");
+                assert_close(&(g0 + g1), &grad);
+            }
         }
     }
 
     #[test]
     fn the_target_equals_its_formula_on_the_networks() {
-        for layout in layouts() {
+        for c in cases(6, 6) {
+            let layout = c.layout;
             for done_or_terminated in [true, false] {
-                let c = case(layout, 6, 6);
                 let rule = TargetRule {
                     gamma: 0.9,
                     noise_clip: 0.1,
@@ -1550,9 +1659,9 @@ mod tests {
             noise_clip: 0.1,
             done_or_terminated: true,
         };
-        for layout in layouts() {
+        for c in cases(21, 8) {
+            let layout = c.layout;
             // 21 rows: full vectors and a remainder in both directions.
-            let c = case(layout, 21, 8);
             let noise = wave(21, layout.action_dim() as i64, 2.1) * 0.6;
             let flags = wave(21, 1, 0.2).gt(0.0).to_kind(Kind::Float);
             for half in [false, true] {
@@ -1576,7 +1685,8 @@ mod tests {
                     let got = run(s);
                     assert!(
                         got == base,
-                        "{s:?} differs from the baseline ({layout:?}, bf16 {half})"
+                        "{s:?} differs from the baseline ({layout:?}, {:?}, bf16 {half})",
+                        c.dims.hidden
                     );
                 }
             }
@@ -1614,14 +1724,17 @@ mod tests {
             noise_clip: 0.5,
             done_or_terminated: true,
         };
-        let mut cases: Vec<Case> = layouts().into_iter().map(|l| case(l, 21, 9)).collect();
+        let mut cases = cases(21, 9);
         for rows in [128, 256] {
             let layout = InputLayout::new(25.into(), true, true);
-            cases.push(case_sized(layout, 400, rows, 10));
+            cases.push(case_sized(layout, &[400, 400], rows, 10));
         }
         for c in &cases {
             let rows = c.obs.size()[0] as usize;
-            let what = |s: &str| format!("{s} ({:?}, {} units, {rows} rows)", c.layout, c.dims.h);
+            let what = |s: &str| {
+                let h = &c.dims.hidden;
+                format!("{s} ({:?}, hidden {h:?}, {rows} rows)", c.layout)
+            };
             let (cl, cg) = c.critic_pass(rows, false);
             let (hl, hg) = c.critic_pass(rows, true);
             assert_near(

@@ -518,13 +518,14 @@ impl Backend for Reference {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Hidden;
     use crate::replay::Replay;
     use crate::td3::Agent;
     use rand::SeedableRng;
 
     fn cfg() -> Td3Config {
         Td3Config {
-            hidden: 24,
+            hidden: 24.into(),
             batch_size: 16,
             // Large enough that a few updates move every parameter visibly.
             actor_lr: 1e-3,
@@ -595,16 +596,27 @@ mod tests {
             uavs: 3,
             altitude: true,
         };
-        let cases = [Shape::from(4), fleet]
-            .into_iter()
-            .flat_map(|s| [(s, Tricks::default()), (s, all_off)]);
-        for (shape, tricks) in cases {
-            let c = cfg();
+        // The paper's two equal layers, three unequal ones, and one.
+        let layers = [
+            Hidden::Width(24),
+            Hidden::Layers(vec![16, 24, 8]),
+            Hidden::Layers(vec![12]),
+        ];
+        let mut cases = Vec::new();
+        for shape in [Shape::from(4), fleet] {
+            for tricks in [Tricks::default(), all_off] {
+                for hidden in &layers {
+                    cases.push((shape, tricks, hidden.clone()));
+                }
+            }
+        }
+        for (shape, tricks, hidden) in cases {
+            let c = Td3Config { hidden, ..cfg() };
             let na = shape.action_dim();
             let mut fused = Agent::new(shape, &c, tricks, &mut ChaCha8Rng::seed_from_u64(1));
             let mut reference = Reference::new(
                 shape,
-                &[c.hidden, c.hidden],
+                &c.hidden.layers(),
                 &c,
                 tricks,
                 &mut ChaCha8Rng::seed_from_u64(2),

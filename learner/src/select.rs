@@ -15,7 +15,7 @@ use crate::td3::Agent;
 pub enum Learner {
     /// The fused backend.
     Fused(Box<Agent>),
-    /// The reference backend (two hidden layers of `td3.hidden`).
+    /// The reference backend (the hidden layers of `td3.hidden`).
     Reference(Box<Reference>),
 }
 
@@ -29,6 +29,9 @@ impl Learner {
         rng: &mut ChaCha8Rng,
     ) -> Result<Self, String> {
         let shape = shape.into();
+        if let Some(problem) = cfg.hidden.problem() {
+            return Err(format!("td3.hidden: {problem}"));
+        }
         let fused = Agent::new(shape, cfg, tricks, rng);
         match cfg.backend {
             BackendKind::Fused => Ok(Self::Fused(Box::new(fused))),
@@ -41,7 +44,7 @@ impl Learner {
                 }
                 let mut r = Reference::new(
                     shape,
-                    &[cfg.hidden, cfg.hidden],
+                    &cfg.hidden.layers(),
                     cfg,
                     tricks,
                     &mut rand::SeedableRng::seed_from_u64(0),

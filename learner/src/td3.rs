@@ -135,8 +135,9 @@ impl Agent {
             tricks.information_enhancement,
             tricks.dimension_spread,
         );
-        let mut actor = Actor::new(layout, cfg.hidden, rng);
-        let mut critic = TwinCritic::new(layout, cfg.hidden, rng);
+        let hidden = cfg.hidden.layers();
+        let mut actor = Actor::new(layout, &hidden, rng);
+        let mut critic = TwinCritic::new(layout, &hidden, rng);
         // With bf16 products every network keeps a bf16 copy of its weights (the targets too,
         // as copies of these).
         let half = cfg.precision == Precision::Bf16;
@@ -144,7 +145,8 @@ impl Agent {
         critic.params.keep_half(half);
         let actor_target = actor.deep_clone();
         let critic_target = critic.deep_clone();
-        let dims = Dims::new(&layout, cfg.hidden as usize, shape.obs_dim());
+        let widths: Vec<usize> = hidden.iter().map(|&w| w as usize).collect();
+        let dims = Dims::new(&layout, &widths, shape.obs_dim());
         let numels = (
             actor.params.numel() as usize,
             critic.params.numel() as usize,
@@ -380,13 +382,12 @@ impl Agent {
                     let losses: Vec<(usize, f64)> = critics_of(i, n)
                         .filter_map(|c| {
                             let job = lock(&per_critic[c]).take()?;
+                            let m = job.m.parts();
                             let th: Vec<Option<&mut [u16]>> = match job.th {
                                 Some(th) => th.parts().into_iter().map(Some).collect(),
-                                None => (0..8).map(|_| None).collect(),
+                                None => m.iter().map(|_| None).collect(),
                             };
-                            let mut state: Vec<_> = job
-                                .m
-                                .parts()
+                            let mut state: Vec<_> = m
                                 .into_iter()
                                 .zip(job.v.parts())
                                 .zip(job.t.parts())
@@ -583,7 +584,7 @@ mod tests {
 
     fn small() -> Td3Config {
         Td3Config {
-            hidden: 16,
+            hidden: 16.into(),
             batch_size: 8,
             ..Td3Config::default()
         }
@@ -750,7 +751,7 @@ mod tests {
     fn minibatches_smaller_than_or_uneven_over_the_threads_update_alike() {
         for (batch, threads) in [(1usize, 2usize), (7, 3)] {
             let cfg = Td3Config {
-                hidden: 16,
+                hidden: 16.into(),
                 batch_size: batch,
                 ..Td3Config::default()
             };
@@ -768,7 +769,7 @@ mod tests {
     #[test]
     fn bf16_updates_are_bit_identical_run_to_run_and_track_the_f32_updates() {
         let f32_cfg = Td3Config {
-            hidden: 64,
+            hidden: 64.into(),
             batch_size: 32,
             ..Td3Config::default()
         };
@@ -843,7 +844,7 @@ mod tests {
     #[test]
     fn updates_on_two_threads_are_bit_identical_run_to_run_and_close_to_one_thread() {
         let cfg = Td3Config {
-            hidden: 32,
+            hidden: 32.into(),
             batch_size: 16,
             ..Td3Config::default()
         };

@@ -18,9 +18,12 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::io::{BufRead, BufReader};
+/// The tests' helpers that start the binary.
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use rcgen::{BasicConstraints, CertificateParams, IsCa, Issuer, KeyPair};
@@ -35,7 +38,6 @@ use uavdc_proto::v1::env_client::EnvClient;
 use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
-const BIN: &str = env!("CARGO_BIN_EXE_env-server");
 const TOKEN: &str = "bench-token-0123456789abcdef";
 /// Rounds, each on fresh servers, and the slices each round cuts each workload into.
 const ROUNDS: usize = 5;
@@ -88,20 +90,7 @@ fn start(mode: Mode, dir: &Path) -> Server {
             dir.join("tokens").display().to_string(),
         ]);
     }
-    let mut child = Command::new(BIN)
-        .args(&args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("env-server listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"));
+    let (child, addr) = common::spawn(&args, Stdio::inherit());
     let port = addr.rsplit_once(':').unwrap().1.parse().unwrap();
     Server { child, port }
 }

@@ -52,7 +52,7 @@ pub struct BenchArgs {
 /// FLOPs of one TD3 update, averaged over the policy delay: target (π' + 2 critics), critic
 /// training (forward + backward ≈ 3× forward, both critics), and every `delay` updates the actor
 /// (π forward + backward ≈ 3×, Q1 forward + input-only backward ≈ 2×).
-pub fn update_flops(k: usize, hidden: i64, batch: i64, delay: u64) -> f64 {
+pub fn update_flops(k: usize, hidden: &[i64], batch: i64, delay: u64) -> f64 {
     let layout = uavdc_learner::nets::InputLayout::new(k.into(), true, true);
     let (a, c) = forward_macs(&layout, hidden, batch);
     let (a, c) = (a as f64, c as f64);
@@ -305,7 +305,7 @@ fn measure(k: usize, precision: Precision, a: &BenchArgs, mm: &mut Matmul) -> Fi
         ..Td3Config::default()
     };
     let mut lp = UpdateLoop::new(k, &cfg, Tricks::default(), a.threads as usize);
-    let flops = update_flops(k, 400, 256, 2);
+    let flops = update_flops(k, &[400, 400], 256, 2);
     let (us, ms) = (a.seconds / ROUNDS as f64, a.seconds / ROUNDS as f64 / 2.0);
     let mut before = mm.measure(ms);
     let rounds: Vec<(f64, f64)> = (0..ROUNDS)

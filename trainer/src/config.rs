@@ -8,7 +8,7 @@ use uavdc_learner::nets::Shape;
 use uavdc_learner::td3::ActionMap;
 use uavdc_sim::ScenarioConfig;
 
-pub use uavdc_learner::config::{BackendKind, Precision, Td3Config, Tricks};
+pub use uavdc_learner::config::{BackendKind, Hidden, Precision, Td3Config, Tricks};
 
 /// Evaluation protocol.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -189,11 +189,9 @@ impl TrainConfig {
                 &format!("{e:?} must be an http:// or https:// URL, or a dns:///NAME:PORT target"),
             );
         }
-        need(
-            (1..=1 << 16).contains(&t.hidden),
-            "td3.hidden",
-            "must be in 1..=65536",
-        );
+        if let Some(problem) = t.hidden.problem() {
+            need(false, "td3.hidden", &problem);
+        }
         for (f, v) in [("td3.actor_lr", t.actor_lr), ("td3.critic_lr", t.critic_lr)] {
             need(v.is_finite() && v > 0.0, f, "must be a finite number > 0");
         }
@@ -326,8 +324,12 @@ mod tests {
         let c = TrainConfig::default();
         c.validate().unwrap();
         assert_eq!(
-            (c.td3.hidden, c.td3.batch_size, c.td3.replay_capacity),
-            (400, 256, 100_000)
+            (
+                c.td3.hidden.layers(),
+                c.td3.batch_size,
+                c.td3.replay_capacity
+            ),
+            (vec![400, 400], 256, 100_000)
         );
         assert_eq!(
             (c.td3.gamma, c.td3.tau, c.td3.learning_starts),
@@ -353,5 +355,28 @@ mod tests {
             assert!(e.contains(f), "{e}");
         }
         assert!(toml::from_str::<TrainConfig>("[td3]\nhiden = 3").is_err());
+    }
+
+    #[test]
+    fn hidden_is_a_width_or_a_list_of_layers_and_is_written_back_as_read() {
+        let parse = |t: &str| toml::from_str::<TrainConfig>(&format!("[td3]\nhidden = {t}"));
+        for (text, layers) in [("400", vec![400, 400]), ("[64, 32, 16]", vec![64, 32, 16])] {
+            let c = parse(text).unwrap();
+            c.validate().unwrap();
+            assert_eq!(c.td3.hidden.layers(), layers, "{text}");
+            let written = toml::to_string(&c).unwrap();
+            assert!(written.contains(&format!("hidden = {text}")), "{written}");
+            assert_eq!(toml::from_str::<TrainConfig>(&written).unwrap(), c);
+        }
+        let e = parse("\"wide\"").unwrap_err().to_string();
+        assert!(e.contains("a width") && e.contains("list of widths"), "{e}");
+        for (text, want) in [
+            ("[]", "td3.hidden: must list 1 to 16 layers, not 0"),
+            ("[64, 0]", "td3.hidden: layer 2 has 0 units"),
+            ("70000", "td3.hidden: layer 1 has 70000 units"),
+        ] {
+            let e = parse(text).unwrap().validate().unwrap_err();
+            assert!(e.contains(want), "{text}: {e}");
+        }
     }
 }

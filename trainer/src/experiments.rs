@@ -31,6 +31,7 @@ use crate::plot;
 use crate::train::{
     checkpoint_path, load_actor, policy_path, resolve_checkpoint, stop_path, train, write_policy,
 };
+use uavdc_learner::Hidden;
 
 /// Budget presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
@@ -84,7 +85,7 @@ fn preset_config(p: Preset) -> TrainConfig {
             c.threads = 1;
             c.scenario.area_side = 500.0;
             c.scenario.max_steps = 80;
-            c.td3.hidden = 64;
+            c.td3.hidden = 64.into();
             c.td3.batch_size = 64;
             c.td3.learning_starts = 500;
             c.td3.sigma_decay = 0.97;
@@ -103,10 +104,10 @@ fn key(v: &impl Serialize) -> anyhow::Result<String> {
 /// An upper bound on the training wall-clock of `cfgs`: every episode at N_max steps, one
 /// update per step at the update cost measured now for each network size.
 fn expected_seconds(cfgs: &[&TrainConfig]) -> f64 {
-    let mut memo: Vec<((usize, i64, usize), f64)> = Vec::new();
+    let mut memo: Vec<((usize, &Hidden, usize), f64)> = Vec::new();
     cfgs.iter()
         .map(|c| {
-            let id = (c.scenario.k() as usize, c.td3.hidden, c.td3.batch_size);
+            let id = (c.scenario.k() as usize, &c.td3.hidden, c.td3.batch_size);
             let per = match memo.iter().find(|m| m.0 == id) {
                 Some(m) => m.1,
                 None => {
@@ -735,7 +736,7 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                 }
                 for &h in &hidden {
                     let mut c = base.clone();
-                    c.td3.hidden = h;
+                    c.td3.hidden = h.into();
                     c.td3.replay_capacity = b;
                     cells.push((format!("hidden={h} buffer={b}"), c));
                 }

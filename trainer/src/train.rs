@@ -748,7 +748,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         k,
         uavs = shape.uavs,
         altitude_control = shape.altitude,
-        hidden = cfg.td3.hidden,
+        hidden = %cfg.td3.hidden,
         "training"
     );
     if threads > 1 && agent.kind() == uavdc_learner::BackendKind::Fused {
@@ -1060,7 +1060,7 @@ mod tests {
     #[test]
     fn save_then_load_gives_identical_outputs_and_updates() {
         let cfg = Td3Config {
-            hidden: 24,
+            hidden: 24.into(),
             ..Td3Config::default()
         };
         let mut a = Agent::new(4, &cfg, Tricks::default(), &mut rng(1, STREAM_INIT));

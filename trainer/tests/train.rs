@@ -3,11 +3,11 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
+use uavdc_client::ServerProcess;
 use uavdc_trainer::TrainConfig;
 use uavdc_trainer::checkpoint;
 use uavdc_trainer::train::{checkpoint_path, train};
@@ -31,7 +31,7 @@ fn tiny(dir: &Path, episodes: u64) -> TrainConfig {
     c.scenario.area_side = 400.0;
     c.scenario.num_nodes = Some(4);
     c.scenario.max_steps = 25;
-    c.td3.hidden = 32;
+    c.td3.hidden = 32.into();
     c.td3.batch_size = 32;
     c.td3.learning_starts = 40;
     c.td3.replay_capacity = 5000;
@@ -137,6 +137,48 @@ fn the_reference_backend_trains_resumes_exactly_and_tracks_the_fused_one() {
 }
 
 #[test]
+fn a_network_of_any_hidden_layers_trains_resumes_exactly_and_ships_its_policy() {
+    use uavdc_trainer::config::Hidden;
+    use uavdc_trainer::train::{load_actor, write_policy};
+    let deep = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.td3.hidden = Hidden::Layers(vec![24, 12, 16]);
+        c
+    };
+    let (a, b) = (tmp("deep-full"), tmp("deep-split"));
+    train(deep(&a, 8), false, false).unwrap();
+    train(deep(&b, 3), false, false).unwrap();
+    assert!(train(deep(&b, 8), true, false).unwrap().updates > 0);
+    assert_resumed_exactly(&a, &b);
+    // The run records its layers as they were written.
+    let recorded = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    assert!(recorded.contains("hidden = [24, 12, 16]"), "{recorded}");
+    // Its policy file holds the three layers and acts as the run's own actor does.
+    let policy = a.join("policy-only.safetensors");
+    write_policy(&checkpoint_path(&a), &policy).unwrap();
+    let (shipped, cfg) = load_actor(&policy).unwrap();
+    let (full, _) = load_actor(&checkpoint_path(&a)).unwrap();
+    assert_eq!(
+        shipped.actor.params.names(),
+        [
+            "spread.w", "spread.b", "l1.w", "l1.b", "l2.w", "l2.b", "l3.w", "l3.b", "out.w",
+            "out.b"
+        ]
+    );
+    let dim = cfg.shape().obs_dim();
+    let obs: Vec<f32> = (0..3 * dim)
+        .map(|i| (i as f32 * 0.37).sin().abs())
+        .collect();
+    assert_eq!(shipped.act(&obs, 3), full.act(&obs, 3));
+    // A list the networks cannot have is refused before anything runs, naming the field.
+    let mut bad = deep(&tmp("deep-bad"), 2);
+    bad.td3.hidden = Hidden::Layers(vec![]);
+    let e = train(bad, false, false).unwrap_err().to_string();
+    assert!(e.contains("td3.hidden"), "{e}");
+    let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
+}
+
+#[test]
 fn without_reward_shaping_only_completion_pays() {
     let d = tmp("sparse");
     let mut c = tiny(&d, 4);
@@ -180,27 +222,15 @@ fn env_server_bin() -> PathBuf {
     panic!("env-server not built: run `cargo build -p uavdc-server --bins` first");
 }
 
-fn spawn_server() -> (Child, String) {
-    let mut child = Command::new(env_server_bin())
-        .args(["--addr", "127.0.0.1:0", "--log", "warn"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("env-server listening on ")
-        .unwrap()
-        .to_owned();
-    (child, format!("http://{addr}"))
+fn spawn_server() -> (ServerProcess, String) {
+    let server = ServerProcess::local(&env_server_bin(), &["--log", "warn"]).unwrap();
+    let url = server.url();
+    (server, url)
 }
 
 #[test]
 fn a_run_over_two_servers_survives_losing_one_and_matches_a_run_without_failure() {
-    let (mut a, url_a) = spawn_server();
+    let (a, url_a) = spawn_server();
     let (mut b, url_b) = spawn_server();
     let dir = tmp("failover");
     let mut cfg = tiny(&dir, 12);
@@ -219,8 +249,8 @@ fn a_run_over_two_servers_survives_losing_one_and_matches_a_run_without_failure(
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-    b.kill().unwrap();
-    b.wait().unwrap();
+    b.child_mut().kill().unwrap();
+    b.child_mut().wait().unwrap();
     let s = run.join().unwrap().unwrap();
     assert!(s.episodes >= 12, "{s:?}");
 
@@ -263,8 +293,7 @@ fn a_run_over_two_servers_survives_losing_one_and_matches_a_run_without_failure(
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("over 3 episodes"), "{text}");
     assert!(dir.join("eval.json").exists());
-    a.kill().unwrap();
-    a.wait().unwrap();
+    drop(a);
     let _ = (
         std::fs::remove_dir_all(dir),
         std::fs::remove_dir_all(reference),

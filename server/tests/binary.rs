@@ -16,8 +16,13 @@ fn bad_flags_exit_64_with_a_message() {
         vec!["--idle-timeout", "nan"],
         vec!["--addr", "not-an-address"],
         vec!["--no-such-flag"],
+        vec!["--log", "warn,x=["],
     ] {
-        let out = Command::new(BIN).args(&args).output().unwrap();
+        let out = Command::new(BIN)
+            .args(&args)
+            .env_remove("RUST_LOG")
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(64), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         let flag = args[0];

@@ -7,6 +7,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
+use uavdc_server::LogFormat;
+use uavdc_server::cli::USAGE;
 use uavdc_trainer::baselines;
 use uavdc_trainer::config::Precision;
 use uavdc_trainer::envs::Envs;
@@ -250,7 +252,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let cfg = train_config(&a)?;
             if let Err(e) = cfg.validate() {
                 eprintln!("trainer: invalid config: {e}");
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             }
             let s = train(cfg.clone(), a.resume, !a.no_progress)?;
             println!(
@@ -293,17 +295,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     p.display(),
                     baseline_names.join(", ")
                 );
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             }
             if a.precision.is_some() && checkpoint.is_none() {
                 eprintln!("trainer: --precision goes with a checkpoint (a TD3 policy)");
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             }
             if a.config.is_some() && checkpoint.is_some() {
                 eprintln!(
                     "trainer: --config goes with a baseline; a checkpoint carries its own config"
                 );
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             }
             let (mut policy, cfg, out_default): (Box<dyn Policy>, TrainConfig, PathBuf) =
                 match (&checkpoint, &a.policy) {
@@ -318,7 +320,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                                 "the run's [td3] precision (--precision f32 evaluates it in f32)"
                             };
                             eprintln!("trainer: {flag}: {e}");
-                            return Ok(ExitCode::from(64));
+                            return Ok(ExitCode::from(USAGE));
                         }
                         agent.set_precision(p);
                         let map = cfg.action_map();
@@ -335,7 +337,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         };
                         if let Err(e) = cfg.validate() {
                             eprintln!("trainer: invalid config: {e}");
-                            return Ok(ExitCode::from(64));
+                            return Ok(ExitCode::from(USAGE));
                         }
                         let policy = baselines::by_name(name, &cfg.baselines)?;
                         (
@@ -349,13 +351,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                             "trainer: eval needs --checkpoint PATH or --policy {}",
                             baseline_names.join("|")
                         );
-                        return Ok(ExitCode::from(64));
+                        return Ok(ExitCode::from(USAGE));
                     }
                 };
             let episodes = a.episodes.unwrap_or(cfg.eval.episodes);
             if episodes == 0 {
                 eprintln!("trainer: --episodes must be >= 1");
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             }
             let envs = Envs::start(&a.envs)?;
             let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
@@ -412,7 +414,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             let Some(out) = &a.out else {
                 eprintln!("trainer: plot with several --run-dir needs --out FILE.png");
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             };
             let mut runs = Vec::new();
             for dir in &a.run_dir {
@@ -435,7 +437,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     a.id,
                     experiments::ALL.join(", ")
                 );
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             }
             let preset = a.preset.name();
             let out = a
@@ -466,7 +468,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             if let Some(Err(e)) = a.precision.map(Precision::check_supported) {
                 eprintln!("trainer: --precision: {e}");
-                return Ok(ExitCode::from(64));
+                return Ok(ExitCode::from(USAGE));
             }
             for p in experiments::run_with(&id, a.preset, &out, &a.envs, &opts)? {
                 println!("wrote {}", p.display());
@@ -490,25 +492,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let cli: Cli = match uavdc_server::cli::parse() {
         Ok(c) => c,
-        Err(e) if !e.use_stderr() => {
-            let _ = e.print();
-            return ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            let _ = e.print();
-            return ExitCode::from(64);
-        }
+        Err(code) => return code,
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .or_else(|_| tracing_subscriber::EnvFilter::try_new(&cli.log))
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    if let Err(code) = uavdc_server::cli::init_logs("trainer", &cli.log, LogFormat::Text) {
+        return code;
+    }
     match run(cli) {
         Ok(code) => code,
         Err(e) => {

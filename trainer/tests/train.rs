@@ -179,6 +179,29 @@ fn a_network_of_any_hidden_layers_trains_resumes_exactly_and_ships_its_policy() 
 }
 
 #[test]
+fn bad_flags_and_log_filters_exit_64_naming_them() {
+    let trainer = env!("CARGO_BIN_EXE_trainer");
+    for (args, says) in [
+        (
+            vec!["bench", "--log", "warn,x=["],
+            "trainer: invalid --log filter \"warn,x=[\"",
+        ),
+        (vec!["train", "--no-such-flag"], "--no-such-flag"),
+    ] {
+        let out = Command::new(trainer)
+            .args(&args)
+            .env_remove("RUST_LOG")
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(64), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let help = Command::new(trainer).arg("--help").output().unwrap();
+    assert!(help.status.success() && !help.stdout.is_empty());
+}
+
+#[test]
 fn without_reward_shaping_only_completion_pays() {
     let d = tmp("sparse");
     let mut c = tiny(&d, 4);

@@ -3,9 +3,8 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
 use tracing::{info, warn};
-use uavdc_server::{LogFormat, ServerArgs};
+use uavdc_server::{ServerArgs, cli};
 
 /// jemalloc instead of glibc's malloc, with its background thread purging freed pages (dirty
 /// pages within jemalloc's default 10 s decay, allocations over 8 MiB at once): the RSS returns
@@ -15,41 +14,19 @@ use uavdc_server::{LogFormat, ServerArgs};
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
 fn main() -> ExitCode {
-    let args = match ServerArgs::try_parse() {
+    let args: ServerArgs = match cli::parse() {
         Ok(a) => a,
-        Err(e) if !e.use_stderr() => {
-            // --help, --version
-            let _ = e.print();
-            return ExitCode::SUCCESS;
-        }
-        Err(e) => {
-            let _ = e.print();
-            return ExitCode::from(64);
-        }
+        Err(code) => return code,
     };
     let config = match args.to_config() {
         Ok(c) => c,
         Err(e) => {
             eprintln!("env-server: invalid configuration: {e}");
-            return ExitCode::from(64);
+            return ExitCode::from(cli::USAGE);
         }
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .or_else(|_| tracing_subscriber::EnvFilter::try_new(&args.log));
-    let filter = match filter {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("env-server: invalid --log filter {:?}: {e}", args.log);
-            return ExitCode::from(64);
-        }
-    };
-    let logs = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
-    match args.log_format {
-        LogFormat::Text => logs.init(),
-        LogFormat::Json => logs.json().init(),
+    if let Err(code) = cli::init_logs("env-server", &args.log, args.log_format) {
+        return code;
     }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()

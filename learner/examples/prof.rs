@@ -84,8 +84,7 @@ fn main() {
         .copy();
     let ags: Vec<Tensor> = (0..threads).map(|_| a_share.rand_like()).collect();
     let mut a_opt = uavdc_learner::adam::Adam::new(&a_share, 1e-4);
-    let hidden: Vec<usize> = cfg.hidden.layers().iter().map(|&w| w as usize).collect();
-    let d = Dims::new(&agent.layout, &hidden, dim);
+    let d = Dims::new(&agent.layout, &cfg.hidden.widths(), dim);
     let rule = TargetRule {
         gamma: cfg.gamma as f32,
         noise_clip: cfg.target_noise_clip as f32,

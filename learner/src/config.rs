@@ -76,6 +76,12 @@ impl Hidden {
         }
     }
 
+    /// The layers' widths as unit counts, for the passes ([`crate::passes::Dims`]); meaningful
+    /// for layers without a [`problem`](Self::problem).
+    pub fn widths(&self) -> Vec<usize> {
+        self.layers().into_iter().map(|w| w as usize).collect()
+    }
+
     /// What is wrong with these layers for a network (none: at least one layer, at most
     /// [`Self::MAX_LAYERS`], each of 1 ..= [`Self::MAX_WIDTH`] units).
     pub fn problem(&self) -> Option<String> {

@@ -1000,10 +1000,16 @@ pub fn critic_loss_and_gradient(
                 dq[r] = diff * scale;
             }
             let (n, last) = (d.hidden.len(), d.last());
-            // Each parameter is stepped (and its bf16 copy refreshed) once the pass is done with it.
-            let mut stepped = |i: usize, p: &mut [f32], h: Option<&mut [u16]>, g: &[f32]| {
-                step(i, p, g);
-                mirror(h, p);
+            // Each layer's weight and bias (at `at` and `at + 1` in `parts` order) are stepped,
+            // and their bf16 copies refreshed, once the pass is done with them.
+            let mut step_layer = |at: usize,
+                                  (pw, pb): (&mut [f32], &mut [f32]),
+                                  (hw, hb): (Option<&mut [u16]>, Option<&mut [u16]>),
+                                  (gw, gb): (&[f32], &[f32])| {
+                for (i, p, h, g) in [(at, pw, hw, gw), (at + 1, pb, hb, gb)] {
+                    step(i, p, g);
+                    mirror(h, p);
+                }
             };
             // The output layer (dense layer `n`): d w = hᵀ·dq, d b = Σ dq, d h = dq·wᵀ (an outer
             // product), for the last hidden output h.
@@ -1025,9 +1031,8 @@ pub fn critic_loss_and_gradient(
                 }
                 let at = p.at(n);
                 let (pw, pb) = &mut p.dense[n];
-                let (hw, hb) = halves_of(ph.as_mut().map(|h| &mut h.dense[n]));
-                stepped(at, pw, hw, gw);
-                stepped(at + 1, pb, hb, gb);
+                let halves = halves_of(ph.as_mut().map(|h| &mut h.dense[n]));
+                step_layer(at, (pw, pb), halves, (gw, gb));
             }
             // The hidden layers, last to first.
             for i in (0..n).rev() {
@@ -1054,14 +1059,12 @@ pub fn critic_loss_and_gradient(
                 }
                 let at = p.at(i);
                 let (pw, pb) = &mut p.dense[i];
-                let (hw, hb) = halves_of(ph.as_mut().map(|h| &mut h.dense[i]));
-                stepped(at, pw, hw, gw);
-                stepped(at + 1, pb, hb, gb);
+                let halves = halves_of(ph.as_mut().map(|h| &mut h.dense[i]));
+                step_layer(at, (pw, pb), halves, (gw, gb));
             }
             if let (Some((pw, pb)), Some((gw, gb))) = (p.spread.as_mut(), g.spread.as_ref()) {
-                let (hw, hb) = halves_of(ph.as_mut().and_then(|h| h.spread.as_mut()));
-                stepped(0, pw, hw, gw);
-                stepped(1, pb, hb, gb);
+                let halves = halves_of(ph.as_mut().and_then(|h| h.spread.as_mut()));
+                step_layer(0, (pw, pb), halves, (gw, gb));
             }
             loss / batch as f64
         },
@@ -1266,6 +1269,7 @@ pub fn actor_loss_and_gradient(
 #[allow(unsafe_code)]
 mod tests {
     use super::*;
+    use crate::config::Hidden;
     use crate::kernels::with_memory;
     use crate::nets::{Actor, ParamSet, TwinCritic, to_vec};
     use rand::SeedableRng;
@@ -1329,17 +1333,17 @@ mod tests {
         let na = layout.action_dim() as i64;
         Case {
             layout,
-            dims: Dims::new(&layout, &widths(hidden), obs_dim as usize),
+            dims: Dims::new(
+                &layout,
+                &Hidden::Layers(hidden.to_vec()).widths(),
+                obs_dim as usize,
+            ),
             actor: Actor::new(layout, hidden, &mut rng),
             critic: TwinCritic::new(layout, hidden, &mut rng),
             obs: wave(rows, obs_dim, 0.37),
             act: wave(rows, na, 1.3),
             y: wave(rows, 1, 0.9) + 0.5,
         }
-    }
-
-    fn widths(hidden: &[i64]) -> Vec<usize> {
-        hidden.iter().map(|&w| w as usize).collect()
     }
 
     /// Every layout with every architecture.

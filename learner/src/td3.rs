@@ -145,8 +145,7 @@ impl Agent {
         critic.params.keep_half(half);
         let actor_target = actor.deep_clone();
         let critic_target = critic.deep_clone();
-        let widths: Vec<usize> = hidden.iter().map(|&w| w as usize).collect();
-        let dims = Dims::new(&layout, &widths, shape.obs_dim());
+        let dims = Dims::new(&layout, &cfg.hidden.widths(), shape.obs_dim());
         let numels = (
             actor.params.numel() as usize,
             critic.params.numel() as usize,

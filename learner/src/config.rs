@@ -42,6 +42,11 @@ pub struct Td3Config {
     /// Which implementation runs the update: `fused` (the fast one) or `reference` (tch's
     /// autograd, slow and plain; f32 only).
     pub backend: BackendKind,
+    /// Whether the fused backend's update and actions flush subnormal values to zero
+    /// ([`crate::fpenv`]): `true` (the default) is faster by the cost of the subnormals Adam's
+    /// moments decay through; `false` computes with them, as the trainer did before this switch
+    /// existed (the same bits). Either is bit-identical run to run.
+    pub flush_denormals: bool,
 }
 
 /// The learner's implementation ([`crate::select::Learner`]).
@@ -172,6 +177,7 @@ impl Default for Td3Config {
             policy_delay: 2,
             precision: Precision::F32,
             backend: BackendKind::Fused,
+            flush_denormals: true,
         }
     }
 }

@@ -437,6 +437,39 @@ mod tests {
         }
     }
 
+    /// A parameter's gradient goes to zero after one step: its first moment decays by β₁ per
+    /// step into the subnormals (after some 800 steps), unless the update flushes them to zero.
+    #[test]
+    fn adam_moments_decay_through_the_subnormals_only_when_not_flushed() {
+        let n = 64;
+        let (one, zero) = (vec![1.0f32; n], vec![0.0f32; n]);
+        let state = || (vec![0.5f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+        let (mut plain, mut flushed) = (state(), state());
+        let mut first_subnormal = None;
+        for t in 1..=2000u64 {
+            let g: &[f32] = if t == 1 { &one } else { &zero };
+            let c = AdamStep::new(1e-4, (0.9, 0.999), 1e-8, t);
+            for (s, flush) in [(&mut plain, false), (&mut flushed, true)] {
+                let _mode = crate::fpenv::Flush::set(flush);
+                adam_step(c, (&mut s.0, &mut s.1, &mut s.2), &[g], None);
+            }
+            if plain.1[0].is_subnormal() {
+                first_subnormal.get_or_insert(t);
+            }
+            let subnormal = |x: &Vec<f32>| x.iter().any(|x| x.is_subnormal());
+            assert!(!subnormal(&flushed.1) && !subnormal(&flushed.2), "step {t}");
+            // Far from the subnormals both modes compute the same bits (flushed, the moment
+            // stops decaying once its step would be subnormal: a normal value, then constant).
+            if t <= 700 {
+                assert_eq!(plain, flushed, "step {t}");
+            }
+        }
+        let t = first_subnormal.expect("the moment reaches the subnormals");
+        assert!((700..1000).contains(&t), "first subnormal at step {t}");
+        // What those tiny moments still move is far below the parameter's rounding.
+        assert_eq!(plain.0, flushed.0);
+    }
+
     #[test]
     fn every_instruction_set_and_code_path_gives_the_same_bits() {
         let n = 1000;

@@ -4,10 +4,11 @@
 //! Layout, lower modules first (none uses one listed after it):
 //! - [`bf16`]: bf16 rounding as libtorch does it, and the check for native bf16 products.
 //! - [`aligned`]: 64-byte aligned buffers.
+//! - [`fpenv`]: the threads' floating-point mode (subnormals flushed to zero, or not).
 //! - [`blas`]: MKL's `sgemm` and `cblas_gemm_bf16bf16f32` on slices, per-thread thread counts.
 //! - [`shards`]: the update's threads (the caller's and a spinning pool), one shard each.
 //! - [`kernels`]: the fused Adam pass with the Polyak step over flat tensors, and tensor memory
-//!   lent as slices (`unsafe`, as are [`blas`] and [`shards`]).
+//!   lent as slices (`unsafe`, as are [`blas`], [`fpenv`] and [`shards`]).
 //! - [`nets`]: actor and fused twin critics with the dimension-spread layer, PyTorch-like init,
 //!   flat parameter storage (and its bf16 copy).
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
@@ -30,6 +31,7 @@ pub mod backend;
 pub mod bf16;
 pub mod blas;
 pub mod config;
+pub mod fpenv;
 pub mod kernels;
 pub mod nets;
 pub mod passes;

@@ -22,7 +22,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard, TryLockError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::blas;
+use crate::{blas, fpenv};
 
 /// How long an idle shard thread spins for the next job before it sleeps: longer than the gaps
 /// between an update's phases, shorter than a training step's environment round trip, during
@@ -67,7 +67,8 @@ impl Shards {
     }
 
     /// Runs `f(i)` for every shard `i` on its thread (shard 0 on the calling thread, with the
-    /// BLAS single-threaded there for the call) and returns the results in shard order. A panic
+    /// BLAS single-threaded there for the call), each in the caller's floating-point mode
+    /// ([`fpenv`]), and returns the results in shard order. A panic
     /// in any shard reaches the caller once every shard has finished. Not reentrant: `f` must not
     /// call `each` or [`for_ranges`](Self::for_ranges) of the same shards.
     pub fn each<R: Send>(&self, f: &(dyn Fn(usize) -> R + Sync)) -> Vec<R> {
@@ -82,7 +83,10 @@ impl Shards {
             }
         };
         let slots: Vec<Mutex<Option<R>>> = (0..self.n).map(|_| Mutex::new(None)).collect();
+        // Every shard computes in the caller's floating-point mode.
+        let flush = fpenv::flushing();
         let task = |i: usize| {
+            let _mode = fpenv::Flush::set(flush);
             let r = f(i);
             *lock(&slots[i]) = Some(r);
         };
@@ -342,6 +346,21 @@ mod tests {
             sum.fetch_add((lo..hi).sum::<usize>(), Ordering::Relaxed);
         });
         assert_eq!(sum.into_inner(), (0..15).sum::<usize>());
+    }
+
+    #[test]
+    fn every_shard_computes_in_the_callers_floating_point_mode() {
+        let s = Shards::new(3);
+        for on in [true, false, true] {
+            let _mode = fpenv::Flush::set(on);
+            let tiny = |_| std::hint::black_box(f32::MIN_POSITIVE) * std::hint::black_box(0.5);
+            let flushed = on && fpenv::SUPPORTED;
+            for r in s.each(&tiny) {
+                assert_eq!(r == 0.0, flushed, "{r:e} with flushing {on}");
+            }
+        }
+        // The pool's threads keep no mode of their own between calls.
+        assert_eq!(s.each(&|_| fpenv::flushing()), [false; 3]);
     }
 
     #[test]

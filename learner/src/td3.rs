@@ -21,11 +21,11 @@ pub use crate::backend::UpdateStats;
 use crate::backend::{Backend, Named, Networks, flat_values};
 use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
-use crate::kernels;
 use crate::nets::{Actor, InputLayout, Shape, TwinCritic};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
+use crate::{fpenv, kernels};
 
 /// Maps the actor's `[-1, 1]²` output to `[θ, v]`: `θ = π(a₀+1)`, `v = v_max(a₁+1)/2` (MODEL §5).
 pub fn to_env_action(a: [f32; 2], v_max: f32) -> [f32; 2] {
@@ -224,6 +224,7 @@ impl Agent {
             "act: {n} observations of {} values",
             self.dims.obs
         );
+        let _mode = fpenv::Flush::set(self.cfg.flush_denormals);
         let mut out = vec![0.0f32; self.dims.na * n];
         let mut ws = lock(&self.workspaces[0]);
         let h = self.actor.params.half();
@@ -240,6 +241,7 @@ impl Agent {
     /// `d` is *terminated* (trick 4) or *terminated or truncated* (trick 4 off). `noise` is `ε`
     /// already scaled by the target-noise std, `[B, A]`.
     pub fn target(&self, b: &Batch, noise: &Tensor) -> Tensor {
+        let _mode = fpenv::Flush::set(self.cfg.flush_denormals);
         let rows = b.rew.numel();
         let mut y = vec![0.0f32; rows];
         let reads = [
@@ -285,6 +287,8 @@ impl Agent {
     /// One TD3 update on `b`: the critics always; the actor and both targets every
     /// `policy_delay` critic updates.
     pub fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
+        // On every thread of the update (the shards take the caller's mode).
+        let _mode = fpenv::Flush::set(self.cfg.flush_denormals);
         let batch = b.rew.numel();
         let n = self.shards.len();
         let ranges = row_ranges(batch as i64, n);

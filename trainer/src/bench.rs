@@ -47,6 +47,10 @@ pub struct BenchArgs {
     /// bf16 products).
     #[arg(long, value_delimiter = ',')]
     pub precision: Vec<Precision>,
+    /// Whether our update flushes subnormal floats to zero ([td3] flush_denormals: true, the
+    /// default, or false).
+    #[arg(long, value_name = "BOOL", default_value_t = true, action = clap::ArgAction::Set)]
+    pub flush_denormals: bool,
 }
 
 /// FLOPs of one TD3 update, averaged over the policy delay: target (π' + 2 critics), critic
@@ -270,6 +274,7 @@ fn outside_updates(
     episodes: u64,
     threads: i32,
     precision: Precision,
+    flush_denormals: bool,
 ) -> anyhow::Result<(f64, f64, u64)> {
     let dir = std::env::temp_dir().join(format!("uavdc-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -283,6 +288,7 @@ fn outside_updates(
     // Warm the buffer quickly so most of the run is spent training.
     cfg.td3.learning_starts = 256;
     cfg.td3.precision = precision;
+    cfg.td3.flush_denormals = flush_denormals;
     let s = crate::train::train(cfg, false, false)?;
     let _ = std::fs::remove_dir_all(&dir);
     Ok((1.0 - s.update_s / s.wall_s, s.wall_s, s.updates))
@@ -302,6 +308,7 @@ struct Figures {
 fn measure(k: usize, precision: Precision, a: &BenchArgs, mm: &mut Matmul) -> Figures {
     let cfg = Td3Config {
         precision,
+        flush_denormals: a.flush_denormals,
         ..Td3Config::default()
     };
     let mut lp = UpdateLoop::new(k, &cfg, Tricks::default(), a.threads as usize);
@@ -364,8 +371,13 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         .map(|p| Matmul::new(*p, a.threads as usize))
         .collect();
     println!(
-        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2; per precision {ROUNDS} rounds of {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 matmul of that precision",
+        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2, subnormals {}; per precision {ROUNDS} rounds of {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 matmul of that precision",
         a.threads,
+        if a.flush_denormals {
+            "flushed to zero"
+        } else {
+            "kept"
+        },
         a.seconds / ROUNDS as f64,
         a.seconds / ROUNDS as f64 / 2.0
     );
@@ -444,7 +456,8 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     }
     if a.train_episodes > 0 {
         for p in &precisions {
-            let (share, wall, updates) = outside_updates(a.train_episodes, a.threads, *p)?;
+            let (share, wall, updates) =
+                outside_updates(a.train_episodes, a.threads, *p, a.flush_denormals)?;
             println!(
                 "  training run ({p}, K = 25, 1 lane, embedded server, {} episodes, {updates} updates, {wall:.1} s): {:.1}% of wall-clock outside updates",
                 a.train_episodes,

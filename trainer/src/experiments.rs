@@ -31,7 +31,7 @@ use crate::plot;
 use crate::train::{
     checkpoint_path, load_actor, policy_path, resolve_checkpoint, stop_path, train, write_policy,
 };
-use uavdc_learner::Hidden;
+use uavdc_learner::{Hidden, Td3Config};
 
 /// Budget presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
@@ -139,7 +139,9 @@ fn jobs_root(out: &Path, preset: Preset) -> PathBuf {
 }
 
 /// The config with what does not change a run's training cleared (where it is written, which
-/// servers and how many threads run it, how often it checkpoints, the baselines' parameters).
+/// servers and how many threads run it, whether its update flushes subnormals, how often it
+/// checkpoints, the baselines' parameters). The thread count and the flushing change the order
+/// and the rounding of floating-point sums, not the experiment.
 fn normalised(c: &TrainConfig) -> TrainConfig {
     TrainConfig {
         run_dir: PathBuf::new(),
@@ -148,6 +150,10 @@ fn normalised(c: &TrainConfig) -> TrainConfig {
         checkpoint_every: 0,
         baselines: Default::default(),
         tensorboard: true,
+        td3: Td3Config {
+            flush_denormals: true,
+            ..c.td3.clone()
+        },
         ..c.clone()
     }
 }

@@ -128,7 +128,7 @@ struct TrainArgs {
     #[arg(long)]
     checkpoint_every: Option<u64>,
     /// Continue the run in --run-dir from its checkpoint (its config is used; --episodes,
-    /// --env, --threads, --checkpoint-every and --no-tensorboard may change).
+    /// --env, --threads, --flush-denormals, --checkpoint-every and --no-tensorboard may change).
     #[arg(long)]
     resume: bool,
     /// No progress bar.
@@ -142,6 +142,11 @@ struct TrainArgs {
     /// run, which keeps it when resumed.
     #[arg(long)]
     precision: Option<Precision>,
+    /// Whether the update flushes subnormal floats to zero: true (the default, faster) or false
+    /// (the arithmetic of trainers before this switch, bit for bit). Sets [td3]
+    /// flush_denormals; may change on --resume.
+    #[arg(long, value_name = "BOOL")]
+    flush_denormals: Option<bool>,
 }
 
 #[derive(Debug, Args)]
@@ -229,6 +234,9 @@ fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
     }
     if let Some(v) = a.checkpoint_every {
         cfg.checkpoint_every = v;
+    }
+    if let Some(v) = a.flush_denormals {
+        cfg.td3.flush_denormals = v;
     }
     if a.no_tensorboard {
         cfg.tensorboard = false;

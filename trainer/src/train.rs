@@ -695,12 +695,17 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     };
     if let Some((_, s)) = &loaded {
         // Only what cannot change the computation may differ on resume (threads may change the
-        // floating-point reduction order, so a bitwise-equal resume keeps them too; the
-        // evaluation protocol and the baselines' parameters take no part in training).
+        // floating-point reduction order and flushing the rounding of subnormals, so a
+        // bitwise-equal resume keeps them too; the evaluation protocol and the baselines'
+        // parameters take no part in training).
         let norm = |c: &TrainConfig| TrainConfig {
             episodes: 0,
             envs: Vec::new(),
             threads: 0,
+            td3: uavdc_learner::Td3Config {
+                flush_denormals: true,
+                ..c.td3.clone()
+            },
             checkpoint_every: 0,
             run_dir: PathBuf::new(),
             convergence: Default::default(),
@@ -711,7 +716,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         };
         if norm(&s.config) != norm(&cfg) {
             bail!(
-                "the config differs from the checkpoint's in more than episodes, convergence, eval, baselines, envs, threads, checkpoint_every, tensorboard or run_dir"
+                "the config differs from the checkpoint's in more than episodes, convergence, eval, baselines, envs, threads, td3.flush_denormals, checkpoint_every, tensorboard or run_dir"
             );
         }
         if cfg.episodes < s.episodes {
@@ -745,6 +750,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         threads,
         precision = %cfg.td3.precision,
         backend = ?cfg.td3.backend,
+        flush_denormals = cfg.td3.flush_denormals,
         k,
         uavs = shape.uavs,
         altitude_control = shape.altitude,

@@ -87,6 +87,31 @@ fn resume_equals_an_uninterrupted_run() {
 }
 
 #[test]
+fn flushing_subnormals_is_recorded_resumes_exactly_and_may_change_on_resume() {
+    let (a, b, c) = (tmp("plain-full"), tmp("plain-split"), tmp("switched"));
+    let plain = |dir: &Path, episodes| {
+        let mut cfg = tiny(dir, episodes);
+        cfg.td3.flush_denormals = false;
+        cfg
+    };
+    train(plain(&a, 10), false, false).unwrap();
+    let recorded = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    assert!(recorded.contains("flush_denormals = false"), "{recorded}");
+    train(plain(&b, 4), false, false).unwrap();
+    train(plain(&b, 10), true, false).unwrap();
+    assert_resumed_exactly(&a, &b);
+    // Like the thread count, the switch may change when a run resumes; the run records it.
+    train(plain(&c, 4), false, false).unwrap();
+    let s = train(tiny(&c, 10), true, false).unwrap();
+    assert!(s.episodes >= 10);
+    let recorded = std::fs::read_to_string(c.join("config.toml")).unwrap();
+    assert!(recorded.contains("flush_denormals = true"), "{recorded}");
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
 fn the_reference_backend_trains_resumes_exactly_and_tracks_the_fused_one() {
     use uavdc_trainer::config::BackendKind;
     let reference = |dir: &Path, episodes| {

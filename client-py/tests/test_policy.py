@@ -32,12 +32,20 @@ def test_numpy_actor_equals_the_trainers_on_its_probe(model):
     got = policy.normalized(obs)
     # float32 rounding: the trainer sums its products in another order.
     np.testing.assert_allclose(got, want, rtol=0, atol=2e-5)
-    assert got.dtype == np.float32 and got.shape == (len(obs), 2)
+    assert got.dtype == np.float32 and got.shape == (len(obs), policy.action_dim)
     env = policy(obs)
-    np.testing.assert_allclose(env[:, 0], np.pi * (want[:, 0] + 1), atol=1e-4)
-    np.testing.assert_allclose(env[:, 1], policy.v_max * (want[:, 1] + 1) / 2, atol=1e-4)
+    # Each UAV's [θ, v] (and its altitude, with altitude control) from its outputs in [-1, 1].
+    per = 3 if policy.altitude_control else 2
+    assert policy.action_dim == policy.num_uavs * per
+    for u in range(policy.num_uavs):
+        a, e = want[:, u * per :], env[:, u * per :]
+        np.testing.assert_allclose(e[:, 0], np.pi * (a[:, 0] + 1), atol=1e-4)
+        np.testing.assert_allclose(e[:, 1], policy.v_max * (a[:, 1] + 1) / 2, atol=1e-4)
+        if policy.altitude_control:
+            lo, hi = policy.altitude_range
+            np.testing.assert_allclose(e[:, 2], lo + (hi - lo) * (a[:, 2] + 1) / 2, atol=1e-3)
     # One observation gives one action.
-    assert policy(obs[0]).shape == (2,)
+    assert policy(obs[0]).shape == (policy.action_dim,)
 
 
 def test_flies_the_trainers_evaluation(client):

@@ -116,7 +116,8 @@ pub fn stop_path(run_dir: &Path) -> PathBuf {
 }
 
 /// Appends one line about this invocation of [`train`] to the run's `invocations.jsonl`: the
-/// trainer's commit, the episodes it started and ended at, its threads and how it ended.
+/// trainer's commit, the episodes it started and ended at, its threads, whether it flushed
+/// subnormals and how it ended.
 fn log_invocation(run_dir: &Path, line: &serde_json::Value) -> anyhow::Result<()> {
     use std::io::Write;
     let p = run_dir.join("invocations.jsonl");
@@ -1003,6 +1004,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             "from_episode": started_at,
             "to_episode": tr.episodes,
             "threads": threads,
+            "flush_denormals": cfg.td3.flush_denormals,
             "wall_s": tr.started.elapsed().as_secs_f64(),
             "stop": stop_reason,
         }),

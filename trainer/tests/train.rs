@@ -106,6 +106,17 @@ fn flushing_subnormals_is_recorded_resumes_exactly_and_may_change_on_resume() {
     assert!(s.episodes >= 10);
     let recorded = std::fs::read_to_string(c.join("config.toml")).unwrap();
     assert!(recorded.contains("flush_denormals = true"), "{recorded}");
+    // Each invocation says how it computed.
+    let lines = std::fs::read_to_string(c.join("invocations.jsonl")).unwrap();
+    let flushed: Vec<bool> = lines
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["flush_denormals"]
+                .as_bool()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(flushed, [false, true]);
     for d in [a, b, c] {
         let _ = std::fs::remove_dir_all(d);
     }

@@ -7,12 +7,12 @@
 //! range (below 1.2 · 10⁻³⁸): `m` for about 150 steps, `v` for about 16 000. On x86 every vector
 //! instruction that reads or writes a subnormal takes a microcode assist of a hundred cycles or
 //! more. A checkpoint of a K = 25 run at episode 800 held 28 195 subnormal values in its Adam
-//! moments (4.5 % of the actor's first moment), and in the profiler the update took 1.6 times as long
-//! after its first thousand steps as at the start (`cargo run --release -p uavdc-learner
-//! --example prof`, bf16). With
-//! flushing, a result that would be subnormal is written as zero and a subnormal operand is read as
-//! zero (MXCSR's FTZ and DAZ bits), which costs nothing; the arithmetic of every normal value is
-//! unchanged. `torch.set_flush_denormal(True)` is PyTorch's switch for the same bits.
+//! moments (4.5 % of the actor's first moment), and in the profiler the update took 1.6 times
+//! as long after its first thousand steps as at the start (`cargo run --release -p
+//! uavdc-learner --example prof`, bf16). With flushing, a result that would be subnormal is
+//! written as zero and a subnormal operand is read as zero (MXCSR's FTZ and DAZ bits), which
+//! costs nothing; the arithmetic of every normal value is unchanged.
+//! `torch.set_flush_denormal(True)` is PyTorch's switch for the same bits.
 //!
 //! The mode is per thread. [`Flush`] sets it on the calling thread for a scope, and
 //! [`crate::shards::Shards`] runs every shard in its caller's mode, so an update entered in one

@@ -119,6 +119,28 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The config with what only says how a run executes, not what it trains, cleared: where it
+    /// is written, which servers and how many threads run it, whether its update flushes
+    /// subnormals, how often it checkpoints, TensorBoard files and the baselines' parameters.
+    /// The thread count and the flushing change the order and the rounding of floating-point
+    /// sums, not the experiment. Two runs whose configs agree here train the same thing (what an
+    /// experiment's job and a resumed run compare).
+    pub fn execution_cleared(&self) -> Self {
+        Self {
+            run_dir: PathBuf::new(),
+            envs: Vec::new(),
+            threads: 0,
+            checkpoint_every: 0,
+            baselines: Default::default(),
+            tensorboard: true,
+            td3: uavdc_learner::Td3Config {
+                flush_denormals: true,
+                ..self.td3.clone()
+            },
+            ..self.clone()
+        }
+    }
+
     /// Reads a TOML config.
     pub fn from_path(path: &std::path::Path) -> anyhow::Result<Self> {
         let text = std::fs::read_to_string(path)

@@ -31,7 +31,7 @@ use crate::plot;
 use crate::train::{
     checkpoint_path, load_actor, policy_path, resolve_checkpoint, stop_path, train, write_policy,
 };
-use uavdc_learner::{Hidden, Td3Config};
+use uavdc_learner::Hidden;
 
 /// Budget presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
@@ -138,26 +138,6 @@ fn jobs_root(out: &Path, preset: Preset) -> PathBuf {
         .join(preset.name())
 }
 
-/// The config with what does not change a run's training cleared (where it is written, which
-/// servers and how many threads run it, whether its update flushes subnormals, how often it
-/// checkpoints, the baselines' parameters). The thread count and the flushing change the order
-/// and the rounding of floating-point sums, not the experiment.
-fn normalised(c: &TrainConfig) -> TrainConfig {
-    TrainConfig {
-        run_dir: PathBuf::new(),
-        envs: Vec::new(),
-        threads: 0,
-        checkpoint_every: 0,
-        baselines: Default::default(),
-        tensorboard: true,
-        td3: Td3Config {
-            flush_denormals: true,
-            ..c.td3.clone()
-        },
-        ..c.clone()
-    }
-}
-
 /// The dotted paths of the fields in which `a` and `b` differ (TOML tables compared).
 fn differing_fields(a: &toml::Value, b: &toml::Value, at: &str, out: &mut Vec<String>) {
     match (a, b) {
@@ -250,7 +230,7 @@ fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
 /// The fields in which two runs' configs differ (beyond what does not change a run), `, `-joined;
 /// `None` when they are the same run.
 fn run_difference(a: &TrainConfig, b: &TrainConfig) -> anyhow::Result<Option<String>> {
-    let (a, b) = (normalised(a), normalised(b));
+    let (a, b) = (a.execution_cleared(), b.execution_cleared());
     if a == b {
         return Ok(None);
     }

@@ -695,25 +695,15 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         None
     };
     if let Some((_, s)) = &loaded {
-        // Only what cannot change the computation may differ on resume (threads may change the
-        // floating-point reduction order and flushing the rounding of subnormals, so a
-        // bitwise-equal resume keeps them too; the evaluation protocol and the baselines'
-        // parameters take no part in training).
+        // Only how the run executes may differ on resume (`execution_cleared`: threads may
+        // change the floating-point reduction order and flushing the rounding of subnormals, so
+        // a bitwise-equal resume keeps them too), and what takes no part in training: the
+        // episode budget, the convergence rule and the evaluation protocol.
         let norm = |c: &TrainConfig| TrainConfig {
             episodes: 0,
-            envs: Vec::new(),
-            threads: 0,
-            td3: uavdc_learner::Td3Config {
-                flush_denormals: true,
-                ..c.td3.clone()
-            },
-            checkpoint_every: 0,
-            run_dir: PathBuf::new(),
             convergence: Default::default(),
             eval: Default::default(),
-            baselines: Default::default(),
-            tensorboard: true,
-            ..c.clone()
+            ..c.execution_cleared()
         };
         if norm(&s.config) != norm(&cfg) {
             bail!(

@@ -68,6 +68,11 @@ impl Envs {
         Ok(Self { rt, urls, embedded })
     }
 
+    /// Whether the servers are one embedded here (no URL was given).
+    pub fn is_embedded(&self) -> bool {
+        self.embedded.is_some()
+    }
+
     /// Stops the embedded server, if any.
     pub fn stop(mut self) {
         if let Some(s) = self.embedded.take() {

@@ -272,7 +272,13 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
         cfg.td3.precision = p;
     }
     cfg.run_dir = dir.clone();
-    cfg.envs = envs.urls.clone();
+    // An embedded server's URL dies with this process: the job then records no servers, so that
+    // it trains on one of its own and `trainer train --resume` of its folder starts one again.
+    cfg.envs = if envs.is_embedded() {
+        Vec::new()
+    } else {
+        envs.urls.clone()
+    };
     if dir.join("done.json").exists() {
         check_same_run(&dir, &cfg)?;
         info!(job = %dir.display(), "done already: skipped");

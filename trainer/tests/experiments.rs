@@ -73,6 +73,32 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
     for (f, t) in before {
         assert_eq!(stamp(&f), t, "{} was redone", f.display());
     }
+    // A job trained on the experiment's embedded server records no server URL (that one died
+    // with the experiment), so a plain `trainer train --resume` of its folder starts its own.
+    let job = jobs.join("k5-all-tricks");
+    let cfg = std::fs::read_to_string(job.join("config.toml")).unwrap();
+    assert!(cfg.contains("envs = []"), "{cfg}");
+    let resumed = std::process::Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args([
+            "--log",
+            "warn",
+            "train",
+            "--resume",
+            "--no-progress",
+            "--episodes",
+            "41",
+        ])
+        .arg("--run-dir")
+        .arg(&job)
+        .output()
+        .unwrap();
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    let metrics = std::fs::read_to_string(job.join("metrics.csv")).unwrap();
+    assert!(metrics.lines().any(|l| l.starts_with("41,")), "{metrics}");
     std::fs::remove_dir_all(root).unwrap();
 }
 

@@ -868,6 +868,9 @@ pub struct Options {
     /// Only this job (an index into [`list_jobs`]); the tables are written only once every job
     /// is done.
     pub job: Option<usize>,
+    /// Train nothing: write the tables and figures of the jobs done so far (after restoring the
+    /// shipped models), naming the jobs still to run.
+    pub tables_only: bool,
     /// Copy every finished run's model files into `<models>/<job name>/`.
     pub models: Option<PathBuf>,
     /// Threads of the training runs (None: the preset's).
@@ -900,6 +903,9 @@ pub fn run_with(
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let root = jobs_root(out, preset);
     let jobs = distinct(&plan.jobs);
+    if opts.tables_only && opts.job.is_some() {
+        bail!("--tables-only writes the whole experiment's tables: it takes no --job");
+    }
     let chosen: Vec<&Job> = match opts.job {
         Some(i) => vec![*jobs.get(i).with_context(|| {
             format!(
@@ -926,6 +932,9 @@ pub fn run_with(
                 );
             }
         }
+    }
+    if opts.tables_only {
+        return tables_so_far(id, plan, &root, envs_urls, out);
     }
     let todo: Vec<&TrainConfig> = chosen
         .iter()
@@ -975,6 +984,56 @@ pub fn run_with(
     let written = tabulate(id, &plan, &root, &envs, out);
     envs.stop();
     written
+}
+
+/// The tables and figures of the jobs of `plan` done so far, training nothing; those of an
+/// unfinished experiment open with the jobs still to run.
+fn tables_so_far(
+    id: &str,
+    plan: Plan,
+    root: &Path,
+    envs_urls: &[String],
+    out: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let done = |j: &Job| job_dir(root, j).join("done.json").exists();
+    let mut pending: Vec<&str> = Vec::new();
+    for j in plan.jobs.iter().filter(|j| !done(j)) {
+        if !pending.contains(&j.name.as_str()) {
+            pending.push(&j.name);
+        }
+    }
+    let pending: Vec<String> = pending.into_iter().map(str::to_owned).collect();
+    let all = distinct(&plan.jobs).len();
+    let plan = Plan {
+        jobs: plan.jobs.iter().filter(|j| done(j)).cloned().collect(),
+        ..plan
+    };
+    if plan.jobs.is_empty() {
+        bail!(
+            "{id}: none of its {all} jobs is done yet ({}), so there is nothing to tabulate",
+            pending.join(", ")
+        );
+    }
+    let envs = Envs::start(envs_urls)?;
+    let written = tabulate(id, &plan, root, &envs, out);
+    envs.stop();
+    let written = written?;
+    if !pending.is_empty() {
+        let table = out.join("table.md");
+        let md = std::fs::read_to_string(&table)?;
+        let note = format!(
+            "> Partial: {} of {all} jobs done; still to run: {}.\n\n",
+            all - pending.len(),
+            pending.join(", ")
+        );
+        write_atomic(&table, format!("{note}{md}").as_bytes())?;
+        println!(
+            "{id}: {} of {all} jobs done; the tables cover those ({} still to run)",
+            all - pending.len(),
+            pending.join(", ")
+        );
+    }
+    Ok(written)
 }
 
 /// Reads every job's evaluation (and the baselines') and writes the experiment's results.

@@ -77,6 +77,10 @@ struct ExperimentArgs {
     /// over a shared results folder; the tables are written once every job is done.
     #[arg(long)]
     job: Option<usize>,
+    /// Train nothing: write the tables and figures of the jobs done so far (with --models, after
+    /// restoring the shipped ones); the table names the jobs still to run.
+    #[arg(long, conflicts_with_all = ["job", "list_jobs"])]
+    tables_only: bool,
     /// Copy every finished run's model files (config, policy-only checkpoint, evaluation,
     /// metrics) into DIR/<job name>/.
     #[arg(long, value_name = "DIR")]
@@ -470,6 +474,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let started = std::time::Instant::now();
             let opts = experiments::Options {
                 job: a.job,
+                tables_only: a.tables_only,
                 models: a.models.clone(),
                 threads: a.threads,
                 precision: a.precision,

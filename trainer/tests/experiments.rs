@@ -242,3 +242,55 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     );
     std::fs::remove_dir_all(root).unwrap();
 }
+
+#[test]
+fn tables_only_tabulates_the_jobs_done_so_far_and_names_the_rest() {
+    use uavdc_trainer::experiments::{Options, run_with};
+    let root = std::env::temp_dir().join(format!("uavdc-tables-only-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let out = root.join("e4");
+    let tables_only = Options {
+        tables_only: true,
+        ..Options::default()
+    };
+    let e = run_with("e4", Preset::Quick, &out, &[], &tables_only).unwrap_err();
+    assert!(
+        format!("{e:#}").contains("none of its 5 jobs is done yet"),
+        "{e:#}"
+    );
+    assert!(!out.join("table.md").exists());
+    let one = Options {
+        job: Some(2),
+        ..Options::default()
+    };
+    // One job of five: no tables yet.
+    assert!(
+        run_with("e4", Preset::Quick, &out, &[], &one)
+            .unwrap()
+            .is_empty()
+    );
+    let files = run_with("e4", Preset::Quick, &out, &[], &tables_only).unwrap();
+    assert!(files.contains(&out.join("table.md")), "{files:?}");
+    assert!(out.join("e4.png").exists());
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(
+        table.starts_with("> Partial: 1 of 5 jobs done; still to run: k5-all-tricks, k5-no-information-enhancement, k5-no-dimension-spread, k5-no-done-or-terminated."),
+        "{table}"
+    );
+    assert!(table.contains("| no-reward-shaping |"), "{table}");
+    assert!(!table.contains("| all-tricks |"), "{table}");
+    let e = run_with(
+        "e4",
+        Preset::Quick,
+        &out,
+        &[],
+        &Options {
+            job: Some(0),
+            tables_only: true,
+            ..Options::default()
+        },
+    )
+    .unwrap_err();
+    assert!(format!("{e:#}").contains("takes no --job"), "{e:#}");
+    std::fs::remove_dir_all(root).unwrap();
+}

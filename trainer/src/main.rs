@@ -155,7 +155,8 @@ struct TrainArgs {
 
 #[derive(Debug, Args)]
 struct EvalArgs {
-    /// A checkpoint file, or a run directory holding checkpoint.safetensors (the TD3 policy).
+    /// A checkpoint file, a run directory holding checkpoint.safetensors, or a model folder
+    /// holding policy.safetensors (models/k25): the TD3 policy.
     #[arg(long, conflicts_with = "policy")]
     checkpoint: Option<PathBuf>,
     /// scan, aco, rrt, greedy or oracle (on the scenario of --config), or a checkpoint path

@@ -967,11 +967,7 @@ pub fn run_with(
             println!("job {}: model in {}", job.name, m.join(&job.name).display());
         }
     }
-    let pending: Vec<&str> = jobs
-        .iter()
-        .filter(|j| !job_dir(&root, j).join("done.json").exists())
-        .map(|j| j.name.as_str())
-        .collect();
+    let pending = pending_names(&root, &jobs);
     if !pending.is_empty() {
         println!(
             "{id}: {} jobs still to run ({}); the tables are written once all are done",
@@ -981,7 +977,7 @@ pub fn run_with(
         envs.stop();
         return Ok(Vec::new());
     }
-    let written = tabulate(id, &plan, &root, &envs, out);
+    let written = tabulate(id, &plan, &root, &envs, out, "");
     envs.stop();
     written
 }
@@ -995,17 +991,19 @@ fn tables_so_far(
     envs_urls: &[String],
     out: &Path,
 ) -> anyhow::Result<Vec<PathBuf>> {
-    let done = |j: &Job| job_dir(root, j).join("done.json").exists();
-    let mut pending: Vec<&str> = Vec::new();
-    for j in plan.jobs.iter().filter(|j| !done(j)) {
-        if !pending.contains(&j.name.as_str()) {
-            pending.push(&j.name);
-        }
-    }
-    let pending: Vec<String> = pending.into_iter().map(str::to_owned).collect();
-    let all = distinct(&plan.jobs).len();
+    let jobs = distinct(&plan.jobs);
+    let all = jobs.len();
+    let pending: Vec<String> = pending_names(root, &jobs)
+        .into_iter()
+        .map(str::to_owned)
+        .collect();
     let plan = Plan {
-        jobs: plan.jobs.iter().filter(|j| done(j)).cloned().collect(),
+        jobs: plan
+            .jobs
+            .iter()
+            .filter(|j| !pending.contains(&j.name))
+            .cloned()
+            .collect(),
         ..plan
     };
     if plan.jobs.is_empty() {
@@ -1014,19 +1012,20 @@ fn tables_so_far(
             pending.join(", ")
         );
     }
-    let envs = Envs::start(envs_urls)?;
-    let written = tabulate(id, &plan, root, &envs, out);
-    envs.stop();
-    let written = written?;
-    if !pending.is_empty() {
-        let table = out.join("table.md");
-        let md = std::fs::read_to_string(&table)?;
-        let note = format!(
+    let note = if pending.is_empty() {
+        String::new()
+    } else {
+        format!(
             "> Partial: {} of {all} jobs done; still to run: {}.\n\n",
             all - pending.len(),
             pending.join(", ")
-        );
-        write_atomic(&table, format!("{note}{md}").as_bytes())?;
+        )
+    };
+    let envs = Envs::start(envs_urls)?;
+    let written = tabulate(id, &plan, root, &envs, out, &note);
+    envs.stop();
+    let written = written?;
+    if !pending.is_empty() {
         println!(
             "{id}: {} of {all} jobs done; the tables cover those ({} still to run)",
             all - pending.len(),
@@ -1036,13 +1035,23 @@ fn tables_so_far(
     Ok(written)
 }
 
-/// Reads every job's evaluation (and the baselines') and writes the experiment's results.
+/// The names of `jobs` not done yet.
+fn pending_names<'a>(root: &Path, jobs: &[&'a Job]) -> Vec<&'a str> {
+    jobs.iter()
+        .filter(|j| !job_dir(root, j).join("done.json").exists())
+        .map(|j| j.name.as_str())
+        .collect()
+}
+
+/// Reads every job's evaluation (and the baselines') and writes the experiment's results;
+/// `table.md` opens with `note`.
 fn tabulate(
     id: &str,
     plan: &Plan,
     root: &Path,
     envs: &Envs,
     out: &Path,
+    note: &str,
 ) -> anyhow::Result<Vec<PathBuf>> {
     let mut rows = Vec::new();
     let mut runs: Vec<(&Job, PathBuf)> = Vec::new();
@@ -1078,11 +1087,12 @@ fn tabulate(
     let json = out.join("results.json");
     write_atomic(&json, serde_json::to_string_pretty(&rows)?.as_bytes())?;
     written.push(json);
-    let mut md = match plan.show {
+    let mut md = note.to_owned();
+    md.push_str(&match plan.show {
         Show::Sweep(m) => markdown(plan, m, &rows),
         Show::Curves => markdown(plan, Metric::Time, &rows),
         Show::Ablation | Show::Grid | Show::Trajectory => run_table(&plan.title, &rows),
-    };
+    });
     md.push_str(&runs_table(&runs));
     let table = out.join("table.md");
     write_atomic(&table, md.as_bytes())?;

@@ -198,13 +198,26 @@ fn job_dir(root: &Path, job: &Job) -> PathBuf {
     root.join(&job.name)
 }
 
+/// The marker a finished job writes last: a folder holding it is never trained again.
+const DONE: &str = "done.json";
+
+/// Whether the run folder `dir` holds a finished run.
+fn is_done(dir: &Path) -> bool {
+    dir.join(DONE).exists()
+}
+
+/// Whether `job` is finished under `root`.
+fn job_done(root: &Path, job: &Job) -> bool {
+    is_done(&job_dir(root, job))
+}
+
 fn read_json(p: &Path) -> Option<serde_json::Value> {
     serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
 }
 
 fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
     let dir = job_dir(root, job);
-    let done = dir.join("done.json").exists();
+    let done = is_done(&dir);
     let episodes = std::fs::read_to_string(dir.join("metrics.jsonl"))
         .map(|t| t.lines().count() as u64)
         .unwrap_or(0);
@@ -279,7 +292,7 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
     } else {
         envs.urls.clone()
     };
-    if dir.join("done.json").exists() {
+    if is_done(&dir) {
         check_same_run(&dir, &cfg)?;
         info!(job = %dir.display(), "done already: skipped");
         return Ok(dir);
@@ -302,7 +315,7 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
         lock.lock()
             .with_context(|| format!("cannot lock {}", lock_path.display()))?;
     }
-    if dir.join("done.json").exists() {
+    if is_done(&dir) {
         check_same_run(&dir, &cfg)?;
         info!(job = %dir.display(), "done by another process: skipped");
         return Ok(dir);
@@ -341,7 +354,7 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
         "this_invocation_s": started.elapsed().as_secs_f64(),
         "commit": crate::COMMIT,
     });
-    write_atomic(&dir.join("done.json"), done.to_string().as_bytes())?;
+    write_atomic(&dir.join(DONE), done.to_string().as_bytes())?;
     println!(
         "job {}: {} at episode {} ({:.0} s of training): completed {}/{} evaluation episodes, {:.2} ± {:.2} s",
         job.name,
@@ -368,9 +381,8 @@ fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Resul
         "metrics.csv",
         "stop.json",
     ];
-    let holds_run = checkpoint_path(dir).exists()
-        || dir.join("metrics.jsonl").exists()
-        || dir.join("done.json").exists();
+    let holds_run =
+        checkpoint_path(dir).exists() || dir.join("metrics.jsonl").exists() || is_done(dir);
     if holds_run || !needed.iter().all(|f| model.join(f).exists()) {
         return Ok(false);
     }
@@ -410,7 +422,7 @@ fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Resul
         "restored_from": model,
     });
     // done.json last: a restore cut short leaves a folder that the next call restores again.
-    write_atomic(&dir.join("done.json"), done.to_string().as_bytes())?;
+    write_atomic(&dir.join(DONE), done.to_string().as_bytes())?;
     Ok(true)
 }
 
@@ -938,7 +950,7 @@ pub fn run_with(
     }
     let todo: Vec<&TrainConfig> = chosen
         .iter()
-        .filter(|j| !job_dir(&root, j).join("done.json").exists())
+        .filter(|j| !job_done(&root, j))
         .map(|j| &j.cfg)
         .collect();
     println!(
@@ -1038,7 +1050,7 @@ fn tables_so_far(
 /// The names of `jobs` not done yet.
 fn pending_names<'a>(root: &Path, jobs: &[&'a Job]) -> Vec<&'a str> {
     jobs.iter()
-        .filter(|j| !job_dir(root, j).join("done.json").exists())
+        .filter(|j| !job_done(root, j))
         .map(|j| j.name.as_str())
         .collect()
 }

@@ -639,7 +639,8 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                         }
                     })
                     .collect(),
-                baselines: false,
+                // The planners at each altitude say whether the channel favours one.
+                baselines: true,
                 show: Show::Sweep(Metric::Time),
             }
         }

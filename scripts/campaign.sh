@@ -1,24 +1,75 @@
 #!/usr/bin/env bash
-# The reproduction campaign of docs/RESULTS.md: the paper preset of every experiment, one training
-# run at a time, into results/ (runs under results/jobs/paper/<name>/) with every finished run
-# shipped as models/<name>/. Resumable: run it again after an interruption and it continues the
-# unfinished run from its last checkpoint (every 100 episodes) and skips finished ones.
+# The reproduction campaign of docs/RESULTS.md: the paper preset of every experiment, into
+# results/ (runs under results/jobs/paper/<name>/) with every finished run shipped as
+# models/<name>/. Resumable: run it again after an interruption and it continues each unfinished
+# run from its last checkpoint (every 100 episodes) and skips finished ones.
 # Usage: scripts/campaign.sh [EXPERIMENT ...]   (default: e2 e3 e5 e6 e8 e4 e1 e6-nlos e7 e9 e10,
 # in that order)
-# Environment: TRAINER (default target/release/trainer), THREADS (update threads per run,
-# default 1 so that the machine stays usable beside it; 0: all cores), PRECISION (f32, the
-# default, or bf16; a job keeps the precision it started in).
+# Environment:
+#   TRAINER    the trainer binary (default target/release/trainer)
+#   THREADS    update threads per run (default 1, so that the machine stays usable beside it; 0: all
+#              cores)
+#   PRECISION  f32 (the default) or bf16; a job keeps the precision it started in
+#   LANES      training runs at once (default 1). With N > 1 each experiment's jobs are dealt out
+#              to N processes (lane l runs --job l, l+N, l+2N, ...); the experiment's tables are
+#              written by whichever finishes last, and the next experiment starts once all lanes
+#              are done. On a 2-core AMD EPYC two lanes of one thread made 1.6 times the updates
+#              per second of one run on two threads (trainer bench, docs/RESULTS.md).
+#   PRESET     paper (the default) or quick (minutes: checks the machinery; nothing is shipped)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 trainer=${TRAINER:-target/release/trainer}
 threads=${THREADS:-1}
 precision=${PRECISION:-f32}
+lanes=${LANES:-1}
+preset=${PRESET:-paper}
+if ! [[ $lanes =~ ^[1-9][0-9]*$ ]]; then
+  echo "campaign: LANES must be a positive integer, not '$lanes'" >&2
+  exit 2
+fi
+case $preset in
+  paper) ship=(--models models) ;;
+  quick) ship=() ;;
+  *)
+    echo "campaign: PRESET must be paper or quick, not '$preset'" >&2
+    exit 2
+    ;;
+esac
 if [[ $# -eq 0 ]]; then
   set -- e2 e3 e5 e6 e8 e4 e1 e6-nlos e7 e9 e10
 fi
 for e in "$@"; do
   echo "== $(date -u +%FT%TZ) $e"
-  "$trainer" experiment "$e" --preset paper --out "results/$e-paper" --models models \
-    --threads "$threads" --precision "$precision"
+  args=(experiment "$e" --preset "$preset" --out "results/$e-$preset" "${ship[@]}"
+    --threads "$threads" --precision "$precision")
+  if ((lanes == 1)); then
+    "$trainer" "${args[@]}"
+    continue
+  fi
+  # The first line of --list-jobs: "<id> (<preset>): <n> jobs".
+  n=$("$trainer" experiment "$e" --preset "$preset" --out "results/$e-$preset" --list-jobs |
+    awk 'NR == 1 { print $(NF - 1) }')
+  if ! [[ $n =~ ^[0-9]+$ ]]; then
+    echo "campaign: cannot read the number of $e's jobs from trainer experiment --list-jobs" >&2
+    exit 1
+  fi
+  pids=()
+  for ((l = 0; l < lanes && l < n; l++)); do
+    (
+      for ((j = l; j < n; j += lanes)); do
+        echo "== $(date -u +%FT%TZ) $e job $j (lane $l)"
+        "$trainer" "${args[@]}" --job "$j"
+      done
+    ) &
+    pids+=($!)
+  done
+  failed=0
+  for p in "${pids[@]}"; do
+    wait "$p" || failed=1
+  done
+  if ((failed)); then
+    echo "campaign: a lane of $e failed (its output above); rerun to resume" >&2
+    exit 1
+  fi
 done
 echo "== $(date -u +%FT%TZ) campaign finished"

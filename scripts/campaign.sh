@@ -47,8 +47,7 @@ for e in "$@"; do
     continue
   fi
   # The first line of --list-jobs: "<id> (<preset>): <n> jobs".
-  n=$("$trainer" experiment "$e" --preset "$preset" --out "results/$e-$preset" --list-jobs |
-    awk 'NR == 1 { print $(NF - 1) }')
+  n=$("$trainer" "${args[@]}" --list-jobs | awk 'NR == 1 { print $(NF - 1) }')
   if ! [[ $n =~ ^[0-9]+$ ]]; then
     echo "campaign: cannot read the number of $e's jobs from trainer experiment --list-jobs" >&2
     exit 1

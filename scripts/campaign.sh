@@ -10,11 +10,15 @@
 #   THREADS    update threads per run (default 1, so that the machine stays usable beside it; 0: all
 #              cores)
 #   PRECISION  f32 (the default) or bf16; a job keeps the precision it started in
-#   LANES      training runs at once (default 1). With N > 1 each experiment's jobs are dealt out
-#              to N processes (lane l runs --job l, l+N, l+2N, ...); the experiment's tables are
-#              written by whichever finishes last, and the next experiment starts once all lanes
-#              are done. On a 2-core AMD EPYC two lanes of one thread made 1.6 times the updates
-#              per second of one run on two threads (trainer bench, docs/RESULTS.md).
+#   LANES      training runs at once (default 1). With N > 1 the campaign runs as N processes
+#              (lanes), each going through the experiments in order with `trainer experiment
+#              --no-wait`: a lane skips a job another lane is working on (its lock) and takes the
+#              next, in this experiment or the next one, so no lane idles while jobs are left.
+#              Whoever finishes an experiment's last job writes its tables; once every lane is
+#              done, one more pass over the experiments writes the tables of those whose last job
+#              ended in another experiment's lane. On a 2-core AMD EPYC two lanes of one thread
+#              made 1.6 times the updates per second of one run on two threads (trainer bench,
+#              docs/RESULTS.md).
 #   PRESET     paper (the default) or quick (minutes: checks the machinery; nothing is shipped)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -38,37 +42,42 @@ esac
 if [[ $# -eq 0 ]]; then
   set -- e2 e3 e5 e6 e8 e4 e1 e6-nlos e7 e9 e10
 fi
-for e in "$@"; do
-  echo "== $(date -u +%FT%TZ) $e"
-  args=(experiment "$e" --preset "$preset" --out "results/$e-$preset" "${ship[@]}"
+args_of() {
+  args=(experiment "$1" --preset "$preset" --out "results/$1-$preset" "${ship[@]}"
     --threads "$threads" --precision "$precision")
-  if ((lanes == 1)); then
+}
+if ((lanes == 1)); then
+  for e in "$@"; do
+    echo "== $(date -u +%FT%TZ) $e"
+    args_of "$e"
     "$trainer" "${args[@]}"
-    continue
-  fi
-  # The first line of --list-jobs: "<id> (<preset>): <n> jobs".
-  n=$("$trainer" "${args[@]}" --list-jobs | awk 'NR == 1 { print $(NF - 1) }')
-  if ! [[ $n =~ ^[0-9]+$ ]]; then
-    echo "campaign: cannot read the number of $e's jobs from trainer experiment --list-jobs" >&2
-    exit 1
-  fi
-  pids=()
-  for ((l = 0; l < lanes && l < n; l++)); do
-    (
-      for ((j = l; j < n; j += lanes)); do
-        echo "== $(date -u +%FT%TZ) $e job $j (lane $l)"
-        "$trainer" "${args[@]}" --job "$j"
-      done
-    ) &
-    pids+=($!)
   done
-  failed=0
-  for p in "${pids[@]}"; do
-    wait "$p" || failed=1
-  done
-  if ((failed)); then
-    echo "campaign: a lane of $e failed (its output above); rerun to resume" >&2
-    exit 1
-  fi
+  echo "== $(date -u +%FT%TZ) campaign finished"
+  exit 0
+fi
+pids=()
+for ((l = 0; l < lanes; l++)); do
+  (
+    for e in "$@"; do
+      echo "== $(date -u +%FT%TZ) $e (lane $l)"
+      args_of "$e"
+      "$trainer" "${args[@]}" --no-wait
+    done
+  ) &
+  pids+=($!)
+done
+failed=0
+for p in "${pids[@]}"; do
+  wait "$p" || failed=1
+done
+if ((failed)); then
+  echo "campaign: a lane failed (its output above); rerun to resume" >&2
+  exit 1
+fi
+# Every job is done now: this pass trains nothing and writes the tables that are missing.
+for e in "$@"; do
+  echo "== $(date -u +%FT%TZ) $e (tables)"
+  args_of "$e"
+  "$trainer" "${args[@]}"
 done
 echo "== $(date -u +%FT%TZ) campaign finished"

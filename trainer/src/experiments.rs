@@ -184,7 +184,8 @@ pub struct JobStatus {
     pub name: String,
     /// Its run directory.
     pub dir: PathBuf,
-    /// `done`, `partial` (a checkpoint exists) or `pending`.
+    /// `done`, `training` (a process holds the job's lock), `partial` (a checkpoint exists) or
+    /// `pending`.
     pub state: &'static str,
     /// Episodes trained so far (from the metrics).
     pub episodes: u64,
@@ -215,12 +216,17 @@ fn read_json(p: &Path) -> Option<serde_json::Value> {
     serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
 }
 
+/// Episodes the run in `dir` has trained (its metrics' lines).
+fn episodes_so_far(dir: &Path) -> u64 {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .map(|t| t.lines().count() as u64)
+        .unwrap_or(0)
+}
+
 fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
     let dir = job_dir(root, job);
     let done = is_done(&dir);
-    let episodes = std::fs::read_to_string(dir.join("metrics.jsonl"))
-        .map(|t| t.lines().count() as u64)
-        .unwrap_or(0);
+    let episodes = episodes_so_far(&dir);
     let stop = read_json(&stop_path(&dir))
         .and_then(|v| v.get("detail").and_then(|d| d.as_str()).map(str::to_owned));
     JobStatus {
@@ -228,6 +234,8 @@ fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
         name: job.name.clone(),
         state: if done {
             "done"
+        } else if held_elsewhere(&dir.join(LOCK)) {
+            "training"
         } else if checkpoint_path(&dir).exists() {
             "partial"
         } else {
@@ -273,8 +281,63 @@ fn check_same_run(dir: &Path, cfg: &TrainConfig) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The lock a process holds on a job folder while it trains the job, evaluates its baselines and
+/// ships its model: one process works on a job at a time (experiments share runs, and a cluster or
+/// the campaign's lanes may start two that need the same one). The lock goes with the file, so
+/// with the process if it dies.
+struct JobLock {
+    _file: std::fs::File,
+}
+
+/// Takes `dir`'s job lock (creating the folder), or returns `None` while another process holds it.
+fn try_claim(dir: &Path) -> anyhow::Result<Option<JobLock>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let path = dir.join(LOCK);
+    let lock = open_lock(&path)?;
+    match lock.try_lock() {
+        Ok(()) => Ok(Some(JobLock { _file: lock })),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("cannot lock {}", path.display()))
+        }
+    }
+}
+
+/// Takes `dir`'s job lock, waiting for another process's hold on it to end.
+fn claim(dir: &Path, name: &str) -> anyhow::Result<JobLock> {
+    if let Some(l) = try_claim(dir)? {
+        return Ok(l);
+    }
+    println!("job {name}: another process is working on it; waiting for it to finish");
+    let path = dir.join(LOCK);
+    let lock = open_lock(&path)?;
+    lock.lock()
+        .with_context(|| format!("cannot lock {}", path.display()))?;
+    Ok(JobLock { _file: lock })
+}
+
+/// A job folder's lock file.
+const LOCK: &str = ".lock";
+
+fn open_lock(path: &Path) -> anyhow::Result<std::fs::File> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))
+}
+
+/// Whether another process holds the lock on `path` now.
+fn held_elsewhere(path: &Path) -> bool {
+    path.exists()
+        && open_lock(path)
+            .is_ok_and(|f| matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock)))
+}
+
 /// Trains (or resumes, or reuses) `job` under `root`, writes its policy-only checkpoint, evaluates
-/// it into the run's `eval.json` and plots the run; returns its run directory.
+/// it into the run's `eval.json` and plots the run; returns its run directory. The caller holds
+/// the job's lock ([`claim`]).
 fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Result<PathBuf> {
     let dir = job_dir(root, job);
     let mut cfg = job.cfg.clone();
@@ -297,36 +360,13 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
         info!(job = %dir.display(), "done already: skipped");
         return Ok(dir);
     }
-    // One process trains a run at a time: experiments share runs, and a cluster may start two
-    // that need the same one. The lock goes with the process (and with it, if it dies).
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let lock_path = dir.join(".lock");
-    let lock = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&lock_path)
-        .with_context(|| format!("cannot open {}", lock_path.display()))?;
-    if let Err(std::fs::TryLockError::WouldBlock) = lock.try_lock() {
-        println!(
-            "job {}: another process is training it; waiting for it to finish",
-            job.name
-        );
-        lock.lock()
-            .with_context(|| format!("cannot lock {}", lock_path.display()))?;
-    }
-    if is_done(&dir) {
-        check_same_run(&dir, &cfg)?;
-        info!(job = %dir.display(), "done by another process: skipped");
-        return Ok(dir);
-    }
     check_same_run(&dir, &cfg)?;
     let resume = checkpoint_path(&dir).exists();
     println!(
         "job {}: {} ({} of at most {} episodes{})",
         job.name,
         if resume { "resuming" } else { "training" },
-        status(root, 0, job).episodes,
+        episodes_so_far(&dir),
         cfg.episodes,
         if cfg.convergence.enabled {
             ", stops once converged"
@@ -891,6 +931,10 @@ pub struct Options {
     /// Precision of the training runs' products (None: the preset's, f32). A run keeps the
     /// precision it started with: a job folder holding a run of the other one is refused.
     pub precision: Option<crate::config::Precision>,
+    /// Leave a job that another process is working on to that process instead of waiting for
+    /// it at the end (the tables are then written by whichever process finishes the last job,
+    /// or by a later run of the experiment).
+    pub no_wait: bool,
 }
 
 /// Runs experiment `id` with `preset`, writing into `out`; returns the files written.
@@ -918,6 +962,9 @@ pub fn run_with(
     let jobs = distinct(&plan.jobs);
     if opts.tables_only && opts.job.is_some() {
         bail!("--tables-only writes the whole experiment's tables: it takes no --job");
+    }
+    if opts.no_wait && (opts.job.is_some() || opts.tables_only) {
+        bail!("--no-wait is for a run of the whole experiment: it takes no --job or --tables-only");
     }
     let chosen: Vec<&Job> = match opts.job {
         Some(i) => vec![*jobs.get(i).with_context(|| {
@@ -968,17 +1015,36 @@ pub fn run_with(
         expected_seconds(&todo)
     );
     let envs = Envs::start(envs_urls)?;
+    // Running the whole experiment, a job another process is working on is left for the end, so
+    // that processes started alike share the jobs out between them (the campaign's lanes); each
+    // such job is then waited for, unless `no_wait` leaves it to that process. A chosen --job is
+    // waited for at once.
+    let mut deferred = Vec::new();
     for job in &chosen {
-        let dir = train_job(&root, &envs, job, opts)?;
-        if plan.baselines {
-            for b in BASELINES {
-                eval_baseline(&root, &envs, &job.cfg, b)?;
+        let dir = job_dir(&root, job);
+        let lock = if opts.job.is_some() {
+            Some(claim(&dir, &job.name)?)
+        } else {
+            try_claim(&dir)?
+        };
+        match lock {
+            Some(lock) => finish_job(&root, &envs, job, opts, plan.baselines, lock)?,
+            None => {
+                println!(
+                    "job {}: another process is working on it; on to the next",
+                    job.name
+                );
+                deferred.push(*job);
             }
         }
-        if let Some(m) = &opts.models {
-            export_model(&dir, &m.join(&job.name))?;
-            println!("job {}: model in {}", job.name, m.join(&job.name).display());
+    }
+    for job in deferred {
+        if opts.no_wait {
+            println!("job {}: left to the process working on it", job.name);
+            continue;
         }
+        let lock = claim(&job_dir(&root, job), &job.name)?;
+        finish_job(&root, &envs, job, opts, plan.baselines, lock)?;
     }
     let pending = pending_names(&root, &jobs);
     if !pending.is_empty() {
@@ -990,9 +1056,39 @@ pub fn run_with(
         envs.stop();
         return Ok(Vec::new());
     }
+    // Processes that ran the same experiment side by side all get here: one writes the tables.
+    let Some(_tables) = try_claim(out)? else {
+        println!("{id}: another process is writing the tables");
+        envs.stop();
+        return Ok(Vec::new());
+    };
     let written = tabulate(id, &plan, &root, &envs, out, "");
     envs.stop();
     written
+}
+
+/// Trains `job` (or finds it done), evaluates the baselines at its point when the experiment has
+/// them, and ships its model with `--models`; `lock` is the job's, held until this returns.
+fn finish_job(
+    root: &Path,
+    envs: &Envs,
+    job: &Job,
+    opts: &Options,
+    baselines: bool,
+    lock: JobLock,
+) -> anyhow::Result<()> {
+    let dir = train_job(root, envs, job, opts)?;
+    if baselines {
+        for b in BASELINES {
+            eval_baseline(root, envs, &job.cfg, b)?;
+        }
+    }
+    if let Some(m) = &opts.models {
+        export_model(&dir, &m.join(&job.name))?;
+        println!("job {}: model in {}", job.name, m.join(&job.name).display());
+    }
+    drop(lock);
+    Ok(())
 }
 
 /// The tables and figures of the jobs of `plan` done so far, training nothing; those of an
@@ -1323,4 +1419,28 @@ fn run_table(title: &str, rows: &[Row]) -> String {
         ));
     }
     md
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A job's lock keeps out every other holder, even another file handle of the same process
+    /// (the locks are per open file, as for two processes), and goes when its holder drops it.
+    #[test]
+    fn a_claimed_job_is_skipped_by_try_claim_and_shown_as_held() {
+        let dir = std::env::temp_dir().join(format!("uavdc-claim-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(!held_elsewhere(&dir.join(LOCK)), "no lock file yet");
+        let lock = try_claim(&dir).unwrap().expect("free");
+        assert!(try_claim(&dir).unwrap().is_none(), "claimed twice");
+        assert!(held_elsewhere(&dir.join(LOCK)));
+        drop(lock);
+        assert!(!held_elsewhere(&dir.join(LOCK)));
+        let again = claim(&dir, "j").unwrap();
+        assert!(try_claim(&dir).unwrap().is_none());
+        drop(again);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -73,6 +73,10 @@ struct ExperimentArgs {
     /// List the experiment's jobs (one training run each) with their index and state, and stop.
     #[arg(long, conflicts_with = "job")]
     list_jobs: bool,
+    /// With --list-jobs: print the jobs as a JSON array (index, name, dir, state, episodes,
+    /// budget, stop) for scripts, instead of the table.
+    #[arg(long, requires = "list_jobs")]
+    json: bool,
     /// Run only the job with this index (see --list-jobs): one process per job on a cluster,
     /// over a shared results folder; the tables are written once every job is done.
     #[arg(long)]
@@ -81,6 +85,11 @@ struct ExperimentArgs {
     /// restoring the shipped ones); the table names the jobs still to run.
     #[arg(long, conflicts_with_all = ["job", "list_jobs"])]
     tables_only: bool,
+    /// Running the whole experiment beside other processes: leave a job another one is working
+    /// on to it, instead of waiting for it once the rest are done (the process that finishes
+    /// the experiment's last job writes the tables).
+    #[arg(long, conflicts_with_all = ["job", "list_jobs", "tables_only"])]
+    no_wait: bool,
     /// Copy every finished run's model files (config, policy-only checkpoint, evaluation,
     /// metrics) into DIR/<job name>/.
     #[arg(long, value_name = "DIR")]
@@ -458,6 +467,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .unwrap_or_else(|| PathBuf::from(format!("results/{id}-{preset}")));
             if a.list_jobs {
                 let jobs = experiments::list_jobs(&id, a.preset, &out)?;
+                if a.json {
+                    println!("{}", serde_json::to_string_pretty(&jobs)?);
+                    return Ok(ExitCode::SUCCESS);
+                }
                 println!("{id} ({preset}): {} jobs", jobs.len());
                 for j in jobs {
                     println!(
@@ -479,6 +492,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 models: a.models.clone(),
                 threads: a.threads,
                 precision: a.precision,
+                no_wait: a.no_wait,
             };
             if let Some(Err(e)) = a.precision.map(Precision::check_supported) {
                 eprintln!("trainer: --precision: {e}");

@@ -240,6 +240,92 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
         tables(&fresh.join("e2/table.md")),
         tables(&seq.join("e2/table.md"))
     );
+    // `trainer experiment e2 --preset quick --out OUT EXTRA…`
+    let e2 = |out: &std::path::Path, extra: &[&str]| {
+        let mut c = std::process::Command::new(trainer);
+        c.args([
+            "--log",
+            "warn",
+            "experiment",
+            "e2",
+            "--preset",
+            "quick",
+            "--out",
+        ])
+        .arg(out)
+        .args(extra);
+        c
+    };
+    // Two processes of the whole experiment started at once (the campaign's lanes) share its jobs
+    // out: a process skips the job the other holds and takes the next, so each trains one, none
+    // is trained twice, and the tables are the sequential run's.
+    let lanes = root.join("lanes");
+    let lane = || {
+        e2(&lanes.join("e2"), &[])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let outs: Vec<String> = [lane(), lane()]
+        .into_iter()
+        .map(|c| {
+            let o = c.wait_with_output().unwrap();
+            assert!(o.status.success());
+            String::from_utf8(o.stdout).unwrap()
+        })
+        .collect();
+    for m in ["k4", "k6"] {
+        let inv = lanes.join("jobs/quick").join(m).join("invocations.jsonl");
+        let inv = std::fs::read_to_string(inv).unwrap();
+        assert_eq!(inv.lines().count(), 1, "{m} trained twice: {inv}");
+        let by = outs
+            .iter()
+            .filter(|o| o.contains(&format!("job {m}: training")))
+            .count();
+        assert_eq!(by, 1, "{m}: {outs:?}");
+    }
+    assert!(
+        outs.iter().all(|o| o.contains(": training")),
+        "one lane trained both jobs: {outs:?}"
+    );
+    assert_eq!(
+        tables(&lanes.join("e2/table.md")),
+        tables(&seq.join("e2/table.md"))
+    );
+    let json = |out: &std::path::Path| -> serde_json::Value {
+        let listed = e2(out, &["--list-jobs", "--json"]).output().unwrap();
+        serde_json::from_slice(&listed.stdout).unwrap()
+    };
+    let listed = json(&lanes.join("e2"));
+    let listed = listed.as_array().unwrap();
+    assert_eq!(listed.len(), 2, "{listed:?}");
+    for (i, (j, name)) in listed.iter().zip(["k4", "k6"]).enumerate() {
+        assert_eq!(j["index"], i, "{j}");
+        assert_eq!(j["name"], name, "{j}");
+        assert_eq!(j["state"], "done", "{j}");
+        assert!(j["episodes"].as_u64().unwrap() > 0, "{j}");
+    }
+    // With --no-wait a job another process holds (here this test, by its lock) is left to it:
+    // the rest is trained, no tables are written, and --list-jobs shows the held job as training.
+    let nowait = root.join("nowait");
+    let held = nowait.join("jobs/quick/k4");
+    std::fs::create_dir_all(&held).unwrap();
+    let lock = std::fs::File::create(held.join(".lock")).unwrap();
+    lock.lock().unwrap();
+    let ran = e2(&nowait.join("e2"), &["--no-wait"]).output().unwrap();
+    let said = String::from_utf8_lossy(&ran.stdout);
+    assert!(ran.status.success(), "{said}");
+    assert!(
+        said.contains("job k4: left to the process working on it")
+            && said.contains("job k6: training"),
+        "{said}"
+    );
+    assert!(!held.join("metrics.jsonl").exists(), "k4 was trained");
+    assert!(!nowait.join("e2/table.md").exists());
+    let listed = json(&nowait.join("e2"));
+    assert_eq!(listed[0]["state"], "training", "{listed}");
+    assert_eq!(listed[1]["state"], "done", "{listed}");
+    drop(lock);
     std::fs::remove_dir_all(root).unwrap();
 }
 

@@ -14,11 +14,12 @@
 #              (lanes), each going through the experiments in order with `trainer experiment
 #              --no-wait`: a lane skips a job another lane is working on (its lock) and takes the
 #              next, in this experiment or the next one, so no lane idles while jobs are left.
-#              Whoever finishes an experiment's last job writes its tables; once every lane is
-#              done, one more pass over the experiments writes the tables of those whose last job
-#              ended in another experiment's lane. On a 2-core AMD EPYC two lanes of one thread
-#              made 1.6 times the updates per second of one run on two threads (trainer bench,
-#              docs/RESULTS.md).
+#              A lane writes an experiment's tables when it finds all its jobs done; once every
+#              lane is done, one more pass runs each experiment again, training only what the
+#              lanes left (normally nothing) and writing every experiment's tables, those whose
+#              last job ended in another experiment's lane among them. On a 2-core AMD EPYC two
+#              lanes of one thread made 1.6 times the updates per second of one run on two
+#              threads (trainer bench, docs/RESULTS.md).
 #   PRESET     paper (the default) or quick (minutes: checks the machinery; nothing is shipped)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -74,7 +75,8 @@ if ((failed)); then
   echo "campaign: a lane failed (its output above); rerun to resume" >&2
   exit 1
 fi
-# Every job is done now: this pass trains nothing and writes the tables that are missing.
+# Every lane is done: this pass trains only what they left (normally nothing) and writes every
+# experiment's tables.
 for e in "$@"; do
   echo "== $(date -u +%FT%TZ) $e (tables)"
   args_of "$e"

@@ -19,7 +19,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use tracing::info;
+use tracing::{info, warn};
 
 use crate::baselines;
 use crate::checkpoint::write_atomic;
@@ -297,18 +297,21 @@ fn try_claim(dir: &Path) -> anyhow::Result<Option<JobLock>> {
     match lock.try_lock() {
         Ok(()) => Ok(Some(JobLock { _file: lock })),
         Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+        // A file system without locks (some network or FUSE volumes): go on unlocked, as one
+        // process alone would.
         Err(std::fs::TryLockError::Error(e)) => {
-            Err(e).with_context(|| format!("cannot lock {}", path.display()))
+            warn!(lock = %path.display(), error = %e, "cannot lock: going on without the lock");
+            Ok(Some(JobLock { _file: lock }))
         }
     }
 }
 
-/// Takes `dir`'s job lock, waiting for another process's hold on it to end.
-fn claim(dir: &Path, name: &str) -> anyhow::Result<JobLock> {
+/// Takes `dir`'s lock, waiting for another process's hold on it to end (saying so, of `what`).
+fn claim(dir: &Path, what: &str) -> anyhow::Result<JobLock> {
     if let Some(l) = try_claim(dir)? {
         return Ok(l);
     }
-    println!("job {name}: another process is working on it; waiting for it to finish");
+    println!("{what}: another process is working on it; waiting for it to finish");
     let path = dir.join(LOCK);
     let lock = open_lock(&path)?;
     lock.lock()
@@ -932,8 +935,8 @@ pub struct Options {
     /// precision it started with: a job folder holding a run of the other one is refused.
     pub precision: Option<crate::config::Precision>,
     /// Leave a job that another process is working on to that process instead of waiting for
-    /// it at the end (the tables are then written by whichever process finishes the last job,
-    /// or by a later run of the experiment).
+    /// it at the end (the tables are then written by a process that finds every job of the
+    /// experiment done, or by a later run of it).
     pub no_wait: bool,
 }
 
@@ -984,7 +987,12 @@ pub fn run_with(
                 cfg.td3.precision = p;
             }
             let model = m.join(&job.name);
-            if restore_shipped(&model, &job_dir(&root, job), &cfg)? {
+            let dir = job_dir(&root, job);
+            // Never into a folder another process is training in.
+            let Some(_lock) = try_claim(&dir)? else {
+                continue;
+            };
+            if restore_shipped(&model, &dir, &cfg)? {
                 println!(
                     "job {}: trained before, restored from the shipped model in {}",
                     job.name,
@@ -1023,7 +1031,7 @@ pub fn run_with(
     for job in &chosen {
         let dir = job_dir(&root, job);
         let lock = if opts.job.is_some() {
-            Some(claim(&dir, &job.name)?)
+            Some(claim(&dir, &format!("job {}", job.name))?)
         } else {
             try_claim(&dir)?
         };
@@ -1039,12 +1047,18 @@ pub fn run_with(
         }
     }
     for job in deferred {
-        if opts.no_wait {
-            println!("job {}: left to the process working on it", job.name);
-            continue;
+        let dir = job_dir(&root, job);
+        // With no_wait, a job is still taken if its holder has let go since (finished, died, or
+        // was only `--list-jobs` looking).
+        let lock = if opts.no_wait {
+            try_claim(&dir)?
+        } else {
+            Some(claim(&dir, &format!("job {}", job.name))?)
+        };
+        match lock {
+            Some(lock) => finish_job(&root, &envs, job, opts, plan.baselines, lock)?,
+            None => println!("job {}: left to the process working on it", job.name),
         }
-        let lock = claim(&job_dir(&root, job), &job.name)?;
-        finish_job(&root, &envs, job, opts, plan.baselines, lock)?;
     }
     let pending = pending_names(&root, &jobs);
     if !pending.is_empty() {
@@ -1056,12 +1070,9 @@ pub fn run_with(
         envs.stop();
         return Ok(Vec::new());
     }
-    // Processes that ran the same experiment side by side all get here: one writes the tables.
-    let Some(_tables) = try_claim(out)? else {
-        println!("{id}: another process is writing the tables");
-        envs.stop();
-        return Ok(Vec::new());
-    };
+    // Processes that ran the same experiment side by side all get here: they write the tables
+    // one at a time.
+    let _tables = claim(out, &format!("{id}'s tables"))?;
     let written = tabulate(id, &plan, &root, &envs, out, "");
     envs.stop();
     written
@@ -1100,6 +1111,8 @@ fn tables_so_far(
     envs_urls: &[String],
     out: &Path,
 ) -> anyhow::Result<Vec<PathBuf>> {
+    // After a process writing the whole experiment's tables, never over them.
+    let _tables = claim(out, &format!("{id}'s tables"))?;
     let jobs = distinct(&plan.jobs);
     let all = jobs.len();
     let pending: Vec<String> = pending_names(root, &jobs)

@@ -86,8 +86,8 @@ struct ExperimentArgs {
     #[arg(long, conflicts_with_all = ["job", "list_jobs"])]
     tables_only: bool,
     /// Running the whole experiment beside other processes: leave a job another one is working
-    /// on to it, instead of waiting for it once the rest are done (the process that finishes
-    /// the experiment's last job writes the tables).
+    /// on to it, instead of waiting for it once the rest are done (the tables are written by a
+    /// process that finds every job of the experiment done).
     #[arg(long, conflicts_with_all = ["job", "list_jobs", "tables_only"])]
     no_wait: bool,
     /// Copy every finished run's model files (config, policy-only checkpoint, evaluation,

@@ -256,9 +256,9 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
         .args(extra);
         c
     };
-    // Two processes of the whole experiment started at once (the campaign's lanes) share its jobs
-    // out: a process skips the job the other holds and takes the next, so each trains one, none
-    // is trained twice, and the tables are the sequential run's.
+    // Two processes of the whole experiment started at once (the campaign's lanes): none is
+    // trained twice, and the tables are the sequential run's. (Which process trains which job
+    // depends on how fast each starts; that a process skips a held job is pinned below.)
     let lanes = root.join("lanes");
     let lane = || {
         e2(&lanes.join("e2"), &[])
@@ -284,10 +284,6 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
             .count();
         assert_eq!(by, 1, "{m}: {outs:?}");
     }
-    assert!(
-        outs.iter().all(|o| o.contains(": training")),
-        "one lane trained both jobs: {outs:?}"
-    );
     assert_eq!(
         tables(&lanes.join("e2/table.md")),
         tables(&seq.join("e2/table.md"))
@@ -325,7 +321,39 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     let listed = json(&nowait.join("e2"));
     assert_eq!(listed[0]["state"], "training", "{listed}");
     assert_eq!(listed[1]["state"], "done", "{listed}");
+    // Without --no-wait the process skips the held job, and once the rest is done waits for it:
+    // k4 is trained only after this test lets go of it, and then the tables are written.
+    let mut child = e2(&nowait.join("e2"), &[])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
+    let mut said = String::new();
+    for l in lines.by_ref() {
+        let l = l.unwrap();
+        said.push_str(&l);
+        said.push('\n');
+        if l.contains("job k4: another process is working on it; waiting") {
+            break;
+        }
+    }
+    assert!(
+        said.contains("job k4: another process is working on it; on to the next")
+            && said.contains("waiting for it to finish"),
+        "{said}"
+    );
+    assert!(
+        !held.join("metrics.jsonl").exists(),
+        "k4 was trained while held"
+    );
     drop(lock);
+    let rest: String = lines.map(|l| l.unwrap() + "\n").collect();
+    assert!(child.wait().unwrap().success(), "{said}{rest}");
+    assert!(rest.contains("job k4: training"), "{rest}");
+    assert_eq!(
+        tables(&nowait.join("e2/table.md")),
+        tables(&seq.join("e2/table.md"))
+    );
     std::fs::remove_dir_all(root).unwrap();
 }
 

@@ -116,8 +116,8 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     run("e2", Preset::Quick, &seq.join("e2"), &[]).unwrap();
 
     let trainer = env!("CARGO_BIN_EXE_trainer");
-    let out = par.join("e2");
-    let cmd = |extra: &[&str]| {
+    // `trainer experiment e2 --preset quick --out OUT EXTRA…`
+    let e2 = |out: &std::path::Path, extra: &[&str]| {
         let mut c = std::process::Command::new(trainer);
         c.args([
             "--log",
@@ -128,10 +128,12 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
             "quick",
             "--out",
         ])
-        .arg(&out)
+        .arg(out)
         .args(extra);
         c
     };
+    let out = par.join("e2");
+    let cmd = |extra: &[&str]| e2(&out, extra);
     let listed = cmd(&["--list-jobs"]).output().unwrap();
     let listed = String::from_utf8(listed.stdout).unwrap();
     assert!(
@@ -206,18 +208,7 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     // A fresh clone has the shipped models but no results: the experiment restores its runs from
     // them instead of training again, and its tables are the same.
     let fresh = root.join("fresh");
-    let again = std::process::Command::new(trainer)
-        .args([
-            "--log",
-            "warn",
-            "experiment",
-            "e2",
-            "--preset",
-            "quick",
-            "--out",
-        ])
-        .arg(fresh.join("e2"))
-        .arg("--models")
+    let again = e2(&fresh.join("e2"), &["--models"])
         .arg(&models)
         .output()
         .unwrap();
@@ -240,22 +231,6 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
         tables(&fresh.join("e2/table.md")),
         tables(&seq.join("e2/table.md"))
     );
-    // `trainer experiment e2 --preset quick --out OUT EXTRA…`
-    let e2 = |out: &std::path::Path, extra: &[&str]| {
-        let mut c = std::process::Command::new(trainer);
-        c.args([
-            "--log",
-            "warn",
-            "experiment",
-            "e2",
-            "--preset",
-            "quick",
-            "--out",
-        ])
-        .arg(out)
-        .args(extra);
-        c
-    };
     // Two processes of the whole experiment started at once (the campaign's lanes): none is
     // trained twice, and the tables are the sequential run's. (Which process trains which job
     // depends on how fast each starts; that a process skips a held job is pinned below.)

@@ -1029,13 +1029,7 @@ pub fn run_with(
     // waited for at once.
     let mut deferred = Vec::new();
     for job in &chosen {
-        let dir = job_dir(&root, job);
-        let lock = if opts.job.is_some() {
-            Some(claim(&dir, &format!("job {}", job.name))?)
-        } else {
-            try_claim(&dir)?
-        };
-        match lock {
+        match take_job(&root, job, opts.job.is_some())? {
             Some(lock) => finish_job(&root, &envs, job, opts, plan.baselines, lock)?,
             None => {
                 println!(
@@ -1047,15 +1041,9 @@ pub fn run_with(
         }
     }
     for job in deferred {
-        let dir = job_dir(&root, job);
         // With no_wait, a job is still taken if its holder has let go since (finished, died, or
         // was only `--list-jobs` looking).
-        let lock = if opts.no_wait {
-            try_claim(&dir)?
-        } else {
-            Some(claim(&dir, &format!("job {}", job.name))?)
-        };
-        match lock {
+        match take_job(&root, job, !opts.no_wait)? {
             Some(lock) => finish_job(&root, &envs, job, opts, plan.baselines, lock)?,
             None => println!("job {}: left to the process working on it", job.name),
         }
@@ -1076,6 +1064,16 @@ pub fn run_with(
     let written = tabulate(id, &plan, &root, &envs, out, "");
     envs.stop();
     written
+}
+
+/// `job`'s lock: waited for if `wait`, else `None` while another process holds it.
+fn take_job(root: &Path, job: &Job, wait: bool) -> anyhow::Result<Option<JobLock>> {
+    let dir = job_dir(root, job);
+    if wait {
+        claim(&dir, &format!("job {}", job.name)).map(Some)
+    } else {
+        try_claim(&dir)
+    }
 }
 
 /// Trains `job` (or finds it done), evaluates the baselines at its point when the experiment has

@@ -5,32 +5,43 @@
 # against a real env-server binary.
 set -euo pipefail
 cd "$(dirname "$0")"
+# Each step prints how long the one before it took, and the total at the end (so a slow CI run
+# says where its time went).
+step_name="set-up (scripts/setup.sh --python)"
+step_start=$SECONDS
+step() {
+  echo "   (${step_name}: $((SECONDS - step_start)) s)"
+  step_name=$1
+  step_start=$SECONDS
+  echo "== $1"
+}
+trap 'rc=$?; echo "   (${step_name}: $((SECONDS - step_start)) s)"; echo "== test.sh: $([ $rc = 0 ] && echo passed || echo "failed (exit $rc)") in ${SECONDS} s"' EXIT
 scripts/setup.sh --python
 
-echo "== cargo fmt --check"
+step "cargo fmt --check"
 cargo fmt --all -- --check
-echo "== cargo clippy"
+step "cargo clippy"
 cargo clippy --locked --workspace --all-targets -- -D warnings
-echo "== cargo build -p uavdc-server, and the client's env-demo (no libtorch needed)"
+step "cargo build -p uavdc-server, and the client's env-demo (no libtorch needed)"
 cargo build --locked --release -p uavdc-server --bins
 cargo build --locked --release -p uavdc-client --features embedded --example env-demo
-echo "== the Rust client depends on neither the server crate nor libtorch"
+step "the Rust client depends on neither the server crate nor libtorch"
 if cargo tree --locked -p uavdc-client -e normal --prefix none | grep -E '^(uavdc-server|uavdc-sim|tch|torch-sys) '; then
   echo "uavdc-client (without its embedded feature) must not depend on the crates above" >&2
   exit 1
 fi
-echo "== the planners depend on neither the server crate nor libtorch"
+step "the planners depend on neither the server crate nor libtorch"
 if cargo tree --locked -p uavdc-planners -e normal --prefix none | grep -E '^(uavdc-server|tch|torch-sys) '; then
   echo "uavdc-planners must not depend on the crates above" >&2
   exit 1
 fi
-echo "== cargo test"
+step "cargo test"
 cargo test --locked --workspace
-echo "== ruff check (client-py, docker/tests, scripts, trainer/bench)"
+step "ruff check (client-py, docker/tests, scripts, trainer/bench)"
 (cd client-py && ../.venv/bin/ruff check . ../docker/tests ../scripts ../trainer/bench)
-echo "== pytest client-py"
-(cd client-py && UAVDC_ENV_SERVER="$PWD/../target/release/env-server" ../.venv/bin/python -m pytest -q)
-echo "== docker: images, containers, compose and Kubernetes manifests"
+step "pytest client-py"
+(cd client-py && UAVDC_ENV_SERVER="$PWD/../target/release/env-server" ../.venv/bin/python -m pytest -q --durations=10)
+step "docker: images, containers, compose and Kubernetes manifests"
 docker/build.sh --trainer
 .venv/bin/python -m pip install --quiet -r docker/tests/requirements.txt
-UAVDC_IMAGE_PREBUILT=1 .venv/bin/python -m pytest -q docker/tests
+UAVDC_IMAGE_PREBUILT=1 .venv/bin/python -m pytest -q --durations=10 docker/tests

@@ -200,7 +200,7 @@ pub fn parse_size(text: &str) -> Result<u64, String> {
         .ok_or_else(|| format!("{text:?} exceeds 2^64 - 1 bytes"))?;
     if bytes == 0 {
         return Err(format!(
-            "must be at least 1 byte, got {text:?} (a budget of 0 would refuse every group; leave the flag out for no budget)"
+            "must be at least 1 byte, got {text:?} (a budget of 0 would refuse every group; use none for no budget)"
         ));
     }
     Ok(bytes)

@@ -275,7 +275,7 @@ fn bad_max_memory_values_exit_64_naming_the_flag() {
     for (value, why) in [
         ("2GB", "unknown unit \"GB\""),
         ("1.5GiB", "fraction"),
-        ("0", "at least 1 byte"),
+        ("0", "use none for no budget"),
         ("lots", "expected bytes"),
         ("16777216TiB", "exceeds 2^64 - 1 bytes"),
     ] {

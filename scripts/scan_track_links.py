@@ -1,6 +1,7 @@
 """Flies the Scan baseline's track (strips at most one LoS coverage radius apart, as
 `planners/src/scan.rs` lays them) through the Python client and reports, per evaluation seed,
-whether the mission completed and, for each node never served, its LoS views along the track.
+whether the mission completed and, for each node never served (and each `--node`), its LoS views
+along the track.
 
     .venv/bin/python scripts/scan_track_links.py --altitude 65 --episodes 25
 
@@ -31,6 +32,7 @@ def main() -> None:
     ap.add_argument("--altitude", type=float, default=65.0)
     ap.add_argument("--episodes", type=int, default=25)
     ap.add_argument("--nodes", type=int, default=25)
+    ap.add_argument("--node", type=int, action="append", default=[], help="also report this node's views (repeatable)")
     ap.add_argument("--server", default="target/release/env-server")
     a = ap.parse_args()
     srv = uavdc.LocalServer(a.server).start()
@@ -43,7 +45,7 @@ def main() -> None:
             pts = track(d.area_side, d.coverage_radius)
             v_max, dt = float(d.scenario["max_speed"]), float(d.scenario["flight_time"])
             pos = np.array([d.lanes[0]["x"], d.lanes[0]["y"]])
-            served = np.zeros(len(d.nodes), bool)
+            k_nodes = len(d.nodes)
             views = []  # (position, los per node)
             i = 0
             while True:
@@ -56,22 +58,21 @@ def main() -> None:
                 r = g.step(np.array([[theta, min(v_max, dist / dt)]], np.float32), want_info=True)
                 info = r.infos[0]
                 pos = np.array([info["x"], info["y"]])
-                served[info["served_now"]] = True
                 views.append((pos, info["los"]))
                 if r.terminated[0] or r.truncated[0]:
                     break
+            # The observation's c_k: 1 once node k is served (MODEL §4).
+            served = r.obs[0][k_nodes : 2 * k_nodes] > 0.5
             done += bool(r.terminated[0])
             print(
                 f"seed {seed}: {'completed' if r.terminated[0] else 'missed'} "
                 f"(coverage radius {d.coverage_radius:.1f} m, {len(pts) // 2} strips)"
             )
-            for k in np.flatnonzero(~served):
+            for k in sorted(set(np.flatnonzero(~served).tolist()) | set(a.node)):
                 node = d.nodes[k]
                 los = sorted(round(float(np.hypot(*(p - node))), 1) for p, seen in views if seen[k])
-                print(
-                    f"  node {k} at {node.round(1).tolist()} never served; "
-                    f"LoS from {len(los)} steps, nearest {los[:4]} m"
-                )
+                state = "served" if served[k] else "never served"
+                print(f"  node {k} at {node.round(1).tolist()} {state}; LoS from {len(los)} steps, nearest {los[:4]} m")
         print(f"altitude {a.altitude:g} m: {done}/{a.episodes} completed")
     finally:
         srv.stop()

@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 scripts/setup.sh
-cargo build --release --locked -p uavdc-trainer -p uavdc-server --bins
+cargo release-bins   # the alias in .cargo/config.toml: trainer, env-server, env-demo in one build
 run_dir=${1:-runs/quickstart-$(date +%Y%m%d-%H%M%S)}
 trainer=target/release/trainer
 echo "== training (configs/quickstart.toml) into $run_dir"

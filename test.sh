@@ -22,9 +22,11 @@ step "cargo fmt --check"
 cargo fmt --all -- --check
 step "cargo clippy"
 cargo clippy --locked --workspace --all-targets -- -D warnings
-step "cargo build -p uavdc-server, and the client's env-demo (no libtorch needed)"
-cargo build --locked --release -p uavdc-server --bins
-cargo build --locked --release -p uavdc-client --features embedded --example env-demo
+step "cargo release-bins (env-server, trainer and env-demo in one release build; .cargo/config.toml)"
+# One invocation, so the shared crates are compiled once in release: pytest runs this env-server,
+# the Docker step packages it and the trainer (docker/build.sh builds with the same alias, a no-op
+# here), and the container tests fly env-demo.
+cargo release-bins
 step "the Rust client depends on neither the server crate nor libtorch"
 if cargo tree --locked -p uavdc-client -e normal --prefix none | grep -E '^(uavdc-server|uavdc-sim|tch|torch-sys) '; then
   echo "uavdc-client (without its embedded feature) must not depend on the crates above" >&2

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Builds the uavdc env-server image (default tag uavdc/env-server:latest) from the source tree.
 #
-#   docker/build.sh              binaries built on the host with cargo (--release --locked; a no-op
-#                                when test.sh already built them), then the runtime image. The
-#                                host must be glibc-compatible with the base (Debian bookworm,
-#                                glibc 2.36, or older); this is what CI uses.
+#   docker/build.sh              binaries built on the host with cargo (`cargo release-bins`, a no-op
+#                                after test.sh or run.sh; env-server alone when the venv has no
+#                                libtorch), then the runtime image. The host must be
+#                                glibc-compatible with the base (Debian bookworm, glibc 2.36, or
+#                                older); this is what CI uses.
 #   docker/build.sh --in-docker  binaries compiled inside the Rust builder image
 #                                (docker/builder.Dockerfile) from vendored crates, offline; works
 #                                on any host with Docker. Slower (a full release build).
@@ -33,7 +34,7 @@ while [[ $# -gt 0 ]]; do
     --tag) tag=$2; shift ;;
     --trainer) trainer=1 ;;
     --no-base) base=0 ;;
-    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
     *) echo "build: unknown argument $1" >&2; exit 2 ;;
   esac
   shift
@@ -77,8 +78,16 @@ image() {
 }
 
 if [[ $mode == host ]]; then
-  log "cargo build (host) in $src"
-  (cd "$src" && "$cargo" build --release --locked -p uavdc-server --bin env-server)
+  # With libtorch at hand (the venv scripts/setup.sh makes), the one release build that run.sh and
+  # test.sh make too (`cargo release-bins`, .cargo/config.toml), so it reuses theirs: building
+  # env-server alone resolves the shared crates' features differently and compiles them again.
+  if [[ $trainer == 1 || -d $src/.venv/libtorch ]]; then
+    log "cargo release-bins (host) in $src"
+    (cd "$src" && "$cargo" release-bins)
+  else
+    log "cargo build (host, env-server only: no libtorch in $src/.venv) in $src"
+    (cd "$src" && "$cargo" build --release --locked -p uavdc-server --bin env-server)
+  fi
   "$cargo" build --release --locked --manifest-path "$here/health-probe/Cargo.toml" \
     --target-dir "$src/target/docker-health-probe"
   put "$src/target/release/env-server" "$ctx/bin/env-server"
@@ -122,9 +131,7 @@ if [[ $trainer == 1 ]]; then
   tctx=$stage/trainer-context
   rm -rf "$tctx"
   mkdir -p "$tctx/bin" "$tctx/lib" "$tctx/configs"
-  log "cargo build (host, trainer) in $src"
-  (cd "$src" && "$cargo" build --release --locked -p uavdc-trainer --bin trainer)
-  bin=$src/target/release/trainer
+  bin=$src/target/release/trainer # built above by cargo release-bins
   put "$bin" "$tctx/bin/trainer"
   # The libraries the loader resolves for it outside the system's own directories: libtorch's
   # (from the project venv) and the CUDA runtime stubs libtorch_cpu links.

@@ -23,9 +23,8 @@ cargo fmt --all -- --check
 step "cargo clippy"
 cargo clippy --locked --workspace --all-targets -- -D warnings
 step "cargo release-bins (env-server, trainer and env-demo in one release build; .cargo/config.toml)"
-# One invocation, so the shared crates are compiled once in release: pytest runs this env-server,
-# the Docker step packages it and the trainer (docker/build.sh builds with the same alias, a no-op
-# here), and the container tests fly env-demo.
+# pytest runs this env-server, the Docker step packages it and the trainer (its cargo release-bins
+# is then a no-op), and the container tests fly env-demo.
 cargo release-bins
 step "the Rust client depends on neither the server crate nor libtorch"
 if cargo tree --locked -p uavdc-client -e normal --prefix none | grep -E '^(uavdc-server|uavdc-sim|tch|torch-sys) '; then

@@ -78,9 +78,8 @@ image() {
 }
 
 if [[ $mode == host ]]; then
-  # With libtorch at hand (the venv scripts/setup.sh makes), the one release build that run.sh and
-  # test.sh make too (`cargo release-bins`, .cargo/config.toml), so it reuses theirs: building
-  # env-server alone resolves the shared crates' features differently and compiles them again.
+  # With libtorch at hand (the venv scripts/setup.sh makes), the release build run.sh and test.sh
+  # make too, so it reuses theirs (why one invocation: the alias's comment, .cargo/config.toml).
   if [[ $trainer == 1 || -d $src/.venv/libtorch ]]; then
     log "cargo release-bins (host) in $src"
     (cd "$src" && "$cargo" release-bins)

@@ -20,8 +20,11 @@ scripts/setup.sh --python
 
 step "cargo fmt --check"
 cargo fmt --all -- --check
-step "cargo clippy"
-cargo clippy --locked --workspace --all-targets -- -D warnings
+# Every cargo step builds in the release profile, with the features `cargo release-bins` resolves:
+# the C/C++ build scripts (jemalloc, torch-sys, zstd) run once, and the tests link the release
+# build of every dependency instead of a second, debug one (README, "Development").
+step "cargo clippy (release profile)"
+cargo clippy --locked --release --workspace --all-targets -- -D warnings
 step "cargo release-bins (env-server, trainer and env-demo in one release build; .cargo/config.toml)"
 # pytest runs this env-server, the Docker step packages it and the trainer (its cargo release-bins
 # is then a no-op), and the container tests fly env-demo.
@@ -36,8 +39,8 @@ if cargo tree --locked -p uavdc-planners -e normal --prefix none | grep -E '^(ua
   echo "uavdc-planners must not depend on the crates above" >&2
   exit 1
 fi
-step "cargo test"
-cargo test --locked --workspace
+step "cargo test (release profile)"
+cargo test --locked --release --workspace
 step "ruff check (client-py, docker/tests, scripts, trainer/bench)"
 (cd client-py && ../.venv/bin/ruff check . ../docker/tests ../scripts ../trainer/bench)
 step "pytest client-py"

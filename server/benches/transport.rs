@@ -19,7 +19,7 @@
 #![allow(clippy::unwrap_used)]
 
 /// The tests' helpers that start the binary.
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/integration/common.rs"]
 mod common;
 
 use std::path::Path;

@@ -61,12 +61,12 @@ pub fn step_reply_bytes(lanes: usize, cfg: &ScenarioConfig, with_info: bool) -> 
 /// [`GroupEstimate::without_world`] (see the module docs).
 ///
 /// Calibration against the VmRSS of a real `env-server` (debug build, jemalloc; the test
-/// `the_estimate_tracks_the_measured_rss_of_large_groups` in `tests/memory.rs`, three groups per
-/// shape on distinct seeds, each reset and stepped once): on the 41 km city (242 064 buildings)
-/// with K = 1000 and 64 lanes the estimate is 25.2 MB (world 21.3 MB) and the RSS grew by 0.97
-/// times that per group; with 256 lanes at K = 1000 on 1 km it is 15.4 MB and the RSS grew by
-/// 0.84–0.88 times that (the estimate counts every lane ending in one step and a reply in
-/// flight). The test holds the ratio within [0.5, 2].
+/// `the_estimate_tracks_the_measured_rss_of_large_groups` in `tests/integration/memory.rs`, three
+/// groups per shape on distinct seeds, each reset and stepped once): on the 41 km city
+/// (242 064 buildings) with K = 1000 and 64 lanes the estimate is 25.2 MB (world 21.3 MB) and the
+/// RSS grew by 0.97 times that per group; with 256 lanes at K = 1000 on 1 km it is 15.4 MB and the
+/// RSS grew by 0.84–0.88 times that (the estimate counts every lane ending in one step and a reply
+/// in flight). The test holds the ratio within [0.5, 2].
 pub fn estimate_group(cfg: &ScenarioConfig, num_lanes: u32) -> GroupEstimate {
     let lanes = u64::from(num_lanes);
     let k = cfg.k() as usize;

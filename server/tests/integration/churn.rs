@@ -20,8 +20,7 @@ use uavdc_proto::v1::env_client::EnvClient;
 use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
-mod common;
-use common::Server;
+use crate::common::{self, Server};
 
 /// Concurrent clients, and rounds each.
 const CLIENTS: u64 = 12;

@@ -16,8 +16,7 @@ use uavdc_server::RunningServer;
 
 const NAME: &str = "envs.uavdc.test";
 
-mod common;
-use common::{LANES, rt, scenario};
+use crate::common::{self, LANES, rt, scenario};
 
 /// The fixed actions of step `t`.
 fn actions(t: usize) -> Vec<[f32; 2]> {

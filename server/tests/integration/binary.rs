@@ -6,8 +6,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-mod common;
-use common::BIN;
+use crate::common::{self, BIN};
 
 #[test]
 fn bad_flags_exit_64_with_a_message() {

@@ -3,8 +3,7 @@
 use uavdc_client::pb::session_request::Kind as Rq;
 use uavdc_client::{Client, ConnectOptions, Connection, Error, RetryPolicy, Session, pb};
 
-mod common;
-use common::{rt, scenario};
+use crate::common::{self, rt, scenario};
 
 /// A fixed action sequence: lane l at step t, flat.
 fn actions(lanes: usize, t: usize) -> Vec<f32> {
@@ -196,7 +195,7 @@ fn a_pool_that_loses_a_server_goes_on_with_the_same_bits() {
 
 #[test]
 fn the_readme_agent_is_the_random_agent_example() {
-    let readme = include_str!("../../README.md");
+    let readme = include_str!("../../../README.md");
     let section = readme
         .split("## The Rust client")
         .nth(1)
@@ -206,7 +205,7 @@ fn the_readme_agent_is_the_random_agent_example() {
         .nth(1)
         .and_then(|s| s.split("```").next())
         .expect("a rust block");
-    let example = include_str!("../examples/random-agent.rs").replace("#[rustfmt::skip]\n", "");
+    let example = include_str!("../../examples/random-agent.rs").replace("#[rustfmt::skip]\n", "");
     assert!(
         example.ends_with(code),
         "README's Rust agent and examples/random-agent.rs differ"

@@ -18,8 +18,7 @@ use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 use uavdc_server::registry::estimate_group;
 
-mod common;
-use common::{BIN, Server, runtime};
+use crate::common::{self, BIN, Server, runtime};
 
 fn start(args: &[&str], env: &[(&str, String)]) -> Server {
     let mut all = vec!["--addr", "127.0.0.1:0", "--log", "warn"];

@@ -18,8 +18,7 @@ use uavdc_proto::v1::env_client::EnvClient;
 use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
-mod common;
-use common::{BIN, Server, runtime};
+use crate::common::{self, BIN, Server, runtime};
 
 fn start(args: &[&str], env: &[(&str, &str)]) -> Server {
     common::start_metered(args, env)

@@ -15,8 +15,7 @@ use uavdc_proto::v1::env_client::EnvClient;
 use uavdc_proto::v1::session_request::Kind as Rq;
 use uavdc_proto::v1::session_response::Kind as Rs;
 
-mod common;
-use common::{BIN, Server};
+use crate::common::{self, BIN, Server};
 
 fn start(tokens: &std::path::Path) -> Server {
     let (child, addr) = common::spawn(

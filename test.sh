@@ -20,9 +20,8 @@ scripts/setup.sh --python
 
 step "cargo fmt --check"
 cargo fmt --all -- --check
-# Every cargo step builds in the release profile, with the features `cargo release-bins` resolves:
-# the C/C++ build scripts (jemalloc, torch-sys, zstd) run once, and the tests link the release
-# build of every dependency instead of a second, debug one (README, "Development").
+# Every cargo step builds in the release profile, with one set of features (why: the alias's
+# comment in .cargo/config.toml).
 step "cargo clippy (release profile)"
 cargo clippy --locked --release --workspace --all-targets -- -D warnings
 step "cargo release-bins (env-server, trainer and env-demo in one release build; .cargo/config.toml)"

@@ -181,7 +181,7 @@ fn main() {
             };
             ts.push(Instant::now());
             // SAFETY: the profiler's own tensors.
-            unsafe { a_opt.update(&one, &a_share, &ags, None) };
+            unsafe { a_opt.update(&one, &a_share, &ags, None, Default::default()) };
             ts.push(Instant::now());
             for (j, tj) in t.iter_mut().enumerate() {
                 *tj += (ts[j + 1] - ts[j]).as_secs_f64();

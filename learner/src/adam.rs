@@ -4,7 +4,7 @@
 
 use tch::Tensor;
 
-use crate::kernels::{self, AdamStep};
+use crate::kernels::{self, AdamStep, Halves};
 use crate::shards::Shards;
 
 /// Adam's moments and step count for one parameter set.
@@ -49,7 +49,8 @@ impl Adam {
 
     /// One update of `params` from the sum of `grads` (the shards' gradients, added in order),
     /// split over the shard threads; with `target`, also Polyak's `target ← lerp(target, params,
-    /// τ)` on the new parameters in the same pass. PyTorch's arithmetic in `f32`, with the bias
+    /// τ)` on the new parameters in the same pass, and the bf16 copies in `halves`
+    /// ([`kernels::adam`]). PyTorch's arithmetic in `f32`, with the bias
     /// correction multiplied through ([`crate::kernels`]): `m ← lerp(m, g, 1−β₁)`,
     /// `v ← β₂v + (1−β₂)g²`, `p ← p − (lr/(1−β₁ᵗ))·m / (sqrt(v)/sqrt(1−β₂ᵗ) + ε)`.
     ///
@@ -64,6 +65,7 @@ impl Adam {
         params: &Tensor,
         grads: &[Tensor],
         target: Option<(&Tensor, f64)>,
+        halves: Halves<'_>,
     ) {
         let c = self.next_step();
         let mut target = target.map(|(t, tau)| (t.shallow_clone(), tau));
@@ -75,6 +77,7 @@ impl Adam {
                 (params, &mut self.m, &mut self.v),
                 grads,
                 target.as_mut().map(|(t, tau)| (t, *tau)),
+                halves,
             );
         }
     }
@@ -96,7 +99,7 @@ mod tests {
             for _ in 0..steps {
                 let g = Tensor::run_backward(&[f(&p)], &[&p], false, false).remove(0);
                 // SAFETY: p, g and the moments are this test's alone.
-                unsafe { opt.update(&shards, &p, &[g], None) };
+                unsafe { opt.update(&shards, &p, &[g], None, Halves::default()) };
             }
             crate::nets::to_vec(&p)
         };
@@ -128,11 +131,66 @@ mod tests {
             let shards = Shards::new(threads);
             for _ in 0..3 {
                 // SAFETY: the tensors are this test's alone.
-                unsafe { opt.update(&shards, &p, &grads, Some((&t, 0.005))) };
+                unsafe { opt.update(&shards, &p, &grads, Some((&t, 0.005)), Halves::default()) };
             }
             [&p, &t, &opt.m, &opt.v].map(crate::nets::to_vec)
         };
         assert_eq!(run(1), run(2));
         assert_eq!(run(1), run(3));
+    }
+
+    /// The bf16 copies a step refreshes in its pass are the conversion of the values it wrote,
+    /// on any thread count, and the step's own values are those of a step without copies.
+    #[test]
+    fn the_bf16_copies_of_a_step_equal_converting_after_it() {
+        let wave = |f: f32| {
+            Tensor::from_slice(&(0..1000).map(|i| (i as f32 * f).sin()).collect::<Vec<_>>())
+        };
+        let converted = |t: &Tensor| {
+            let mut h = vec![0u16; 1000];
+            crate::bf16::convert(&crate::nets::to_vec(t), &mut h);
+            h
+        };
+        let run = |threads: usize, copies: bool| {
+            let (p, t) = (wave(0.1), wave(0.2));
+            let grads = [wave(0.3), wave(0.7)];
+            let mut opt = Adam::new(&p, 0.01);
+            let shards = Shards::new(threads);
+            let (mut hp, mut ht) = (vec![0u16; 1000], vec![0u16; 1000]);
+            for _ in 0..3 {
+                let halves = match copies {
+                    true => Halves {
+                        params: Some(&mut hp),
+                        target: Some(&mut ht),
+                    },
+                    false => Halves::default(),
+                };
+                // SAFETY: the tensors are this test's alone.
+                unsafe { opt.update(&shards, &p, &grads, Some((&t, 0.005)), halves) };
+            }
+            if copies {
+                assert_eq!(hp, converted(&p), "{threads} threads: the parameters' copy");
+                assert_eq!(ht, converted(&t), "{threads} threads: the target's copy");
+            }
+            [&p, &t, &opt.m, &opt.v].map(crate::nets::to_vec)
+        };
+        let plain = run(1, false);
+        for threads in 1..=3 {
+            assert_eq!(run(threads, true), plain);
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "a bf16 copy of another length")]
+    fn a_bf16_copy_of_another_length_is_refused() {
+        let p = Tensor::from_slice(&[1.0f32; 100]);
+        let mut opt = Adam::new(&p, 0.01);
+        let mut h = vec![0u16; 99];
+        let halves = Halves {
+            params: Some(&mut h),
+            target: None,
+        };
+        // SAFETY: the tensors are this test's alone.
+        unsafe { opt.update(&Shards::new(2), &p, &[p.zeros_like()], None, halves) };
     }
 }

@@ -17,9 +17,11 @@
 //! the same bits.
 #![allow(unsafe_code)]
 
+use std::sync::Mutex;
+
 use tch::{Device, Kind, Tensor};
 
-use crate::shards::Shards;
+use crate::shards::{Shards, lock};
 
 /// Elements per task boundary (a multiple of every vector width).
 const ALIGN: usize = 64;
@@ -289,10 +291,23 @@ impl Ptr {
     }
 }
 
+/// The bf16 copies an Adam pass refreshes from the values it writes, each task its own range
+/// while it is still in cache: the parameters' and the target's (for the `bf16` precision's
+/// products; [`crate::bf16::convert`]'s rounding, so the bits of a separate conversion after the
+/// pass).
+#[derive(Debug, Default)]
+pub struct Halves<'a> {
+    /// The parameters' bf16 copy.
+    pub params: Option<&'a mut [u16]>,
+    /// The target's bf16 copy (only with a target).
+    pub target: Option<&'a mut [u16]>,
+}
+
 /// One Adam step on `params` with moments `m`, `v` from the sum of `grads` (in order), split
 /// over the shard threads; with `target` `(t, τ)`, also `t ← lerp(t, params, τ)` (PyTorch's
-/// `lerp_`) with the new parameters. Panics unless all are contiguous CPU `f32` tensors of one
-/// length with disjoint memory.
+/// `lerp_`) with the new parameters; then the bf16 copies in `halves` of the new values. Panics
+/// unless all are contiguous CPU `f32` tensors of one length with disjoint memory, or a bf16
+/// copy's length is another (or it is the target's and there is no target).
 ///
 /// # Safety
 ///
@@ -305,7 +320,12 @@ pub unsafe fn adam(
     (params, m, v): (&Tensor, &mut Tensor, &mut Tensor),
     grads: &[Tensor],
     target: Option<(&mut Tensor, f64)>,
+    halves: Halves<'_>,
 ) {
+    assert!(
+        halves.target.is_none() || target.is_some(),
+        "a target's bf16 copy without a target"
+    );
     let mut mems = vec![
         Memory::of(params, "params"),
         Memory::of(m, "adam.m"),
@@ -319,7 +339,12 @@ pub unsafe fn adam(
     mems.extend(grads.iter().map(|g| Memory::of(g, "gradient")));
     let len = check(&mems.iter().collect::<Vec<_>>());
     let ptrs: Vec<Ptr> = mems.iter().map(|m| Ptr(m.ptr)).collect();
-    shards.for_ranges(&split(len, shards.len()), &|lo, hi| {
+    let ranges = split(len, shards.len());
+    let (hp, ht) = (
+        chunks(halves.params, &ranges, len),
+        chunks(halves.target, &ranges, len),
+    );
+    shards.for_ranges(&ranges, &|lo, hi| {
         // SAFETY: the memories are checked and disjoint, each task gets its own [lo, hi), and
         // the gradients are only read.
         let s = unsafe {
@@ -335,7 +360,44 @@ pub unsafe fn adam(
             }
         };
         adam_slice(c, s);
+        let task = ranges
+            .iter()
+            .position(|r| r.0 == lo)
+            .expect("a task's range");
+        let (p, t) = (lock(&hp[task]).take(), lock(&ht[task]).take());
+        for (h, at) in [(p, 0), (t, 3)] {
+            if let Some(h) = h {
+                // SAFETY: as above: this task's range, written by the step just now and not
+                // written again during the pass.
+                let v = unsafe { ptrs[at].slice_ref(lo, hi) };
+                simd(
+                    #[inline(always)]
+                    || crate::bf16::convert(v, h),
+                );
+            }
+        }
     });
+}
+
+/// Each task's range of a bf16 copy (`len` long), for the task that owns the range to take.
+fn chunks<'a>(
+    h: Option<&'a mut [u16]>,
+    ranges: &[(usize, usize)],
+    len: usize,
+) -> Vec<Mutex<Option<&'a mut [u16]>>> {
+    let Some(mut h) = h else {
+        return ranges.iter().map(|_| Mutex::new(None)).collect();
+    };
+    assert_eq!(h.len(), len, "a bf16 copy of another length");
+    let mut out = Vec::with_capacity(ranges.len());
+    let mut start = 0;
+    for &(lo, hi) in ranges {
+        let (_, rest) = std::mem::take(&mut h).split_at_mut(lo - start);
+        let (mine, rest) = rest.split_at_mut(hi - lo);
+        out.push(Mutex::new(Some(mine)));
+        (h, start) = (rest, hi);
+    }
+    out
 }
 
 /// One Adam step on slices on the calling thread: [`adam`]'s arithmetic, for a parameter range
@@ -518,6 +580,7 @@ mod tests {
                 (&p, &mut m, &mut v),
                 &[zeros()],
                 Some((&mut target, 0.5)),
+                Halves::default(),
             );
         }
     }
@@ -529,6 +592,15 @@ mod tests {
         let zeros = || Tensor::zeros([8], (Kind::Double, Device::Cpu));
         let (p, mut m, mut v) = (zeros(), zeros(), zeros());
         // SAFETY: the tensors are this test's alone, and refused before any access.
-        unsafe { adam(&shards, c, (&p, &mut m, &mut v), &[zeros()], None) };
+        unsafe {
+            adam(
+                &shards,
+                c,
+                (&p, &mut m, &mut v),
+                &[zeros()],
+                None,
+                Halves::default(),
+            )
+        };
     }
 }

@@ -21,6 +21,7 @@ pub use crate::backend::UpdateStats;
 use crate::backend::{Backend, Named, Networks, flat_values};
 use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
+use crate::kernels::Halves;
 use crate::nets::{Actor, InputLayout, Shape, TwinCritic};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
@@ -450,18 +451,23 @@ impl Agent {
                     out.into_iter().flatten().sum::<f64>()
                 })
             };
+            // The bf16 copies of the actor and its target follow in the same pass.
+            let (actor, params) = self.actor.params.flat_and_half();
+            let (target, target_h) = self.actor_target.params.flat_and_half();
             // SAFETY: the actor, its target and the gradients are the agent's own, and no
             // other handle touches them during the step.
             unsafe {
                 self.actor_opt.update(
                     &self.shards,
-                    self.actor.params.flat(),
+                    actor,
                     &self.actor_grads[..ranges.len()],
-                    Some((self.actor_target.params.flat(), self.cfg.tau)),
+                    Some((target, self.cfg.tau)),
+                    Halves {
+                        params,
+                        target: target_h,
+                    },
                 );
             }
-            self.actor.params.refresh_half();
-            self.actor_target.params.refresh_half();
             stats.actor_loss = Some(actor_loss);
         }
         stats

@@ -304,38 +304,65 @@ struct Figures {
     range: (f64, f64),
 }
 
-/// Measures `precision`'s update at K in rounds between runs of the matmul of that precision.
-fn measure(k: usize, precision: Precision, a: &BenchArgs, mm: &mut Matmul) -> Figures {
-    let cfg = Td3Config {
-        precision,
-        flush_denormals: a.flush_denormals,
-        ..Td3Config::default()
-    };
-    let mut lp = UpdateLoop::new(k, &cfg, Tricks::default(), a.threads as usize);
-    let flops = update_flops(k, &[400, 400], 256, 2);
-    let (us, ms) = (a.seconds / ROUNDS as f64, a.seconds / ROUNDS as f64 / 2.0);
-    let mut before = mm.measure(ms);
-    let rounds: Vec<(f64, f64)> = (0..ROUNDS)
-        .map(|_| {
-            let u = lp.measure(us);
-            let after = mm.measure(ms);
-            let m = (before + after) / 2.0;
-            before = after;
-            (u, m)
+/// Measures each precision's update at K in rounds between runs of the matmul of that precision,
+/// the precisions in turn within each round, so that a drift of the host's speed reaches all of
+/// them alike; also each round's updates/s of every precision over the first's (the ratio of two
+/// measurements a second apart).
+fn measure(
+    k: usize,
+    precisions: &[Precision],
+    a: &BenchArgs,
+    mms: &mut [Matmul],
+) -> (Vec<Figures>, Vec<Vec<f64>>) {
+    let mut loops: Vec<UpdateLoop> = precisions
+        .iter()
+        .map(|&precision| {
+            let cfg = Td3Config {
+                precision,
+                flush_denormals: a.flush_denormals,
+                ..Td3Config::default()
+            };
+            UpdateLoop::new(k, &cfg, Tricks::default(), a.threads as usize)
         })
         .collect();
-    let shares: Vec<f64> = rounds.iter().map(|(u, m)| u * flops / 1e9 / m).collect();
-    let range = shares
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(l, h), s| (l.min(*s), h.max(*s)));
-    let updates = median(rounds.iter().map(|r| r.0).collect());
-    Figures {
-        updates,
-        gflops: updates * flops / 1e9,
-        matmul: median(rounds.iter().map(|r| r.1).collect()),
-        share: median(shares),
-        range,
+    let flops = update_flops(k, &[400, 400], 256, 2);
+    let (us, ms) = (a.seconds / ROUNDS as f64, a.seconds / ROUNDS as f64 / 2.0);
+    let mut before: Vec<f64> = mms.iter_mut().map(|mm| mm.measure(ms)).collect();
+    // rounds[p][r]: precision p's (updates/s, mean matmul GFLOP/s around them) in round r.
+    let mut rounds: Vec<Vec<(f64, f64)>> = vec![Vec::new(); precisions.len()];
+    for _ in 0..ROUNDS {
+        for (p, (lp, mm)) in loops.iter_mut().zip(mms.iter_mut()).enumerate() {
+            let u = lp.measure(us);
+            let after = mm.measure(ms);
+            rounds[p].push((u, (before[p] + after) / 2.0));
+            before[p] = after;
+        }
     }
+    let ratios = rounds
+        .iter()
+        .map(|r| r.iter().zip(&rounds[0]).map(|(x, f)| x.0 / f.0).collect())
+        .collect();
+    let figures = rounds
+        .iter()
+        .map(|rounds| {
+            let shares: Vec<f64> = rounds.iter().map(|(u, m)| u * flops / 1e9 / m).collect();
+            let updates = median(rounds.iter().map(|r| r.0).collect());
+            Figures {
+                updates,
+                gflops: updates * flops / 1e9,
+                matmul: median(rounds.iter().map(|r| r.1).collect()),
+                share: median(shares.clone()),
+                range: range(&shares),
+            }
+        })
+        .collect();
+    (figures, ratios)
+}
+
+/// The smallest and the largest of `v`.
+fn range(v: &[f64]) -> (f64, f64) {
+    v.iter()
+        .fold((f64::MAX, f64::MIN), |(l, h), s| (l.min(*s), h.max(*s)))
 }
 
 /// Runs the benchmark and prints its figures.
@@ -364,14 +391,18 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
             p.check_supported()
                 .map_err(|e| anyhow::anyhow!("--precision: {e}"))?;
         }
-        a.precision.clone()
+        // f32 first (the ratios' base), each once.
+        [Precision::F32, Precision::Bf16]
+            .into_iter()
+            .filter(|p| a.precision.contains(p))
+            .collect()
     };
     let mut mms: Vec<Matmul> = precisions
         .iter()
         .map(|p| Matmul::new(*p, a.threads as usize))
         .collect();
     println!(
-        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2, subnormals {}; per precision {ROUNDS} rounds of {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 matmul of that precision",
+        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2, subnormals {}; {ROUNDS} rounds, each measuring the precisions in turn: {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 matmul of that precision",
         a.threads,
         if a.flush_denormals {
             "flushed to zero"
@@ -387,9 +418,9 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     ];
     let mut table = Vec::new();
     for &k in &a.k {
+        let (figures, ratios) = measure(k, &precisions, a, &mut mms);
         let mut ours = Vec::new();
-        for (p, mm) in precisions.iter().zip(&mut mms) {
-            let f = measure(k, *p, a, mm);
+        for ((p, f), ratio) in precisions.iter().zip(figures).zip(ratios) {
             println!(
                 "  K = {k:>3} {p:>4}: ours {:7.1} updates/s, {:6.1} GFLOP/s; {p} matmul {:6.1} GFLOP/s; share {:4.1}% (rounds {:4.1}-{:4.1}%)",
                 f.updates,
@@ -399,7 +430,15 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
                 100.0 * f.range.0,
                 100.0 * f.range.1
             );
-            ours.push((*p, f));
+            let over_f32 = median(ratio.clone());
+            if *p != precisions[0] {
+                let (lo, hi) = range(&ratio);
+                println!(
+                    "  K = {k:>3} {p:>4} / {}: {over_f32:.2}x, the median of the rounds' ratios (rounds {lo:.2}-{hi:.2}x)",
+                    precisions[0]
+                );
+            }
+            ours.push((*p, f, over_f32));
         }
         let mut theirs = Vec::new();
         if !a.no_pytorch {
@@ -422,8 +461,9 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
             head += &format!(" {name} |");
         }
     }
-    let best = *precisions.last().expect("at least f32");
-    if best != Precision::F32 {
+    let best = *precisions.last().expect("at least one precision");
+    let paired = precisions.len() > 1;
+    if paired {
         head += &format!(" ours {best} / ours f32 |");
     }
     if !a.no_pytorch {
@@ -434,7 +474,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     println!("|{}", " --- |".repeat(columns));
     for (k, ours, theirs) in &table {
         let mut row = format!("| {k} |");
-        for (_, f) in ours {
+        for (_, f, _) in ours {
             row += &format!(
                 " {:.1} | {:.0} % of {:.0} GFLOP/s |",
                 f.updates,
@@ -445,9 +485,9 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         for v in theirs {
             row += &format!(" {v:.1} |");
         }
-        let top = ours.last().map_or(0.0, |(_, f)| f.updates);
-        if best != Precision::F32 {
-            row += &format!(" {:.2}× |", top / ours[0].1.updates);
+        let (top, over_f32) = ours.last().map_or((0.0, 0.0), |(_, f, r)| (f.updates, *r));
+        if paired {
+            row += &format!(" {over_f32:.2}× |");
         }
         if let [eager, fused] = theirs[..] {
             row += &format!(" {:.2}× | {:.2}× |", top / eager, top / fused);

@@ -412,11 +412,62 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
     Ok(dir)
 }
 
+/// The episode at which the shipped run (its config `shipped` and `stop.json` `stop`) stopped,
+/// when it is the run `cfg` would train although their episode caps differ: every other field is
+/// the same and the convergence rule stopped it within `cfg`'s cap. Training is deterministic
+/// and the cap changes nothing before the last episode (only the progress log's interval and when
+/// checkpoints are written), so up to that episode the two runs are one, and there the rule
+/// stops both.
+fn converged_within(
+    shipped: &TrainConfig,
+    stop: &serde_json::Value,
+    cfg: &TrainConfig,
+) -> anyhow::Result<Option<u64>> {
+    let capped = TrainConfig {
+        episodes: cfg.episodes,
+        ..shipped.clone()
+    };
+    if run_difference(&capped, cfg)?.is_some() {
+        return Ok(None);
+    }
+    let episode = stop.get("episode").and_then(serde_json::Value::as_u64);
+    let converged = stop.get("reason").and_then(serde_json::Value::as_str) == Some("converged");
+    Ok(episode.filter(|&e| converged && e <= cfg.episodes))
+}
+
+/// The shipped model in `models` that is the run `cfg` would train under another job's name (the
+/// same config, or one with a larger episode cap that converged within `cfg`'s:
+/// [`converged_within`]), and why it is; the first by name. Folders that are not a finished
+/// run's model are passed over.
+fn same_run_shipped(models: &Path, cfg: &TrainConfig) -> Option<(PathBuf, String)> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(models)
+        .ok()?
+        .filter_map(|e| Some(e.ok()?.path()))
+        .filter(|d| d.join("config.toml").is_file() && d.join("stop.json").is_file())
+        .collect();
+    dirs.sort();
+    dirs.into_iter().find_map(|d| {
+        let shipped = TrainConfig::from_path(&d.join("config.toml")).ok()?;
+        if run_difference(&shipped, cfg).ok()?.is_none() {
+            return Some((d, "the same config".to_owned()));
+        }
+        let stop = read_json(&d.join("stop.json"))?;
+        let episode = converged_within(&shipped, &stop, cfg).ok()??;
+        let why = format!(
+            "the same config but for its cap of {} episodes, and it converged at episode {episode}, within this job's {}",
+            shipped.episodes, cfg.episodes
+        );
+        Some((d, why))
+    })
+}
+
 /// Makes `dir` a finished job again from the model shipped in `model` (its [`MODEL_FILES`] and a
 /// `done.json` from its `stop.json`), so a fresh clone's experiment reuses the committed runs
 /// instead of training them again. Does nothing and returns false when `dir` holds a run already,
 /// when `model` is not a finished run's model, or when it was trained with another config than
-/// `cfg` (then it says which fields differ, and the job trains).
+/// `cfg` (then it says which fields differ, and the job trains), unless only the episode cap
+/// differs and the run converged within `cfg`'s ([`converged_within`]; the restored config
+/// then carries `cfg`'s cap).
 fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Result<bool> {
     let needed = [
         "config.toml",
@@ -429,16 +480,19 @@ fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Resul
     if holds_run || !needed.iter().all(|f| model.join(f).exists()) {
         return Ok(false);
     }
-    let shipped = TrainConfig::from_path(&model.join("config.toml"))?;
-    if let Some(fields) = run_difference(&shipped, cfg)? {
-        println!(
-            "{} was trained with another config (differs in {fields}): training the job instead",
-            model.display(),
-        );
-        return Ok(false);
-    }
+    let mut shipped = TrainConfig::from_path(&model.join("config.toml"))?;
     let stop = read_json(&model.join("stop.json"))
         .with_context(|| format!("{} is not JSON", model.join("stop.json").display()))?;
+    if let Some(fields) = run_difference(&shipped, cfg)? {
+        if converged_within(&shipped, &stop, cfg)?.is_none() {
+            println!(
+                "{} was trained with another config (differs in {fields}): training the job instead",
+                model.display(),
+            );
+            return Ok(false);
+        }
+        shipped.episodes = cfg.episodes;
+    }
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     for f in MODEL_FILES {
         let from = model.join(f);
@@ -998,6 +1052,15 @@ pub fn run_with(
                     job.name,
                     model.display()
                 );
+            } else if !model.exists()
+                && let Some((other, why)) = same_run_shipped(m, &cfg)
+                && restore_shipped(&other, &dir, &cfg)?
+            {
+                println!(
+                    "job {}: the same run as the shipped model in {} ({why}): restored from it",
+                    job.name,
+                    other.display(),
+                );
             }
         }
     }
@@ -1093,8 +1156,19 @@ fn finish_job(
         }
     }
     if let Some(m) = &opts.models {
-        export_model(&dir, &m.join(&job.name))?;
-        println!("job {}: model in {}", job.name, m.join(&job.name).display());
+        let model = m.join(&job.name);
+        // A job restored from another job's model (the same run) ships no copy of it.
+        let from = read_json(&dir.join(DONE))
+            .and_then(|d| d.get("restored_from")?.as_str().map(PathBuf::from));
+        match from {
+            Some(from) if from != model => {
+                println!("job {}: its model is {}", job.name, from.display());
+            }
+            _ => {
+                export_model(&dir, &model)?;
+                println!("job {}: model in {}", job.name, model.display());
+            }
+        }
     }
     drop(lock);
     Ok(())
@@ -1453,5 +1527,88 @@ mod tests {
         assert!(try_claim(&dir).unwrap().is_none());
         drop(again);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A shipped model as `trainer experiment --models` writes one, with `stop` as its
+    /// `stop.json` (the other files' contents are only copied).
+    fn ship(dir: &Path, cfg: &TrainConfig, stop: serde_json::Value) {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(dir.join("config.toml"), toml::to_string(cfg).unwrap()).unwrap();
+        std::fs::write(dir.join("stop.json"), stop.to_string()).unwrap();
+        std::fs::write(dir.join("policy.safetensors"), b"weights").unwrap();
+        std::fs::write(dir.join("metrics.csv"), b"episode\n").unwrap();
+    }
+
+    fn stopped(episode: u64, reason: &str) -> serde_json::Value {
+        serde_json::json!({"episode": episode, "reason": reason, "detail": reason, "wall_s": 1.0, "commit": "c"})
+    }
+
+    /// A job whose run was shipped under another name with a larger episode cap is restored
+    /// from it when that run converged within the job's cap, and only then; the restored run
+    /// carries the job's config, and the job ships no copy of it.
+    #[test]
+    fn a_run_that_converged_within_the_cap_serves_a_job_of_another_name() {
+        let root = std::env::temp_dir().join(format!("uavdc-same-run-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let models = root.join("models");
+        let job = TrainConfig {
+            episodes: 3000,
+            ..TrainConfig::default()
+        };
+        let capped = |episodes| TrainConfig {
+            episodes,
+            ..job.clone()
+        };
+        // Stopped by its budget within the job's cap; converged past it; another γ: none is
+        // the job's run.
+        ship(
+            &models.join("a-budget"),
+            &capped(2000),
+            stopped(2000, "budget"),
+        );
+        ship(
+            &models.join("b-late"),
+            &capped(8000),
+            stopped(3500, "converged"),
+        );
+        let mut gamma = capped(4000);
+        gamma.td3.gamma = 0.9;
+        ship(&models.join("c-gamma"), &gamma, stopped(1000, "converged"));
+        assert_eq!(same_run_shipped(&models, &job), None);
+        ship(
+            &models.join("k25"),
+            &capped(4000),
+            stopped(2319, "converged"),
+        );
+        let (found, why) = same_run_shipped(&models, &job).expect("k25 is the job's run");
+        assert_eq!(found, models.join("k25"));
+        assert!(
+            why.contains("converged at episode 2319, within this job's 3000"),
+            "{why}"
+        );
+        // A job of a smaller cap than 2319 is not that run; one of the same config is.
+        assert_eq!(
+            same_run_shipped(&models, &capped(2000)).unwrap().1,
+            "the same config"
+        );
+        assert_eq!(same_run_shipped(&models, &capped(2318)), None);
+
+        let dir = root.join("jobs/k25-grid");
+        assert!(restore_shipped(&found, &dir, &job).unwrap());
+        let restored = TrainConfig::from_path(&dir.join("config.toml")).unwrap();
+        assert_eq!(run_difference(&restored, &job).unwrap(), None);
+        assert_eq!(restored.run_dir, dir);
+        let done = read_json(&dir.join(DONE)).unwrap();
+        assert_eq!(done["episodes"], 2319);
+        assert_eq!(done["restored_from"], models.join("k25").to_str().unwrap());
+        assert_eq!(
+            std::fs::read(dir.join("policy.safetensors")).unwrap(),
+            b"weights"
+        );
+        // A folder holding a run is never overwritten.
+        assert!(!restore_shipped(&found, &dir, &job).unwrap());
+        // Under its own name, a run that converged past the job's cap is refused.
+        assert!(!restore_shipped(&models.join("b-late"), &root.join("jobs/late"), &job).unwrap());
+        std::fs::remove_dir_all(&root).unwrap();
     }
 }

@@ -12,7 +12,7 @@ use std::time::Instant;
 use tch::{Kind, Tensor};
 use uavdc_learner::blas::{Mat, gemm_bf16};
 use uavdc_learner::config::{Precision, Td3Config, Tricks};
-use uavdc_learner::kernels::{adam_step, with_memory};
+use uavdc_learner::kernels::{Halves, adam_step, with_memory};
 use uavdc_learner::passes::{self, CriticSlices, Dims, Flat, TargetRule, Workspace};
 use uavdc_learner::replay::Replay;
 use uavdc_learner::shards::Shards;
@@ -146,10 +146,15 @@ fn main() {
                     for (c, ((((p, m), v), g), h)) in each {
                         if critics.contains(&c) {
                             let mut state: Vec<_> = m.parts().into_iter().zip(v.parts()).collect();
-                            let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
-                                let (m, v) = &mut state[i];
-                                adam_step(step, (p, m, v), &[g], None);
-                            };
+                            let mut adam =
+                                |i: usize, p: &mut [f32], g: &[f32], h: Option<&mut [u16]>| {
+                                    let (m, v) = &mut state[i];
+                                    let halves = Halves {
+                                        params: h,
+                                        target: None,
+                                    };
+                                    adam_step(step, (p, m, v), &[g], None, halves);
+                                };
                             let input = (r[3], r[4], &q[..]);
                             passes::critic_loss_and_gradient(
                                 &d,

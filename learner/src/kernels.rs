@@ -117,35 +117,75 @@ fn lerp(a: f32, b: f32, w: f32) -> f32 {
 }
 
 /// The slices one Adam task works on: parameters, moments, the target network's slice with the
-/// Polyak weight τ when the step moves it, and the gradients to sum.
+/// Polyak weight τ when the step moves it, the gradients to sum, and the bf16 copies to refresh.
 struct AdamSlices<'a> {
     p: &'a mut [f32],
     m: &'a mut [f32],
     v: &'a mut [f32],
     target: Option<(&'a mut [f32], f32)>,
     grads: Vec<&'a [f32]>,
+    halves: Halves<'a>,
+}
+
+/// Where the Adam loop puts the bf16 copy of a value it has just computed: into a copy, or
+/// nowhere (monomorphised, so that a loop without copies is the loop it was before them).
+trait Half {
+    fn put(&mut self, i: usize, v: f32);
+}
+
+struct NoHalf;
+
+impl Half for NoHalf {
+    #[inline(always)]
+    fn put(&mut self, _: usize, _: f32) {}
+}
+
+impl Half for &mut [u16] {
+    #[inline(always)]
+    fn put(&mut self, i: usize, v: f32) {
+        self[i] = crate::bf16::from_f32(v);
+    }
 }
 
 /// One Adam step on a slice: `g = Σ grads` (in order), PyTorch's update, then the target's
-/// `lerp` towards the new parameters.
+/// `lerp` towards the new parameters, and the bf16 copies of both, element by element in the
+/// same loop (the copies' bits are [`crate::bf16::convert`]'s of the new values).
 #[inline(always)]
 fn adam_body(c: AdamStep, s: AdamSlices<'_>) {
     let n = s.p.len();
     let (p, m, v) = (s.p, &mut s.m[..n], &mut s.v[..n]);
     let t = s.target.map(|(t, tau)| (&mut t[..n], tau));
-    // Monomorphised per gradient count, so that each loop vectorises.
-    match s.grads.as_slice() {
+    let rows = (p, m, v, t);
+    let Halves { params, target } = s.halves;
+    let (hp, ht) = (params.map(|h| &mut h[..n]), target.map(|h| &mut h[..n]));
+    let grads = s.grads.as_slice();
+    match (hp, ht) {
+        (None, None) => adam_grads(c, rows, grads, NoHalf, NoHalf),
+        (Some(hp), None) => adam_grads(c, rows, grads, hp, NoHalf),
+        (None, Some(ht)) => adam_grads(c, rows, grads, NoHalf, ht),
+        (Some(hp), Some(ht)) => adam_grads(c, rows, grads, hp, ht),
+    }
+}
+
+/// [`adam_loop`] monomorphised per gradient count, so that each loop vectorises.
+#[inline(always)]
+fn adam_grads(c: AdamStep, rows: Rows<'_>, grads: &[&[f32]], hp: impl Half, ht: impl Half) {
+    let n = rows.0.len();
+    match grads {
         [g] => {
             let g = &g[..n];
-            adam_loop(c, (p, m, v, t), |i| g[i]);
+            adam_loop(c, rows, |i| g[i], (hp, ht));
         }
         [g0, g1] => {
             let (g0, g1) = (&g0[..n], &g1[..n]);
-            adam_loop(c, (p, m, v, t), |i| g0[i] + g1[i]);
+            adam_loop(c, rows, |i| g0[i] + g1[i], (hp, ht));
         }
-        gs => adam_loop(c, (p, m, v, t), |i| {
-            gs.iter().fold(0.0f32, |acc, g| acc + g[i])
-        }),
+        gs => adam_loop(
+            c,
+            rows,
+            |i| gs.iter().fold(0.0f32, |acc, g| acc + g[i]),
+            (hp, ht),
+        ),
     }
 }
 
@@ -157,18 +197,26 @@ type Rows<'a> = (
 );
 
 #[inline(always)]
-fn adam_loop(c: AdamStep, (p, m, v, t): Rows<'_>, grad: impl Fn(usize) -> f32) {
+fn adam_loop(
+    c: AdamStep,
+    (p, m, v, t): Rows<'_>,
+    grad: impl Fn(usize) -> f32,
+    (mut hp, mut ht): (impl Half, impl Half),
+) {
     let n = p.len();
     match t {
         Some((t, tau)) => {
             for i in 0..n {
                 p[i] = adam_one(c, p[i], &mut m[i], &mut v[i], grad(i));
                 t[i] = lerp(t[i], p[i], tau);
+                hp.put(i, p[i]);
+                ht.put(i, t[i]);
             }
         }
         None => {
             for i in 0..n {
                 p[i] = adam_one(c, p[i], &mut m[i], &mut v[i], grad(i));
+                hp.put(i, p[i]);
             }
         }
     }
@@ -345,6 +393,10 @@ pub unsafe fn adam(
         chunks(halves.target, &ranges, len),
     );
     shards.for_ranges(&ranges, &|lo, hi| {
+        let task = ranges
+            .iter()
+            .position(|r| r.0 == lo)
+            .expect("a task's range");
         // SAFETY: the memories are checked and disjoint, each task gets its own [lo, hi), and
         // the gradients are only read.
         let s = unsafe {
@@ -357,25 +409,13 @@ pub unsafe fn adam(
                     .iter()
                     .map(|g| g.slice_ref(lo, hi))
                     .collect(),
+                halves: Halves {
+                    params: lock(&hp[task]).take(),
+                    target: lock(&ht[task]).take(),
+                },
             }
         };
         adam_slice(c, s);
-        let task = ranges
-            .iter()
-            .position(|r| r.0 == lo)
-            .expect("a task's range");
-        let (p, t) = (lock(&hp[task]).take(), lock(&ht[task]).take());
-        for (h, at) in [(p, 0), (t, 3)] {
-            if let Some(h) = h {
-                // SAFETY: as above: this task's range, written by the step just now and not
-                // written again during the pass.
-                let v = unsafe { ptrs[at].slice_ref(lo, hi) };
-                simd(
-                    #[inline(always)]
-                    || crate::bf16::convert(v, h),
-                );
-            }
-        }
     });
 }
 
@@ -401,20 +441,29 @@ fn chunks<'a>(
 }
 
 /// One Adam step on slices on the calling thread: [`adam`]'s arithmetic, for a parameter range
-/// whose gradient one thread holds whole. Panics unless all slices have one length.
+/// whose gradient one thread holds whole, with the bf16 copies in `halves` refreshed in the same
+/// loop. Panics unless all slices have one length, or with a target's copy and no target.
 pub fn adam_step(
     c: AdamStep,
     (p, m, v): (&mut [f32], &mut [f32], &mut [f32]),
     grads: &[&[f32]],
     target: Option<(&mut [f32], f32)>,
+    halves: Halves<'_>,
 ) {
     let n = p.len();
+    let fits = |h: &Option<&mut [u16]>| h.as_ref().is_none_or(|h| h.len() == n);
     assert!(
         m.len() == n
             && v.len() == n
             && grads.iter().all(|g| g.len() == n)
-            && target.as_ref().is_none_or(|(t, _)| t.len() == n),
+            && target.as_ref().is_none_or(|(t, _)| t.len() == n)
+            && fits(&halves.params)
+            && fits(&halves.target),
         "kernels need slices of one length"
+    );
+    assert!(
+        halves.target.is_none() || target.is_some(),
+        "a target's bf16 copy without a target"
     );
     adam_slice(
         c,
@@ -424,6 +473,7 @@ pub fn adam_step(
             v,
             target,
             grads: grads.to_vec(),
+            halves,
         },
     );
 }
@@ -513,7 +563,13 @@ mod tests {
             let c = AdamStep::new(1e-4, (0.9, 0.999), 1e-8, t);
             for (s, flush) in [(&mut plain, false), (&mut flushed, true)] {
                 let _mode = crate::fpenv::Flush::set(flush);
-                adam_step(c, (&mut s.0, &mut s.1, &mut s.2), &[g], None);
+                adam_step(
+                    c,
+                    (&mut s.0, &mut s.1, &mut s.2),
+                    &[g],
+                    None,
+                    Halves::default(),
+                );
             }
             if plain.1[0].is_subnormal() {
                 first_subnormal.get_or_insert(t);
@@ -541,11 +597,14 @@ mod tests {
         let g1: Vec<f32> = (0..n).map(|i| f(i, 1.3)).collect();
         let zero = vec![0.0f32; n];
         type Run<'a> = &'a dyn Fn(AdamSlices<'_>);
-        let run = |grads: Vec<&[f32]>, body: Run| {
+        // With `copies` (which of the two bf16 copies to refresh in the loop), also the copies,
+        // which must be the conversion of the values the step wrote.
+        let run = |grads: Vec<&[f32]>, body: Run, copies: (bool, bool)| {
             let mut p: Vec<f32> = (0..n).map(|i| f(i, 0.1)).collect();
             let mut m: Vec<f32> = (0..n).map(|i| f(i, 0.2) * 0.1).collect();
             let mut v: Vec<f32> = (0..n).map(|i| f(i, 0.3).abs() * 0.01).collect();
             let mut t: Vec<f32> = (0..n).map(|i| f(i, 0.4)).collect();
+            let (mut hp, mut ht) = (vec![0u16; n], vec![0u16; n]);
             v[3] = 0.0;
             let s = AdamSlices {
                 p: &mut p,
@@ -553,15 +612,30 @@ mod tests {
                 v: &mut v,
                 target: Some((&mut t, 0.005)),
                 grads,
+                halves: Halves {
+                    params: copies.0.then_some(&mut hp[..]),
+                    target: copies.1.then_some(&mut ht[..]),
+                },
             };
             body(s);
+            let converted = |x: &[f32]| {
+                let mut h = vec![0u16; n];
+                crate::bf16::convert(x, &mut h);
+                h
+            };
+            assert!(!copies.0 || hp == converted(&p), "the parameters' copy");
+            assert!(!copies.1 || ht == converted(&t), "the target's copy");
             (p, m, v, t)
         };
-        let plain = run(vec![&g0, &g1], &|s| adam_body(c, s));
-        assert_eq!(plain, run(vec![&g0, &g1], &|s| adam_slice(c, s)));
-        // The general loops (three gradients) agree with the two-gradient one.
-        assert_eq!(plain, run(vec![&g0, &g1, &zero], &|s| adam_body(c, s)));
-        assert_eq!(plain, run(vec![&g0, &g1, &zero], &|s| adam_slice(c, s)));
+        let none = (false, false);
+        let plain = run(vec![&g0, &g1], &|s| adam_body(c, s), none);
+        for copies in [none, (true, false), (false, true), (true, true)] {
+            assert_eq!(plain, run(vec![&g0, &g1], &|s| adam_slice(c, s), copies));
+            // The general loops (three gradients) agree with the two-gradient one.
+            let three = vec![&g0[..], &g1, &zero];
+            assert_eq!(plain, run(three.clone(), &|s| adam_body(c, s), copies));
+            assert_eq!(plain, run(three, &|s| adam_slice(c, s), copies));
+        }
     }
 
     #[test]

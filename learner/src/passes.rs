@@ -505,14 +505,6 @@ fn half_of(half: bool, b: &[u16]) -> Option<&[u16]> {
     half.then_some(b)
 }
 
-/// `h ← bf16(v)` when there is an `h`.
-#[inline(always)]
-fn mirror(h: Option<&mut [u16]>, v: &[f32]) {
-    if let Some(h) = h {
-        bf16::convert(v, h);
-    }
-}
-
 /// `v ← max(v + b, 0)` on the first `b.len()` columns of `rows` rows of stride `ld` (NaN stays
 /// NaN, like libtorch's ReLU); with `half`, also its bf16 copy `[rows, b.len()]` in the same pass.
 #[inline(always)]
@@ -928,9 +920,11 @@ pub fn target(
     )
 }
 
-/// What [`critic_loss_and_gradient`] calls with each parameter's index, values and final
-/// gradient.
-pub type ParamStep<'a> = dyn FnMut(usize, &mut [f32], &[f32]) + 'a;
+/// What [`critic_loss_and_gradient`] calls with each parameter's index, values, final gradient
+/// and bf16 copy (with bf16 products), once the pass is done with it: the step updates the
+/// values and then makes the copy theirs (in its own pass, as [`crate::kernels::adam_step`]
+/// does, or by [`crate::bf16::convert`]).
+pub type ParamStep<'a> = dyn FnMut(usize, &mut [f32], &[f32], Option<&mut [u16]>) + 'a;
 
 /// One critic's parameters for [`critic_loss_and_gradient`]: the values (stepped in the pass),
 /// with bf16 products their bf16 copy (refreshed after each step), and the gradient.
@@ -1007,8 +1001,7 @@ pub fn critic_loss_and_gradient(
                                   (hw, hb): (Option<&mut [u16]>, Option<&mut [u16]>),
                                   (gw, gb): (&[f32], &[f32])| {
                 for (i, p, h, g) in [(at, pw, hw, gw), (at + 1, pb, hb, gb)] {
-                    step(i, p, g);
-                    mirror(h, p);
+                    step(i, p, g, h);
                 }
             };
             // The output layer (dense layer `n`): d w = hᵀ·dq, d b = Σ dq, d h = dq·wᵀ (an outer
@@ -1397,10 +1390,14 @@ mod tests {
                         .zip(gs)
                         .zip(hs)
                         .map(|((p, g), h)| {
-                            let mut step = |i: usize, p: &mut [f32], g: &[f32]| {
-                                assert_eq!(p.len(), g.len());
-                                seen.push(i);
-                            };
+                            let mut step =
+                                |i: usize, p: &mut [f32], g: &[f32], h: Option<&mut [u16]>| {
+                                    assert_eq!(p.len(), g.len());
+                                    if let Some(h) = h {
+                                        bf16::convert(p, h);
+                                    }
+                                    seen.push(i);
+                                };
                             let c = CriticSlices { p, h, g };
                             critic_loss_and_gradient(d, c, (r[0], r[1], r[2]), batch, ws, &mut step)
                         })

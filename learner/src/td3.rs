@@ -397,15 +397,18 @@ impl Agent {
                                 .zip(job.t.parts())
                                 .zip(th)
                                 .collect();
-                            let mut adam = |i: usize, p: &mut [f32], g: &[f32]| {
-                                let (((m, v), t), th) = &mut state[i];
-                                let target = delayed.then_some((&mut **t, tau));
-                                kernels::adam_step(step, (p, m, v), &[g], target);
-                                // The target critic's bf16 copy follows its Polyak step.
-                                if let (true, Some(th)) = (delayed, th.as_deref_mut()) {
-                                    crate::bf16::convert(t, th);
-                                }
-                            };
+                            // The step refreshes the critic's bf16 copy and, with its Polyak
+                            // step, the target critic's, in its own loop.
+                            let mut adam =
+                                |i: usize, p: &mut [f32], g: &[f32], h: Option<&mut [u16]>| {
+                                    let (((m, v), t), th) = &mut state[i];
+                                    let target = delayed.then_some((&mut **t, tau));
+                                    let halves = Halves {
+                                        params: h,
+                                        target: th.as_deref_mut().filter(|_| delayed),
+                                    };
+                                    kernels::adam_step(step, (p, m, v), &[g], target, halves);
+                                };
                             let input = (r[0], r[1], &y[..]);
                             let loss = passes::critic_loss_and_gradient(
                                 d, job.c, input, batch, &mut ws, &mut adam,

@@ -305,8 +305,8 @@ struct Figures {
 }
 
 /// Measures each precision's update at K in rounds between runs of the matmul of that precision,
-/// the precisions in turn within each round, so that a drift of the host's speed reaches all of
-/// them alike; also each round's updates/s of every precision over the first's (the ratio of two
+/// the precisions in turn within each round (in alternate orders), so that a drift of the host's
+/// speed reaches all of them alike; also each round's updates/s of every precision over the first's (the ratio of two
 /// measurements a second apart).
 fn measure(
     k: usize,
@@ -330,10 +330,16 @@ fn measure(
     let mut before: Vec<f64> = mms.iter_mut().map(|mm| mm.measure(ms)).collect();
     // rounds[p][r]: precision p's (updates/s, mean matmul GFLOP/s around them) in round r.
     let mut rounds: Vec<Vec<(f64, f64)>> = vec![Vec::new(); precisions.len()];
-    for _ in 0..ROUNDS {
-        for (p, (lp, mm)) in loops.iter_mut().zip(mms.iter_mut()).enumerate() {
-            let u = lp.measure(us);
-            let after = mm.measure(ms);
+    for round in 0..ROUNDS {
+        // Every other round in the other order, so that no precision always follows the same
+        // one.
+        let mut order: Vec<usize> = (0..precisions.len()).collect();
+        if round % 2 == 1 {
+            order.reverse();
+        }
+        for p in order {
+            let u = loops[p].measure(us);
+            let after = mms[p].measure(ms);
             rounds[p].push((u, (before[p] + after) / 2.0));
             before[p] = after;
         }
@@ -402,7 +408,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         .map(|p| Matmul::new(*p, a.threads as usize))
         .collect();
     println!(
-        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2, subnormals {}; {ROUNDS} rounds, each measuring the precisions in turn: {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 matmul of that precision",
+        "trainer bench: {} threads, hidden 400, batch 256, policy delay 2, subnormals {}; {ROUNDS} rounds, each measuring the precisions in turn (in alternate orders): {:.2} s of updates, each between two {:.2} s runs of a 2048x2048 matmul of that precision",
         a.threads,
         if a.flush_denormals {
             "flushed to zero"

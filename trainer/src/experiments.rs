@@ -412,13 +412,15 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
     Ok(dir)
 }
 
-/// The episode at which the shipped run (its config `shipped` and `stop.json` `stop`) stopped,
-/// when it is the run `cfg` would train although their episode caps differ: every other field is
-/// the same and the convergence rule stopped it within `cfg`'s cap. Training is deterministic
-/// and the cap changes nothing before the last episode (only the progress log's interval and when
-/// checkpoints are written), so up to that episode the two runs are one, and there the rule
-/// stops both.
+/// The episode at which the shipped run in `model` (its config `shipped` and `stop.json` `stop`)
+/// stopped, when it is the run `cfg` would train although their episode caps differ: every other
+/// field is the same, every invocation of it ran on the thread count `cfg` trains with and
+/// flushed subnormals as `cfg` does (the update's bits depend on both), and the convergence rule
+/// stopped it within `cfg`'s cap. Training is deterministic and the cap changes nothing before
+/// the last episode (only the progress log's interval and when checkpoints are written), so up
+/// to that episode the two runs are one, and there the rule stops both.
 fn converged_within(
+    model: &Path,
     shipped: &TrainConfig,
     stop: &serde_json::Value,
     cfg: &TrainConfig,
@@ -427,23 +429,43 @@ fn converged_within(
         episodes: cfg.episodes,
         ..shipped.clone()
     };
-    if run_difference(&capped, cfg)?.is_some() {
+    if run_difference(&capped, cfg)?.is_some()
+        || shipped.td3.flush_denormals != cfg.td3.flush_denormals
+    {
         return Ok(None);
     }
+    let threads = i64::from(crate::train::thread_count(cfg));
+    let Ok(invocations) = std::fs::read_to_string(model.join("invocations.jsonl")) else {
+        return Ok(None);
+    };
+    let mut lines = invocations.lines().peekable();
+    let as_run = lines.peek().is_some()
+        && lines.all(|l| {
+            serde_json::from_str::<serde_json::Value>(l).is_ok_and(|v| {
+                v.get("threads").and_then(serde_json::Value::as_i64) == Some(threads)
+                    && v.get("flush_denormals")
+                        .is_none_or(|f| f.as_bool() == Some(cfg.td3.flush_denormals))
+            })
+        });
     let episode = stop.get("episode").and_then(serde_json::Value::as_u64);
     let converged = stop.get("reason").and_then(serde_json::Value::as_str) == Some("converged");
-    Ok(episode.filter(|&e| converged && e <= cfg.episodes))
+    Ok(episode.filter(|&e| as_run && converged && e <= cfg.episodes))
 }
 
 /// The shipped model in `models` that is the run `cfg` would train under another job's name (the
 /// same config, or one with a larger episode cap that converged within `cfg`'s:
 /// [`converged_within`]), and why it is; the first by name. Folders that are not a finished
-/// run's model are passed over.
-fn same_run_shipped(models: &Path, cfg: &TrainConfig) -> Option<(PathBuf, String)> {
+/// run's model, and models whose job another process holds under `root`, are passed over.
+fn same_run_shipped(models: &Path, root: &Path, cfg: &TrainConfig) -> Option<(PathBuf, String)> {
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(models)
         .ok()?
         .filter_map(|e| Some(e.ok()?.path()))
-        .filter(|d| d.join("config.toml").is_file() && d.join("stop.json").is_file())
+        .filter(|d| RESTORE_NEEDS.iter().all(|f| d.join(f).is_file()))
+        // Not one whose job another process holds: it may be writing the model just now.
+        .filter(|d| {
+            d.file_name()
+                .is_some_and(|n| !held_elsewhere(&root.join(n).join(LOCK)))
+        })
         .collect();
     dirs.sort();
     dirs.into_iter().find_map(|d| {
@@ -452,7 +474,7 @@ fn same_run_shipped(models: &Path, cfg: &TrainConfig) -> Option<(PathBuf, String
             return Some((d, "the same config".to_owned()));
         }
         let stop = read_json(&d.join("stop.json"))?;
-        let episode = converged_within(&shipped, &stop, cfg).ok()??;
+        let episode = converged_within(&d, &shipped, &stop, cfg).ok()??;
         let why = format!(
             "the same config but for its cap of {} episodes, and it converged at episode {episode}, within this job's {}",
             shipped.episodes, cfg.episodes
@@ -460,6 +482,14 @@ fn same_run_shipped(models: &Path, cfg: &TrainConfig) -> Option<(PathBuf, String
         Some((d, why))
     })
 }
+
+/// The files a shipped model needs for a job to be restored from it.
+const RESTORE_NEEDS: [&str; 4] = [
+    "config.toml",
+    "policy.safetensors",
+    "metrics.csv",
+    "stop.json",
+];
 
 /// Makes `dir` a finished job again from the model shipped in `model` (its [`MODEL_FILES`] and a
 /// `done.json` from its `stop.json`), so a fresh clone's experiment reuses the committed runs
@@ -469,22 +499,16 @@ fn same_run_shipped(models: &Path, cfg: &TrainConfig) -> Option<(PathBuf, String
 /// differs and the run converged within `cfg`'s ([`converged_within`]; the restored config
 /// then carries `cfg`'s cap).
 fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Result<bool> {
-    let needed = [
-        "config.toml",
-        "policy.safetensors",
-        "metrics.csv",
-        "stop.json",
-    ];
     let holds_run =
         checkpoint_path(dir).exists() || dir.join("metrics.jsonl").exists() || is_done(dir);
-    if holds_run || !needed.iter().all(|f| model.join(f).exists()) {
+    if holds_run || !RESTORE_NEEDS.iter().all(|f| model.join(f).exists()) {
         return Ok(false);
     }
     let mut shipped = TrainConfig::from_path(&model.join("config.toml"))?;
     let stop = read_json(&model.join("stop.json"))
         .with_context(|| format!("{} is not JSON", model.join("stop.json").display()))?;
     if let Some(fields) = run_difference(&shipped, cfg)? {
-        if converged_within(&shipped, &stop, cfg)?.is_none() {
+        if converged_within(model, &shipped, &stop, cfg)?.is_none() {
             println!(
                 "{} was trained with another config (differs in {fields}): training the job instead",
                 model.display(),
@@ -1040,6 +1064,9 @@ pub fn run_with(
             if let Some(p) = opts.precision {
                 cfg.td3.precision = p;
             }
+            if let Some(t) = opts.threads {
+                cfg.threads = t;
+            }
             let model = m.join(&job.name);
             let dir = job_dir(&root, job);
             // Never into a folder another process is training in.
@@ -1053,7 +1080,7 @@ pub fn run_with(
                     model.display()
                 );
             } else if !model.exists()
-                && let Some((other, why)) = same_run_shipped(m, &cfg)
+                && let Some((other, why)) = same_run_shipped(m, &root, &cfg)
                 && restore_shipped(&other, &dir, &cfg)?
             {
                 println!(
@@ -1157,14 +1184,13 @@ fn finish_job(
     }
     if let Some(m) = &opts.models {
         let model = m.join(&job.name);
-        // A job restored from another job's model (the same run) ships no copy of it.
+        // A restored job's model is shipped already (its own, or the same run's under another
+        // name): writing it again would only copy it, or change a shipped model's config.
         let from = read_json(&dir.join(DONE))
             .and_then(|d| d.get("restored_from")?.as_str().map(PathBuf::from));
         match from {
-            Some(from) if from != model => {
-                println!("job {}: its model is {}", job.name, from.display());
-            }
-            _ => {
+            Some(from) => println!("job {}: its model is {}", job.name, from.display()),
+            None => {
                 export_model(&dir, &model)?;
                 println!("job {}: model in {}", job.name, model.display());
             }
@@ -1530,13 +1556,19 @@ mod tests {
     }
 
     /// A shipped model as `trainer experiment --models` writes one, with `stop` as its
-    /// `stop.json` (the other files' contents are only copied).
+    /// `stop.json`, trained in one invocation on `cfg.threads` threads (the other files'
+    /// contents are only copied).
     fn ship(dir: &Path, cfg: &TrainConfig, stop: serde_json::Value) {
         std::fs::create_dir_all(dir).unwrap();
         std::fs::write(dir.join("config.toml"), toml::to_string(cfg).unwrap()).unwrap();
         std::fs::write(dir.join("stop.json"), stop.to_string()).unwrap();
         std::fs::write(dir.join("policy.safetensors"), b"weights").unwrap();
         std::fs::write(dir.join("metrics.csv"), b"episode\n").unwrap();
+        let invocation = serde_json::json!({
+            "threads": cfg.threads,
+            "flush_denormals": cfg.td3.flush_denormals,
+        });
+        std::fs::write(dir.join("invocations.jsonl"), format!("{invocation}\n")).unwrap();
     }
 
     fn stopped(episode: u64, reason: &str) -> serde_json::Value {
@@ -1544,23 +1576,24 @@ mod tests {
     }
 
     /// A job whose run was shipped under another name with a larger episode cap is restored
-    /// from it when that run converged within the job's cap, and only then; the restored run
-    /// carries the job's config, and the job ships no copy of it.
+    /// from it when that run converged within the job's cap, on the job's thread count and
+    /// subnormal mode, and only then; the restored run carries the job's config.
     #[test]
     fn a_run_that_converged_within_the_cap_serves_a_job_of_another_name() {
         let root = std::env::temp_dir().join(format!("uavdc-same-run-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
-        let models = root.join("models");
+        let (models, jobs) = (root.join("models"), root.join("jobs"));
         let job = TrainConfig {
             episodes: 3000,
+            threads: 2,
             ..TrainConfig::default()
         };
         let capped = |episodes| TrainConfig {
             episodes,
             ..job.clone()
         };
-        // Stopped by its budget within the job's cap; converged past it; another γ: none is
-        // the job's run.
+        // Stopped by its budget within the job's cap; converged past it; another γ; another
+        // thread count or subnormal mode (other bits); no policy: none is the job's run.
         ship(
             &models.join("a-budget"),
             &capped(2000),
@@ -1574,41 +1607,68 @@ mod tests {
         let mut gamma = capped(4000);
         gamma.td3.gamma = 0.9;
         ship(&models.join("c-gamma"), &gamma, stopped(1000, "converged"));
-        assert_eq!(same_run_shipped(&models, &job), None);
+        let threads = TrainConfig {
+            threads: 1,
+            ..capped(4000)
+        };
+        ship(
+            &models.join("d-threads"),
+            &threads,
+            stopped(1500, "converged"),
+        );
+        let mut kept = capped(4000);
+        kept.td3.flush_denormals = false;
+        ship(
+            &models.join("e-subnormals"),
+            &kept,
+            stopped(1500, "converged"),
+        );
+        ship(
+            &models.join("f-no-policy"),
+            &capped(4000),
+            stopped(1500, "converged"),
+        );
+        std::fs::remove_file(models.join("f-no-policy/policy.safetensors")).unwrap();
+        assert_eq!(same_run_shipped(&models, &jobs, &job), None);
         ship(
             &models.join("k25"),
             &capped(4000),
             stopped(2319, "converged"),
         );
-        let (found, why) = same_run_shipped(&models, &job).expect("k25 is the job's run");
-        assert_eq!(found, models.join("k25"));
+        let found = same_run_shipped(&models, &jobs, &job).expect("k25 is the job's run");
+        assert_eq!(found.0, models.join("k25"));
+        let why = &found.1;
         assert!(
             why.contains("converged at episode 2319, within this job's 3000"),
             "{why}"
         );
         // A job of a smaller cap than 2319 is not that run; one of the same config is.
-        assert_eq!(
-            same_run_shipped(&models, &capped(2000)).unwrap().1,
-            "the same config"
-        );
-        assert_eq!(same_run_shipped(&models, &capped(2318)), None);
+        let same = same_run_shipped(&models, &jobs, &capped(2000)).unwrap();
+        assert_eq!(same.1, "the same config");
+        assert_eq!(same_run_shipped(&models, &jobs, &capped(2318)), None);
+        // Not while another process holds k25's job (it may be writing the model just now).
+        let held = claim(&jobs.join("k25"), "k25").unwrap();
+        let other = std::thread::spawn({
+            let (models, jobs, job) = (models.clone(), jobs.clone(), job.clone());
+            move || same_run_shipped(&models, &jobs, &job)
+        });
+        assert_eq!(other.join().unwrap(), None);
+        drop(held);
 
-        let dir = root.join("jobs/k25-grid");
-        assert!(restore_shipped(&found, &dir, &job).unwrap());
+        let dir = jobs.join("k25-grid");
+        assert!(restore_shipped(&found.0, &dir, &job).unwrap());
         let restored = TrainConfig::from_path(&dir.join("config.toml")).unwrap();
         assert_eq!(run_difference(&restored, &job).unwrap(), None);
         assert_eq!(restored.run_dir, dir);
         let done = read_json(&dir.join(DONE)).unwrap();
         assert_eq!(done["episodes"], 2319);
         assert_eq!(done["restored_from"], models.join("k25").to_str().unwrap());
-        assert_eq!(
-            std::fs::read(dir.join("policy.safetensors")).unwrap(),
-            b"weights"
-        );
+        let policy = std::fs::read(dir.join("policy.safetensors")).unwrap();
+        assert_eq!(policy, b"weights");
         // A folder holding a run is never overwritten.
-        assert!(!restore_shipped(&found, &dir, &job).unwrap());
+        assert!(!restore_shipped(&found.0, &dir, &job).unwrap());
         // Under its own name, a run that converged past the job's cap is refused.
-        assert!(!restore_shipped(&models.join("b-late"), &root.join("jobs/late"), &job).unwrap());
+        assert!(!restore_shipped(&models.join("b-late"), &jobs.join("late"), &job).unwrap());
         std::fs::remove_dir_all(&root).unwrap();
     }
 }

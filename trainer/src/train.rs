@@ -674,6 +674,15 @@ fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64)> {
     Ok((agent, s.config, s.episodes))
 }
 
+/// The update threads a run of `cfg` trains with: `threads`, or every core for 0.
+pub fn thread_count(cfg: &TrainConfig) -> i32 {
+    if cfg.threads > 0 {
+        cfg.threads
+    } else {
+        std::thread::available_parallelism().map_or(1, |n| n.get() as i32)
+    }
+}
+
 /// Trains per `cfg` (or continues the run in `cfg.run_dir` when `resume`).
 pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<Summary> {
     cfg.validate()
@@ -720,11 +729,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     }
     let toml = toml::to_string(&cfg)?;
     checkpoint::write_atomic(&cfg.run_dir.join("config.toml"), toml.as_bytes())?;
-    let threads = if cfg.threads > 0 {
-        cfg.threads
-    } else {
-        std::thread::available_parallelism().map_or(1, |n| n.get() as i32)
-    };
+    let threads = thread_count(&cfg);
     tch::set_num_threads(threads);
     tch::manual_seed(cfg.seed as i64);
 

@@ -351,6 +351,22 @@ pub struct Halves<'a> {
     pub target: Option<&'a mut [u16]>,
 }
 
+impl Halves<'_> {
+    /// Panics unless each copy holds `len` values, and there is a target's copy only with a
+    /// target.
+    fn check(&self, len: usize, has_target: bool) {
+        let fits = |h: &Option<&mut [u16]>| h.as_ref().is_none_or(|h| h.len() == len);
+        assert!(
+            fits(&self.params) && fits(&self.target),
+            "a bf16 copy of another length"
+        );
+        assert!(
+            self.target.is_none() || has_target,
+            "a target's bf16 copy without a target"
+        );
+    }
+}
+
 /// One Adam step on `params` with moments `m`, `v` from the sum of `grads` (in order), split
 /// over the shard threads; with `target` `(t, τ)`, also `t ← lerp(t, params, τ)` (PyTorch's
 /// `lerp_`) with the new parameters; then the bf16 copies in `halves` of the new values. Panics
@@ -370,10 +386,6 @@ pub unsafe fn adam(
     target: Option<(&mut Tensor, f64)>,
     halves: Halves<'_>,
 ) {
-    assert!(
-        halves.target.is_none() || target.is_some(),
-        "a target's bf16 copy without a target"
-    );
     let mut mems = vec![
         Memory::of(params, "params"),
         Memory::of(m, "adam.m"),
@@ -386,11 +398,12 @@ pub unsafe fn adam(
     let first_grad = mems.len();
     mems.extend(grads.iter().map(|g| Memory::of(g, "gradient")));
     let len = check(&mems.iter().collect::<Vec<_>>());
+    halves.check(len, tau.is_some());
     let ptrs: Vec<Ptr> = mems.iter().map(|m| Ptr(m.ptr)).collect();
     let ranges = split(len, shards.len());
     let (hp, ht) = (
-        chunks(halves.params, &ranges, len),
-        chunks(halves.target, &ranges, len),
+        chunks(halves.params, &ranges),
+        chunks(halves.target, &ranges),
     );
     shards.for_ranges(&ranges, &|lo, hi| {
         let task = ranges
@@ -419,16 +432,15 @@ pub unsafe fn adam(
     });
 }
 
-/// Each task's range of a bf16 copy (`len` long), for the task that owns the range to take.
+/// Each task's range of a bf16 copy (checked to cover them: [`Halves::check`]), for the task
+/// that owns the range to take.
 fn chunks<'a>(
     h: Option<&'a mut [u16]>,
     ranges: &[(usize, usize)],
-    len: usize,
 ) -> Vec<Mutex<Option<&'a mut [u16]>>> {
     let Some(mut h) = h else {
         return ranges.iter().map(|_| Mutex::new(None)).collect();
     };
-    assert_eq!(h.len(), len, "a bf16 copy of another length");
     let mut out = Vec::with_capacity(ranges.len());
     let mut start = 0;
     for &(lo, hi) in ranges {
@@ -451,20 +463,14 @@ pub fn adam_step(
     halves: Halves<'_>,
 ) {
     let n = p.len();
-    let fits = |h: &Option<&mut [u16]>| h.as_ref().is_none_or(|h| h.len() == n);
     assert!(
         m.len() == n
             && v.len() == n
             && grads.iter().all(|g| g.len() == n)
-            && target.as_ref().is_none_or(|(t, _)| t.len() == n)
-            && fits(&halves.params)
-            && fits(&halves.target),
+            && target.as_ref().is_none_or(|(t, _)| t.len() == n),
         "kernels need slices of one length"
     );
-    assert!(
-        halves.target.is_none() || target.is_some(),
-        "a target's bf16 copy without a target"
-    );
+    halves.check(n, target.is_some());
     adam_slice(
         c,
         AdamSlices {

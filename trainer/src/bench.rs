@@ -357,8 +357,8 @@ fn measure(
                 updates,
                 gflops: updates * flops / 1e9,
                 matmul: median(rounds.iter().map(|r| r.1).collect()),
-                share: median(shares.clone()),
                 range: range(&shares),
+                share: median(shares),
             }
         })
         .collect();
@@ -436,9 +436,9 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
                 100.0 * f.range.0,
                 100.0 * f.range.1
             );
-            let over_f32 = median(ratio.clone());
+            let (lo, hi) = range(&ratio);
+            let over_f32 = median(ratio);
             if *p != precisions[0] {
-                let (lo, hi) = range(&ratio);
                 println!(
                     "  K = {k:>3} {p:>4} / {}: {over_f32:.2}x, the median of the rounds' ratios (rounds {lo:.2}-{hi:.2}x)",
                     precisions[0]

@@ -338,11 +338,8 @@ fn held_elsewhere(path: &Path) -> bool {
             .is_ok_and(|f| matches!(f.try_lock(), Err(std::fs::TryLockError::WouldBlock)))
 }
 
-/// Trains (or resumes, or reuses) `job` under `root`, writes its policy-only checkpoint, evaluates
-/// it into the run's `eval.json` and plots the run; returns its run directory. The caller holds
-/// the job's lock ([`claim`]).
-fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Result<PathBuf> {
-    let dir = job_dir(root, job);
+/// The config `job` trains with: the preset's, with `opts`' thread count and precision.
+fn job_config(job: &Job, opts: &Options) -> TrainConfig {
     let mut cfg = job.cfg.clone();
     if let Some(t) = opts.threads {
         cfg.threads = t;
@@ -350,6 +347,15 @@ fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Res
     if let Some(p) = opts.precision {
         cfg.td3.precision = p;
     }
+    cfg
+}
+
+/// Trains (or resumes, or reuses) `job` under `root`, writes its policy-only checkpoint, evaluates
+/// it into the run's `eval.json` and plots the run; returns its run directory. The caller holds
+/// the job's lock ([`claim`]).
+fn train_job(root: &Path, envs: &Envs, job: &Job, opts: &Options) -> anyhow::Result<PathBuf> {
+    let dir = job_dir(root, job);
+    let mut cfg = job_config(job, opts);
     cfg.run_dir = dir.clone();
     // An embedded server's URL dies with this process: the job then records no servers, so that
     // it trains on one of its own and `trainer train --resume` of its folder starts one again.
@@ -470,16 +476,30 @@ fn same_run_shipped(models: &Path, root: &Path, cfg: &TrainConfig) -> Option<(Pa
     dirs.sort();
     dirs.into_iter().find_map(|d| {
         let shipped = TrainConfig::from_path(&d.join("config.toml")).ok()?;
-        if run_difference(&shipped, cfg).ok()?.is_none() {
-            return Some((d, "the same config".to_owned()));
-        }
         let stop = read_json(&d.join("stop.json"))?;
-        let episode = converged_within(&d, &shipped, &stop, cfg).ok()??;
-        let why = format!(
+        let why = same_run(&d, &shipped, &stop, cfg).ok()?.ok()?;
+        Some((d, why))
+    })
+}
+
+/// Whether the shipped run in `model` (its config `shipped` and `stop.json` `stop`) is the run
+/// `cfg` would train: `Ok(why)` when it is (the same config, or the same but for a larger cap
+/// within which it converged: [`converged_within`]), else `Err` naming the fields that differ.
+fn same_run(
+    model: &Path,
+    shipped: &TrainConfig,
+    stop: &serde_json::Value,
+    cfg: &TrainConfig,
+) -> anyhow::Result<Result<String, String>> {
+    let Some(fields) = run_difference(shipped, cfg)? else {
+        return Ok(Ok("the same config".to_owned()));
+    };
+    Ok(match converged_within(model, shipped, stop, cfg)? {
+        Some(episode) => Ok(format!(
             "the same config but for its cap of {} episodes, and it converged at episode {episode}, within this job's {}",
             shipped.episodes, cfg.episodes
-        );
-        Some((d, why))
+        )),
+        None => Err(fields),
     })
 }
 
@@ -507,16 +527,15 @@ fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Resul
     let mut shipped = TrainConfig::from_path(&model.join("config.toml"))?;
     let stop = read_json(&model.join("stop.json"))
         .with_context(|| format!("{} is not JSON", model.join("stop.json").display()))?;
-    if let Some(fields) = run_difference(&shipped, cfg)? {
-        if converged_within(model, &shipped, &stop, cfg)?.is_none() {
-            println!(
-                "{} was trained with another config (differs in {fields}): training the job instead",
-                model.display(),
-            );
-            return Ok(false);
-        }
-        shipped.episodes = cfg.episodes;
+    if let Err(fields) = same_run(model, &shipped, &stop, cfg)? {
+        println!(
+            "{} was trained with another config (differs in {fields}): training the job instead",
+            model.display(),
+        );
+        return Ok(false);
     }
+    // The job's own cap (the shipped one's where they are the same config).
+    shipped.episodes = cfg.episodes;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     for f in MODEL_FILES {
         let from = model.join(f);
@@ -1060,13 +1079,7 @@ pub fn run_with(
     };
     if let Some(m) = &opts.models {
         for job in &chosen {
-            let mut cfg = job.cfg.clone();
-            if let Some(p) = opts.precision {
-                cfg.td3.precision = p;
-            }
-            if let Some(t) = opts.threads {
-                cfg.threads = t;
-            }
+            let cfg = job_config(job, opts);
             let model = m.join(&job.name);
             let dir = job_dir(&root, job);
             // Never into a folder another process is training in.

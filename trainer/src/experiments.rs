@@ -217,9 +217,16 @@ fn read_json(p: &Path) -> Option<serde_json::Value> {
 }
 
 /// Episodes the run in `dir` has trained (its metrics' lines).
+/// Episodes in a job's metrics: one line each in `metrics.jsonl`, or, in a job restored from a
+/// shipped model (which ships no `metrics.jsonl`), one row each under `metrics.csv`'s header.
 fn episodes_so_far(dir: &Path) -> u64 {
-    std::fs::read_to_string(dir.join("metrics.jsonl"))
-        .map(|t| t.lines().count() as u64)
+    let lines = |name: &str| {
+        std::fs::read_to_string(dir.join(name))
+            .ok()
+            .map(|t| t.lines().filter(|l| !l.is_empty()).count() as u64)
+    };
+    lines("metrics.jsonl")
+        .or_else(|| lines("metrics.csv").map(|n| n.saturating_sub(1)))
         .unwrap_or(0)
 }
 

@@ -12,8 +12,6 @@ use std::collections::BTreeMap;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use tokio::sync::mpsc;
-use tokio_stream::wrappers::ReceiverStream;
 use tonic::transport::Channel;
 use uavdc_proto::v1 as pb;
 use uavdc_proto::v1::env_client::EnvClient;
@@ -154,73 +152,58 @@ async fn unary(c: &mut EnvClient<Channel>, counts: &mut Counts, client: u64, rou
 
 async fn session(c: &mut EnvClient<Channel>, counts: &mut Counts, client: u64, round: u64) {
     let (sc, lanes, kind) = plan(client, round);
-    let (tx, rx) = mpsc::channel(4);
-    let mut replies = c
-        .session(ReceiverStream::new(rx))
+    let mut stream = common::Session::open(c).await;
+    let Rs::CreateGroup(g) = stream
+        .call(Rq::CreateGroup(pb::CreateGroupRequest {
+            scenario: Some(sc),
+            num_lanes: lanes,
+            autoreset: 0,
+        }))
         .await
-        .unwrap()
-        .into_inner();
-    let mut next = 0;
-    let mut call = async |kind: Rq| {
-        next += 1;
-        tx.send(pb::SessionRequest {
-            id: next,
-            kind: Some(kind),
-        })
-        .await
-        .unwrap();
-        let r = replies.message().await.unwrap().unwrap();
-        assert_eq!(r.id, next);
-        r.kind.unwrap()
-    };
-    let Rs::CreateGroup(g) = call(Rq::CreateGroup(pb::CreateGroupRequest {
-        scenario: Some(sc),
-        num_lanes: lanes,
-        autoreset: 0,
-    }))
-    .await
     else {
         panic!("no group");
     };
     count(counts, "Session/CreateGroup", tonic::Code::Ok);
     let id = g.group_id;
-    let reset = call(Rq::Reset(pb::ResetRequest {
-        group_id: id,
-        lanes: vec![],
-        seeds: (0..u64::from(lanes)).collect(),
-        want_info: false,
-    }))
-    .await;
+    let reset = stream
+        .call(Rq::Reset(pb::ResetRequest {
+            group_id: id,
+            lanes: vec![],
+            seeds: (0..u64::from(lanes)).collect(),
+            want_info: false,
+        }))
+        .await;
     assert!(matches!(reset, Rs::Reset(_)), "{reset:?}");
     count(counts, "Session/Reset", tonic::Code::Ok);
     for s in 0..STEPS {
-        let step = call(Rq::Step(pb::StepRequest {
-            group_id: id,
-            actions: actions(lanes, s),
-            want_info: false,
-            lanes: vec![],
-        }))
-        .await;
+        let step = stream
+            .call(Rq::Step(pb::StepRequest {
+                group_id: id,
+                actions: actions(lanes, s),
+                want_info: false,
+                lanes: vec![],
+            }))
+            .await;
         assert!(matches!(step, Rs::Step(_)), "{step:?}");
         count(counts, "Session/Step", tonic::Code::Ok);
     }
-    let pong = call(Rq::Ping(pb::Ping::default())).await;
+    let pong = stream.call(Rq::Ping(pb::Ping::default())).await;
     assert!(matches!(pong, Rs::Pong(_)), "{pong:?}");
     count(counts, "Session/Ping", tonic::Code::Ok);
     match kind {
         Round::Session => {
-            let closed = call(Rq::Close(pb::CloseRequest { group_id: id })).await;
+            let closed = stream
+                .call(Rq::Close(pb::CloseRequest { group_id: id }))
+                .await;
             assert!(matches!(closed, Rs::Close(_)), "{closed:?}");
             count(counts, "Session/Close", tonic::Code::Ok);
-            drop(tx);
             // The client ends its side; the server ends the stream with OK.
-            assert!(replies.message().await.unwrap().is_none());
+            stream.finish().await;
             count(counts, "Session", tonic::Code::Ok);
         }
         _ => {
             // Gone without a word: the server closes the group when it sees the stream go.
-            drop(tx);
-            drop(replies);
+            drop(stream);
         }
     }
 }

@@ -6,6 +6,12 @@ use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 
+use tonic::transport::Channel;
+use uavdc_proto::v1 as pb;
+use uavdc_proto::v1::env_client::EnvClient;
+use uavdc_proto::v1::session_request::Kind as Rq;
+use uavdc_proto::v1::session_response::Kind as Rs;
+
 /// The binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_env-server");
 
@@ -86,6 +92,51 @@ pub fn start_metered(args: &[&str], env: &[(&str, &str)]) -> Server {
         child,
         url: format!("http://{addr}"),
         metrics: Some(metrics),
+    }
+}
+
+/// A `Session` stream driven in lockstep, as the trainer's client drives it: [`Session::call`]
+/// sends one request with the next id and waits for the reply to it.
+pub struct Session {
+    tx: tokio::sync::mpsc::Sender<pb::SessionRequest>,
+    replies: tonic::Streaming<pb::SessionResponse>,
+    id: u64,
+}
+
+impl Session {
+    /// Opens a stream on `c`.
+    pub async fn open(c: &mut EnvClient<Channel>) -> Self {
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let replies = c
+            .session(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+            .unwrap()
+            .into_inner();
+        Self { tx, replies, id: 0 }
+    }
+
+    /// Sends `kind` and returns the reply, which must carry the request's id.
+    pub async fn call(&mut self, kind: Rq) -> Rs {
+        self.id += 1;
+        self.tx
+            .send(pb::SessionRequest {
+                id: self.id,
+                kind: Some(kind),
+            })
+            .await
+            .unwrap();
+        let r = self.replies.message().await.unwrap().unwrap();
+        assert_eq!(r.id, self.id);
+        r.kind.unwrap()
+    }
+
+    /// Ends the client's side and checks that the server then ends the stream with OK.
+    pub async fn finish(self) {
+        let Self {
+            tx, mut replies, ..
+        } = self;
+        drop(tx);
+        assert!(replies.message().await.unwrap().is_none());
     }
 }
 

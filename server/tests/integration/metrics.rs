@@ -309,44 +309,30 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         assert_eq!(m.scalar("uavdc_lane_steps_total"), 6.0);
 
         // A Session stream: its requests count as Session/<call>.
-        let (tx, rx) = mpsc::channel(4);
-        let mut replies = c
-            .session(ReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
-        let mut id = 0;
-        let mut call = async |kind: Rq| {
-            id += 1;
-            tx.send(pb::SessionRequest {
-                id,
-                kind: Some(kind),
-            })
-            .await
-            .unwrap();
-            let r = replies.message().await.unwrap().unwrap();
-            assert_eq!(r.id, id);
-            r.kind.unwrap()
-        };
-        let pong = call(Rq::Ping(pb::Ping {
-            payload: vec![1u8].into(),
-        }))
-        .await;
+        let mut session = common::Session::open(&mut c).await;
+        let pong = session
+            .call(Rq::Ping(pb::Ping {
+                payload: vec![1u8].into(),
+            }))
+            .await;
         assert!(matches!(pong, Rs::Pong(_)), "{pong:?}");
-        let Rs::CreateGroup(h) = call(Rq::CreateGroup(create(3))).await else {
+        let Rs::CreateGroup(h) = session.call(Rq::CreateGroup(create(3))).await else {
             panic!("no group");
         };
         assert!(matches!(
-            call(Rq::Reset(reset(h.group_id, 3))).await,
+            session.call(Rq::Reset(reset(h.group_id, 3))).await,
             Rs::Reset(_)
         ));
         for _ in 0..2 {
             assert!(matches!(
-                call(Rq::Step(step(h.group_id, 3, 15.0))).await,
+                session.call(Rq::Step(step(h.group_id, 3, 15.0))).await,
                 Rs::Step(_)
             ));
         }
-        let Rs::Error(e) = call(Rq::Step(step(h.group_id, 3, f32::INFINITY))).await else {
+        let Rs::Error(e) = session
+            .call(Rq::Step(step(h.group_id, 3, f32::INFINITY)))
+            .await
+        else {
             panic!("an infinite speed was accepted");
         };
         assert_eq!(e.code, tonic::Code::InvalidArgument as i32, "{e:?}");
@@ -372,8 +358,7 @@ fn every_call_is_counted_with_its_code_and_the_gauges_return_to_zero() {
         .await
         .unwrap();
         // The client ends the stream; the server closes the group created on it.
-        drop(tx);
-        assert!(replies.message().await.unwrap().is_none());
+        session.finish().await;
     });
 
     let m = scrape(server.metrics_url());

@@ -276,6 +276,18 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
         assert_eq!(j["state"], "done", "{j}");
         assert!(j["episodes"].as_u64().unwrap() > 0, "{j}");
     }
+    // The jobs restored from the shipped models (which carry metrics.csv, not metrics.jsonl) list
+    // the episodes their runs trained, as the runs' own folders do.
+    let (restored, trained) = (json(&fresh.join("e2")), json(&seq.join("e2")));
+    for (r, t) in restored
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(trained.as_array().unwrap())
+    {
+        assert_eq!(r["state"], "done", "{r}");
+        assert_eq!(r["episodes"], t["episodes"], "{r} against {t}");
+    }
     // With --no-wait a job another process holds (here this test, by its lock) is left to it:
     // the rest is trained, no tables are written, and --list-jobs shows the held job as training.
     let nowait = root.join("nowait");

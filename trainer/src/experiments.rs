@@ -187,7 +187,7 @@ pub struct JobStatus {
     /// `done`, `training` (a process holds the job's lock), `partial` (a checkpoint exists) or
     /// `pending`.
     pub state: &'static str,
-    /// Episodes trained so far (from the metrics).
+    /// Episodes trained so far (a finished job's from its `done.json`, else from the metrics).
     pub episodes: u64,
     /// The episode budget.
     pub budget: u64,
@@ -217,23 +217,21 @@ fn read_json(p: &Path) -> Option<serde_json::Value> {
 }
 
 /// Episodes the run in `dir` has trained (its metrics' lines).
-/// Episodes in a job's metrics: one line each in `metrics.jsonl`, or, in a job restored from a
-/// shipped model (which ships no `metrics.jsonl`), one row each under `metrics.csv`'s header.
 fn episodes_so_far(dir: &Path) -> u64 {
-    let lines = |name: &str| {
-        std::fs::read_to_string(dir.join(name))
-            .ok()
-            .map(|t| t.lines().filter(|l| !l.is_empty()).count() as u64)
-    };
-    lines("metrics.jsonl")
-        .or_else(|| lines("metrics.csv").map(|n| n.saturating_sub(1)))
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .map(|t| t.lines().count() as u64)
         .unwrap_or(0)
 }
 
 fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
     let dir = job_dir(root, job);
     let done = is_done(&dir);
-    let episodes = episodes_so_far(&dir);
+    // A finished job's done.json records its episodes, also for a job restored from a shipped
+    // model, which has no metrics.jsonl; a job in progress has its metrics so far.
+    let episodes = done
+        .then(|| read_json(&dir.join(DONE))?.get("episodes")?.as_u64())
+        .flatten()
+        .unwrap_or_else(|| episodes_so_far(&dir));
     let stop = read_json(&stop_path(&dir))
         .and_then(|v| v.get("detail").and_then(|d| d.as_str()).map(str::to_owned));
     JobStatus {

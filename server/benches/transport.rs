@@ -27,8 +27,6 @@ use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use rcgen::{BasicConstraints, CertificateParams, IsCa, Issuer, KeyPair};
-use tokio::sync::mpsc;
-use tokio_stream::wrappers::ReceiverStream;
 use tonic::metadata::MetadataValue;
 use tonic::service::Interceptor;
 use tonic::service::interceptor::InterceptedService;
@@ -151,9 +149,7 @@ fn step(group: u64, lanes: u32, i: usize) -> pb::StepRequest {
 
 /// A `Session` stream with one group of `lanes` lanes, reset, ready to step.
 struct Stream {
-    tx: mpsc::Sender<pb::SessionRequest>,
-    replies: tonic::Streaming<pb::SessionResponse>,
-    id: u64,
+    session: common::Session,
     group: u64,
     lanes: u32,
     steps: usize,
@@ -161,25 +157,11 @@ struct Stream {
 
 impl Stream {
     async fn open(c: &mut Client, lanes: u32) -> Self {
-        let (tx, rx) = mpsc::channel(2);
-        let replies = c
-            .session(ReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
-        let mut s = Self {
-            tx,
-            replies,
-            id: 0,
-            group: 0,
-            lanes,
-            steps: 0,
-        };
-        let Rs::CreateGroup(g) = s.call(Rq::CreateGroup(create(lanes))).await else {
+        let mut session = common::Session::open(c).await;
+        let Rs::CreateGroup(g) = session.call(Rq::CreateGroup(create(lanes))).await else {
             panic!("no group");
         };
-        s.group = g.group_id;
-        let reset = s
+        let reset = session
             .call(Rq::Reset(pb::ResetRequest {
                 group_id: g.group_id,
                 lanes: vec![],
@@ -188,19 +170,12 @@ impl Stream {
             }))
             .await;
         assert!(matches!(reset, Rs::Reset(_)), "{reset:?}");
-        s
-    }
-
-    async fn call(&mut self, kind: Rq) -> Rs {
-        self.id += 1;
-        self.tx
-            .send(pb::SessionRequest {
-                id: self.id,
-                kind: Some(kind),
-            })
-            .await
-            .unwrap();
-        self.replies.message().await.unwrap().unwrap().kind.unwrap()
+        Self {
+            session,
+            group: g.group_id,
+            lanes,
+            steps: 0,
+        }
     }
 
     /// The round-trip time of one step.
@@ -208,7 +183,7 @@ impl Stream {
         self.steps += 1;
         let req = step(self.group, self.lanes, self.steps);
         let t = Instant::now();
-        let r = self.call(Rq::Step(req)).await;
+        let r = self.session.call(Rq::Step(req)).await;
         let dt = t.elapsed();
         assert!(matches!(r, Rs::Step(_)), "{r:?}");
         dt

@@ -6,7 +6,7 @@ use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 
-use tonic::transport::Channel;
+use tonic::codegen::{Body, Bytes, StdError};
 use uavdc_proto::v1 as pb;
 use uavdc_proto::v1::env_client::EnvClient;
 use uavdc_proto::v1::session_request::Kind as Rq;
@@ -104,8 +104,15 @@ pub struct Session {
 }
 
 impl Session {
-    /// Opens a stream on `c`.
-    pub async fn open(c: &mut EnvClient<Channel>) -> Self {
+    /// Opens a stream on `c`: a plain channel (the tests) or one with an interceptor (the
+    /// transport bench's token).
+    pub async fn open<T>(c: &mut EnvClient<T>) -> Self
+    where
+        T: tonic::client::GrpcService<tonic::body::Body>,
+        T::Error: Into<StdError>,
+        T::ResponseBody: Body<Data = Bytes> + Send + 'static,
+        <T::ResponseBody as Body>::Error: Into<StdError> + Send,
+    {
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         let replies = c
             .session(tokio_stream::wrappers::ReceiverStream::new(rx))

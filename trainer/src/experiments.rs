@@ -193,6 +193,9 @@ pub struct JobStatus {
     pub budget: u64,
     /// How a finished run stopped (its `stop.json` detail).
     pub stop: Option<String>,
+    /// With `--models`: the shipped model that a run restores this job from instead of training
+    /// it (state `shipped`): the job's own, or the same run's under another name.
+    pub shipped: Option<PathBuf>,
 }
 
 fn job_dir(root: &Path, job: &Job) -> PathBuf {
@@ -223,8 +226,41 @@ fn episodes_so_far(dir: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
+/// Whether the run folder `dir` holds a run, finished or not (then nothing is restored into it).
+fn holds_run(dir: &Path) -> bool {
+    checkpoint_path(dir).exists() || dir.join("metrics.jsonl").exists() || is_done(dir)
+}
+
+/// Where `job` stands under `root`; with `models` (`--models`), a job whose folder holds no run
+/// and that a run would restore from a shipped model ([`would_restore`]) is `shipped`.
+fn status(
+    root: &Path,
+    index: usize,
+    job: &Job,
+    models: Option<(&Path, &TrainConfig)>,
+) -> JobStatus {
     let dir = job_dir(root, job);
+    let shipped = models
+        .filter(|_| !holds_run(&dir) && !held_elsewhere(&dir.join(LOCK)))
+        .and_then(|(m, cfg)| would_restore(m, root, job, cfg));
+    if let Some((model, stop)) = shipped {
+        return JobStatus {
+            index,
+            name: job.name.clone(),
+            state: "shipped",
+            dir,
+            episodes: stop
+                .get("episode")
+                .and_then(serde_json::Value::as_u64)
+                .unwrap_or(0),
+            budget: job.cfg.episodes,
+            stop: stop
+                .get("detail")
+                .and_then(|d| d.as_str())
+                .map(str::to_owned),
+            shipped: Some(model),
+        };
+    }
     let done = is_done(&dir);
     // A finished job's done.json records its episodes, also for a job restored from a shipped
     // model, which has no metrics.jsonl; a job in progress has its metrics so far.
@@ -250,6 +286,7 @@ fn status(root: &Path, index: usize, job: &Job) -> JobStatus {
         episodes,
         budget: job.cfg.episodes,
         stop,
+        shipped: None,
     }
 }
 
@@ -480,11 +517,49 @@ fn same_run_shipped(models: &Path, root: &Path, cfg: &TrainConfig) -> Option<(Pa
         .collect();
     dirs.sort();
     dirs.into_iter().find_map(|d| {
-        let shipped = TrainConfig::from_path(&d.join("config.toml")).ok()?;
-        let stop = read_json(&d.join("stop.json"))?;
-        let why = same_run(&d, &shipped, &stop, cfg).ok()?.ok()?;
-        Some((d, why))
+        let (_, _, same) = shipped_run(&d, cfg).ok()??;
+        Some((d, same.ok()?))
     })
+}
+
+/// The finished run's model in `model` (it has the [`RESTORE_NEEDS`]): its config, its
+/// `stop.json`, and whether it is the run `cfg` would train ([`same_run`]: `Ok(why)`, or `Err`
+/// naming the fields that differ); `None` when `model` is not such a model.
+#[allow(clippy::type_complexity)]
+fn shipped_run(
+    model: &Path,
+    cfg: &TrainConfig,
+) -> anyhow::Result<Option<(TrainConfig, serde_json::Value, Result<String, String>)>> {
+    if !RESTORE_NEEDS.iter().all(|f| model.join(f).is_file()) {
+        return Ok(None);
+    }
+    let shipped = TrainConfig::from_path(&model.join("config.toml"))?;
+    let stop = read_json(&model.join("stop.json"))
+        .with_context(|| format!("{} is not JSON", model.join("stop.json").display()))?;
+    let same = same_run(model, &shipped, &stop, cfg)?;
+    Ok(Some((shipped, stop, same)))
+}
+
+/// The shipped model in `models` that a run of `job` (its config `cfg`) with `--models` restores
+/// it from, as [`run_with`] chooses, without restoring anything: the job's own model when that is
+/// the job's run; when the job has no model of its own name, one of another name that is
+/// ([`same_run_shipped`]). Its folder and `stop.json`.
+fn would_restore(
+    models: &Path,
+    root: &Path,
+    job: &Job,
+    cfg: &TrainConfig,
+) -> Option<(PathBuf, serde_json::Value)> {
+    let own = models.join(&job.name);
+    match shipped_run(&own, cfg) {
+        Ok(Some((_, stop, Ok(_)))) => Some((own, stop)),
+        Ok(None) if !own.exists() => {
+            let (other, _) = same_run_shipped(models, root, cfg)?;
+            let stop = read_json(&other.join("stop.json"))?;
+            Some((other, stop))
+        }
+        _ => None,
+    }
 }
 
 /// Whether the shipped run in `model` (its config `shipped` and `stop.json` `stop`) is the run
@@ -524,15 +599,13 @@ const RESTORE_NEEDS: [&str; 4] = [
 /// differs and the run converged within `cfg`'s ([`converged_within`]; the restored config
 /// then carries `cfg`'s cap).
 fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Result<bool> {
-    let holds_run =
-        checkpoint_path(dir).exists() || dir.join("metrics.jsonl").exists() || is_done(dir);
-    if holds_run || !RESTORE_NEEDS.iter().all(|f| model.join(f).exists()) {
+    if holds_run(dir) {
         return Ok(false);
     }
-    let mut shipped = TrainConfig::from_path(&model.join("config.toml"))?;
-    let stop = read_json(&model.join("stop.json"))
-        .with_context(|| format!("{} is not JSON", model.join("stop.json").display()))?;
-    if let Err(fields) = same_run(model, &shipped, &stop, cfg)? {
+    let Some((mut shipped, stop, same)) = shipped_run(model, cfg)? else {
+        return Ok(false);
+    };
+    if let Err(fields) = same {
         println!(
             "{} was trained with another config (differs in {fields}): training the job instead",
             model.display(),
@@ -1010,13 +1083,23 @@ fn distinct(jobs: &[Job]) -> Vec<&Job> {
 }
 
 /// Experiment `id`'s jobs and where each stands, for `--list-jobs`.
-pub fn list_jobs(id: &str, preset: Preset, out: &Path) -> anyhow::Result<Vec<JobStatus>> {
+/// With `opts.models`, a job that a run would restore from a shipped model is `shipped` (the
+/// run's thread count and precision, which decide that, are `opts`'); nothing is written.
+pub fn list_jobs(
+    id: &str,
+    preset: Preset,
+    out: &Path,
+    opts: &Options,
+) -> anyhow::Result<Vec<JobStatus>> {
     let plan = plan(id, preset)?;
     let root = jobs_root(out, preset);
     Ok(distinct(&plan.jobs)
         .into_iter()
         .enumerate()
-        .map(|(i, j)| status(&root, i, j))
+        .map(|(i, j)| {
+            let cfg = job_config(j, opts);
+            status(&root, i, j, opts.models.as_deref().map(|m| (m, &cfg)))
+        })
         .collect())
 }
 
@@ -1673,8 +1756,30 @@ mod tests {
         assert_eq!(other.join().unwrap(), None);
         drop(held);
 
+        // --list-jobs --models says so without restoring; a job whose own model is another
+        // run is not restored from one of another name (as the run does).
+        let grid = |name: &str| Job {
+            name: name.to_owned(),
+            x: 0.0,
+            label: String::new(),
+            cfg: job.clone(),
+        };
+        let listed = status(&jobs, 0, &grid("k25-grid"), Some((&models, &job)));
+        assert_eq!(
+            (listed.state, listed.episodes, listed.shipped),
+            ("shipped", 2319, Some(models.join("k25")))
+        );
+        assert_eq!(listed.stop.as_deref(), Some("converged"));
+        assert!(!jobs.join("k25-grid").exists());
+        assert_eq!(would_restore(&models, &jobs, &grid("c-gamma"), &job), None);
+        assert_eq!(status(&jobs, 0, &grid("k25-grid"), None).state, "pending");
+
         let dir = jobs.join("k25-grid");
         assert!(restore_shipped(&found.0, &dir, &job).unwrap());
+        assert_eq!(
+            status(&jobs, 0, &grid("k25-grid"), Some((&models, &job))).state,
+            "done"
+        );
         let restored = TrainConfig::from_path(&dir.join("config.toml")).unwrap();
         assert_eq!(run_difference(&restored, &job).unwrap(), None);
         assert_eq!(restored.run_dir, dir);

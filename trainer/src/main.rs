@@ -70,11 +70,12 @@ struct ExperimentArgs {
     /// Environment server URL (repeatable); none: an embedded server.
     #[arg(long = "env")]
     envs: Vec<String>,
-    /// List the experiment's jobs (one training run each) with their index and state, and stop.
+    /// List the experiment's jobs (one training run each) with their index and state, and stop;
+    /// with --models, a job that a run restores from a shipped model is `shipped`.
     #[arg(long, conflicts_with = "job")]
     list_jobs: bool,
     /// With --list-jobs: print the jobs as a JSON array (index, name, dir, state, episodes,
-    /// budget, stop) for scripts, instead of the table.
+    /// budget, stop, shipped) for scripts, instead of the table.
     #[arg(long, requires = "list_jobs")]
     json: bool,
     /// Run only the job with this index (see --list-jobs): one process per job on a cluster,
@@ -465,8 +466,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let out = a
                 .out
                 .unwrap_or_else(|| PathBuf::from(format!("results/{id}-{preset}")));
+            let opts = experiments::Options {
+                job: a.job,
+                tables_only: a.tables_only,
+                models: a.models.clone(),
+                threads: a.threads,
+                precision: a.precision,
+                no_wait: a.no_wait,
+            };
             if a.list_jobs {
-                let jobs = experiments::list_jobs(&id, a.preset, &out)?;
+                let jobs = experiments::list_jobs(&id, a.preset, &out, &opts)?;
                 if a.json {
                     println!("{}", serde_json::to_string_pretty(&jobs)?);
                     return Ok(ExitCode::SUCCESS);
@@ -482,18 +491,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         j.budget,
                         j.stop.unwrap_or_default()
                     );
+                    if let Some(m) = j.shipped {
+                        println!("     a run restores it from {}", m.display());
+                    }
                 }
                 return Ok(ExitCode::SUCCESS);
             }
             let started = std::time::Instant::now();
-            let opts = experiments::Options {
-                job: a.job,
-                tables_only: a.tables_only,
-                models: a.models.clone(),
-                threads: a.threads,
-                precision: a.precision,
-                no_wait: a.no_wait,
-            };
             if let Some(Err(e)) = a.precision.map(Precision::check_supported) {
                 eprintln!("trainer: --precision: {e}");
                 return Ok(ExitCode::from(USAGE));

@@ -208,6 +208,40 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     // A fresh clone has the shipped models but no results: the experiment restores its runs from
     // them instead of training again, and its tables are the same.
     let fresh = root.join("fresh");
+    // Before that, --list-jobs with --models shows them as shipped, with the episodes their runs
+    // trained and the model each is restored from, and writes nothing; without it, as pending.
+    let list = |c: &mut std::process::Command| -> serde_json::Value {
+        serde_json::from_slice(&c.output().unwrap().stdout).unwrap()
+    };
+    let listing = ["--list-jobs", "--json"];
+    let trained = list(&mut e2(&seq.join("e2"), &listing));
+    let shipped = list(e2(&fresh.join("e2"), &listing).arg("--models").arg(&models));
+    for ((j, t), name) in shipped
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(trained.as_array().unwrap())
+        .zip(["k4", "k6"])
+    {
+        assert_eq!(j["state"], "shipped", "{j}");
+        assert_eq!(j["shipped"], models.join(name).to_str().unwrap(), "{j}");
+        assert_eq!(j["episodes"], t["episodes"], "{j} against {t}");
+        assert_eq!(j["stop"], t["stop"], "{j} against {t}");
+    }
+    assert!(
+        !fresh.exists(),
+        "--list-jobs wrote into {}",
+        fresh.display()
+    );
+    let plain = list(&mut e2(&fresh.join("e2"), &listing));
+    assert!(
+        plain
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|j| j["state"] == "pending" && j["shipped"].is_null()),
+        "{plain}"
+    );
     let again = e2(&fresh.join("e2"), &["--models"])
         .arg(&models)
         .output()

@@ -240,53 +240,46 @@ fn status(
     models: Option<(&Path, &TrainConfig)>,
 ) -> JobStatus {
     let dir = job_dir(root, job);
-    let shipped = models
-        .filter(|_| !holds_run(&dir) && !held_elsewhere(&dir.join(LOCK)))
-        .and_then(|(m, cfg)| would_restore(m, root, job, cfg));
-    if let Some((model, stop)) = shipped {
-        return JobStatus {
-            index,
-            name: job.name.clone(),
-            state: "shipped",
-            dir,
-            episodes: stop
-                .get("episode")
+    let done = is_done(&dir);
+    let state = if done {
+        "done"
+    } else if held_elsewhere(&dir.join(LOCK)) {
+        "training"
+    } else if checkpoint_path(&dir).exists() {
+        "partial"
+    } else {
+        "pending"
+    };
+    let (shipped, shipped_stop) = models
+        .filter(|_| state == "pending" && !holds_run(&dir))
+        .and_then(|(m, cfg)| would_restore(m, root, job, cfg))
+        .unzip();
+    // A finished job's done.json records its episodes, also for a job restored from a shipped
+    // model, which has no metrics.jsonl; a job in progress has its metrics so far; a shipped
+    // one, its model's.
+    let (episodes, stop) = match shipped_stop {
+        Some(stop) => (
+            stop.get("episode")
                 .and_then(serde_json::Value::as_u64)
                 .unwrap_or(0),
-            budget: job.cfg.episodes,
-            stop: stop
-                .get("detail")
-                .and_then(|d| d.as_str())
-                .map(str::to_owned),
-            shipped: Some(model),
-        };
-    }
-    let done = is_done(&dir);
-    // A finished job's done.json records its episodes, also for a job restored from a shipped
-    // model, which has no metrics.jsonl; a job in progress has its metrics so far.
-    let episodes = done
-        .then(|| read_json(&dir.join(DONE))?.get("episodes")?.as_u64())
-        .flatten()
-        .unwrap_or_else(|| episodes_so_far(&dir));
-    let stop = read_json(&stop_path(&dir))
-        .and_then(|v| v.get("detail").and_then(|d| d.as_str()).map(str::to_owned));
+            Some(stop),
+        ),
+        None => (
+            done.then(|| read_json(&dir.join(DONE))?.get("episodes")?.as_u64())
+                .flatten()
+                .unwrap_or_else(|| episodes_so_far(&dir)),
+            read_json(&stop_path(&dir)),
+        ),
+    };
     JobStatus {
         index,
         name: job.name.clone(),
-        state: if done {
-            "done"
-        } else if held_elsewhere(&dir.join(LOCK)) {
-            "training"
-        } else if checkpoint_path(&dir).exists() {
-            "partial"
-        } else {
-            "pending"
-        },
+        state: if shipped.is_some() { "shipped" } else { state },
         dir,
         episodes,
         budget: job.cfg.episodes,
-        stop,
-        shipped: None,
+        stop: stop.and_then(|v| v.get("detail")?.as_str().map(str::to_owned)),
+        shipped,
     }
 }
 

@@ -11,7 +11,8 @@
 //! - [`Greedy`]: towards the nearest unserved node at every step (knows the node positions).
 //! - [`Oracle`]: the yardstick; knows the map, the nodes and the mean channel (|h̃|² = 1), plans
 //!   a covering tour over candidate points (generalised TSP with dynamic programming for the
-//!   points, 2-opt and or-opt for the order, nodes covered on the way dropped) and flies it.
+//!   points, 2-opt and or-opt for the order, a node a move stopped covering put back by cheapest
+//!   insertion, nodes covered on the way dropped) and flies it.
 //!
 //! With a fleet every planner shares the work out between the UAVs, and with one UAV each flies
 //! exactly as above:
@@ -155,6 +156,11 @@ impl Scene {
         Ok(Self { world, layout })
     }
 }
+
+/// The planners' revision: raised whenever a change alters what any planner flies, so that a
+/// stored evaluation of a planner (the experiments keep one per scenario) is not reused across
+/// it. 2: the Oracle puts back every node a reordering of its tour stopped covering.
+pub const REVISION: u32 = 2;
 
 /// The planners by name, in the order the tables show them.
 pub const NAMES: [&str; 5] = ["scan", "aco", "rrt", "greedy", "oracle"];

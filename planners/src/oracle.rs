@@ -15,6 +15,8 @@ use crate::{BaselineConfig, Planner, Scene};
 /// - dynamic programming over the order for the points (the best point of every node's region
 ///   given its neighbours),
 /// - local search over the order with the points fixed (2-opt, or-opt moves of 1–3 nodes),
+///   then every node a move stopped covering (it was dropped, below, and the moved leg no longer
+///   passes over it) put back at its cheapest point and position,
 /// - dropping every node that the tour's step endpoints already cover on the way (flown as
 ///   planned: straight legs at v_max, landing on each point).
 ///
@@ -166,8 +168,8 @@ impl Oracle {
         out
     }
 
-    /// Whether flying `plan` from `start` covers every node of `todo`.
-    fn covers_all(&self, start: P2, plan: &[(usize, P2)], todo: &[usize]) -> bool {
+    /// The nodes of `todo` that flying `plan` from `start` leaves uncovered, in `todo`'s order.
+    fn uncovered(&self, start: P2, plan: &[(usize, P2)], todo: &[usize]) -> Vec<usize> {
         let pts: Vec<P2> = plan.iter().map(|e| e.1).collect();
         let mut seen = vec![false; self.geo.nodes.len()];
         for e in self.endpoints(start, &pts) {
@@ -176,7 +178,48 @@ impl Oracle {
         // A node no grid point covers (out of reach with the margin) cannot be planned for: it is
         // left to the end of the flight, and must not stop the plan of the others.
         todo.iter()
-            .all(|&k| seen[k] || self.candidates[k].is_empty())
+            .copied()
+            .filter(|&k| !seen[k] && !self.candidates[k].is_empty())
+            .collect()
+    }
+
+    /// Whether flying `plan` from `start` covers every node of `todo`.
+    fn covers_all(&self, start: P2, plan: &[(usize, P2)], todo: &[usize]) -> bool {
+        self.uncovered(start, plan, todo).is_empty()
+    }
+
+    /// Puts back into `plan` every node of `todo` it no longer covers, one at a time, each at the
+    /// candidate point and tour position that add the fewest steps (cheapest insertion).
+    ///
+    /// A reordering that shortens the tour can move the leg that passed over a dropped node; the
+    /// move is kept and the node landed on instead. A node put back is landed on, so it stays
+    /// covered whatever is inserted later: at most one insertion per node.
+    fn repair(&self, start: P2, plan: &mut Vec<(usize, P2)>, todo: &[usize]) {
+        for _ in 0..todo.len() {
+            let Some(&k) = self.uncovered(start, plan, todo).first() else {
+                return;
+            };
+            let mut best = (f64::INFINITY, 0, self.geo.nodes[k]);
+            for &c in &self.candidates[k] {
+                let p = self.point(c);
+                for at in 0..=plan.len() {
+                    let a = if at == 0 { start } else { plan[at - 1].1 };
+                    // The steps the detour a → p → b adds (a first point where the UAV is: one
+                    // step of waiting).
+                    let mut add = self.leg(a, p);
+                    if at == 0 && dist(start, p) <= 1e-9 {
+                        add += 1.0;
+                    }
+                    if let Some(&(_, b)) = plan.get(at) {
+                        add += self.leg(p, b) - self.leg(a, b);
+                    }
+                    if add < best.0 {
+                        best = (add, at, p);
+                    }
+                }
+            }
+            plan.insert(best.1, (k, best.2));
+        }
     }
 
     /// The best candidate point of every node for a fixed order (dynamic programming).
@@ -313,7 +356,10 @@ impl Oracle {
             .collect();
         let mut best = self.tour_cost(start, &plan.iter().map(|e| e.1).collect::<Vec<_>>());
         for _ in 0..self.rounds.max(1) {
+            // Every round starts from a covering plan of cost `best`.
+            let before = plan.clone();
             self.improve_order(start, &mut plan);
+            self.repair(start, &mut plan, todo);
             // Drop the nodes the tour covers on its way anyway, the costliest detour first.
             let mut i = plan.len();
             while i > 0 {
@@ -332,9 +378,10 @@ impl Oracle {
                 next = plan.clone();
             }
             let c = self.tour_cost(start, &next.iter().map(|e| e.1).collect::<Vec<_>>());
-            // A round that no longer shortens the tour ends the search.
+            // A round that no longer shortens the tour ends the search (one whose repairs made it
+            // longer leaves the round's start).
             if c + 1e-9 >= best {
-                plan = next;
+                plan = if c > best + 1e-9 { before } else { next };
                 break;
             }
             best = best.min(c);
@@ -384,5 +431,80 @@ impl Planner for Oracle {
             }
             self.geo.action(&moves)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use uavdc_sim::{Env, ScenarioConfig};
+
+    use super::*;
+
+    /// The default city with K = 25 at `altitude`.
+    fn config(altitude: f64) -> ScenarioConfig {
+        ScenarioConfig {
+            num_nodes: Some(25),
+            altitude,
+            ..ScenarioConfig::default()
+        }
+    }
+
+    /// From 25 starts over the area, over every node and over every other one, the plan covers
+    /// each node it is given: at 50 m (narrow coverage regions, where a reordered leg easily
+    /// stops passing over a dropped node) and at the default 95 m.
+    #[test]
+    fn every_plan_covers_the_nodes_it_is_given() {
+        for altitude in [50.0, 95.0] {
+            let scene = Scene::from_config(config(altitude)).unwrap();
+            let oracle = Oracle::new(&scene, &BaselineConfig::default());
+            let all: Vec<usize> = (0..scene.world.num_nodes()).collect();
+            let half: Vec<usize> = all.iter().copied().step_by(2).collect();
+            for i in 0..5 {
+                for j in 0..5 {
+                    let start = [100.0 + 200.0 * i as f64, 100.0 + 200.0 * j as f64];
+                    for todo in [&all, &half] {
+                        let plan = oracle.plan(start, todo);
+                        assert!(
+                            plan.len() <= todo.len(),
+                            "{} points for {} nodes",
+                            plan.len(),
+                            todo.len()
+                        );
+                        assert_eq!(
+                            oracle.uncovered(start, &plan, todo),
+                            Vec::<usize>::new(),
+                            "at {altitude} m from {start:?} over {} nodes",
+                            todo.len()
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The two evaluation missions at 50 m in which the Oracle once served no node, flying back
+    /// and forth between two plans that each left a node uncovered: it now completes both.
+    #[test]
+    fn the_oracle_completes_the_missions_it_once_lost_at_50_m() {
+        let cfg = config(50.0);
+        let scene = Scene::from_config(cfg.clone()).unwrap();
+        let mut oracle = Oracle::new(&scene, &BaselineConfig::default());
+        let mut env = Env::new(cfg).unwrap();
+        for seed in [1_000_010, 1_000_018] {
+            let mut obs = env.reset(seed);
+            oracle.start_episode(0, &obs);
+            let mut steps = 0;
+            let out = loop {
+                let action = oracle.actions(&[0], &obs).remove(0);
+                let out = env.step(&action).unwrap();
+                steps += 1;
+                obs = env.obs();
+                if out.terminated || out.truncated {
+                    break out;
+                }
+            };
+            assert!(out.terminated, "seed {seed}: truncated after {steps} steps");
+            assert!(steps < 100, "seed {seed}: {steps} steps");
+        }
     }
 }

@@ -704,7 +704,14 @@ fn eval_baseline(
     cfg: &TrainConfig,
     policy: &str,
 ) -> anyhow::Result<EvalReport> {
-    let k = key(&(cfg.env_scenario(), &cfg.eval, policy, &cfg.baselines))?;
+    // The planners' revision too: a stored report of an older planner is evaluated again.
+    let k = key(&(
+        cfg.env_scenario(),
+        &cfg.eval,
+        policy,
+        &cfg.baselines,
+        uavdc_planners::REVISION,
+    ))?;
     let path = root.join(format!("eval-{policy}-{k}.json"));
     if path.exists() {
         return Ok(serde_json::from_str(&std::fs::read_to_string(&path)?)?);

@@ -1112,7 +1112,8 @@ pub struct Options {
     /// Train nothing: write the tables and figures of the jobs done so far (after restoring the
     /// shipped models), naming the jobs still to run.
     pub tables_only: bool,
-    /// Copy every finished run's model files into `<models>/<job name>/`.
+    /// Copy every finished run's model files into `<models>/<job name>/`, and restore every job
+    /// of the experiment (not only `job`) that a model there holds instead of training it.
     pub models: Option<PathBuf>,
     /// Threads of the training runs (None: the preset's).
     pub threads: Option<i32>,
@@ -1165,8 +1166,10 @@ pub fn run_with(
         })?],
         None => jobs.clone(),
     };
+    // Every shipped job is restored, also with --job: the jobs still to run are then the ones
+    // nobody has trained, and the process that finishes the last of them writes the tables.
     if let Some(m) = &opts.models {
-        for job in &chosen {
+        for job in &jobs {
             let cfg = job_config(job, opts);
             let model = m.join(&job.name);
             let dir = job_dir(&root, job);
@@ -1201,7 +1204,7 @@ pub fn run_with(
         .map(|j| &j.cfg)
         .collect();
     println!(
-        "{}, preset {}: {} of {} training runs to do{}\nexpected: at most {:.0} s of TD3 updates (every episode at N_max steps, update cost measured now), plus environment steps and evaluations",
+        "{}, preset {}: {} of {} training runs to do{}",
         plan.title,
         preset.name(),
         todo.len(),
@@ -1211,8 +1214,15 @@ pub fn run_with(
         } else {
             ""
         },
-        expected_seconds(&todo)
     );
+    // (Not with nothing to train: measuring the update cost takes a moment, and an empty sum of
+    // f64 is -0.)
+    if !todo.is_empty() {
+        println!(
+            "expected: at most {:.0} s of TD3 updates (every episode at N_max steps, update cost measured now), plus environment steps and evaluations",
+            expected_seconds(&todo)
+        );
+    }
     let envs = Envs::start(envs_urls)?;
     // Running the whole experiment, a job another process is working on is left for the end, so
     // that processes started alike share the jobs out between them (the campaign's lanes); each
@@ -1442,13 +1452,50 @@ fn tabulate(
         )?,
         Show::Ablation => plot::curves(&curves()?, &plan.title, &fig)?,
         Show::Grid => {
-            let series: Vec<(String, Vec<(f64, f64)>)> = rows
-                .iter()
-                .map(|r| (r.policy.clone(), vec![(r.x, r.eval.completion_time.mean)]))
-                .collect();
+            // Completion time against the replay size, a line per γ and one per width (a cell's
+            // label is "gamma=0.8 buffer=50000"); a line whose runs are all another's (the
+            // default γ is the default width) is drawn once, named for both.
+            struct Line<'a> {
+                name: &'a str,
+                runs: Vec<&'a str>,
+                pts: Vec<(f64, f64)>,
+            }
+            let mut lines: Vec<Line> = Vec::new();
+            for r in &rows {
+                let Some(job) = plan.jobs.iter().find(|j| j.label == r.policy) else {
+                    continue;
+                };
+                let name = r.policy.split(" buffer=").next().unwrap_or(&r.policy);
+                let p = (
+                    job.cfg.td3.replay_capacity as f64,
+                    r.eval.completion_time.mean,
+                );
+                match lines.iter_mut().find(|l| l.name == name) {
+                    Some(l) => {
+                        l.runs.push(&job.name);
+                        l.pts.push(p);
+                    }
+                    None => lines.push(Line {
+                        name,
+                        runs: vec![&job.name],
+                        pts: vec![p],
+                    }),
+                }
+            }
+            let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+            let mut seen: Vec<Vec<&str>> = Vec::new();
+            for l in lines {
+                match seen.iter().position(|r| *r == l.runs) {
+                    Some(i) => series[i].0 = format!("{} = {}", series[i].0, l.name),
+                    None => {
+                        seen.push(l.runs);
+                        series.push((l.name.to_owned(), l.pts));
+                    }
+                }
+            }
             plot::sweep(
                 &series,
-                "cell",
+                "replay size",
                 "completion time [s]",
                 "E7: completion time per cell",
                 &fig,

@@ -265,6 +265,25 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
         tables(&fresh.join("e2/table.md")),
         tables(&seq.join("e2/table.md"))
     );
+    // With --job too, --models restores every shipped job, not only the chosen one: nothing is
+    // left to run, and the tables are written.
+    let one = root.join("fresh-job");
+    let o = e2(&one.join("e2"), &["--job", "1", "--models"])
+        .arg(&models)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(said.contains("0 of 1 training runs to do"), "{said}");
+    assert!(!said.contains("still to run"), "{said}");
+    assert_eq!(
+        tables(&one.join("e2/table.md")),
+        tables(&seq.join("e2/table.md"))
+    );
     // Two processes of the whole experiment started at once (the campaign's lanes): none is
     // trained twice, and the tables are the sequential run's. (Which process trains which job
     // depends on how fast each starts; that a process skips a held job is pinned below.)

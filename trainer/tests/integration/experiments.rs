@@ -242,16 +242,19 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
             .all(|j| j["state"] == "pending" && j["shipped"].is_null()),
         "{plain}"
     );
-    let again = e2(&fresh.join("e2"), &["--models"])
-        .arg(&models)
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&again.stdout);
-    assert!(
-        again.status.success(),
-        "{said}{}",
-        String::from_utf8_lossy(&again.stderr)
-    );
+    // A run with `--models` that must succeed: what it printed.
+    let with_models = |out: &std::path::Path, extra: &[&str]| -> String {
+        let o = e2(out, extra)
+            .arg("--models")
+            .arg(&models)
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&o.stdout).into_owned();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{said}{err}");
+        said
+    };
+    let said = with_models(&fresh.join("e2"), &[]);
     assert!(said.contains("0 of 2 training runs to do"), "{said}");
     assert!(said.contains("restored from the shipped model"), "{said}");
     let restored = fresh.join("jobs/quick/k4");
@@ -268,16 +271,7 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     // With --job too, --models restores every shipped job, not only the chosen one: nothing is
     // left to run, and the tables are written.
     let one = root.join("fresh-job");
-    let o = e2(&one.join("e2"), &["--job", "1", "--models"])
-        .arg(&models)
-        .output()
-        .unwrap();
-    let said = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{said}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let said = with_models(&one.join("e2"), &["--job", "1"]);
     assert!(said.contains("0 of 1 training runs to do"), "{said}");
     assert!(!said.contains("still to run"), "{said}");
     assert_eq!(

@@ -762,7 +762,8 @@ enum Show {
     Curves,
     /// Learning curves and the table of every arm (E4).
     Ablation,
-    /// The table of every cell and a figure of completion time per cell (E7).
+    /// The table of every cell and a figure of each cell's completion time against the replay
+    /// size, a line per γ and per width (E7).
     Grid,
     /// The trajectory of the one run, 2D and 3D (E8).
     Trajectory,

@@ -1216,8 +1216,8 @@ pub fn run_with(
             ""
         },
     );
-    // (Not with nothing to train: measuring the update cost takes a moment, and an empty sum of
-    // f64 is -0.)
+    // Not with nothing to train: there is nothing to estimate (and an empty f64 sum prints as
+    // "-0").
     if !todo.is_empty() {
         println!(
             "expected: at most {:.0} s of TD3 updates (every episode at N_max steps, update cost measured now), plus environment steps and evaluations",

@@ -21,6 +21,8 @@
 #              lanes of one thread made 1.6 times the updates per second of one run on two
 #              threads (trainer bench, docs/RESULTS.md).
 #   PRESET     paper (the default) or quick (minutes: checks the machinery; nothing is shipped)
+#   SEEDS      trainer seeds per job (default: the preset's, paper 5 and quick 1); seed s > 0 of a
+#              job is <job>-s<s>
 set -euo pipefail
 cd "$(dirname "$0")/.."
 trainer=${TRAINER:-target/release/trainer}
@@ -28,6 +30,14 @@ threads=${THREADS:-1}
 precision=${PRECISION:-f32}
 lanes=${LANES:-1}
 preset=${PRESET:-paper}
+seeds=()
+if [[ -n ${SEEDS:-} ]]; then
+  if ! [[ $SEEDS =~ ^[1-9][0-9]*$ ]]; then
+    echo "campaign: SEEDS must be a positive integer, not '$SEEDS'" >&2
+    exit 2
+  fi
+  seeds=(--seeds "$SEEDS")
+fi
 if ! [[ $lanes =~ ^[1-9][0-9]*$ ]]; then
   echo "campaign: LANES must be a positive integer, not '$lanes'" >&2
   exit 2
@@ -45,7 +55,7 @@ if [[ $# -eq 0 ]]; then
 fi
 args_of() {
   args=(experiment "$1" --preset "$preset" --out "results/$1-$preset" "${ship[@]}"
-    --threads "$threads" --precision "$precision")
+    --threads "$threads" --precision "$precision" "${seeds[@]}")
 }
 if ((lanes == 1)); then
   for e in "$@"; do

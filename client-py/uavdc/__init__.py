@@ -7,6 +7,8 @@
   ``gymnasium.make_vec("uavdc/Uavdc-v0", num_envs=N, address=...)`` once ``uavdc`` is imported.
 - :func:`evaluate`, :func:`rollout`, :func:`plot_map`, :class:`GreedyNearestPolicy`,
   :class:`RandomPolicy`: notebook helpers.
+- :data:`MISSION_SETS` / :func:`mission_set`: the named sets of missions (``paper``,
+  ``validation``, ``test``) that ``evaluate(..., mission_set=...)`` and ``trainer eval --set`` fly.
 - :func:`load_policy` / :class:`TD3Policy`: a trained TD3-TDCTM policy from the trainer's policy
   file (``models/<name>/``), numpy only.
 - :class:`LocalServer`: start an ``env-server`` binary as a child process.
@@ -40,6 +42,7 @@ from .errors import (
     UnavailableError,
 )
 from .helpers import GreedyNearestPolicy, RandomPolicy, evaluate, plot_map, rollout
+from .missions import MISSION_SETS, MissionSet, mission_set
 from .policy import TD3Policy, load_policy
 from .server import LocalServer, find_server_binary
 from .vector import UavdcVectorEnv
@@ -60,6 +63,8 @@ __all__ = [
     "Group",
     "GroupSpec",
     "InvalidArgumentError",
+    "MISSION_SETS",
+    "MissionSet",
     "LocalServer",
     "NotFoundError",
     "RandomPolicy",
@@ -72,6 +77,7 @@ __all__ = [
     "UnavailableError",
     "evaluate",
     "find_server_binary",
+    "mission_set",
     "load_policy",
     "to_env_action",
     "next_episode_seed",

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .client import Description, Group, GroupSpec, next_episode_seed
+from .missions import mission_set as _mission_set
 from .vector import UavdcVectorEnv
 
 __all__ = ["GreedyNearestPolicy", "RandomPolicy", "rollout", "evaluate", "plot_map"]
@@ -154,54 +155,101 @@ def rollout(env, policy: Policy, seed: int | None = None) -> dict[str, Any]:
 
 
 def evaluate(
-    env_or_group, policy: Policy, episodes: int = 10, seed: int = 0, vectorized: bool = False
+    env_or_group,
+    policy: Policy,
+    episodes: int | None = None,
+    seed: int | None = None,
+    vectorized: bool = False,
+    *,
+    mission_set: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Runs ``episodes`` episodes and returns one metrics dict per episode (the server's
-    ``EpisodeMetrics`` fields plus ``seed``, and ``lane`` for a group).
+    """Runs ``episodes`` episodes (default 10) and returns one metrics dict per episode (the
+    server's ``EpisodeMetrics`` fields plus ``seed``, and ``lane`` for a group).
 
-    ``env_or_group`` is a :class:`uavdc.UavdcEnv` (or a gymnasium wrapper of one): episode ``e``
-    has seed ``seed + e``. Or a :class:`uavdc.Group` / :class:`uavdc.UavdcVectorEnv`: lane ``i``
-    starts with seed ``seed + i`` and runs ``episodes // n`` (+1 for the first ``episodes % n``
-    lanes) episodes, each next seed being :func:`uavdc.next_episode_seed` of the previous;
-    results are ordered by lane, then episode. ``policy`` maps one observation to one action, or
-    with ``vectorized=True`` a batch ``(n, obs_dim)`` to ``(n, action_dim)`` actions (groups only).
+    ``mission_set="paper"|"validation"|"test"`` flies a named set's missions instead (its episode
+    seeds, :data:`uavdc.MISSION_SETS`; the same as ``trainer eval --set``), and then takes no
+    ``episodes`` or ``seed``: episode ``e`` has seed ``first_seed + e``, also on a group (lane ``i``
+    flies episodes ``i, i + n, ...``), results ordered by seed.
+
+    Otherwise ``env_or_group`` is a :class:`uavdc.UavdcEnv` (or a gymnasium wrapper of one): episode
+    ``e`` has seed ``seed + e`` (default ``seed`` 0). Or a :class:`uavdc.Group` /
+    :class:`uavdc.UavdcVectorEnv`: lane ``i`` starts with seed ``seed + i`` and runs
+    ``episodes // n`` (+1 for the first ``episodes % n`` lanes) episodes, each next seed being
+    :func:`uavdc.next_episode_seed` of the previous; results are ordered by lane, then episode.
+    ``policy`` maps one observation to one action, or with ``vectorized=True`` a batch ``(n,
+    obs_dim)`` to ``(n, action_dim)`` actions (groups only).
     """
+    group = None
+    if isinstance(env_or_group, Group):
+        group = env_or_group
+    elif isinstance(_base(env_or_group), UavdcVectorEnv):
+        group = _base(env_or_group).group
+    if vectorized and group is None:
+        raise ValueError("vectorized=True needs a Group or a UavdcVectorEnv")
+    if mission_set is not None:
+        if episodes is not None or seed is not None:
+            raise ValueError(
+                f"mission_set={mission_set!r} sets the missions: pass no episodes or seed with it"
+            )
+        seeds = _mission_set(mission_set).seeds
+        if group is None:
+            return [_rollout_metrics(env_or_group, policy, s) for s in seeds]
+        n = group.num_lanes
+        out = _evaluate_group(group, policy, [seeds[i::n] for i in range(n)], vectorized)
+        return sorted(out, key=lambda m: m["seed"])
+    episodes = 10 if episodes is None else episodes
+    seed = 0 if seed is None else seed
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if isinstance(env_or_group, Group):
-        return _evaluate_group(env_or_group, policy, episodes, seed, vectorized)
-    if isinstance(_base(env_or_group), UavdcVectorEnv):
-        return _evaluate_group(_base(env_or_group).group, policy, episodes, seed, vectorized)
-    if vectorized:
-        raise ValueError("vectorized=True needs a Group or a UavdcVectorEnv")
-    out = []
-    for e in range(episodes):
-        res = rollout(env_or_group, policy, seed=seed + e)
-        m = dict(res["metrics"])
-        m["seed"] = seed + e
-        out.append(m)
-    return out
-
-
-def _evaluate_group(group: Group, policy: Policy, episodes: int, seed: int, vectorized: bool) -> list[dict[str, Any]]:
+    if group is None:
+        return [_rollout_metrics(env_or_group, policy, seed + e) for e in range(episodes)]
     n = group.num_lanes
-    quota = [episodes // n + (1 if i < episodes % n else 0) for i in range(n)]
+    plan = []
+    for i in range(n):
+        chain = []
+        s = seed + i
+        for _ in range(episodes // n + (1 if i < episodes % n else 0)):
+            chain.append(s)
+            s = next_episode_seed(s)
+        plan.append(chain)
+    return _evaluate_group(group, policy, plan, vectorized)
+
+
+def _rollout_metrics(env, policy: Policy, seed: int) -> dict[str, Any]:
+    m = dict(rollout(env, policy, seed=seed)["metrics"])
+    m["seed"] = seed
+    return m
+
+
+def _evaluate_group(group: Group, policy: Policy, plan: list[list[int]], vectorized: bool) -> list[dict[str, Any]]:
+    """Flies lane ``i`` through the episode seeds ``plan[i]`` (a lane with none flies an episode
+    that is not recorded, as the group steps every lane); results ordered by lane, then episode."""
+    n = group.num_lanes
     results: list[list[dict[str, Any]]] = [[] for _ in range(n)]
-    obs = group.reset([seed + i for i in range(n)])
-    while any(len(results[i]) < quota[i] for i in range(n)):
+    first = next(p[0] for p in plan if p)
+    obs = group.reset([p[0] if p else first for p in plan])
+    while any(len(results[i]) < len(plan[i]) for i in range(n)):
         actions = policy(obs) if vectorized else np.stack([np.asarray(policy(o), dtype=np.float32) for o in obs])
         r = group.step(actions)
         obs = r.obs
         again_lanes, again_seeds = [], []
         for end in r.finished:
-            if len(results[end.lane]) < quota[end.lane]:
+            lane = end.lane
+            if len(results[lane]) < len(plan[lane]):
                 m = dict(end.metrics)
                 m["seed"] = end.seed
-                m["lane"] = end.lane
-                results[end.lane].append(m)
+                m["lane"] = lane
+                results[lane].append(m)
+            done = len(results[lane])
+            want = plan[lane][done] if done < len(plan[lane]) else None
+            # Autoreset restarts a lane with next_episode_seed; a plan that wants another seed
+            # resets the lane itself.
             if not group.autoreset:
-                again_lanes.append(end.lane)
-                again_seeds.append(next_episode_seed(end.seed))
+                again_lanes.append(lane)
+                again_seeds.append(next_episode_seed(end.seed) if want is None else want)
+            elif want is not None and want != next_episode_seed(end.seed):
+                again_lanes.append(lane)
+                again_seeds.append(want)
         if again_lanes:
             obs[again_lanes] = group.reset(again_seeds, lanes=again_lanes)
     return [m for lane in results for m in lane]

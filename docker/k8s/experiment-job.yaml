@@ -1,5 +1,6 @@
 # One of the paper's experiments as a Kubernetes Indexed Job: one pod per training run of the
-# experiment (`trainer experiment e2 --preset paper --list-jobs` lists them; E2's K sweep has 7),
+# experiment (`trainer experiment e2 --preset paper --seeds 5 --list-jobs` lists them; E2's K
+# sweep has 7 points, at 5 trainer seeds 35 runs: index 0-6 seed 0, 7-13 seed 1, ...),
 # each running its run by the pod's completion index (`--job I`) against its own embedded
 # env-server, all writing into one shared results volume. A run that is interrupted (a pod
 # evicted or failed) resumes from its last checkpoint when the Job retries the index; once the last
@@ -35,11 +36,11 @@ metadata:
     app.kubernetes.io/part-of: uavdc
 spec:
   completionMode: Indexed
-  completions: 7
+  completions: 35
   parallelism: 7
   # Failed pods are retried (each retry resumes its run) up to this many times in all, about 3
   # per index (backoffLimitPerIndex needs Kubernetes >= 1.28).
-  backoffLimit: 21
+  backoffLimit: 105
   ttlSecondsAfterFinished: 604800
   template:
     metadata:
@@ -72,6 +73,8 @@ spec:
             - e2
             - --preset
             - paper
+            - --seeds
+            - "5"
             - --out
             - /results/e2-paper
             - --job

@@ -472,9 +472,9 @@ def test_trainer_image_trains_in_a_container_against_the_servers(cluster: Cluste
     # With no --env, the container starts its own env-server; an experiment lists its jobs, as
     # docker/k8s/experiment-job.yaml's pods run them by index.
     r = run("docker", "run", "--rm", trainer_image, "trainer", "experiment", "e2", "--preset", "paper",
-            "--list-jobs", "--out", "/results/e2-paper", check=False, timeout=120)
+            "--seeds", "5", "--list-jobs", "--out", "/results/e2-paper", check=False, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "7 jobs" in r.stdout and "k40" in r.stdout, r.stdout
+    assert "35 jobs" in r.stdout and "k40-s4" in r.stdout, r.stdout
     r = run("docker", "run", "--rm", trainer_image, "trainer", "--log", "warn", "eval", "--policy", "greedy",
             "--episodes", "2", "--out", "/runs/greedy.json", check=False, timeout=120)
     assert r.returncode == 0 and "completion rate" in r.stdout, r.stdout + r.stderr

@@ -368,8 +368,9 @@ def test_experiment_job_runs_one_training_run_per_completion_index() -> None:
     job = res[("Job", "experiment-e2")]
     spec = job["spec"]
     assert spec["completionMode"] == "Indexed"
-    # E2's K sweep at the paper preset: K = 10, 15, …, 40 (trainer experiment e2 --list-jobs).
-    assert spec["completions"] == 7
+    # E2's K sweep at the paper preset: K = 10, 15, …, 40 at 5 trainer seeds (trainer experiment
+    # e2 --preset paper --seeds 5 --list-jobs).
+    assert spec["completions"] == 35
     assert 1 <= spec["parallelism"] <= spec["completions"]
     pod = spec["template"]["spec"]
     assert pod["restartPolicy"] == "Never"
@@ -381,6 +382,7 @@ def test_experiment_job_runs_one_training_run_per_completion_index() -> None:
     assert args[:3] == ["trainer", "experiment", "e2"]
     assert args[args.index("--job") + 1] == "$(JOB_INDEX)"
     assert args[args.index("--preset") + 1] == "paper"
+    assert int(args[args.index("--seeds") + 1]) * 7 == spec["completions"]
     # Every index writes into the same shared results folder, and ships its model there.
     mount = c["volumeMounts"][0]["mountPath"]
     assert args[args.index("--out") + 1].startswith(mount + "/")

@@ -193,6 +193,12 @@ impl TrainConfig {
             "must be in 1..=4096",
         );
         need(self.threads >= 0, "threads", "must be >= 0");
+        // The named mission sets are never flown in training (MODEL §6).
+        if let Err(why) =
+            crate::missions::check_training_seeds(self.episode_seed, self.lanes, self.episodes)
+        {
+            need(false, "episode_seed", &why);
+        }
         need(
             !self.run_dir.as_os_str().is_empty(),
             "run_dir",

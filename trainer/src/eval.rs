@@ -7,6 +7,8 @@ use uavdc_proto::v1 as pb;
 
 use crate::envs::Envs;
 use crate::envs::{EnvPool, LaneState, RetryPolicy};
+use crate::missions::Missions;
+use crate::stats::{self, Bootstrap, Estimate};
 use uavdc_learner::td3::{ActionMap, Agent};
 
 /// A policy that drives lanes: given the stepped lanes and their observations `[n][obs_dim]`,
@@ -141,6 +143,104 @@ pub struct EvalReport {
     pub episode_return: MeanStd,
     /// Every episode.
     pub per_episode: Vec<EvalEpisode>,
+    /// The missions flown (a named set or `custom`); absent in reports written before the sets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub missions: Option<Missions>,
+    /// Against the Oracle on the same missions ([`Paired`]); absent for the Oracle itself and in
+    /// reports written without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub versus_oracle: Option<Paired>,
+}
+
+/// How a missed mission enters every mean, ratio and profile: with its time when the step cap
+/// ended it.
+pub const MISSED_MISSION_RULE: &str =
+    "a missed mission enters with its time when the step cap ended it";
+
+/// A policy's evaluation against a reference's (the Oracle's) on the same missions: completion
+/// with its Wilson 95 % interval, and the per-mission ratio of completion times, policy over
+/// reference, with its interquartile mean (95 % bootstrap interval over the missions), median and
+/// mean ([`MISSED_MISSION_RULE`] for missed missions, on either side).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Paired {
+    /// The reference policy (`oracle`).
+    pub reference: String,
+    /// Missions completed.
+    pub completed: usize,
+    /// Missions flown.
+    pub missions: usize,
+    /// The completed fraction with its Wilson 95 % interval.
+    pub completion: Estimate,
+    /// The reference's completed missions.
+    pub reference_completed: usize,
+    /// Per mission (in seed order), the policy's completion time over the reference's.
+    pub ratios: Vec<f64>,
+    /// The ratios' interquartile mean with its 95 % bootstrap interval (over the missions: one
+    /// policy is one trainer seed, so it says nothing of other seeds).
+    pub ratio_iqm: Estimate,
+    /// The ratios' median.
+    pub ratio_median: f64,
+    /// The ratios' mean.
+    pub ratio_mean: f64,
+    /// How a missed mission enters ([`MISSED_MISSION_RULE`]).
+    pub rule: String,
+}
+
+impl Paired {
+    /// `policy` against `reference`; an error unless both flew the same missions (the same
+    /// episode seeds, in the same order).
+    pub fn of(policy: &EvalReport, reference: &EvalReport) -> anyhow::Result<Self> {
+        let seeds = |r: &EvalReport| r.per_episode.iter().map(|e| e.seed).collect::<Vec<_>>();
+        let (a, b) = (seeds(policy), seeds(reference));
+        if a != b {
+            anyhow::bail!(
+                "{} and {} flew different missions (seeds {:?}… against {:?}…): a paired ratio needs the same ones",
+                policy.policy,
+                reference.policy,
+                &a[..a.len().min(3)],
+                &b[..b.len().min(3)]
+            );
+        }
+        let ratios: Vec<f64> = policy
+            .per_episode
+            .iter()
+            .zip(&reference.per_episode)
+            .map(|(p, r)| p.completion_time / r.completion_time.max(1e-9))
+            .collect();
+        let completed = policy.per_episode.iter().filter(|e| e.completed).count();
+        Ok(Self {
+            reference: reference.policy.clone(),
+            completed,
+            missions: ratios.len(),
+            completion: stats::wilson(completed, ratios.len(), 1.96),
+            reference_completed: reference.per_episode.iter().filter(|e| e.completed).count(),
+            ratio_iqm: stats::iqm_estimate(&stats::Scores::pooled(&ratios), Bootstrap::default()),
+            ratio_median: stats::median(&ratios),
+            ratio_mean: stats::mean(&ratios),
+            ratios,
+            rule: MISSED_MISSION_RULE.to_owned(),
+        })
+    }
+
+    /// Three lines for `trainer eval`.
+    pub fn table(&self) -> String {
+        format!(
+            "  completed            {}/{} ({:.1}%; 95% interval {:.1}–{:.1}%); the {}: {}/{}\n  time / {}'s      IQM {} (95% bootstrap over the missions), median {:.3}, mean {:.3}\n                       ({})\n",
+            self.completed,
+            self.missions,
+            100.0 * self.completion.point,
+            100.0 * self.completion.lo,
+            100.0 * self.completion.hi,
+            self.reference,
+            self.reference_completed,
+            self.missions,
+            self.reference,
+            self.ratio_iqm.show(3),
+            self.ratio_median,
+            self.ratio_mean,
+            self.rule
+        )
+    }
 }
 
 impl EvalReport {
@@ -164,6 +264,8 @@ impl EvalReport {
             ),
             episode_return: col(|e| e.episode_return),
             per_episode: eps,
+            missions: None,
+            versus_oracle: None,
         }
     }
 
@@ -203,7 +305,7 @@ pub fn comparison(reports: &[&EvalReport]) -> String {
     rows.sort_by(|a, b| a.completion_time.mean.total_cmp(&b.completion_time.mean));
     let pm = |x: MeanStd, scale: f64| format!("{:.2} ± {:.2}", x.mean / scale, x.std / scale);
     let mut s = format!(
-        "{:<8} {:>9} {:>20} {:>18} {:>18} {:>6} {:>13} {:>6} {:>8}\n",
+        "{:<8} {:>9} {:>20} {:>18} {:>18} {:>6} {:>13} {:>6} {:>8} {:>26}\n",
         "policy",
         "completed",
         "completion time [s]",
@@ -212,12 +314,13 @@ pub fn comparison(reports: &[&EvalReport]) -> String {
         "hover",
         "steps",
         "LoS",
-        "vs first"
+        "vs first",
+        "over Oracle: IQM [95%]"
     );
     for r in rows {
         let done = (r.completion_rate * r.episodes as f64).round();
         s.push_str(&format!(
-            "{:<8} {:>9} {:>20} {:>18} {:>18} {:>5.1}% {:>13} {:>6.3} {:>+7.1}%\n",
+            "{:<8} {:>9} {:>20} {:>18} {:>18} {:>5.1}% {:>13} {:>6.3} {:>+7.1}% {:>26}\n",
             r.policy,
             format!("{done}/{}", r.episodes),
             pm(r.completion_time, 1.0),
@@ -227,6 +330,9 @@ pub fn comparison(reports: &[&EvalReport]) -> String {
             format!("{:.1} ± {:.1}", r.steps.mean, r.steps.std),
             r.los_ratio.mean,
             100.0 * (r.completion_time.mean / reference.max(1e-9) - 1.0),
+            r.versus_oracle
+                .as_ref()
+                .map_or_else(|| "–".to_owned(), |p| p.ratio_iqm.show(3)),
         ));
     }
     s
@@ -345,5 +451,65 @@ pub fn evaluate(
     }
     envs.rt.block_on(pool.close());
     let eps = done.into_iter().flatten().collect();
-    Ok(EvalReport::from_episodes(policy.name(), eps))
+    let mut report = EvalReport::from_episodes(policy.name(), eps);
+    report.missions = Some(Missions::of(seed, episodes));
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn episode(seed: u64, completed: bool, time: f64) -> EvalEpisode {
+        EvalEpisode {
+            seed,
+            completed,
+            steps: 10,
+            completion_time: time,
+            energy: 0.0,
+            propulsion_energy: 0.0,
+            hover_time: 0.0,
+            los_ratio: 1.0,
+            served: 3,
+            episode_return: 0.0,
+            trajectory: Vec::new(),
+            uav_trajectories: Vec::new(),
+        }
+    }
+
+    /// The ratio is per mission, on the same missions only; a missed mission enters with its
+    /// time at the cap.
+    #[test]
+    fn the_paired_ratio_needs_the_same_missions() {
+        let policy = EvalReport::from_episodes(
+            "td3".into(),
+            vec![
+                episode(7, true, 120.0),
+                episode(8, false, 500.0),
+                episode(9, true, 90.0),
+            ],
+        );
+        let oracle = EvalReport::from_episodes(
+            "oracle".into(),
+            vec![
+                episode(7, true, 100.0),
+                episode(8, true, 250.0),
+                episode(9, true, 100.0),
+            ],
+        );
+        let p = Paired::of(&policy, &oracle).unwrap();
+        assert_eq!(p.ratios, vec![1.2, 2.0, 0.9]);
+        assert_eq!((p.completed, p.missions, p.reference_completed), (2, 3, 3));
+        assert_eq!(p.ratio_median, 1.2);
+        assert!((p.completion.point - 2.0 / 3.0).abs() < 1e-12);
+        // Other missions (another seed, or another order) are refused.
+        let mut shifted = oracle.clone();
+        shifted.per_episode[2].seed = 10;
+        let e = Paired::of(&policy, &shifted).unwrap_err();
+        assert!(format!("{e}").contains("different missions"), "{e}");
+        let mut reordered = oracle.clone();
+        reordered.per_episode.swap(0, 1);
+        assert!(Paired::of(&policy, &reordered).is_err());
+    }
 }

@@ -12,8 +12,6 @@
 //! (E2, E3, E5, E6 and E8 share the K sweep; E1 at H = 95 m is the sweep's K = 25). Once every
 //! job of an experiment is done, its tables and figures are written.
 
-use std::collections::hash_map::DefaultHasher;
-use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -25,9 +23,11 @@ use crate::baselines;
 use crate::checkpoint::write_atomic;
 use crate::config::TrainConfig;
 use crate::envs::Envs;
-use crate::eval::{EvalReport, Td3Policy, evaluate};
+use crate::eval::{EvalReport, Paired, Td3Policy, evaluate};
 use crate::metrics::{self, EpisodeRecord};
+use crate::missions::TEST;
 use crate::plot;
+use crate::stats::{self, Bootstrap, Estimate, Scores};
 use crate::train::{
     checkpoint_path, load_actor, policy_path, resolve_checkpoint, stop_path, train, write_policy,
 };
@@ -43,6 +43,15 @@ pub enum Preset {
 }
 
 impl Preset {
+    /// Trainer seeds per job when `--seeds` is not given: the paper preset's results rest on
+    /// five (the evaluation's standard), the quick preset's on one.
+    pub fn default_seeds(self) -> u32 {
+        match self {
+            Self::Quick => 1,
+            Self::Paper => 5,
+        }
+    }
+
     /// `quick` or `paper`.
     pub fn name(self) -> &'static str {
         match self {
@@ -93,12 +102,6 @@ fn preset_config(p: Preset) -> TrainConfig {
         }
     }
     c
-}
-
-fn key(v: &impl Serialize) -> anyhow::Result<String> {
-    let mut h = DefaultHasher::new();
-    serde_json::to_string(v)?.hash(&mut h);
-    Ok(format!("{:016x}", h.finish()))
 }
 
 /// An upper bound on the training wall-clock of `cfgs`: every episode at N_max steps, one
@@ -165,8 +168,11 @@ fn differing_fields(a: &toml::Value, b: &toml::Value, at: &str, out: &mut Vec<St
 /// One training run of an experiment.
 #[derive(Clone, Debug)]
 pub struct Job {
-    /// Its name: the run's folder under `jobs/<preset>/` and its name under `models/`.
+    /// Its name: the run's folder under `jobs/<preset>/` and its name under `models/`; a job of
+    /// trainer seed s > 0 carries `-s<s>` after the name of its seed-0 job (`k25-s3`).
     pub name: String,
+    /// The trainer seed (the run's `seed`: initialisation, exploration noise, replay sampling).
+    pub seed: u64,
     /// The sweep variable's value (for the tables and figures).
     pub x: f64,
     /// The row name in the tables (`td3`, an ablation arm, a grid cell).
@@ -638,10 +644,11 @@ fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> anyhow::Resul
 }
 
 /// The files of a finished run that ship as a model: small, enough to evaluate and plot it.
-pub const MODEL_FILES: [&str; 7] = [
+pub const MODEL_FILES: [&str; 8] = [
     "config.toml",
     "policy.safetensors",
     "eval.json",
+    TEST_EVAL,
     "metrics.csv",
     "map.json",
     "stop.json",
@@ -681,53 +688,58 @@ pub fn export_model(run_dir: &Path, out: &Path) -> anyhow::Result<()> {
 }
 
 fn eval_td3(envs: &Envs, cfg: &TrainConfig, dir: &Path) -> anyhow::Result<EvalReport> {
+    eval_td3_on(envs, cfg, dir, cfg.eval.seed, cfg.eval.episodes)
+}
+
+/// The run in `dir`'s deterministic policy on the missions `first_seed .. first_seed + count`.
+fn eval_td3_on(
+    envs: &Envs,
+    cfg: &TrainConfig,
+    dir: &Path,
+    first_seed: u64,
+    count: u32,
+) -> anyhow::Result<EvalReport> {
     let (agent, c) = load_actor(&resolve_checkpoint(dir))?;
     let mut p = Td3Policy {
         agent,
         map: c.action_map(),
     };
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-    evaluate(
-        envs,
-        scenario,
-        &mut p,
-        cfg.eval.episodes,
-        cfg.eval.seed,
-        true,
-    )
+    evaluate(envs, scenario, &mut p, count, first_seed, true)
 }
 
-/// Evaluates a baseline on `cfg`'s scenario (or reuses the stored report).
+/// A finished job's evaluation on the test missions, with its paired ratio to the Oracle
+/// (`eval-test.json` in its folder): read, or flown now when the folder has none (a job
+/// trained, or a model shipped, before the sets). Evaluating trains nothing.
+fn test_eval(root: &Path, envs: &Envs, job: &Job, dir: &Path) -> anyhow::Result<EvalReport> {
+    let path = dir.join(TEST_EVAL);
+    if let Some(r) = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<EvalReport>(&t).ok())
+        .filter(|r| r.missions == Some(TEST.missions()) && r.versus_oracle.is_some())
+    {
+        return Ok(r);
+    }
+    let mut report = eval_td3_on(envs, &job.cfg, dir, TEST.first_seed, TEST.count)?;
+    let oracle =
+        baselines::cached_eval(root, envs, &job.cfg, "oracle", TEST.first_seed, TEST.count)?;
+    report.versus_oracle = Some(Paired::of(&report, &oracle)?);
+    write_atomic(&path, serde_json::to_string(&report)?.as_bytes())?;
+    Ok(report)
+}
+
+/// A job's evaluation on the test missions, beside its `eval.json` (the paper's missions).
+pub const TEST_EVAL: &str = "eval-test.json";
+
+/// Evaluates a baseline on `cfg`'s scenario and its [eval] missions (or reuses the stored report:
+/// [`baselines::cached_eval`], under `root`).
 fn eval_baseline(
     root: &Path,
     envs: &Envs,
     cfg: &TrainConfig,
     policy: &str,
 ) -> anyhow::Result<EvalReport> {
-    // The planners' revision too: a stored report of an older planner is evaluated again.
-    let k = key(&(
-        cfg.env_scenario(),
-        &cfg.eval,
-        policy,
-        &cfg.baselines,
-        uavdc_planners::REVISION,
-    ))?;
-    let path = root.join(format!("eval-{policy}-{k}.json"));
-    if path.exists() {
-        return Ok(serde_json::from_str(&std::fs::read_to_string(&path)?)?);
-    }
-    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-    let mut p = baselines::by_name(policy, &cfg.baselines)?;
-    let report = evaluate(
-        envs,
-        scenario,
-        p.as_mut(),
-        cfg.eval.episodes,
-        cfg.eval.seed,
-        true,
-    )?;
-    write_atomic(&path, serde_json::to_string(&report)?.as_bytes())?;
-    Ok(report)
+    baselines::cached_eval(root, envs, cfg, policy, cfg.eval.seed, cfg.eval.episodes)
 }
 
 /// The experiments, by id.
@@ -812,12 +824,38 @@ fn k_sweep(p: Preset) -> Vec<Job> {
     ks(p)
         .into_iter()
         .map(|k| Job {
+            seed: 0,
             name: format!("k{k}"),
             x: f64::from(k),
             label: "td3".into(),
             cfg: with_k(&base, k),
         })
         .collect()
+}
+
+/// Experiment `id`'s plan with every job run at trainer seeds 0..`seeds`: seed 0 is the job as
+/// [`plan`] has it (so the shipped models are restored, not retrained), seed s > 0 the same run
+/// with `seed = s`, named `<job>-s<s>`. The jobs are listed seed by seed (every seed-0 job first,
+/// in [`plan`]'s order, then every seed-1 job, ...), so a job's `--job` index does not change with
+/// `--seeds`.
+fn seeded_plan(id: &str, p: Preset, seeds: u32) -> anyhow::Result<Plan> {
+    if seeds == 0 {
+        bail!("--seeds must be at least 1 (seed 0 is the job as shipped)");
+    }
+    let mut plan = plan(id, p)?;
+    let base = std::mem::take(&mut plan.jobs);
+    for s in 0..u64::from(seeds) {
+        plan.jobs.extend(base.iter().map(|j| {
+            let mut job = j.clone();
+            if s > 0 {
+                job.seed = s;
+                job.cfg.seed = s;
+                job.name = format!("{}-s{s}", j.name);
+            }
+            job
+        }));
+    }
+    Ok(plan)
 }
 
 fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
@@ -846,6 +884,7 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                         let mut c = with_k(&base, k);
                         c.scenario.altitude = h;
                         Job {
+                            seed: 0,
                             // At the default altitude it is the K sweep's run.
                             name: if h == default_h {
                                 format!("k{k}")
@@ -886,6 +925,7 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                         let mut c = with_k(&base, k);
                         c.scenario.eta_nlos = E6_NLOS_ETA_DB;
                         Job {
+                            seed: 0,
                             name: format!("k{k}-nlos{E6_NLOS_ETA_DB}"),
                             x: f64::from(k),
                             label: "td3".into(),
@@ -926,6 +966,7 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                     .into_iter()
                     .enumerate()
                     .map(|(i, (name, cfg))| Job {
+                        seed: 0,
                         name: format!("k{k}-{name}"),
                         x: i as f64,
                         label: name,
@@ -976,6 +1017,7 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                         format!("k{k}-grid-{}", label.replace("=", "").replace(' ', "-"))
                     });
                 jobs.push(Job {
+                    seed: 0,
                     name,
                     x: i as f64,
                     label,
@@ -996,6 +1038,7 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                 title: format!("E8: trajectory of TD3 at K = {k}"),
                 x_name: "K",
                 jobs: vec![Job {
+                    seed: 0,
                     name: format!("k{k}"),
                     x: f64::from(k),
                     label: "td3".into(),
@@ -1021,6 +1064,7 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                         let mut c = with_k(&base, k);
                         c.scenario.num_uavs = m;
                         Job {
+                            seed: 0,
                             name: if m == 1 {
                                 format!("k{k}")
                             } else {
@@ -1049,12 +1093,14 @@ fn plan(id: &str, p: Preset) -> anyhow::Result<Plan> {
                 x_name: "arm",
                 jobs: vec![
                     Job {
+                        seed: 0,
                         name: format!("k{k}"),
                         x: 0.0,
                         label: "fixed-altitude".into(),
                         cfg: fixed,
                     },
                     Job {
+                        seed: 0,
                         name: format!("k{k}-altitude-control"),
                         x: 1.0,
                         label: "altitude-control".into(),
@@ -1092,7 +1138,7 @@ pub fn list_jobs(
     out: &Path,
     opts: &Options,
 ) -> anyhow::Result<Vec<JobStatus>> {
-    let plan = plan(id, preset)?;
+    let plan = seeded_plan(id, preset, opts.seeds(preset))?;
     let root = jobs_root(out, preset);
     Ok(distinct(&plan.jobs)
         .into_iter()
@@ -1125,6 +1171,15 @@ pub struct Options {
     /// it at the end (the tables are then written by a process that finds every job of the
     /// experiment done, or by a later run of it).
     pub no_wait: bool,
+    /// Trainer seeds per job, 0..N (None: the preset's [`Preset::default_seeds`]).
+    pub seeds: Option<u32>,
+}
+
+impl Options {
+    /// The trainer seeds per job with `preset`.
+    pub fn seeds(&self, preset: Preset) -> u32 {
+        self.seeds.unwrap_or_else(|| preset.default_seeds())
+    }
 }
 
 /// Runs experiment `id` with `preset`, writing into `out`; returns the files written.
@@ -1146,7 +1201,7 @@ pub fn run_with(
     envs_urls: &[String],
     opts: &Options,
 ) -> anyhow::Result<Vec<PathBuf>> {
-    let plan = plan(id, preset)?;
+    let plan = seeded_plan(id, preset, opts.seeds(preset))?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let root = jobs_root(out, preset);
     let jobs = distinct(&plan.jobs);
@@ -1197,7 +1252,7 @@ pub fn run_with(
         }
     }
     if opts.tables_only {
-        return tables_so_far(id, plan, &root, envs_urls, out);
+        return tables_so_far(id, plan, &root, envs_urls, out, opts.models.is_some());
     }
     let todo: Vec<&TrainConfig> = chosen
         .iter()
@@ -1289,9 +1344,11 @@ fn finish_job(
     lock: JobLock,
 ) -> anyhow::Result<()> {
     let dir = train_job(root, envs, job, opts)?;
+    test_eval(root, envs, job, &dir)?;
     if baselines {
         for b in BASELINES {
             eval_baseline(root, envs, &job.cfg, b)?;
+            baselines::cached_eval(root, envs, &job.cfg, b, TEST.first_seed, TEST.count)?;
         }
     }
     if let Some(m) = &opts.models {
@@ -1301,7 +1358,10 @@ fn finish_job(
         let from = read_json(&dir.join(DONE))
             .and_then(|d| d.get("restored_from")?.as_str().map(PathBuf::from));
         match from {
-            Some(from) => println!("job {}: its model is {}", job.name, from.display()),
+            Some(from) => {
+                ship_test_eval(job, &dir)?;
+                println!("job {}: its model is {}", job.name, from.display());
+            }
             None => {
                 export_model(&dir, &model)?;
                 println!("job {}: model in {}", job.name, model.display());
@@ -1309,6 +1369,23 @@ fn finish_job(
         }
     }
     drop(lock);
+    Ok(())
+}
+
+/// A job restored from a model shipped before the test missions: its evaluation on them (flown
+/// by [`test_eval`]) is copied into that model folder, which then ships it too (an evaluation:
+/// the model's training is untouched).
+fn ship_test_eval(job: &Job, dir: &Path) -> anyhow::Result<()> {
+    let Some(from) = read_json(&dir.join(DONE))
+        .and_then(|d| d.get("restored_from")?.as_str().map(PathBuf::from))
+    else {
+        return Ok(());
+    };
+    let (have, shipped) = (dir.join(TEST_EVAL), from.join(TEST_EVAL));
+    if have.exists() && !shipped.exists() && from.is_dir() {
+        write_atomic(&shipped, &std::fs::read(&have)?)?;
+        println!("job {}: wrote {}", job.name, shipped.display());
+    }
     Ok(())
 }
 
@@ -1320,6 +1397,7 @@ fn tables_so_far(
     root: &Path,
     envs_urls: &[String],
     out: &Path,
+    models: bool,
 ) -> anyhow::Result<Vec<PathBuf>> {
     // After a process writing the whole experiment's tables, never over them.
     let _tables = claim(out, &format!("{id}'s tables"))?;
@@ -1357,6 +1435,11 @@ fn tables_so_far(
     let written = tabulate(id, &plan, root, &envs, out, &note);
     envs.stop();
     let written = written?;
+    if models {
+        for job in distinct(&plan.jobs) {
+            ship_test_eval(job, &job_dir(root, job))?;
+        }
+    }
     if !pending.is_empty() {
         println!(
             "{id}: {} of {all} jobs done; the tables cover those ({} still to run)",
@@ -1389,6 +1472,14 @@ fn tabulate(
     let mut runs: Vec<(&Job, PathBuf)> = Vec::new();
     for job in &plan.jobs {
         let dir = job_dir(root, job);
+        if !runs.iter().any(|r| r.0.name == job.name) {
+            runs.push((job, dir.clone()));
+        }
+        // The paper-missions tables are seed 0's, as before the seeds (one trainer seed on the
+        // paper's 25 missions); every seed is in the test-missions table.
+        if job.seed != 0 {
+            continue;
+        }
         let eval: EvalReport = serde_json::from_str(
             &std::fs::read_to_string(dir.join("eval.json"))
                 .with_context(|| format!("{}: no eval.json", dir.display()))?,
@@ -1400,9 +1491,6 @@ fn tabulate(
             eval,
             run_dir: Some(dir.clone()),
         });
-        if !runs.iter().any(|r| r.0.name == job.name) {
-            runs.push((job, dir));
-        }
         if plan.baselines {
             for b in BASELINES {
                 rows.push(Row {
@@ -1425,13 +1513,32 @@ fn tabulate(
         Show::Curves => markdown(plan, Metric::Time, &rows),
         Show::Ablation | Show::Grid | Show::Trajectory => run_table(&plan.title, &rows),
     });
+    let arms = test_arms(plan, root, envs)?;
+    let (test_md, panels) = test_table(plan, &arms);
+    md.push_str(&test_md);
     md.push_str(&runs_table(&runs));
+    let test_json = out.join("results-test.json");
+    write_atomic(&test_json, serde_json::to_string_pretty(&arms)?.as_bytes())?;
+    written.push(test_json);
+    let profile_fig = out.join(format!("{id}-profile.png"));
+    plot::profiles(
+        &panels,
+        &format!(
+            "{}: performance profiles on the {} test missions (bands: 95 % intervals)",
+            plan.title, TEST.count
+        ),
+        &profile_fig,
+    )?;
+    written.push(profile_fig);
     let table = out.join("table.md");
     write_atomic(&table, md.as_bytes())?;
     written.push(table);
     let fig = out.join(format!("{id}.png"));
+    // Seed 0's curves, as the paper-missions tables (every seed's curves would repeat the
+    // palette's colours).
     let curves = || -> anyhow::Result<Vec<(String, Vec<EpisodeRecord>)>> {
         runs.iter()
+            .filter(|(j, _)| j.seed == 0)
             .map(|(j, d)| {
                 let label = if plan.show == Show::Ablation {
                     j.label.clone()
@@ -1503,11 +1610,14 @@ fn tabulate(
             )?;
         }
         Show::Trajectory => {
-            let (job, dir) = &runs[0];
+            // Seed 0's run, the one the paper-missions rows are of.
+            let Some((job, dir)) = runs.iter().find(|(j, _)| j.seed == 0) else {
+                bail!("{id}: seed 0's run is not done yet: its trajectory is the figure");
+            };
             let map: plot::MapInfo =
                 serde_json::from_str(&std::fs::read_to_string(dir.join("map.json"))?)
                     .context("map.json")?;
-            let eval = &rows[0].eval;
+            let eval = &rows.first().context("no seed-0 evaluation")?.eval;
             let ep = eval
                 .per_episode
                 .iter()
@@ -1540,6 +1650,202 @@ fn tabulate(
     }
     written.push(fig);
     Ok(written)
+}
+
+/// One arm of the test-missions table at one sweep point: every seed's ratios to the Oracle.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TestArm {
+    /// The sweep variable's value.
+    pub x: f64,
+    /// `td3` (or the arm's label) or a baseline's name.
+    pub arm: String,
+    /// The jobs (one per trainer seed) of a learned arm; empty for a planner.
+    pub runs: Vec<String>,
+    /// Missions completed, per run.
+    pub completed: Vec<usize>,
+    /// Missions per run.
+    pub missions: usize,
+    /// Completed over all runs' missions, with its Wilson 95 % interval.
+    pub completion: Estimate,
+    /// The time over the Oracle's, per run and mission (runs × missions).
+    pub ratios: Scores,
+    /// The ratios' IQM with its 95 % interval (over `interval_over`).
+    pub ratio_iqm: Estimate,
+    /// `seeds` (rliable's stratified bootstrap, the missions as tasks) or `missions` (one run).
+    pub interval_over: String,
+    /// The ratios' median and mean.
+    pub ratio_median: f64,
+    /// The ratios' mean.
+    pub ratio_mean: f64,
+    /// Each run's IQM (the seeds' spread).
+    pub run_iqm: Vec<f64>,
+    /// For a planner: the probability that the learned arm at this point improves on it (has the
+    /// lower ratio on a mission), with its interval.
+    pub learned_improves: Option<Estimate>,
+}
+
+/// τ of the performance profiles: 0.8 to 2.0 in steps of 0.01.
+fn profile_taus() -> Vec<f64> {
+    (0..=120).map(|i| 0.8 + 0.01 * f64::from(i)).collect()
+}
+
+/// The arms of the test-missions table: per sweep point, each learned arm over its seeds (from
+/// its jobs' `eval-test.json`, flown now where missing) and, with baselines, each planner, all
+/// against the Oracle on the same missions.
+fn test_arms(plan: &Plan, root: &Path, envs: &Envs) -> anyhow::Result<Vec<TestArm>> {
+    let b = Bootstrap::default();
+    let mut arms: Vec<TestArm> = Vec::new();
+    // (x, label) in plan order, each with its seeds' jobs.
+    let mut groups: Vec<(f64, String, Vec<&Job>)> = Vec::new();
+    for job in &plan.jobs {
+        match groups.iter_mut().find(|g| g.0 == job.x && g.1 == job.label) {
+            Some(g) => {
+                if !g.2.iter().any(|j| j.name == job.name) {
+                    g.2.push(job);
+                }
+            }
+            None => groups.push((job.x, job.label.clone(), vec![job])),
+        }
+    }
+    let arm = |x: f64, name: String, runs: Vec<String>, reports: Vec<EvalReport>| {
+        let paired: Vec<&Paired> = reports
+            .iter()
+            .filter_map(|r| r.versus_oracle.as_ref())
+            .collect();
+        let rows: Vec<Vec<f64>> = paired.iter().map(|p| p.ratios.clone()).collect();
+        let ratios = Scores::from_rows(&rows).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let completed: Vec<usize> = paired.iter().map(|p| p.completed).collect();
+        let missions = ratios.tasks;
+        Ok::<_, anyhow::Error>(TestArm {
+            x,
+            arm: name,
+            runs,
+            completion: stats::wilson(completed.iter().sum(), missions * completed.len(), 1.96),
+            completed,
+            missions,
+            ratio_iqm: stats::ratio_iqm(&ratios, b),
+            interval_over: stats::interval_over(ratios.runs).to_owned(),
+            ratio_median: stats::median(&ratios.values),
+            ratio_mean: stats::mean(&ratios.values),
+            run_iqm: rows.iter().map(|r| stats::iqm(r)).collect(),
+            ratios,
+            learned_improves: None,
+        })
+    };
+    let mut xs_done: Vec<f64> = Vec::new();
+    for (x, label, jobs) in &groups {
+        let mut reports = Vec::new();
+        for j in jobs {
+            reports.push(test_eval(root, envs, j, &job_dir(root, j))?);
+        }
+        let runs = jobs.iter().map(|j| j.name.clone()).collect();
+        let learned = arm(*x, label.clone(), runs, reports)?;
+        let learned_ratios = learned.ratios.clone();
+        arms.push(learned);
+        if plan.baselines && !xs_done.contains(x) {
+            xs_done.push(*x);
+            let cfg = &jobs[0].cfg;
+            let oracle =
+                baselines::cached_eval(root, envs, cfg, "oracle", TEST.first_seed, TEST.count)?;
+            for name in BASELINES {
+                let mut r =
+                    baselines::cached_eval(root, envs, cfg, name, TEST.first_seed, TEST.count)?;
+                r.versus_oracle = Some(Paired::of(&r, &oracle)?);
+                let mut a = arm(*x, name.to_owned(), Vec::new(), vec![r])?;
+                if name != "oracle" {
+                    a.learned_improves = Some(stats::improvement(&learned_ratios, &a.ratios, b));
+                }
+                arms.push(a);
+            }
+        }
+    }
+    Ok(arms)
+}
+
+/// The test-missions table of `arms` (markdown) and, per sweep point, its performance profiles.
+fn test_table(plan: &Plan, arms: &[TestArm]) -> (String, Vec<(String, Vec<plot::Profile>)>) {
+    let mut md = format!(
+        "\n## On the test missions ({} missions, episode seeds {}–{}), every trainer seed\n\n\
+         Completed: over all runs' missions, with the Wilson 95 % interval; `worst` is the seed that completed fewest. \
+         Time over the Oracle's on the same mission: IQM with its 95 % interval (over the trainer seeds, rliable's stratified \
+         bootstrap with the missions as tasks, where an arm has two seeds or more; over the missions where it has one: a planner, or a \
+         single seed, which then says nothing of other seeds), median and mean; {}. `P(learned better)`: the probability \
+         that the learned arm's ratio is below the planner's on a mission (rliable's probability of improvement), with its interval.\n\n\
+         | {} | arm | seeds | completed | 95 % interval | worst seed | time / Oracle's: IQM [95 %] | over | median | mean | P(learned better) [95 %] |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+        TEST.count,
+        TEST.first_seed,
+        TEST.first_seed + u64::from(TEST.count) - 1,
+        crate::eval::MISSED_MISSION_RULE,
+        plan.x_name
+    );
+    let taus = profile_taus();
+    let profile_b = Bootstrap {
+        reps: 2000,
+        ..Bootstrap::default()
+    };
+    let mut panels: Vec<(String, Vec<plot::Profile>)> = Vec::new();
+    for a in arms {
+        let seeds = if a.runs.is_empty() {
+            "–".to_owned()
+        } else {
+            a.runs.len().to_string()
+        };
+        let total: usize = a.completed.iter().sum();
+        let worst = if a.runs.len() > 1 {
+            format!(
+                "{}/{}",
+                a.completed.iter().min().copied().unwrap_or(0),
+                a.missions
+            )
+        } else {
+            "–".to_owned()
+        };
+        md.push_str(&format!(
+            "| {} | {} | {} | {}/{} | {:.1}–{:.1} % | {} | {} | {} | {:.3} | {:.3} | {} |\n",
+            a.x,
+            a.arm,
+            seeds,
+            total,
+            a.missions * a.completed.len(),
+            100.0 * a.completion.lo,
+            100.0 * a.completion.hi,
+            worst,
+            a.ratio_iqm.show(3),
+            a.interval_over,
+            a.ratio_median,
+            a.ratio_mean,
+            a.learned_improves
+                .map_or_else(|| "–".to_owned(), |e| e.show(2)),
+        ));
+        if a.arm == "oracle" {
+            continue;
+        }
+        let name = format!("{} = {}", plan.x_name, a.x);
+        let curve = plot::Profile {
+            name: if a.runs.is_empty() {
+                a.arm.clone()
+            } else {
+                format!(
+                    "{} ({} seed{})",
+                    a.arm,
+                    a.runs.len(),
+                    if a.runs.len() == 1 { "" } else { "s" }
+                )
+            },
+            values: if a.ratios.runs >= 2 && !a.runs.is_empty() {
+                stats::profile_estimate(&a.ratios, &taus, profile_b)
+            } else {
+                stats::profile_estimate(&Scores::pooled(&a.ratios.values), &taus, profile_b)
+            },
+            taus: taus.clone(),
+        };
+        match panels.iter_mut().find(|p| p.0 == name) {
+            Some(p) => p.1.push(curve),
+            None => panels.push((name, vec![curve])),
+        }
+    }
+    (md, panels)
 }
 
 /// A commit hash cut to 12 digits, its `-dirty` mark kept.
@@ -1607,7 +1913,7 @@ fn markdown(plan: &Plan, metric: Metric, rows: &[Row]) -> String {
     let mut xs: Vec<f64> = rows.iter().map(|r| r.x).collect();
     xs.dedup();
     let mut s = format!(
-        "# {}\n\n{} (mean ± std over the evaluation episodes; completed/episodes in brackets)\n\n| {} |",
+        "# {}\n\n{} (mean ± std over the evaluation episodes; completed/episodes in brackets). One trainer seed (seed 0) on the paper's 25 missions: the seeds and their intervals are in the test-missions table below.\n\n| {} |",
         plan.title,
         metric.name(),
         plan.x_name
@@ -1662,7 +1968,7 @@ fn markdown(plan: &Plan, metric: Metric, rows: &[Row]) -> String {
 /// The table of every run: completion, time, energy, LoS (E4, E7, E8).
 fn run_table(title: &str, rows: &[Row]) -> String {
     let mut md = format!(
-        "# {title}\n\n| run | completed | completion time [s] | flight energy [kJ] | LoS service ratio |\n|---|---|---|---|---|\n"
+        "# {title}\n\nOne trainer seed (seed 0) on the paper's 25 missions: the seeds and their intervals are in the test-missions table below.\n\n| run | completed | completion time [s] | flight energy [kJ] | LoS service ratio |\n|---|---|---|---|---|\n"
     );
     for r in rows {
         let e = &r.eval;
@@ -1807,6 +2113,7 @@ mod tests {
         // --list-jobs --models says so without restoring; a job whose own model is another
         // run is not restored from one of another name (as the run does).
         let grid = |name: &str| Job {
+            seed: 0,
             name: name.to_owned(),
             x: 0.0,
             label: String::new(),

@@ -14,6 +14,9 @@
 //! - [`metrics`]: per-episode JSONL/CSV.
 //! - [`tensorboard`]: the same, and the config, as TensorBoard event files.
 //! - [`eval`]: the 25-episode evaluation protocol and the [`eval::Policy`] trait.
+//! - [`missions`]: the named mission sets (`paper`, `validation`, `test`).
+//! - [`stats`]: Wilson intervals, IQM, stratified bootstrap, probability of improvement,
+//!   performance profiles (rliable's aggregates).
 //! - [`baselines`]: Scan, ACO, RRT, Greedy flight and the planner as policies.
 //! - [`experiments`]: the paper's experiments E1–E8 as resumable job lists.
 //! - [`plot`]: learning curves and trajectories as PNG.
@@ -27,7 +30,9 @@ pub mod envs;
 pub mod eval;
 pub mod experiments;
 pub mod metrics;
+pub mod missions;
 pub mod plot;
+pub mod stats;
 pub mod tensorboard;
 pub mod train;
 

@@ -54,6 +54,23 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// Ship a finished run as a model folder: config, policy-only checkpoint, evaluation, metrics.
     Export(ExportArgs),
+    /// The tables' statistics for score matrices of your own (JSON in, JSON out): IQM with
+    /// stratified-bootstrap intervals, probability of improvement, performance profiles.
+    Aggregate(AggregateArgs),
+}
+
+#[derive(Debug, Args)]
+struct AggregateArgs {
+    /// A JSON file (`-`: standard input) `{"arms": {"name": [[run 0's score per task], ...]},
+    /// "taus": [...]}`; lower scores are better (a ratio to the Oracle).
+    #[arg(long, value_name = "FILE")]
+    scores: PathBuf,
+    /// Bootstrap resamples.
+    #[arg(long, default_value_t = 10_000)]
+    reps: usize,
+    /// The resampling's seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 #[derive(Debug, Args)]
@@ -103,6 +120,11 @@ struct ExperimentArgs {
     /// job that started in one precision is not continued in the other.
     #[arg(long)]
     precision: Option<Precision>,
+    /// Trainer seeds per job: each job runs at seeds 0..N, seed s > 0 as `<job>-s<s>` (seed 0 is
+    /// the job as shipped); the tables aggregate over them. Default: the preset's (paper 5,
+    /// quick 1).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    seeds: Option<u32>,
 }
 
 #[derive(Debug, Args)]
@@ -179,12 +201,26 @@ struct EvalArgs {
     /// Environment server URL (repeatable); none: an embedded server.
     #[arg(long = "env")]
     envs: Vec<String>,
+    /// A named set of missions: paper (25, the paper's protocol), validation (50) or test (100,
+    /// never used for any choice). Default: the run's [eval] missions (for the paper's configs,
+    /// the paper set). A set other than the run's own writes eval-<set>.json.
+    #[arg(long, value_enum, conflicts_with_all = ["episodes", "seed"])]
+    set: Option<uavdc_trainer::missions::SetName>,
     /// Episodes (default: the run's eval.episodes, 25).
     #[arg(long)]
     episodes: Option<u32>,
     /// Seed of the first episode (default: the run's eval.seed).
     #[arg(long)]
     seed: Option<u64>,
+    /// Do not fly the Oracle on the same missions (the paired ratio of completion times is then
+    /// left out of the report).
+    #[arg(long)]
+    no_oracle: bool,
+    /// Where the planners' evaluations are cached (the Oracle's paired one, and --baselines'),
+    /// keyed by scenario, missions, parameters and planner revision. Default: $XDG_CACHE_HOME/uavdc,
+    /// else ~/.cache/uavdc; a cache that cannot be written is skipped with a warning.
+    #[arg(long, value_name = "DIR", env = "UAVDC_CACHE")]
+    cache: Option<PathBuf>,
     /// Also evaluate every baseline (Scan, ACO, RRT, Greedy, Oracle) on the same scenario and
     /// episodes, print them in one table with the policy, and write them beside its report
     /// (eval-baselines.json).
@@ -267,7 +303,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         uavdc_trainer::envs::use_ca_file(p)?;
     }
     // The commands that run networks need libtorch's BLAS: say so at once if it is not there.
-    if !matches!(cli.cmd, Cmd::Plot(_) | Cmd::Export(_)) {
+    if !matches!(cli.cmd, Cmd::Plot(_) | Cmd::Export(_) | Cmd::Aggregate(_)) {
         uavdc_trainer::blas::check(false).map_err(|e| anyhow::anyhow!(e))?;
     }
     match cli.cmd {
@@ -377,39 +413,71 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         return Ok(ExitCode::from(USAGE));
                     }
                 };
-            let episodes = a.episodes.unwrap_or(cfg.eval.episodes);
+            let (first_seed, episodes) = match a.set {
+                Some(set) => (set.set().first_seed, set.set().count),
+                None => (
+                    a.seed.unwrap_or(cfg.eval.seed),
+                    a.episodes.unwrap_or(cfg.eval.episodes),
+                ),
+            };
             if episodes == 0 {
                 eprintln!("trainer: --episodes must be >= 1");
                 return Ok(ExitCode::from(USAGE));
             }
+            // A named set other than the run's own [eval] missions gets its own report files.
+            let own_set = a.set.filter(|set| {
+                (set.set().first_seed, set.set().count) != (cfg.eval.seed, cfg.eval.episodes)
+            });
+            let out_default = match own_set {
+                Some(set) => {
+                    let stem = out_default
+                        .file_stem()
+                        .map_or_else(|| "eval".into(), |s| s.to_string_lossy().into_owned());
+                    out_default.with_file_name(format!("{stem}-{}.json", set.set().name))
+                }
+                None => out_default,
+            };
+            let missions = uavdc_trainer::missions::Missions::of(first_seed, episodes);
+            println!(
+                "missions: {} ({} from episode seed {})",
+                missions.set, episodes, first_seed
+            );
             let envs = Envs::start(&a.envs)?;
             let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-            let report = evaluate(
-                &envs,
-                scenario,
-                policy.as_mut(),
-                episodes,
-                a.seed.unwrap_or(cfg.eval.seed),
-                true,
-            )?;
+            let mut report =
+                evaluate(&envs, scenario, policy.as_mut(), episodes, first_seed, true)?;
+            let cache = a.cache.clone().unwrap_or_else(baselines::default_cache_dir);
+            let yardstick = |name: &str| {
+                baselines::cached_eval(&cache, &envs, &cfg, name, first_seed, episodes)
+            };
+            let oracle = if a.no_oracle && !a.baselines {
+                None
+            } else if report.policy == "oracle" {
+                Some(report.clone())
+            } else {
+                Some(yardstick("oracle")?)
+            };
             let mut others = Vec::new();
             if a.baselines {
                 for name in baseline_names.iter().filter(|n| **n != report.policy) {
-                    let mut b = baselines::by_name(name, &cfg.baselines)?;
-                    let scenario =
-                        uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-                    others.push(evaluate(
-                        &envs,
-                        scenario,
-                        b.as_mut(),
-                        episodes,
-                        a.seed.unwrap_or(cfg.eval.seed),
-                        false,
-                    )?);
+                    others.push(yardstick(name)?);
                 }
             }
             envs.stop();
+            if let Some(o) = &oracle {
+                if report.policy != "oracle" && !a.no_oracle {
+                    report.versus_oracle = Some(uavdc_trainer::eval::Paired::of(&report, o)?);
+                }
+                for r in &mut others {
+                    if r.policy != "oracle" {
+                        r.versus_oracle = Some(uavdc_trainer::eval::Paired::of(r, o)?);
+                    }
+                }
+            }
             print!("{}", report.table());
+            if let Some(p) = &report.versus_oracle {
+                print!("{}", p.table());
+            }
             let out = a.out.unwrap_or(out_default);
             uavdc_trainer::checkpoint::write_atomic(
                 &out,
@@ -419,7 +487,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if a.baselines {
                 let all: Vec<&EvalReport> = std::iter::once(&report).chain(&others).collect();
                 print!("\n{}", uavdc_trainer::eval::comparison(&all));
-                let path = out.with_file_name("eval-baselines.json");
+                let path = out.with_file_name(match own_set {
+                    Some(set) => format!("eval-baselines-{}.json", set.set().name),
+                    None => "eval-baselines.json".to_owned(),
+                });
                 uavdc_trainer::checkpoint::write_atomic(
                     &path,
                     serde_json::to_string_pretty(&others)?.as_bytes(),
@@ -473,6 +544,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 threads: a.threads,
                 precision: a.precision,
                 no_wait: a.no_wait,
+                seeds: a.seeds,
             };
             if a.list_jobs {
                 let jobs = experiments::list_jobs(&id, a.preset, &out, &opts)?;
@@ -514,6 +586,40 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Cmd::Bench(a) => {
             bench::run(&a)?;
             Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Aggregate(a) => {
+            let text = if a.scores.as_os_str() == "-" {
+                std::io::read_to_string(std::io::stdin()).context("reading standard input")?
+            } else {
+                std::fs::read_to_string(&a.scores)
+                    .with_context(|| format!("cannot read {}", a.scores.display()))?
+            };
+            let input: uavdc_trainer::stats::AggregateInput = match serde_json::from_str(&text) {
+                Ok(i) => i,
+                Err(e) => {
+                    eprintln!("trainer: --scores {}: {e}", a.scores.display());
+                    return Ok(ExitCode::from(USAGE));
+                }
+            };
+            if a.reps == 0 {
+                eprintln!("trainer: --reps must be >= 1");
+                return Ok(ExitCode::from(USAGE));
+            }
+            let b = uavdc_trainer::stats::Bootstrap {
+                reps: a.reps,
+                seed: a.seed,
+                ..Default::default()
+            };
+            match uavdc_trainer::stats::aggregate(&input, b) {
+                Ok(out) => {
+                    println!("{}", serde_json::to_string_pretty(&out)?);
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => {
+                    eprintln!("trainer: --scores {}: {e}", a.scores.display());
+                    Ok(ExitCode::from(USAGE))
+                }
+            }
         }
         Cmd::Export(a) => {
             experiments::export_model(&a.run_dir, &a.out)?;

@@ -495,3 +495,91 @@ pub fn fleet_trajectory_3d(
     };
     draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
 }
+
+/// One arm's performance profile: the fraction of missions whose ratio to the Oracle is at most
+/// τ, for each τ, with its 95 % band.
+#[derive(Clone, Debug)]
+pub struct Profile {
+    /// The arm (`td3 (5 seeds)`, `greedy`).
+    pub name: String,
+    /// τ.
+    pub taus: Vec<f64>,
+    /// The fraction at each τ, with its band.
+    pub values: Vec<crate::stats::Estimate>,
+}
+
+/// Performance profiles, one panel per sweep point (`panels`: its title and its arms' curves),
+/// each curve with its band shaded.
+pub fn profiles(panels: &[(String, Vec<Profile>)], title: &str, out: &Path) -> anyhow::Result<()> {
+    font();
+    let draw = || -> Result<(), Err> {
+        let cols = panels.len().clamp(1, 3);
+        let rows = panels.len().div_ceil(cols).max(1);
+        let root = BitMapBackend::new(out, (430 * cols as u32, 60 + 360 * rows as u32))
+            .into_drawing_area();
+        root.fill(&WHITE)?;
+        let (head, body) = root.split_vertically(40);
+        head.titled(title, ("sans-serif", 18))?;
+        let cells = body.split_evenly((rows, cols));
+        for (cell, (name, arms)) in cells.iter().zip(panels) {
+            let (t0, t1) = arms
+                .iter()
+                .flat_map(|a| a.taus.iter().copied())
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |a, t| {
+                    (a.0.min(t), a.1.max(t))
+                });
+            let (t0, t1) = if t1 > t0 { (t0, t1) } else { (0.0, 2.0) };
+            let mut chart = ChartBuilder::on(cell)
+                .caption(name, ("sans-serif", 14))
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(45)
+                .build_cartesian_2d(t0..t1, 0.0..1.0)?;
+            chart
+                .configure_mesh()
+                .x_desc("τ: time over the Oracle's")
+                .y_desc("missions with ratio ≤ τ")
+                .label_style(("sans-serif", 11))
+                .draw()?;
+            for (i, arm) in arms.iter().enumerate() {
+                let c = PALETTE[i % PALETTE.len()];
+                let band: Vec<(f64, f64)> = arm
+                    .taus
+                    .iter()
+                    .zip(&arm.values)
+                    .map(|(&t, e)| (t, e.hi))
+                    .chain(
+                        arm.taus
+                            .iter()
+                            .zip(&arm.values)
+                            .rev()
+                            .map(|(&t, e)| (t, e.lo)),
+                    )
+                    .collect();
+                chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled())))?;
+                let line: Vec<(f64, f64)> = arm
+                    .taus
+                    .iter()
+                    .zip(&arm.values)
+                    .map(|(&t, e)| (t, e.point))
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(line, c.stroke_width(2)))?
+                    .label(arm.name.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font(("sans-serif", 11))
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()?;
+        }
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", out.display()))
+}

@@ -442,3 +442,173 @@ fn tables_only_tabulates_the_jobs_done_so_far_and_names_the_rest() {
     assert!(format!("{e:#}").contains("takes no --job"), "{e:#}");
     std::fs::remove_dir_all(root).unwrap();
 }
+
+/// `--seeds 2` of a quick experiment: seed 1's job is seed 0's with `seed = 1`, named `-s1`; two
+/// processes running one job each at once merge into the sequential run's tables, whose
+/// test-missions table aggregates both seeds against the Oracle. `trainer eval --set` of a job
+/// flies the named set, pairs it with the Oracle on the same missions and caches the Oracle.
+#[test]
+fn seeds_run_as_two_processes_at_once_merge_into_the_sequential_table() {
+    use uavdc_trainer::experiments::{Options, run_with};
+    let root = std::env::temp_dir().join(format!("uavdc-seeds-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (seq, par) = (root.join("seq"), root.join("par"));
+    let two = Options {
+        seeds: Some(2),
+        ..Options::default()
+    };
+    run_with("e8", Preset::Quick, &seq.join("e8"), &[], &two).unwrap();
+    let trainer = env!("CARGO_BIN_EXE_trainer");
+    let e8 = |extra: &[&str]| {
+        let mut c = std::process::Command::new(trainer);
+        c.args([
+            "--log",
+            "warn",
+            "experiment",
+            "e8",
+            "--preset",
+            "quick",
+            "--seeds",
+            "2",
+            "--out",
+        ])
+        .arg(par.join("e8"))
+        .args(extra);
+        c
+    };
+    let listed = String::from_utf8(e8(&["--list-jobs"]).output().unwrap().stdout).unwrap();
+    assert!(
+        listed.contains("2 jobs") && listed.contains("k8-s1"),
+        "{listed}"
+    );
+    let children: Vec<_> = ["0", "1"]
+        .iter()
+        .map(|i| {
+            e8(&["--job", i])
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for mut c in children {
+        assert!(c.wait().unwrap().success());
+    }
+    let merged = e8(&[]).output().unwrap();
+    assert!(
+        merged.status.success(),
+        "{}",
+        String::from_utf8_lossy(&merged.stderr)
+    );
+    let table = tables(&par.join("e8/table.md"));
+    assert_eq!(table, tables(&seq.join("e8/table.md")));
+    assert!(
+        table.contains("## On the test missions (100 missions"),
+        "{table}"
+    );
+    assert!(table.contains("| 8 | td3 | 2 |"), "{table}");
+    let arms: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(par.join("e8/results-test.json")).unwrap())
+            .unwrap();
+    assert_eq!(arms[0]["runs"], serde_json::json!(["k8", "k8-s1"]));
+    assert_eq!(arms[0]["interval_over"], "seeds");
+    assert_eq!(arms[0]["ratios"]["runs"], 2);
+    assert_eq!(arms[0]["ratios"]["tasks"], 100);
+    assert!(par.join("e8/e8-profile.png").exists());
+    let jobs = par.join("jobs/quick");
+    let s1 = uavdc_trainer::TrainConfig::from_path(&jobs.join("k8-s1/config.toml")).unwrap();
+    let s0 = uavdc_trainer::TrainConfig::from_path(&jobs.join("k8/config.toml")).unwrap();
+    assert_eq!((s0.seed, s1.seed), (0, 1));
+    assert_eq!(
+        uavdc_trainer::TrainConfig {
+            seed: 0,
+            run_dir: s0.run_dir.clone(),
+            ..s1.clone()
+        },
+        s0,
+        "seed 1's job differs from seed 0's in its seed only"
+    );
+    // Two seeds learn apart: their metrics differ.
+    assert_ne!(
+        std::fs::read_to_string(jobs.join("k8/metrics.csv")).unwrap(),
+        std::fs::read_to_string(jobs.join("k8-s1/metrics.csv")).unwrap()
+    );
+    let bad = e8(&["--seeds", "0", "--list-jobs"]).output().unwrap();
+    assert!(!bad.status.success());
+
+    // `trainer eval --set validation` of a job: the set's 50 missions, recorded, paired with the
+    // Oracle on the same missions (cached: the second evaluation flies no Oracle and reports
+    // the same bits); a named set and --episodes do not go together.
+    let cache = root.join("cache");
+    let eval = |extra: &[&str]| {
+        std::process::Command::new(trainer)
+            .args(["--log", "warn", "eval", "--checkpoint"])
+            .arg(jobs.join("k8"))
+            .arg("--cache")
+            .arg(&cache)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let first = eval(&["--set", "validation"]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let text = String::from_utf8_lossy(&first.stdout);
+    assert!(
+        text.contains("missions: validation (50 from episode seed 2000000)"),
+        "{text}"
+    );
+    assert!(text.contains("time / oracle's      IQM"), "{text}");
+    let path = jobs.join("k8/eval-validation.json");
+    let report: uavdc_trainer::eval::EvalReport =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let missions = report.missions.clone().unwrap();
+    assert_eq!(
+        (missions.set.as_str(), missions.first_seed, missions.count),
+        ("validation", 2_000_000, 50)
+    );
+    let seeds: Vec<u64> = report.per_episode.iter().map(|e| e.seed).collect();
+    assert_eq!(seeds, (2_000_000..2_000_050).collect::<Vec<_>>());
+    let paired = report.versus_oracle.clone().unwrap();
+    assert_eq!(
+        (paired.reference.as_str(), paired.ratios.len()),
+        ("oracle", 50)
+    );
+    let cached: Vec<_> = std::fs::read_dir(&cache)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(cached.len(), 1, "{cached:?}");
+    let name = cached[0]
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    assert!(name.starts_with("oracle-validation-"), "{name}");
+    let stamp = std::fs::metadata(&cached[0]).unwrap().modified().unwrap();
+    assert!(eval(&["--set", "validation"]).status.success());
+    assert_eq!(
+        std::fs::metadata(&cached[0]).unwrap().modified().unwrap(),
+        stamp
+    );
+    let again: uavdc_trainer::eval::EvalReport =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    // The same bits, with the Oracle read back from the cache (compared piece by piece: a
+    // failing report would print some megabytes).
+    assert!(
+        again.per_episode == report.per_episode,
+        "the policy's episodes changed"
+    );
+    assert!(
+        again.versus_oracle == report.versus_oracle,
+        "the pairing changed with the cached Oracle: {:?} against {:?}",
+        again.versus_oracle.map(|p| p.ratio_iqm),
+        report.versus_oracle.map(|p| p.ratio_iqm)
+    );
+    let both = eval(&["--set", "test", "--episodes", "3"]);
+    assert!(!both.status.success());
+    assert!(String::from_utf8_lossy(&both.stderr).contains("--episodes"));
+    std::fs::remove_dir_all(root).unwrap();
+}

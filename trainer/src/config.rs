@@ -347,6 +347,25 @@ impl TrainConfig {
 mod tests {
     use super::*;
 
+    /// The named mission sets (src/missions.rs): the default [eval] is the paper set, and a
+    /// config whose training would fly a set's mission is invalid.
+    #[test]
+    fn the_default_eval_is_the_paper_set_and_training_never_flies_a_set() {
+        use crate::missions::{PAPER, VALIDATION};
+        let eval = EvalConfig::default();
+        assert_eq!((eval.seed, eval.episodes), (PAPER.first_seed, PAPER.count));
+        let cfg = TrainConfig {
+            episode_seed: VALIDATION.first_seed + 10,
+            ..TrainConfig::default()
+        };
+        let e = cfg.validate().unwrap_err();
+        assert!(
+            e.contains("episode_seed:") && e.contains("validation set"),
+            "{e}"
+        );
+        TrainConfig::default().validate().unwrap();
+    }
+
     #[test]
     fn defaults_are_the_paper_and_validate() {
         let c = TrainConfig::default();

@@ -19,6 +19,7 @@ use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
+use crate::baseline_cache;
 use crate::baselines;
 use crate::checkpoint::write_atomic;
 use crate::config::TrainConfig;
@@ -722,7 +723,7 @@ fn test_eval(root: &Path, envs: &Envs, job: &Job, dir: &Path) -> anyhow::Result<
     }
     let mut report = eval_td3_on(envs, &job.cfg, dir, TEST.first_seed, TEST.count)?;
     let oracle =
-        baselines::cached_eval(root, envs, &job.cfg, "oracle", TEST.first_seed, TEST.count)?;
+        baseline_cache::cached_eval(root, envs, &job.cfg, "oracle", TEST.first_seed, TEST.count)?;
     report.versus_oracle = Some(Paired::of(&report, &oracle)?);
     write_atomic(&path, serde_json::to_string(&report)?.as_bytes())?;
     Ok(report)
@@ -732,14 +733,14 @@ fn test_eval(root: &Path, envs: &Envs, job: &Job, dir: &Path) -> anyhow::Result<
 pub const TEST_EVAL: &str = "eval-test.json";
 
 /// Evaluates a baseline on `cfg`'s scenario and its [eval] missions (or reuses the stored report:
-/// [`baselines::cached_eval`], under `root`).
+/// [`baseline_cache::cached_eval`], under `root`).
 fn eval_baseline(
     root: &Path,
     envs: &Envs,
     cfg: &TrainConfig,
     policy: &str,
 ) -> anyhow::Result<EvalReport> {
-    baselines::cached_eval(root, envs, cfg, policy, cfg.eval.seed, cfg.eval.episodes)
+    baseline_cache::cached_eval(root, envs, cfg, policy, cfg.eval.seed, cfg.eval.episodes)
 }
 
 /// The experiments, by id.
@@ -1348,7 +1349,7 @@ fn finish_job(
     if baselines {
         for b in BASELINES {
             eval_baseline(root, envs, &job.cfg, b)?;
-            baselines::cached_eval(root, envs, &job.cfg, b, TEST.first_seed, TEST.count)?;
+            baseline_cache::cached_eval(root, envs, &job.cfg, b, TEST.first_seed, TEST.count)?;
         }
     }
     if let Some(m) = &opts.models {
@@ -1745,11 +1746,23 @@ fn test_arms(plan: &Plan, root: &Path, envs: &Envs) -> anyhow::Result<Vec<TestAr
         if plan.baselines && !xs_done.contains(x) {
             xs_done.push(*x);
             let cfg = &jobs[0].cfg;
-            let oracle =
-                baselines::cached_eval(root, envs, cfg, "oracle", TEST.first_seed, TEST.count)?;
+            let oracle = baseline_cache::cached_eval(
+                root,
+                envs,
+                cfg,
+                "oracle",
+                TEST.first_seed,
+                TEST.count,
+            )?;
             for name in BASELINES {
-                let mut r =
-                    baselines::cached_eval(root, envs, cfg, name, TEST.first_seed, TEST.count)?;
+                let mut r = baseline_cache::cached_eval(
+                    root,
+                    envs,
+                    cfg,
+                    name,
+                    TEST.first_seed,
+                    TEST.count,
+                )?;
                 r.versus_oracle = Some(Paired::of(&r, &oracle)?);
                 let mut a = arm(*x, name.to_owned(), Vec::new(), vec![r])?;
                 if name != "oracle" {

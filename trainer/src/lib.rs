@@ -18,9 +18,11 @@
 //! - [`stats`]: Wilson intervals, IQM, stratified bootstrap, probability of improvement,
 //!   performance profiles (rliable's aggregates).
 //! - [`baselines`]: Scan, ACO, RRT, Greedy flight and the planner as policies.
+//! - [`baseline_cache`]: their evaluations, cached by scenario, missions and revisions.
 //! - [`experiments`]: the paper's experiments E1–E8 as resumable job lists.
 //! - [`plot`]: learning curves and trajectories as PNG.
 //! - [`bench`]: update throughput against PyTorch eager and a matmul.
+pub mod baseline_cache;
 pub mod baselines;
 pub mod bench;
 pub mod checkpoint;

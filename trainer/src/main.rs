@@ -446,9 +446,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
             let mut report =
                 evaluate(&envs, scenario, policy.as_mut(), episodes, first_seed, true)?;
-            let cache = a.cache.clone().unwrap_or_else(baselines::default_cache_dir);
+            let cache = a
+                .cache
+                .clone()
+                .unwrap_or_else(uavdc_trainer::baseline_cache::default_cache_dir);
             let yardstick = |name: &str| {
-                baselines::cached_eval(&cache, &envs, &cfg, name, first_seed, episodes)
+                uavdc_trainer::baseline_cache::cached_eval(
+                    &cache, &envs, &cfg, name, first_seed, episodes,
+                )
             };
             let oracle = if a.no_oracle && !a.baselines {
                 None

@@ -215,12 +215,6 @@ mod tests {
                 );
             }
         }
-        assert_eq!(PAPER.first_seed, crate::config::EvalConfig::default().seed);
-        assert_eq!(
-            PAPER.count,
-            crate::config::EvalConfig::default().episodes,
-            "the paper set is the default [eval]"
-        );
         const { assert!(TEST.count >= 100) };
         for n in [SetName::Paper, SetName::Validation, SetName::Test] {
             assert_eq!(
@@ -258,20 +252,6 @@ mod tests {
         check_training_seeds(start, 1, 1).unwrap();
         let e = check_training_seeds(start, 1, 2).unwrap_err();
         assert!(e.contains("training episode 1 of lane 0"), "{e}");
-    }
-
-    #[test]
-    fn a_config_that_would_train_on_a_set_is_invalid() {
-        let cfg = crate::TrainConfig {
-            episode_seed: VALIDATION.first_seed + 10,
-            ..crate::TrainConfig::default()
-        };
-        let e = cfg.validate().unwrap_err();
-        assert!(
-            e.contains("episode_seed:") && e.contains("validation set"),
-            "{e}"
-        );
-        crate::TrainConfig::default().validate().unwrap();
     }
 
     /// `3000000` as Python writes it here: `3_000_000`.

@@ -46,5 +46,11 @@ pub use map::{Building, CityMap, ExplicitMap, Point};
 pub use vec_env::{Autoreset, Finished, StepBatch, VecEnv, next_episode_seed};
 pub use world::{ActionError, World};
 
+/// The simulator's revision: raised whenever a change alters what it computes for the same
+/// scenario, seeds and actions (the digests of `the_paper_model_is_bit_identical_to_the_single_uav_simulator`
+/// change with it for the paper's model), so that a stored evaluation (the trainer's caches of the
+/// planners' evaluations) is not reused across it.
+pub const REVISION: u32 = 1;
+
 #[cfg(test)]
 mod tests;

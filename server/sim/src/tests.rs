@@ -647,7 +647,8 @@ fn full_trace(cfg: ScenarioConfig, steps: usize, speed: f32) -> u64 {
 /// The paper's model (one UAV at a fixed altitude) computes exactly what the simulator computed
 /// before the fleet and 3D flight were added: the digests below were produced by this same trace
 /// on the single-UAV simulator (commit cfb7c4d), on four scenarios that between them serve, cap
-/// service at K_up, truncate, complete, leave the area and use both reward forms.
+/// service at K_up, truncate, complete, leave the area and use both reward forms. A change that
+/// alters them is a change of the simulator: raise `crate::REVISION` with it.
 #[test]
 fn the_paper_model_is_bit_identical_to_the_single_uav_simulator() {
     let cases = [

@@ -34,6 +34,39 @@ def server_binary() -> Path:
     )
 
 
+def trainer_binary() -> Path:
+    """The trainer: $UAVDC_TRAINER, else the trainer beside $UAVDC_ENV_SERVER, else
+    ../target/release/trainer (relative to client-py/)."""
+    explicit = os.environ.get("UAVDC_TRAINER")
+    if explicit:
+        tried = [Path(explicit)]
+    elif os.environ.get("UAVDC_ENV_SERVER"):
+        tried = [Path(os.environ["UAVDC_ENV_SERVER"]).parent / "trainer"]
+    else:
+        tried = [CLIENT_PY.parent / "target" / p / "trainer" for p in ("release", "debug")]
+    for p in tried:
+        if p.is_file() and os.access(p, os.X_OK):
+            return p
+    pytest.fail(
+        "no trainer binary: `cargo release-bins` builds it, or set UAVDC_TRAINER "
+        f"(looked at {', '.join(map(str, tried))})",
+        pytrace=False,
+    )
+
+
+def tls_files(tmp_path: Path):
+    """A CA made here (trustme) and a certificate chain and key it signed for localhost and
+    127.0.0.1, written into ``tmp_path``: ``(ca, chain, key)``."""
+    trustme = pytest.importorskip("trustme")
+    ca = trustme.CA()
+    cert = ca.issue_cert("localhost", "127.0.0.1")
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    chain, key = tmp_path / "chain.pem", tmp_path / "key.pem"
+    chain.write_bytes(b"".join(blob.bytes() for blob in cert.cert_chain_pems))
+    key.write_bytes(cert.private_key_pem.bytes())
+    return ca, chain, key
+
+
 @pytest.fixture(scope="session")
 def env_server_binary() -> Path:
     return server_binary()

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import grpc
 import pytest
+from conftest import tls_files
 
 import uavdc
 
@@ -72,12 +73,7 @@ def test_bad_token_arguments(secured):
 
 
 def test_tls_with_a_ca_made_here_and_a_token(env_server_binary, tmp_path):
-    trustme = pytest.importorskip("trustme")
-    ca = trustme.CA()
-    cert = ca.issue_cert("localhost", "127.0.0.1")
-    chain, key = tmp_path / "chain.pem", tmp_path / "key.pem"
-    chain.write_bytes(b"".join(blob.bytes() for blob in cert.cert_chain_pems))
-    key.write_bytes(cert.private_key_pem.bytes())
+    ca, chain, key = tls_files(tmp_path)
     tokens = tmp_path / "tokens"
     tokens.write_text("tls-token\n")
     srv = uavdc.LocalServer(
@@ -91,7 +87,8 @@ def test_tls_with_a_ca_made_here_and_a_token(env_server_binary, tmp_path):
             with c.create_group(num_lanes=1, num_nodes=4) as g:
                 assert g.reset([3]).shape == (1, 11)
         # A client that trusts another CA does not get through.
-        other = grpc.ssl_channel_credentials(trustme.CA().cert_pem.bytes())
+        other_ca, _, _ = tls_files(tmp_path / "other")
+        other = grpc.ssl_channel_credentials(other_ca.cert_pem.bytes())
         with pytest.raises(uavdc.UnavailableError):
             uavdc.Client(f"localhost:{port}", credentials=other, token="tls-token", timeout=3)
     finally:

@@ -96,6 +96,43 @@ def test_gymnasium_make_and_make_vec(address):
     e.close()
 
 
+def test_describe_through_gymnasium_wrappers(address):
+    """gymnasium >= 1.0 forwards no attributes through wrappers, so gym.make's env has no
+    describe(); env.unwrapped.describe(), uavdc.describe(env) and the helpers that take a
+    description (given the env itself) work through any wrapper."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make("uavdc/Uavdc-v0", address=address, num_nodes=5, max_steps=20))
+    try:
+        want = env.unwrapped.describe()
+        got = uavdc.describe(env)
+        assert np.array_equal(got.nodes, want.nodes) and got.nodes.shape == (5, 2)
+        assert np.array_equal(env.get_wrapper_attr("describe")().nodes, want.nodes)
+        greedy = uavdc.GreedyNearestPolicy(env)
+        assert np.array_equal(greedy.nodes, want.nodes)
+        ms = uavdc.evaluate(env, greedy, episodes=1, seed=2)
+        assert ms[0]["seed"] == 2
+        ax = uavdc.plot_map(env)
+        assert len(ax.collections) >= 2
+    finally:
+        env.close()
+    venv = gym.make_vec("uavdc/Uavdc-v0", num_envs=2, address=address, num_nodes=4)
+    try:
+        assert uavdc.describe(venv).nodes.shape == (4, 2)
+    finally:
+        venv.close()
+    with uavdc.Client(address) as c, c.create_group(num_nodes=3) as g:
+        assert uavdc.describe(g).nodes.shape == (3, 2)
+        assert uavdc.GreedyNearestPolicy(g).k == 3
+    other = gym.make("CartPole-v1")
+    with pytest.raises(TypeError, match="not a uavdc Group, UavdcEnv or UavdcVectorEnv"):
+        uavdc.describe(other)
+    with pytest.raises(TypeError, match=r"env.unwrapped.describe\(\)"):
+        uavdc.GreedyNearestPolicy(other)
+    other.close()
+
+
 def test_unknown_scenario_kwarg_through_make(address):
     with pytest.raises(TypeError, match="num_nodez"):
         gym.make("uavdc/Uavdc-v0", address=address, num_nodez=4)

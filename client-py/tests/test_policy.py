@@ -66,13 +66,29 @@ def test_flies_the_trainers_evaluation(client):
         assert got["completion_time"] == pytest.approx(want["completion_time"], rel=1e-6)
 
 
+EXPECTED = "expected a policy.safetensors written by `trainer export` or `trainer experiment --models`"
+
+
 def test_refuses_what_is_not_a_policy(tmp_path):
-    with pytest.raises(FileNotFoundError, match="no policy file"):
+    with pytest.raises(FileNotFoundError, match="no policy file") as e:
         uavdc.load_policy(tmp_path)
+    assert str(tmp_path) in str(e.value) and EXPECTED in str(e.value)
+    missing = tmp_path / "models" / "k99"
+    with pytest.raises(FileNotFoundError, match="no such file or folder") as e:
+        uavdc.load_policy(missing)
+    assert str(e.value).startswith(str(missing)) and EXPECTED in str(e.value)
+    # A file of the model folder that is not the policy (a JSON report): no raw SafetensorError.
+    report = smallest() / "eval.json"
+    with pytest.raises(ValueError, match="not a policy file") as e:
+        uavdc.load_policy(report)
+    assert type(e.value) is ValueError and str(e.value).startswith(str(report)) and EXPECTED in str(e.value)
     bad = tmp_path / "policy.safetensors"
     bad.write_bytes(b"\x08\x00\x00\x00\x00\x00\x00\x00{}      ")
-    with pytest.raises(ValueError, match="not a uavdc policy file"):
+    with pytest.raises(ValueError, match="not a uavdc policy file") as e:
         uavdc.load_policy(bad)
+    assert EXPECTED in str(e.value)
+    with pytest.raises(ValueError, match="not a uavdc policy file"):
+        uavdc.load_policy(tmp_path)  # the folder holding it
     policy = uavdc.load_policy(smallest())
     with pytest.raises(ValueError, match="reads"):
         policy.normalized(np.zeros(3, dtype=np.float32))
@@ -115,3 +131,59 @@ def test_reads_any_number_of_hidden_layers(tmp_path):
     none = {n: v for n, v in p.items() if not n.startswith("l")}
     with pytest.raises(ValueError, match=r"lacks the actor parameter\(s\) \['l1.w'\]"):
         uavdc.load_policy(write(none, "none.safetensors"))
+
+
+class _Recording(np.ndarray):
+    """A bias that records the BLAS threads in effect when the actor adds it (after its product)."""
+
+    seen: list[int] = []
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        from threadpoolctl import threadpool_info
+
+        _Recording.seen.append(max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"))
+        inputs = tuple(np.asarray(x) if isinstance(x, _Recording) else x for x in inputs)
+        return getattr(ufunc, method)(*inputs, **kwargs)
+
+
+def test_actor_products_run_on_one_blas_thread():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    policy = uavdc.load_policy(smallest())
+    obs, want = policy.probe
+    policy.params["out.b"] = policy.params["out.b"].view(_Recording)
+    _Recording.seen = []
+    with threadpool_limits(limits=2, user_api="blas"):
+        got = policy.normalized(obs)
+        assert max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas") == 2, "restored after"
+        assert _Recording.seen == [1], "the actor's products ran with more than one BLAS thread"
+        policy.blas_threads = None
+        _Recording.seen = []
+        policy.normalized(obs)
+        assert _Recording.seen == [2], "blas_threads=None leaves BLAS as it is"
+    np.testing.assert_allclose(got, want, rtol=0, atol=2e-5)
+
+
+def test_evaluate_warns_on_another_scenario(client):
+    import warnings
+
+    policy = uavdc.load_policy(smallest())
+    own = {**policy.scenario, "max_steps": 3}
+    with client.create_group(num_lanes=2, autoreset=False, **own) as g, warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert len(uavdc.evaluate(g, policy, episodes=2, seed=1, vectorized=True)) == 2
+    seed = policy.config["scenario"]["scenario_seed"]
+    other = {**own, "scenario_seed": seed + 1}
+    with client.create_group(num_lanes=2, autoreset=False, **other) as g:
+        with pytest.warns(UserWarning, match=rf"scenario_seed={seed + 1}, another map \(the policy's: {seed}\)"):
+            uavdc.evaluate(g, policy, episodes=2, seed=1, vectorized=True)
+    env = uavdc.UavdcEnv(client=client, **other)
+    try:
+        with pytest.warns(UserWarning, match="trained on another scenario"):
+            uavdc.evaluate(env, policy, episodes=1, seed=1)
+    finally:
+        env.close()
+    # Greedy and random policies know no scenario: no warning.
+    with client.create_group(num_lanes=1, autoreset=False, **other) as g, warnings.catch_warnings():
+        warnings.simplefilter("error")
+        uavdc.evaluate(g, uavdc.RandomPolicy(seed=0), episodes=1, seed=1)

@@ -9,14 +9,13 @@ The trainer is $UAVDC_TRAINER, else the trainer beside $UAVDC_ENV_SERVER, else
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import trainer_binary
 
-CLIENT_PY = Path(__file__).resolve().parent.parent
 REPS = 4_000
 # Two bootstraps of 4 000 resamples each: their IQM interval ends differed by at most 0.0005 here
 # (intervals about 0.015 wide); an unstratified resample, or another statistic, moves them by more
@@ -27,25 +26,6 @@ PROFILE_TOLERANCE = 0.0101
 # rliable's probability of improvement runs a Mann-Whitney U per mission and resample in Python:
 # its interval is checked on a pair of few missions (SMALL), where it is wide.
 POI_TOLERANCE = 0.01
-
-
-def trainer_binary() -> Path:
-    explicit = os.environ.get("UAVDC_TRAINER")
-    tried = []
-    if explicit:
-        tried.append(Path(explicit))
-    elif os.environ.get("UAVDC_ENV_SERVER"):
-        tried.append(Path(os.environ["UAVDC_ENV_SERVER"]).parent / "trainer")
-    else:
-        tried += [CLIENT_PY.parent / "target" / p / "trainer" for p in ("release", "debug")]
-    for p in tried:
-        if p.is_file() and os.access(p, os.X_OK):
-            return p
-    pytest.fail(
-        "no trainer binary: `cargo release-bins` builds it, or set UAVDC_TRAINER "
-        f"(looked at {', '.join(map(str, tried))})",
-        pytrace=False,
-    )
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,9 @@
   ``gymnasium.vector.VectorEnv`` over one group (``SAME_STEP`` autoreset).
 - ``gymnasium.make("uavdc/Uavdc-v0", address=..., num_nodes=...)`` and
   ``gymnasium.make_vec("uavdc/Uavdc-v0", num_envs=N, address=...)`` once ``uavdc`` is imported.
-- :func:`evaluate`, :func:`rollout`, :func:`plot_map`, :class:`GreedyNearestPolicy`,
-  :class:`RandomPolicy`: notebook helpers.
+- :func:`evaluate`, :func:`rollout`, :func:`plot_map`, :func:`describe`, :class:`GreedyNearestPolicy`,
+  :class:`RandomPolicy`: notebook helpers (:func:`describe` also through gymnasium's wrappers,
+  which forward no ``env.describe``).
 - :data:`MISSION_SETS` / :func:`mission_set`: the named sets of missions (``paper``,
   ``validation``, ``test``) that ``evaluate(..., mission_set=...)`` and ``trainer eval --set`` fly.
 - :func:`load_policy` / :class:`TD3Policy`: a trained TD3-TDCTM policy from the trainer's policy
@@ -41,7 +42,7 @@ from .errors import (
     UnauthenticatedError,
     UnavailableError,
 )
-from .helpers import GreedyNearestPolicy, RandomPolicy, evaluate, plot_map, rollout
+from .helpers import GreedyNearestPolicy, RandomPolicy, describe, evaluate, plot_map, rollout
 from .missions import MISSION_SETS, MissionSet, mission_set
 from .policy import TD3Policy, load_policy
 from .server import LocalServer, find_server_binary
@@ -75,6 +76,7 @@ __all__ = [
     "UnauthenticatedError",
     "UavdcVectorEnv",
     "UnavailableError",
+    "describe",
     "evaluate",
     "find_server_binary",
     "mission_set",

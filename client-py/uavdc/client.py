@@ -22,7 +22,7 @@ import numpy as np
 
 from ._proto.uavdc.v1 import env_pb2 as pb
 from ._proto.uavdc.v1 import env_pb2_grpc as pb_grpc
-from .errors import EnvError, UnavailableError
+from .errors import EnvError
 from .results import (
     _MASK64,
     Description,
@@ -36,7 +36,7 @@ from .results import (
 )
 from .scenario import PROPULSION_FIELDS, SCENARIO_FIELDS, build_scenario
 from .transport import DEFAULT_MAX_MESSAGE_BYTES as DEFAULT_MAX_MESSAGE_BYTES  # re-exported
-from .transport import _Session, open_channel, resolve_token
+from .transport import _Session, open_channel, resolve_token, wait_for_server
 
 __all__ = [
     "Client",
@@ -75,19 +75,31 @@ class Client:
     """A connection to an ``env-server``.
 
     Args:
-        address: ``host:port`` of the server, or any gRPC target, e.g. ``dns:///NAME:PORT``
-            (gRPC's own resolver: the client talks to one of the name's addresses, and its groups
-            live on that server; the Rust trainer's ``--env dns:///…`` spreads lanes over all of
-            them instead).
+        address: ``host:port`` of the server (plaintext, or TLS with ``credentials``),
+            ``http://host:port`` (plaintext), ``https://host:port`` (TLS: ``credentials`` if given,
+            else the system's root certificates; the trainer's ``--env`` URLs), or any gRPC target
+            of gRPC's own schemes, e.g. ``dns:///NAME:PORT`` (gRPC's resolver: the client talks to
+            one of the name's addresses, and its groups live on that server; the Rust trainer's
+            ``--env dns:///…`` spreads lanes over all of them instead). An address of another form
+            (no port, a path, an unknown scheme, ``http://`` with ``credentials``) raises
+            :class:`ValueError` saying what is wrong.
         timeout: seconds allowed for connecting and for each unary call. Calls on the Session
             stream wait for their reply without a per-call deadline (the stream fails when the
             connection does).
         credentials: a :class:`grpc.ChannelCredentials` for TLS (e.g.
-            ``grpc.ssl_channel_credentials(root_pem)``); ``None`` for a plaintext channel.
+            ``grpc.ssl_channel_credentials(root_pem)``); ``None`` for a plaintext channel (or the
+            system's roots for an ``https://`` address).
         token: sent as ``authorization: Bearer <token>`` on every call, for a server started
             with ``--auth-token-file`` (``token_file=`` reads it from the file's first line).
         use_session: send calls over one ``Session`` stream (default) or as unary RPCs.
-        wait_ready: fail fast in the constructor if the server cannot be reached within ``timeout``.
+        wait_ready: connect in the constructor, raising :class:`UnavailableError` (naming the
+            address and gRPC's reason) if the server cannot be reached.
+        refused_timeout: with ``wait_ready``, seconds after which connections that keep failing
+            (refused: nothing listening; a name that does not resolve; a TLS handshake refused)
+            are given up, even if ``timeout`` is longer: a server that starts within them is
+            found, a missing one reported at once. ``None`` retries them for the whole
+            ``timeout`` (a server that is still starting). A connection attempt under way (no
+            answer yet) is always waited for up to ``timeout``.
         options: extra gRPC channel options.
     """
 
@@ -102,6 +114,7 @@ class Client:
         options: Sequence[tuple[str, Any]] = (),
         token: str | None = None,
         token_file: str | None = None,
+        refused_timeout: float | None = 2.0,
     ):
         token = resolve_token(token, token_file)
         self.address = address
@@ -115,15 +128,17 @@ class Client:
         self._closed = False
         if wait_ready:
             try:
-                grpc.channel_ready_future(self._channel).result(timeout=timeout)
-            except grpc.FutureTimeoutError:
+                wait_for_server(
+                    self._channel,
+                    address,
+                    timeout,
+                    refused_timeout,
+                    lambda: open_channel(address, credentials, token, options),
+                )
+            except BaseException:
                 self._channel.close()
                 self._closed = True
-                raise UnavailableError(
-                    grpc.StatusCode.UNAVAILABLE,
-                    f"cannot reach a uavdc env-server at {address} within {timeout} s",
-                    "connect",
-                ) from None
+                raise
 
     # -- plumbing -------------------------------------------------------------------------
 

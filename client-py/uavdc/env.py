@@ -134,7 +134,11 @@ class _GroupEnv:
         return a
 
     def describe(self):
-        """The group's :class:`uavdc.Description` (map, nodes, coverage radius, lane state)."""
+        """The group's :class:`uavdc.Description` (map, nodes, coverage radius, lane state).
+
+        On an env made by ``gymnasium.make`` (wrapped in ``PassiveEnvChecker``/``OrderEnforcing``;
+        gymnasium >= 1.0 forwards no attributes through wrappers) call ``env.unwrapped.describe()``
+        or ``uavdc.describe(env)``."""
         return self.group.describe()
 
     def _close_group(self) -> None:
@@ -154,7 +158,8 @@ class UavdcEnv(_GroupEnv, gym.Env):
     """One UAV data-collection environment (one lane: a UAV, or a fleet), simulated by an ``env-server``.
 
     Args:
-        address: ``host:port`` of the server (ignored when ``client`` is given).
+        address: ``host:port``, ``http://host:port`` or ``https://host:port`` (TLS) of the server
+            (:class:`uavdc.Client`'s forms; ignored when ``client`` is given).
         client: an existing :class:`uavdc.Client` to use (not closed by :meth:`close`).
         timeout, credentials, token, use_session: passed to :class:`uavdc.Client`.
         normalize_actions: act in ``Box(-1, 1, shape=(action_dim,))`` instead of the physical

@@ -3,18 +3,57 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from ._proto.uavdc.v1 import env_pb2 as pb
 from .client import Description, Group, GroupSpec, next_episode_seed
+from .env import _GroupEnv
 from .missions import mission_set as _mission_set
+from .policy import TD3Policy
 from .vector import UavdcVectorEnv
 
-__all__ = ["GreedyNearestPolicy", "RandomPolicy", "rollout", "evaluate", "plot_map"]
+__all__ = ["GreedyNearestPolicy", "RandomPolicy", "rollout", "evaluate", "plot_map", "describe"]
 
 Policy = Callable[[np.ndarray], Any]
+
+
+def _group_of(obj) -> Group | None:
+    """The :class:`Group` of a group, a uavdc env or any gymnasium wrapper of one; else ``None``."""
+    if isinstance(obj, Group):
+        return obj
+    base = getattr(obj, "unwrapped", obj)
+    return base.group if isinstance(base, _GroupEnv) else None
+
+
+def describe(env_or_group) -> Description:
+    """The :class:`uavdc.Description` of a :class:`uavdc.Group`, a :class:`uavdc.UavdcEnv` /
+    :class:`uavdc.UavdcVectorEnv`, or any gymnasium wrapper of one (``gymnasium.make`` wraps the
+    env in ``PassiveEnvChecker``/``OrderEnforcing``, and gymnasium >= 1.0 forwards no attributes
+    through wrappers: ``env.describe()`` works on the env itself, ``env.unwrapped.describe()`` or
+    ``uavdc.describe(env)`` on a wrapped one)."""
+    group = _group_of(env_or_group)
+    if group is None:
+        raise TypeError(
+            f"uavdc.describe: {type(env_or_group).__name__} is not a uavdc Group, UavdcEnv or UavdcVectorEnv, "
+            "nor a gymnasium wrapper of one"
+        )
+    return group.describe()
+
+
+def _description(d) -> Description:
+    """A :class:`Description` as it is, or that of a group/env/wrapper (:func:`describe`)."""
+    if isinstance(d, Description):
+        return d
+    if _group_of(d) is None:
+        raise TypeError(
+            f"expected a uavdc.Description (group.describe(), env.unwrapped.describe() or uavdc.describe(env)), "
+            f"or a uavdc group/env/wrapper, got {type(d).__name__}"
+        )
+    return describe(d)
 
 
 class RandomPolicy:
@@ -61,12 +100,14 @@ class GreedyNearestPolicy:
     earlier UAV has taken (the nearest unserved one when none is left); with altitude control
     every UAV flies at the scenario's ``altitude`` (clipped to ``[h_min, h_max]``).
 
-    Built from a :class:`uavdc.Description` (``group.describe()`` / ``env.describe()``), since the
-    observation carries the UAV positions (``x/D, y/D``) and the served flags but not the node
-    positions. Works on one observation or a batch.
+    Built from a :class:`uavdc.Description` (``group.describe()`` / ``env.describe()``; through
+    gymnasium's wrappers ``env.unwrapped.describe()``), or from the group or (wrapped) env itself,
+    since the observation carries the UAV positions (``x/D, y/D``) and the served flags but not
+    the node positions. Works on one observation or a batch.
     """
 
-    def __init__(self, description: Description):
+    def __init__(self, description: Description | Any):
+        description = _description(description)
         self.nodes = np.asarray(description.nodes, dtype=np.float64)
         self.k = len(self.nodes)
         self.area_side = description.area_side
@@ -178,6 +219,10 @@ def evaluate(
     :func:`uavdc.next_episode_seed` of the previous; results are ordered by lane, then episode.
     ``policy`` maps one observation to one action, or with ``vectorized=True`` a batch ``(n,
     obs_dim)`` to ``(n, action_dim)`` actions (groups only).
+
+    A :class:`uavdc.TD3Policy` evaluated on a scenario other than its own (another
+    ``scenario_seed``, i.e. another map, or another ``num_nodes``) draws a :class:`UserWarning`:
+    create the group from ``policy.scenario``.
     """
     group = None
     if isinstance(env_or_group, Group):
@@ -186,6 +231,8 @@ def evaluate(
         group = _base(env_or_group).group
     if vectorized and group is None:
         raise ValueError("vectorized=True needs a Group or a UavdcVectorEnv")
+    if isinstance(policy, TD3Policy):
+        _warn_if_not_its_scenario(policy, _group_of(env_or_group))
     if mission_set is not None:
         if episodes is not None or seed is not None:
             raise ValueError(
@@ -213,6 +260,30 @@ def evaluate(
             s = next_episode_seed(s)
         plan.append(chain)
     return _evaluate_group(group, policy, plan, vectorized)
+
+
+def _warn_if_not_its_scenario(policy: TD3Policy, group: Group | None) -> None:
+    """Warns when ``group``'s scenario has another ``num_nodes`` or (the policy's map generated,
+    not explicit) another ``scenario_seed`` than the one ``policy`` was trained on (one Describe;
+    its resolved scenario does not say whether the group's own map is explicit)."""
+    mine = policy.config.get("scenario") or {}
+    if group is None or not mine:
+        return
+    r = group._call("describe", "Describe", pb.DescribeRequest(group_id=group.id)).scenario
+    diffs = []
+    if mine.get("num_nodes") is not None and r.num_nodes != int(mine["num_nodes"]):
+        diffs.append(f"num_nodes={r.num_nodes} (the policy's: {mine['num_nodes']})")
+    seed = mine.get("scenario_seed")
+    if mine.get("map") is None and seed is not None and r.scenario_seed != int(seed):
+        diffs.append(f"scenario_seed={r.scenario_seed}, another map (the policy's: {mine['scenario_seed']})")
+    if diffs:
+        warnings.warn(
+            f"uavdc.evaluate: this TD3Policy was trained on another scenario than the one it is evaluated on: "
+            f"{'; '.join(diffs)}. Its results are not those of the trainer's evaluation; create the group "
+            "or env with **policy.scenario to fly its own",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 def _rollout_metrics(env, policy: Policy, seed: int) -> dict[str, Any]:
@@ -274,7 +345,7 @@ def _paths(trajectory: Any) -> list[np.ndarray]:
 
 
 def plot_map(
-    description: Description,
+    description: Description | Any,
     trajectory: np.ndarray | None = None,
     ax=None,
     served: np.ndarray | None = None,
@@ -283,7 +354,8 @@ def plot_map(
     cmap: str = "Greys",
     title: str | None = None,
 ):
-    """Draws the map of ``description`` (from ``describe()``): buildings shaded by height, nodes
+    """Draws the map of ``description`` (from ``describe()``, or a group or (wrapped) env to describe):
+    buildings shaded by height, nodes
     (green served / red unserved when ``served`` is given, else blue), and the UAV paths of
     ``trajectory`` (metres) with their starts (triangles) and ends (squares). Returns the axes.
 
@@ -296,6 +368,7 @@ def plot_map(
         from matplotlib.patches import Circle, Rectangle
     except ImportError as e:  # pragma: no cover - depends on the install
         raise ImportError("uavdc.plot_map needs matplotlib: pip install 'uavdc[plot]'") from e
+    description = _description(description)
 
     if ax is None:
         _, ax = plt.subplots(figsize=(6.5, 6))

@@ -5,13 +5,19 @@
 (weights ``[in, out]``), and in its metadata the run's config and the actor's input layout.
 :func:`load_policy` reads it and returns a :class:`TD3Policy` that acts exactly as the trainer's
 deterministic policy does (to float32 rounding), for :func:`uavdc.evaluate` or any loop of yours.
+
+The actor's matrix products are small (a few dozen rows): BLAS threads only fight over them, and
+on a busy machine slow them down many times over, so :class:`TD3Policy` runs them with
+``blas_threads`` (default 1) BLAS threads (threadpoolctl), whatever ``OPENBLAS_NUM_THREADS`` says.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +30,34 @@ __all__ = ["TD3Policy", "load_policy"]
 
 _STATE_KEY = "uavdc.state"
 _FORMAT = "uavdc.policy"
+_FILE = "policy.safetensors"
+_EXPECTED = (
+    f"expected a {_FILE} written by `trainer export` or `trainer experiment --models` "
+    f"(or a folder holding one, such as models/k25)"
+)
+
+_blas = None  # threadpoolctl.ThreadpoolController, made at the first product (False: unavailable)
+_blas_lock = threading.Lock()
+
+
+def _blas_threads(n: int | None):
+    """A context in which the BLAS libraries numpy loaded use at most ``n`` threads (``None``: as
+    they are). threadpoolctl's controller is made once: a limit then costs a few microseconds."""
+    global _blas
+    if n is None:
+        return contextlib.nullcontext()
+    if _blas is None:
+        with _blas_lock:
+            if _blas is None:
+                try:
+                    from threadpoolctl import ThreadpoolController
+
+                    _blas = ThreadpoolController()
+                except ImportError:  # a dependency of the package; without it, no limit
+                    _blas = False
+    if _blas is False:
+        return contextlib.nullcontext()
+    return _blas.limit(limits=n, user_api="blas")
 
 
 def _relu(x: np.ndarray) -> np.ndarray:
@@ -51,8 +85,12 @@ class TD3Policy:
     Attributes: ``k`` (nodes), ``num_uavs``, ``altitude_control``, ``altitude_range``, ``v_max``,
     ``information_enhancement`` and ``dimension_spread`` (the tricks that shape the actor's
     input), ``config`` (the run's training config, a dict), ``params`` (name → float32 array),
-    ``episodes`` and ``updates`` (how long it trained).
+    ``episodes`` and ``updates`` (how long it trained), ``blas_threads`` (the BLAS threads of its
+    matrix products: 1, which is fastest for the batches of a group and does not fight other
+    work for the cores; ``None`` leaves numpy's BLAS as it is).
     """
+
+    blas_threads: int | None = 1
 
     def __init__(self, params: dict[str, np.ndarray], meta: dict[str, Any]):
         self.params = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in params.items()}
@@ -152,14 +190,15 @@ class TD3Policy:
             )
         p, k2 = self.params, 2 * self.k
         s = o if self.information_enhancement else o[:, :-1]
-        if self.dimension_spread:
-            x = np.concatenate([s[:, :k2], _relu(s[:, k2:] @ p["spread.w"] + p["spread.b"])], axis=1)
-        else:
-            x = s
-        h = x
-        for n in self.layers:
-            h = _relu(h @ p[f"{n}.w"] + p[f"{n}.b"])
-        a = np.tanh(h @ p["out.w"] + p["out.b"]).astype(np.float32)
+        with _blas_threads(self.blas_threads):
+            if self.dimension_spread:
+                x = np.concatenate([s[:, :k2], _relu(s[:, k2:] @ p["spread.w"] + p["spread.b"])], axis=1)
+            else:
+                x = s
+            h = x
+            for n in self.layers:
+                h = _relu(h @ p[f"{n}.w"] + p[f"{n}.b"])
+            a = np.tanh(h @ p["out.w"] + p["out.b"]).astype(np.float32)
         return a[0] if single else a
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
@@ -178,23 +217,28 @@ def load_policy(path: str | os.PathLike[str]) -> TD3Policy:
     >>> policy = uavdc.load_policy("models/k25")
     >>> results = uavdc.evaluate(group, policy, episodes=25, seed=1_000_000, vectorized=True)
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / "policy.safetensors"
-    if not p.exists():
+    given = Path(path)
+    p = given / _FILE if given.is_dir() else given
+    if not given.exists():
+        raise FileNotFoundError(f"{given}: no such file or folder; {_EXPECTED}")
+    if given.is_dir() and not p.is_file():
         hint = ""
         if (p.parent / "checkpoint.safetensors").exists():
-            hint = f"; write it with `trainer export --run-dir {p.parent} --out DIR`"
-        raise FileNotFoundError(f"{p}: no policy file{hint}")
-    with safe_open(str(p), framework="numpy") as f:
+            hint = f"; this is a run's folder: write its policy with `trainer export --run-dir {p.parent} --out DIR`"
+        raise FileNotFoundError(f"{given}: no policy file ({_FILE}) in this folder; {_EXPECTED}{hint}")
+    try:
+        f = safe_open(str(p), framework="numpy")
+    except Exception as e:  # noqa: BLE001 - safetensors raises SafetensorError or OSError
+        raise ValueError(f"{p}: not a policy file (not a safetensors file: {e}); {_EXPECTED}") from e
+    with f:
         meta_raw = (f.metadata() or {}).get(_STATE_KEY)
         if meta_raw is None:
-            raise ValueError(f"{p}: not a uavdc policy file (no {_STATE_KEY!r} metadata)")
+            raise ValueError(f"{p}: not a uavdc policy file (no {_STATE_KEY!r} metadata); {_EXPECTED}")
         meta = json.loads(meta_raw)
         if meta.get("format") != _FORMAT:
             raise ValueError(
                 f"{p}: a {meta.get('format', 'training checkpoint')!r} file, not a policy file; "
-                "export the run's policy with `trainer export`"
+                f"export the run's policy with `trainer export`; {_EXPECTED}"
             )
         absent = [n for n in meta["params"] if f"actor.{n}" not in f.keys()]
         if absent:

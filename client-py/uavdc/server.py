@@ -26,39 +26,58 @@ class ServerBinaryNotFound(FileNotFoundError):
     """No ``env-server`` binary where we looked."""
 
 
+def _source_checkout() -> Path | None:
+    """The repository root when this package sits in a source checkout (``client-py/uavdc`` in a
+    repository with a ``Cargo.toml``: an editable install or ``PYTHONPATH``); ``None`` when it is
+    installed (``site-packages/uavdc``), where no ``target/`` folder belongs to it."""
+    client_py = Path(__file__).resolve().parent.parent
+    root = client_py.parent
+    if (client_py / "pyproject.toml").is_file() and (root / "Cargo.toml").is_file():
+        return root
+    return None
+
+
 def _candidates() -> list[Path]:
-    client_py = Path(__file__).resolve().parent.parent  # client-py/ in a source checkout
-    return [
-        client_py.parent / "target" / "release" / "env-server",
-        client_py.parent / "target" / "debug" / "env-server",
-    ]
+    root = _source_checkout()
+    if root is None:
+        return []
+    return [root / "target" / "release" / "env-server", root / "target" / "debug" / "env-server"]
+
+
+def _executable(p: Path) -> bool:
+    return p.is_file() and os.access(p, os.X_OK)
 
 
 def find_server_binary(explicit: str | os.PathLike | None = None) -> Path:
-    """The ``env-server`` to run: ``explicit``, else ``$UAVDC_ENV_SERVER``, else
-    ``../target/release/env-server`` then ``../target/debug/env-server`` relative to ``client-py``,
-    else ``env-server`` on ``PATH``."""
+    """The ``env-server`` to run: ``explicit``, else ``$UAVDC_ENV_SERVER``, else (in a source
+    checkout of the repository only) its ``target/release/env-server`` then
+    ``target/debug/env-server``, else ``env-server`` on ``PATH``. :class:`ServerBinaryNotFound`
+    lists where it looked."""
+    source = "argument" if explicit is not None else "UAVDC_ENV_SERVER"
     if explicit is None:
         explicit = os.environ.get("UAVDC_ENV_SERVER") or None
     if explicit is not None:
         p = Path(explicit)
-        if not (p.is_file() and os.access(p, os.X_OK)):
-            raise ServerBinaryNotFound(
-                f"env-server binary {str(p)!r} (from UAVDC_ENV_SERVER or argument) is not an executable file"
-            )
+        if not _executable(p):
+            why = "does not exist" if not p.exists() else "is not an executable file"
+            raise ServerBinaryNotFound(f"env-server binary {str(p)!r} (from the {source}) {why}")
         return p
     tried = _candidates()
     for p in tried:
-        if p.is_file() and os.access(p, os.X_OK):
+        if _executable(p):
             return p
     on_path = shutil.which("env-server")
     if on_path:
         return Path(on_path)
+    looked = ["no binary argument", "$UAVDC_ENV_SERVER (unset)", *map(str, tried), "env-server on PATH (none)"]
+    build = (
+        f"build it with `cargo build --release -p uavdc-server --bin env-server` in {_source_checkout()}"
+        if tried
+        else "build it in a checkout of the repository (`cargo build --release -p uavdc-server --bin env-server`)"
+    )
     raise ServerBinaryNotFound(
-        "no env-server binary found; build it with "
-        "`cargo build --release -p uavdc-server --bin env-server` or set UAVDC_ENV_SERVER. Looked at: "
-        + ", ".join(str(p) for p in tried)
-        + ", and PATH"
+        f"no env-server binary found; looked at: {', '.join(looked)}. Pass LocalServer(binary=PATH), set "
+        f"UAVDC_ENV_SERVER=PATH or put env-server on PATH; {build}"
     )
 
 

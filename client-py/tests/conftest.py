@@ -16,42 +16,36 @@ from uavdc.server import LocalServer
 CLIENT_PY = Path(__file__).resolve().parent.parent
 
 
-def server_binary() -> Path:
-    explicit = os.environ.get("UAVDC_ENV_SERVER")
+def _binary(name: str, variable: str, build: str, beside: str | None = None) -> Path:
+    """The executable ``name``: ``$variable``, else ``name`` beside ``$beside`` (when given and
+    set), else ../target/release/NAME, else ../target/debug/NAME (relative to client-py/)."""
+    explicit = os.environ.get(variable)
     if explicit:
         p = Path(explicit)
         if not (p.is_file() and os.access(p, os.X_OK)):
-            pytest.fail(f"UAVDC_ENV_SERVER={explicit!r} is not an executable file", pytrace=False)
+            pytest.fail(f"{variable}={explicit!r} is not an executable file", pytrace=False)
         return p
-    tried = [CLIENT_PY.parent / "target" / profile / "env-server" for profile in ("release", "debug")]
+    if beside and os.environ.get(beside):
+        tried = [Path(os.environ[beside]).parent / name]
+    else:
+        tried = [CLIENT_PY.parent / "target" / profile / name for profile in ("release", "debug")]
     for p in tried:
         if p.is_file() and os.access(p, os.X_OK):
             return p
     pytest.fail(
-        "no env-server binary: build it with `cargo build --release -p uavdc-server --bin env-server` "
-        f"or set UAVDC_ENV_SERVER (looked at {', '.join(map(str, tried))})",
+        f"no {name} binary: build it with {build} or set {variable} (looked at {', '.join(map(str, tried))})",
         pytrace=False,
     )
+
+
+def server_binary() -> Path:
+    return _binary("env-server", "UAVDC_ENV_SERVER", "`cargo build --release -p uavdc-server --bin env-server`")
 
 
 def trainer_binary() -> Path:
     """The trainer: $UAVDC_TRAINER, else the trainer beside $UAVDC_ENV_SERVER, else
     ../target/release/trainer (relative to client-py/)."""
-    explicit = os.environ.get("UAVDC_TRAINER")
-    if explicit:
-        tried = [Path(explicit)]
-    elif os.environ.get("UAVDC_ENV_SERVER"):
-        tried = [Path(os.environ["UAVDC_ENV_SERVER"]).parent / "trainer"]
-    else:
-        tried = [CLIENT_PY.parent / "target" / p / "trainer" for p in ("release", "debug")]
-    for p in tried:
-        if p.is_file() and os.access(p, os.X_OK):
-            return p
-    pytest.fail(
-        "no trainer binary: `cargo release-bins` builds it, or set UAVDC_TRAINER "
-        f"(looked at {', '.join(map(str, tried))})",
-        pytrace=False,
-    )
+    return _binary("trainer", "UAVDC_TRAINER", "`cargo release-bins`", beside="UAVDC_ENV_SERVER")
 
 
 def tls_files(tmp_path: Path):

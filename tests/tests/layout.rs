@@ -6,12 +6,14 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// The crates checked, by their `src` folders (relative to the workspace root).
-const CRATES: [&str; 6] = [
+const CRATES: [&str; 8] = [
     "proto/src",
     "server/sim/src",
     "server/src",
     "client-rs/src",
     "learner/src",
+    "planners/src",
+    "tests/src",
     "trainer/src",
 ];
 
@@ -163,6 +165,36 @@ fn no_crate_has_a_module_cycle() {
         }
     }
     assert!(found.is_empty(), "module cycles:\n{}", found.join("\n"));
+}
+
+/// Every workspace member with a `src` folder is checked: a new crate cannot be left out.
+#[test]
+fn every_crate_of_the_workspace_is_checked() {
+    let manifest = std::fs::read_to_string(root().join("Cargo.toml")).expect("Cargo.toml");
+    let line = manifest
+        .lines()
+        .find(|l| l.trim_start().starts_with("members"))
+        .expect("a members list");
+    let list = line
+        .split_once('[')
+        .and_then(|(_, r)| r.split_once(']'))
+        .expect("[...]")
+        .0;
+    let members: Vec<&str> = list
+        .split(',')
+        .map(|m| m.trim().trim_matches('"'))
+        .filter(|m| !m.is_empty())
+        .collect();
+    assert!(members.len() >= 7, "{members:?}");
+    for m in members {
+        let src = format!("{m}/src");
+        if root().join(&src).is_dir() {
+            assert!(
+                CRATES.contains(&src.as_str()),
+                "{src} is not in layout.rs's CRATES"
+            );
+        }
+    }
 }
 
 #[test]

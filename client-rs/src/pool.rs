@@ -759,6 +759,21 @@ impl EnvPool {
                 self.spec.action_names.join(", ")
             );
         }
+        // Checked before anything is sent: a lane out of range would index past the pool's
+        // state, and one given twice would record its history twice, which breaks the exact
+        // rebuild after a server fails.
+        let mut seen = vec![false; self.lanes.len()];
+        for &l in lanes {
+            match seen.get_mut(l) {
+                None => bail!(
+                    "lane {l} is not one of the pool's {} lanes (0..{})",
+                    self.lanes.len(),
+                    self.lanes.len()
+                ),
+                Some(true) => bail!("lane {l} is given twice in one step"),
+                Some(s) => *s = true,
+            }
+        }
         let mut out = StepOut {
             obs: vec![0.0; n * dim],
             rewards: vec![0.0; n],

@@ -193,6 +193,36 @@ fn a_pool_that_loses_a_server_goes_on_with_the_same_bits() {
     });
 }
 
+/// A step naming a lane the pool does not have, or one lane twice, is refused before anything is
+/// sent, and changes nothing: the next step gives the bits of a pool that never saw it.
+#[test]
+fn a_step_with_a_lane_out_of_range_or_given_twice_is_refused_and_changes_nothing() {
+    let rt = rt();
+    rt.block_on(async {
+        let server = uavdc_server::start("127.0.0.1:0".parse().unwrap(), Default::default())
+            .await
+            .unwrap();
+        let urls = [server.url()];
+        let retry = common::fast_retry(RetryPolicy::default().resolve_every);
+        let (mut clean, _) = common::pool(&urls, retry.clone()).await;
+        let (mut pool, _) = common::pool(&urls, retry).await;
+        let a = |n: usize| vec![[0.5_f32, 10.0]; n];
+        let e = pool.step(&[0, 4], &a(2)).await.unwrap_err().to_string();
+        assert_eq!(e, "lane 4 is not one of the pool's 4 lanes (0..4)");
+        let e = pool.step(&[1, 2, 1], &a(3)).await.unwrap_err().to_string();
+        assert_eq!(e, "lane 1 is given twice in one step");
+        let all: Vec<usize> = (0..common::LANES).collect();
+        let want = clean.step(&all, &a(common::LANES)).await.unwrap();
+        let got = pool.step(&all, &a(common::LANES)).await.unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got.obs), bits(&want.obs));
+        assert_eq!(got.rewards, want.rewards);
+        clean.close().await;
+        pool.close().await;
+        server.shutdown().await.unwrap();
+    });
+}
+
 #[test]
 fn the_readme_agent_is_the_random_agent_example() {
     let readme = include_str!("../../../README.md");

@@ -486,25 +486,58 @@ fn restore_learner(
 }
 
 fn restore_replay(r: &mut Replay, t: &Tensors, s: &State) -> anyhow::Result<()> {
-    let get = |name: &str| {
-        t.get(name)
-            .map(|(v, _)| v.as_slice())
-            .with_context(|| format!("checkpoint lacks {name}"))
-    };
-    let (len, d) = (s.replay_len, r.dim);
+    let (len, d, na) = (s.replay_len, r.dim, r.act_dim);
     if len > r.capacity {
         bail!(
             "checkpoint replay holds {len} transitions, over the capacity {}",
             r.capacity
         );
     }
-    r.obs[..len * d].copy_from_slice(get("replay.obs")?);
-    r.next_obs[..len * d].copy_from_slice(get("replay.next_obs")?);
-    let na = r.act_dim;
-    r.act[..len * na].copy_from_slice(get("replay.act")?);
-    r.rew[..len].copy_from_slice(get("replay.rew")?);
-    r.terminated[..len].copy_from_slice(get("replay.terminated")?);
-    r.truncated[..len].copy_from_slice(get("replay.truncated")?);
+    // The next write goes to `pos`: the end of the filled part until the buffer is full, then
+    // anywhere in it (the ring wraps).
+    let pos_ok = if len < r.capacity {
+        s.replay_pos == len
+    } else {
+        s.replay_pos < r.capacity
+    };
+    if !pos_ok {
+        bail!(
+            "checkpoint replay position {} does not fit its {len} transitions (capacity {}): the checkpoint is corrupt",
+            s.replay_pos,
+            r.capacity
+        );
+    }
+    // Every tensor is checked before any is copied, so a corrupt checkpoint changes nothing.
+    let get = |name: &str, per: usize| -> anyhow::Result<&[f32]> {
+        let v = t
+            .get(name)
+            .map(|(v, _)| v.as_slice())
+            .with_context(|| format!("checkpoint lacks {name}"))?;
+        if v.len() != len * per {
+            bail!(
+                "checkpoint {name} holds {} values, but {len} transitions of {per} need {}: the checkpoint is truncated or corrupt",
+                v.len(),
+                len * per
+            );
+        }
+        Ok(v)
+    };
+    let (obs, next_obs, act) = (
+        get("replay.obs", d)?,
+        get("replay.next_obs", d)?,
+        get("replay.act", na)?,
+    );
+    let (rew, terminated, truncated) = (
+        get("replay.rew", 1)?,
+        get("replay.terminated", 1)?,
+        get("replay.truncated", 1)?,
+    );
+    r.obs[..len * d].copy_from_slice(obs);
+    r.next_obs[..len * d].copy_from_slice(next_obs);
+    r.act[..len * na].copy_from_slice(act);
+    r.rew[..len].copy_from_slice(rew);
+    r.terminated[..len].copy_from_slice(terminated);
+    r.truncated[..len].copy_from_slice(truncated);
     r.len = len;
     r.pos = s.replay_pos;
     Ok(())

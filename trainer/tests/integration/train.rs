@@ -86,6 +86,46 @@ fn resume_equals_an_uninterrupted_run() {
     let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
 }
 
+/// A checkpoint whose replay tensors are cut short, or whose replay position does not fit, is
+/// refused on resume with an error naming what is wrong (it panicked in `copy_from_slice`), and
+/// the run directory is left as it was.
+#[test]
+fn a_corrupt_checkpoint_is_refused_on_resume_naming_what_is_wrong() {
+    let dir = tmp("corrupt");
+    train(tiny(&dir, 4), false, false).unwrap();
+    let path = checkpoint_path(&dir);
+    let (tensors, state) = checkpoint::read(&path).unwrap();
+    let mut cut = tensors.clone();
+    let obs = cut.get_mut("replay.act").unwrap();
+    obs.0.truncate(obs.0.len() - 3);
+    obs.1 = vec![obs.0.len()];
+    checkpoint::write(&path, &cut, &state).unwrap();
+    let before = std::fs::read(&path).unwrap();
+    let e = format!("{:#}", train(tiny(&dir, 8), true, false).unwrap_err());
+    assert!(
+        e.contains("checkpoint replay.act holds") && e.contains("truncated or corrupt"),
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        before,
+        "the checkpoint changed"
+    );
+    let mut s: serde_json::Value = serde_json::from_str(&state).unwrap();
+    let len = s["replay_len"].as_u64().unwrap();
+    s["replay_pos"] = serde_json::json!(len + 7);
+    checkpoint::write(&path, &tensors, &s.to_string()).unwrap();
+    let e = format!("{:#}", train(tiny(&dir, 8), true, false).unwrap_err());
+    assert!(
+        e.contains(&format!("replay position {} does not fit", len + 7)),
+        "{e}"
+    );
+    // The intact checkpoint resumes.
+    checkpoint::write(&path, &tensors, &state).unwrap();
+    train(tiny(&dir, 8), true, false).unwrap();
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 #[test]
 fn flushing_subnormals_is_recorded_resumes_exactly_and_may_change_on_resume() {
     let (a, b, c) = (tmp("plain-full"), tmp("plain-split"), tmp("switched"));

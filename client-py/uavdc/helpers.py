@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 
-from ._proto.uavdc.v1 import env_pb2 as pb
 from .client import Description, Group, GroupSpec, next_episode_seed
 from .env import _GroupEnv
 from .missions import mission_set as _mission_set
@@ -269,13 +268,13 @@ def _warn_if_not_its_scenario(policy: TD3Policy, group: Group | None) -> None:
     mine = policy.config.get("scenario") or {}
     if group is None or not mine:
         return
-    r = group._call("describe", "Describe", pb.DescribeRequest(group_id=group.id)).scenario
+    r = group.describe().scenario
     diffs = []
-    if mine.get("num_nodes") is not None and r.num_nodes != int(mine["num_nodes"]):
-        diffs.append(f"num_nodes={r.num_nodes} (the policy's: {mine['num_nodes']})")
+    if mine.get("num_nodes") is not None and r.get("num_nodes") != int(mine["num_nodes"]):
+        diffs.append(f"num_nodes={r.get('num_nodes')} (the policy's: {mine['num_nodes']})")
     seed = mine.get("scenario_seed")
-    if mine.get("map") is None and seed is not None and r.scenario_seed != int(seed):
-        diffs.append(f"scenario_seed={r.scenario_seed}, another map (the policy's: {mine['scenario_seed']})")
+    if mine.get("map") is None and seed is not None and r.get("scenario_seed", 0) != int(seed):
+        diffs.append(f"scenario_seed={r.get('scenario_seed', 0)}, another map (the policy's: {mine['scenario_seed']})")
     if diffs:
         warnings.warn(
             f"uavdc.evaluate: this TD3Policy was trained on another scenario than the one it is evaluated on: "

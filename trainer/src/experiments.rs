@@ -1356,11 +1356,9 @@ fn finish_job(
         let model = m.join(&job.name);
         // A restored job's model is shipped already (its own, or the same run's under another
         // name): writing it again would only copy it, or change a shipped model's config.
-        let from = read_json(&dir.join(DONE))
-            .and_then(|d| d.get("restored_from")?.as_str().map(PathBuf::from));
-        match from {
+        match restored_from(&dir) {
             Some(from) => {
-                ship_test_eval(job, &dir)?;
+                ship_test_eval(job, &dir, &from)?;
                 println!("job {}: its model is {}", job.name, from.display());
             }
             None => {
@@ -1373,15 +1371,15 @@ fn finish_job(
     Ok(())
 }
 
-/// A job restored from a model shipped before the test missions: its evaluation on them (flown
-/// by [`test_eval`]) is copied into that model folder, which then ships it too (an evaluation:
+/// The shipped model a finished job folder was restored from (its `done.json` says), if any.
+fn restored_from(dir: &Path) -> Option<PathBuf> {
+    read_json(&dir.join(DONE)).and_then(|d| d.get("restored_from")?.as_str().map(PathBuf::from))
+}
+
+/// A job restored from the model in `from`, shipped before the test missions: its evaluation on
+/// them (flown by [`test_eval`]) is copied into that model folder, which then ships it too (an evaluation:
 /// the model's training is untouched).
-fn ship_test_eval(job: &Job, dir: &Path) -> anyhow::Result<()> {
-    let Some(from) = read_json(&dir.join(DONE))
-        .and_then(|d| d.get("restored_from")?.as_str().map(PathBuf::from))
-    else {
-        return Ok(());
-    };
+fn ship_test_eval(job: &Job, dir: &Path, from: &Path) -> anyhow::Result<()> {
     let (have, shipped) = (dir.join(TEST_EVAL), from.join(TEST_EVAL));
     if have.exists() && !shipped.exists() && from.is_dir() {
         write_atomic(&shipped, &std::fs::read(&have)?)?;
@@ -1438,7 +1436,10 @@ fn tables_so_far(
     let written = written?;
     if models {
         for job in distinct(&plan.jobs) {
-            ship_test_eval(job, &job_dir(root, job))?;
+            let dir = job_dir(root, job);
+            if let Some(from) = restored_from(&dir) {
+                ship_test_eval(job, &dir, &from)?;
+            }
         }
     }
     if !pending.is_empty() {
@@ -1755,14 +1756,11 @@ fn test_arms(plan: &Plan, root: &Path, envs: &Envs) -> anyhow::Result<Vec<TestAr
                 TEST.count,
             )?;
             for name in BASELINES {
-                let mut r = baseline_cache::cached_eval(
-                    root,
-                    envs,
-                    cfg,
-                    name,
-                    TEST.first_seed,
-                    TEST.count,
-                )?;
+                let mut r = if name == "oracle" {
+                    oracle.clone()
+                } else {
+                    baseline_cache::cached_eval(root, envs, cfg, name, TEST.first_seed, TEST.count)?
+                };
                 r.versus_oracle = Some(Paired::of(&r, &oracle)?);
                 let mut a = arm(*x, name.to_owned(), Vec::new(), vec![r])?;
                 if name != "oracle" {
@@ -1846,11 +1844,7 @@ fn test_table(plan: &Plan, arms: &[TestArm]) -> (String, Vec<(String, Vec<plot::
                     if a.runs.len() == 1 { "" } else { "s" }
                 )
             },
-            values: if a.ratios.runs >= 2 && !a.runs.is_empty() {
-                stats::profile_estimate(&a.ratios, &taus, profile_b)
-            } else {
-                stats::profile_estimate(&Scores::pooled(&a.ratios.values), &taus, profile_b)
-            },
+            values: stats::ratio_profile(&a.ratios, &taus, profile_b),
             taus: taus.clone(),
         };
         match panels.iter_mut().find(|p| p.0 == name) {

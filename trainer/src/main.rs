@@ -217,7 +217,8 @@ struct EvalArgs {
     #[arg(long)]
     no_oracle: bool,
     /// Where the planners' evaluations are cached (the Oracle's paired one, and --baselines'),
-    /// keyed by scenario, missions, parameters and planner revision. Default: $XDG_CACHE_HOME/uavdc,
+    /// keyed by scenario, missions, parameters and the simulator's and planners' revisions.
+    /// Default: $XDG_CACHE_HOME/uavdc,
     /// else ~/.cache/uavdc; a cache that cannot be written is skipped with a warning.
     #[arg(long, value_name = "DIR", env = "UAVDC_CACHE")]
     cache: Option<PathBuf>,

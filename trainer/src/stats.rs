@@ -273,19 +273,23 @@ pub fn probability_lower(x: &Scores, y: &Scores) -> f64 {
         let mut u = 0.0;
         for i in 0..x.runs {
             for j in 0..y.runs {
-                let (a, b) = (x.at(i, t), y.at(j, t));
-                u += if a < b {
-                    1.0
-                } else if a == b {
-                    0.5
-                } else {
-                    0.0
-                };
+                u += lower(x.at(i, t), y.at(j, t));
             }
         }
         sum += u / (x.runs * y.runs) as f64;
     }
     sum / x.tasks as f64
+}
+
+/// 1 when `a` scores lower than `b`, ½ on a tie, else 0: the Mann-Whitney count of one pair.
+fn lower(a: f64, b: f64) -> f64 {
+    if a < b {
+        1.0
+    } else if a == b {
+        0.5
+    } else {
+        0.0
+    }
 }
 
 /// [`probability_lower`] with its stratified-bootstrap interval: each arm's runs resampled within
@@ -316,10 +320,22 @@ pub fn interval_over(runs: usize) -> &'static str {
 /// (each mission a task, the runs resampled within it: how the figure moves with other trainer
 /// seeds); with one run, a plain bootstrap over its missions ([`interval_over`] says which).
 pub fn ratio_iqm(x: &Scores, b: Bootstrap) -> Estimate {
+    iqm_estimate(&resampled_as(x), b)
+}
+
+/// The performance profile of a runs × missions matrix with its bands, resampled as
+/// [`ratio_iqm`]'s interval is (over the seeds with two runs or more, else over the missions).
+pub fn ratio_profile(x: &Scores, taus: &[f64], b: Bootstrap) -> Vec<Estimate> {
+    profile_estimate(&resampled_as(x), taus, b)
+}
+
+/// The matrix whose runs a seed-or-mission interval resamples: `x` with two runs or more, else its
+/// missions as the runs of one task.
+fn resampled_as(x: &Scores) -> std::borrow::Cow<'_, Scores> {
     if x.runs >= 2 {
-        iqm_estimate(x, b)
+        std::borrow::Cow::Borrowed(x)
     } else {
-        iqm_estimate(&Scores::pooled(&x.values), b)
+        std::borrow::Cow::Owned(Scores::pooled(&x.values))
     }
 }
 
@@ -340,11 +356,7 @@ pub fn improvement(x: &Scores, y: &Scores, b: Bootstrap) -> Estimate {
                 .values
                 .iter()
                 .zip(&s[1].values)
-                .map(|(a, b)| match a.total_cmp(b) {
-                    std::cmp::Ordering::Less => 1.0,
-                    std::cmp::Ordering::Equal => 0.5,
-                    std::cmp::Ordering::Greater => 0.0,
-                })
+                .map(|(&a, &b)| lower(a, b))
                 .sum();
             vec![wins / s[0].values.len() as f64]
         },
@@ -407,10 +419,8 @@ pub fn aggregate(input: &AggregateInput, b: Bootstrap) -> Result<AggregateOutput
     for (name, x) in &scores {
         let profile = if input.taus.is_empty() {
             Vec::new()
-        } else if x.runs >= 2 {
-            profile_estimate(x, &input.taus, b)
         } else {
-            profile_estimate(&Scores::pooled(&x.values), &input.taus, b)
+            ratio_profile(x, &input.taus, b)
         };
         arms.insert(
             name.clone(),

@@ -32,7 +32,7 @@ fn rate(
     let mut n = 0u64;
     while start.elapsed().as_secs_f64() < seconds {
         r.sample_into(b, rng);
-        l.update(b, noise);
+        l.update_with_noise(b, noise);
         n += 1;
     }
     n as f64 / start.elapsed().as_secs_f64()

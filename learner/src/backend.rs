@@ -1,14 +1,60 @@
-//! What a learner backend offers the trainer: act, the TD target, an update, and its networks'
-//! parameters in and out (in the fused layout: weights `[in, out]`, the twin critics stacked on a
-//! leading dimension of 2).
+//! What a learner backend offers the trainer: act, the TD target, an update (which draws its
+//! own target-policy noise), its networks' parameters in and out (weights `[in, out]`, the twin
+//! critics stacked on a leading dimension of 2), and its whole state — networks, optimisers,
+//! counters — as named tensors for a checkpoint, each backend in its own format.
 //!
 //! Two backends implement it: [`crate::td3::Agent`], the fused one (the trainer's), and
 //! [`crate::reference::Reference`], the same algorithm on tch's autograd for any list of hidden
-//! layers.
+//! layers, and with what only it has (LayerNorm in the critics). Neither is built from the
+//! other: each draws its own initial weights (the same ones, from the same generator).
 
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use tch::Tensor;
 
+pub use crate::nets::{Named, Tensors};
 use crate::replay::Batch;
+
+/// A learner's whole state: its tensors (networks, targets, optimiser moments, in the backend's
+/// own names) and its counters.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct State {
+    /// Every tensor of the learner.
+    pub tensors: Tensors,
+    /// Critic updates so far (the policy delay counts these).
+    pub updates: u64,
+    /// Adam steps of the actor's optimiser.
+    pub actor_step: u64,
+    /// Adam steps of the critics' optimiser.
+    pub critic_step: u64,
+}
+
+/// The tensor `name` of `t`, checked to hold `want` values.
+pub(crate) fn entry<'a>(t: &'a Tensors, name: &str, want: usize) -> Result<&'a [f32], String> {
+    let (v, _) = t
+        .get(name)
+        .ok_or_else(|| format!("the learner state lacks {name}"))?;
+    if v.len() != want {
+        return Err(format!(
+            "{name}: expected {want} values, got {} (was the state made with other networks?)",
+            v.len()
+        ));
+    }
+    Ok(v)
+}
+
+/// TD3's target-policy noise for `rows` actions of `na` components: standard normal draws from
+/// `rng` (row-major, as `f64`), scaled by `std`. Both backends draw it so, after the minibatch's
+/// sample from the same generator.
+pub fn target_noise(rng: &mut ChaCha8Rng, rows: usize, na: usize, std: f64) -> Tensor {
+    let noise: Vec<f32> = (0..rows * na)
+        .map(|_| {
+            let e: f64 = StandardNormal.sample(rng);
+            (e * std) as f32
+        })
+        .collect();
+    Tensor::from_slice(&noise).view([rows as i64, na as i64])
+}
 
 /// The losses of one update.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -17,17 +63,6 @@ pub struct UpdateStats {
     pub critic_loss: f64,
     /// −mean Q1(s, π(s)), when this update also updated the actor.
     pub actor_loss: Option<f64>,
-}
-
-/// One named parameter: its shape and values (row-major).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Named {
-    /// `spread.w`, `l1.w`, …, `out.b`.
-    pub name: String,
-    /// Its shape.
-    pub shape: Vec<i64>,
-    /// Its values.
-    pub values: Vec<f32>,
 }
 
 /// The four networks of TD3, each as its named parameters in storage order.
@@ -43,7 +78,7 @@ pub struct Networks {
     pub critic_target: Vec<Named>,
 }
 
-/// A TD3 learner.
+/// A TD3 learner: what the trainer needs of one.
 pub trait Backend {
     /// π(s) for a row-major batch of `n` server observations, in `[-1, 1]²`, without gradients.
     fn act(&self, obs: &[f32], n: usize) -> Vec<f32>;
@@ -52,8 +87,20 @@ pub trait Backend {
     /// scaled by its std, not yet clipped).
     fn target(&self, b: &Batch, noise: &Tensor) -> Tensor;
 
-    /// One update: the critics always; the actor and the targets every `policy_delay` updates.
-    fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats;
+    /// One update with the given target-policy noise (`[B, A]`, scaled, not yet clipped): the
+    /// critics always; the actor and the targets every `policy_delay` updates.
+    fn update_with_noise(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats;
+
+    /// The target-policy noise's std and the action's components.
+    fn noise_shape(&self) -> (f64, usize);
+
+    /// One update of a minibatch sampled from `rng`, drawing the target-policy noise from the
+    /// same generator ([`target_noise`]).
+    fn update(&mut self, b: &Batch, rng: &mut ChaCha8Rng) -> UpdateStats {
+        let (std, na) = self.noise_shape();
+        let noise = target_noise(rng, b.rows(), na, std);
+        self.update_with_noise(b, &noise)
+    }
 
     /// Critic updates so far.
     fn updates(&self) -> u64;
@@ -63,6 +110,13 @@ pub trait Backend {
 
     /// Overwrites every network's parameters (names and shapes must match).
     fn load_networks(&mut self, n: &Networks) -> Result<(), String>;
+
+    /// Everything the learner holds, for a checkpoint.
+    fn state(&self) -> State;
+
+    /// Restores what [`Backend::state`] returned for a learner of the same config. Every tensor
+    /// is checked before any is written: an error (naming the tensor) changes nothing.
+    fn load_state(&mut self, s: &State) -> Result<(), String>;
 }
 
 /// Checks that `given` has the names and shapes of `want` and returns its values, concatenated.

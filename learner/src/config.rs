@@ -47,6 +47,15 @@ pub struct Td3Config {
     /// moments decay through; `false` computes with them, as the trainer did before this switch
     /// existed (the same bits). Either is bit-identical run to run.
     pub flush_denormals: bool,
+    /// LayerNorm after each hidden layer of both critics (before the ReLU), with a learned gain
+    /// and bias. Beyond the paper; only the reference backend has it. Left out of a written
+    /// config while off, so configs of the paper's algorithm read as before.
+    #[serde(skip_serializing_if = "is_false")]
+    pub critic_layer_norm: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 /// The learner's implementation ([`crate::select::Learner`]).
@@ -178,6 +187,7 @@ impl Default for Td3Config {
             precision: Precision::F32,
             backend: BackendKind::Fused,
             flush_denormals: true,
+            critic_layer_norm: false,
         }
     }
 }

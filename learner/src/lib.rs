@@ -12,7 +12,7 @@
 //! - [`nets`]: actor and fused twin critics with the dimension-spread layer, PyTorch-like init,
 //!   flat parameter storage (and its bf16 copy).
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
-//! - [`replay`]: the replay ring, terminated and truncated kept apart.
+//! - [`replay`]: the replay ring, terminated and truncated kept apart, and its checkpoint tensors.
 //! - [`passes`]: the update's forward and backward passes on plain buffers, f32 or bf16 products.
 //! - [`config`]: the hyper-parameters and the trick switches.
 //! - [`td3`]: the agent: target, update (sharded over threads), policy delay, Polyak — the
@@ -20,7 +20,8 @@
 //! - [`reference`]: the same algorithm written with tch's modules and autograd, as a reader of
 //!   CleanRL's `td3_continuous_action.py` would write it, for any list of hidden layers — the
 //!   *reference* backend, tested equal to the fused one.
-//! - [`backend`]: what both backends offer (act, target, update, parameters in and out).
+//! - [`backend`]: what both backends offer (act, target, update, parameters in and out, the
+//!   learner's whole state for a checkpoint).
 //! - [`select`]: [`Learner`], the backend a config names.
 //!
 //! Examples: `prof` (the fused update's phase profile) and `backends` (both backends' updates

@@ -128,6 +128,21 @@ impl InputLayout {
     }
 }
 
+/// Named tensors: values (row-major) and shape. What a checkpoint stores of a learner
+/// ([`crate::backend::State`]) and of its replay ([`crate::replay::Replay::tensors`]).
+pub type Tensors = std::collections::BTreeMap<String, (Vec<f32>, Vec<usize>)>;
+
+/// One named parameter: its shape and values (row-major).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Named {
+    /// `spread.w`, `l1.w`, …, `out.b`.
+    pub name: String,
+    /// Its shape.
+    pub shape: Vec<i64>,
+    /// Its values.
+    pub values: Vec<f32>,
+}
+
 /// One named parameter: shape and PyTorch `nn.Linear` fan-in.
 #[derive(Clone, Debug)]
 struct ParamSpec {
@@ -151,15 +166,50 @@ pub struct ParamSet {
     half: Option<Aligned<u16>>,
 }
 
+/// Initial values for `specs`, in order: PyTorch's `nn.Linear` initialisation, every weight and
+/// bias `U(±1/√fan_in)`, drawn from `rng` as `f64` and rounded.
+fn draw(specs: &[ParamSpec], rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let mut values: Vec<f32> = Vec::new();
+    for s in specs {
+        let n: i64 = s.shape.iter().product();
+        let bound = 1.0 / (s.fan_in as f64).sqrt();
+        values.extend((0..n).map(|_| ((rng.random::<f64>() * 2.0 - 1.0) * bound) as f32));
+    }
+    values
+}
+
+/// The initial weights of TD3's networks with the hidden layers `hidden`, as both backends draw
+/// them from `rng`: the actor's parameters first, then both critics' (stacked: per parameter
+/// `[2, …]`, Q1's values then Q2's), each in the order `spread.*`, `l1.*` … `out.*`.
+pub fn initial_weights(
+    layout: InputLayout,
+    hidden: &[i64],
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Named>, Vec<Named>) {
+    let named = |specs: Vec<ParamSpec>, rng: &mut ChaCha8Rng| {
+        let values = draw(&specs, rng);
+        let mut off = 0;
+        specs
+            .into_iter()
+            .map(|s| {
+                let n = s.shape.iter().product::<i64>() as usize;
+                off += n;
+                Named {
+                    name: s.name,
+                    shape: s.shape,
+                    values: values[off - n..off].to_vec(),
+                }
+            })
+            .collect()
+    };
+    let actor = named(Actor::specs(&layout, hidden), rng);
+    let critic = named(TwinCritic::specs(&layout, hidden), rng);
+    (actor, critic)
+}
+
 impl ParamSet {
     fn new(specs: &[ParamSpec], rng: &mut ChaCha8Rng) -> Self {
-        let mut values: Vec<f32> = Vec::new();
-        for s in specs {
-            let n: i64 = s.shape.iter().product();
-            let bound = 1.0 / (s.fan_in as f64).sqrt();
-            values.extend((0..n).map(|_| ((rng.random::<f64>() * 2.0 - 1.0) * bound) as f32));
-        }
-        Self::from_values(specs, &values)
+        Self::from_values(specs, &draw(specs, rng))
     }
 
     fn from_values(specs: &[ParamSpec], values: &[f32]) -> Self {

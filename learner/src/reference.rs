@@ -2,18 +2,36 @@
 //! `td3_continuous_action.py` writes TD3, for any list of hidden layers.
 //!
 //! It is slow and plain on purpose: each network is a list of dense layers, the losses are
-//! autograd's, Adam is PyTorch's single-tensor rule written out. The fused backend
-//! ([`crate::td3::Agent`]) computes the same update with hand-written passes; the tests hold the
-//! two equal on the same weights and minibatches.
+//! autograd's, Adam is PyTorch's single-tensor rule written out. It is the algorithm's definition:
+//! the fused backend ([`crate::td3::Agent`]) computes the same update with hand-written passes,
+//! and the tests hold the two equal on the same weights and minibatches.
+//!
+//! It stands on its own: it draws its initial weights itself (the fused backend's, from the same
+//! generator: [`crate::nets::initial_weights`]), owns its state ([`Backend::state`], in its own
+//! names) and can have what the fused backend has not: LayerNorm after each hidden layer of the
+//! critics (`td3.critic_layer_norm`).
+//!
+//! Where the algorithm lives, for a reader who wants to change it:
+//! - the networks: `Mlp::new` and `Mlp::forward`;
+//! - the TD target: [`Backend::target`] for [`Reference`];
+//! - the losses and the update: [`Backend::update_with_noise`] for [`Reference`];
+//! - the optimiser: `Adam::step`; the targets' update: `polyak`.
 
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
-use crate::backend::{Backend, Named, Networks, UpdateStats, flat_values};
+use crate::backend::{Backend, Named, Networks, State, Tensors, UpdateStats, entry, flat_values};
 use crate::config::{Td3Config, Tricks};
-use crate::nets::{InputLayout, Shape};
+use crate::nets::{InputLayout, Shape, initial_weights};
 use crate::replay::Batch;
+
+/// LayerNorm's ε (PyTorch's default).
+const LAYER_NORM_EPS: f64 = 1e-5;
+
+/// A parameter, zero until loaded, with gradients.
+fn leaf(shape: &[i64]) -> Tensor {
+    Tensor::zeros(shape, (Kind::Float, tch::Device::Cpu)).set_requires_grad(true)
+}
 
 /// A dense layer `y = x·w + b`, `w` `[in, out]`.
 #[derive(Debug)]
@@ -23,61 +41,68 @@ struct Dense {
 }
 
 impl Dense {
-    /// PyTorch's `nn.Linear` initialisation: both `U(±1/√in)`.
-    fn new(inputs: i64, outputs: i64, rng: &mut ChaCha8Rng) -> Self {
-        let bound = 1.0 / (inputs as f64).sqrt();
-        let mut draw = |n: i64| -> Vec<f32> {
-            (0..n)
-                .map(|_| ((rng.random::<f64>() * 2.0 - 1.0) * bound) as f32)
-                .collect()
-        };
-        let w = Tensor::from_slice(&draw(inputs * outputs)).view([inputs, outputs]);
-        let b = Tensor::from_slice(&draw(outputs));
+    fn new(inputs: i64, outputs: i64) -> Self {
         Self {
-            w: w.set_requires_grad(true),
-            b: b.set_requires_grad(true),
+            w: leaf(&[inputs, outputs]),
+            b: leaf(&[outputs]),
         }
     }
 
     fn forward(&self, x: &Tensor) -> Tensor {
         x.matmul(&self.w) + &self.b
     }
+}
 
-    fn deep_clone(&self) -> Self {
-        Self {
-            w: self.w.detach().copy().set_requires_grad(true),
-            b: self.b.detach().copy().set_requires_grad(true),
-        }
+/// LayerNorm over a layer's units with a gain and a bias (`nn.LayerNorm(n)`: gain 1, bias 0).
+#[derive(Debug)]
+struct Norm {
+    g: Tensor,
+    b: Tensor,
+}
+
+impl Norm {
+    fn new(n: i64) -> Self {
+        let g = Tensor::ones([n], (Kind::Float, tch::Device::Cpu)).set_requires_grad(true);
+        Self { g, b: leaf(&[n]) }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let n = self.g.size()[0];
+        x.layer_norm([n], Some(&self.g), Some(&self.b), LAYER_NORM_EPS, false)
     }
 }
 
-/// An actor or one critic: the optional dimension-spread layer, the hidden layers, the output.
+/// An actor or one critic: the optional dimension-spread layer, the hidden layers (each
+/// optionally followed by a LayerNorm), the output.
 #[derive(Debug)]
 struct Mlp {
     spread: Option<Dense>,
     layers: Vec<Dense>,
+    /// One per hidden layer, or none.
+    norms: Vec<Norm>,
 }
 
 impl Mlp {
     /// `extra` inputs (the critic's action) join the features before the first hidden layer.
-    fn new(
-        layout: &InputLayout,
-        hidden: &[i64],
-        extra: i64,
-        outputs: i64,
-        rng: &mut ChaCha8Rng,
-    ) -> Self {
+    /// The dense layers are zero until loaded ([`Reference::new`] loads the initial weights).
+    fn new(layout: &InputLayout, hidden: &[i64], extra: i64, outputs: i64, norm: bool) -> Self {
         let spread = layout
             .dimension_spread
-            .then(|| Dense::new(layout.low_dim() as i64, 2 * layout.k as i64, rng));
+            .then(|| Dense::new(layout.low_dim() as i64, 2 * layout.k as i64));
         let mut widths = vec![layout.feature_dim() as i64 + extra];
         widths.extend_from_slice(hidden);
         widths.push(outputs);
-        let layers = widths
-            .windows(2)
-            .map(|w| Dense::new(w[0], w[1], rng))
-            .collect();
-        Self { spread, layers }
+        let layers = widths.windows(2).map(|w| Dense::new(w[0], w[1])).collect();
+        let norms = if norm {
+            hidden.iter().map(|&n| Norm::new(n)).collect()
+        } else {
+            Vec::new()
+        };
+        Self {
+            spread,
+            layers,
+            norms,
+        }
     }
 
     /// `[b, c, relu(spread(low))]` (trick 3) or the state itself, then `extra`.
@@ -93,49 +118,82 @@ impl Mlp {
         Tensor::cat(&parts, 1)
     }
 
-    /// The hidden layers with ReLU, then the output layer (no activation).
+    /// The hidden layers (dense, LayerNorm when on, ReLU), then the output layer (no activation).
     fn forward(&self, layout: &InputLayout, s: &Tensor, extra: Option<&Tensor>) -> Tensor {
         let mut x = self.features(layout, s, extra);
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
             x = l.forward(&x);
             if i < last {
+                if let Some(n) = self.norms.get(i) {
+                    x = n.forward(&x);
+                }
                 x = x.relu();
             }
         }
         x
     }
 
-    fn parameters(&self) -> Vec<&Tensor> {
-        self.spread
-            .iter()
-            .chain(&self.layers)
-            .flat_map(|d| [&d.w, &d.b])
-            .collect()
-    }
-
-    /// The parameters' names in the fused layout: `spread.*`, `l1.*` … `lN.*`, `out.*`.
-    fn names(&self) -> Vec<String> {
+    /// The dense layers' parameters: `spread.*`, `l1.*` … `out.*` (the fused layout's).
+    fn dense(&self) -> Vec<(String, &Tensor)> {
         let mut v = Vec::new();
-        if self.spread.is_some() {
-            v.extend(["spread.w".to_owned(), "spread.b".to_owned()]);
+        if let Some(sp) = &self.spread {
+            v.extend([
+                ("spread.w".to_owned(), &sp.w),
+                ("spread.b".to_owned(), &sp.b),
+            ]);
         }
         let n = self.layers.len();
-        for i in 0..n {
+        for (i, d) in self.layers.iter().enumerate() {
             let l = if i + 1 == n {
                 "out".to_owned()
             } else {
                 format!("l{}", i + 1)
             };
-            v.extend([format!("{l}.w"), format!("{l}.b")]);
+            v.extend([(format!("{l}.w"), &d.w), (format!("{l}.b"), &d.b)]);
         }
         v
     }
 
+    /// Every parameter with its name, in storage order: the dense layers', then the LayerNorms'
+    /// (`ln1.g`, `ln1.b`, …).
+    fn named(&self) -> Vec<(String, &Tensor)> {
+        let mut v = self.dense();
+        for (i, n) in self.norms.iter().enumerate() {
+            v.extend([
+                (format!("ln{}.g", i + 1), &n.g),
+                (format!("ln{}.b", i + 1), &n.b),
+            ]);
+        }
+        v
+    }
+
+    fn parameters(&self) -> Vec<&Tensor> {
+        self.named().into_iter().map(|(_, p)| p).collect()
+    }
+
+    fn names(&self) -> Vec<String> {
+        self.named().into_iter().map(|(n, _)| n).collect()
+    }
+
+    /// A copy with its own storage (a target network).
     fn deep_clone(&self) -> Self {
+        let copy = |t: &Tensor| t.detach().copy().set_requires_grad(true);
+        let dense = |d: &Dense| Dense {
+            w: copy(&d.w),
+            b: copy(&d.b),
+        };
         Self {
-            spread: self.spread.as_ref().map(Dense::deep_clone),
-            layers: self.layers.iter().map(Dense::deep_clone).collect(),
+            spread: self.spread.as_ref().map(dense),
+            layers: self.layers.iter().map(dense).collect(),
+            norms: self
+                .norms
+                .iter()
+                .map(|n| Norm {
+                    g: copy(&n.g),
+                    b: copy(&n.b),
+                })
+                .collect(),
         }
     }
 }
@@ -192,6 +250,19 @@ fn polyak(online: &Mlp, target: &Mlp, tau: f64) {
     });
 }
 
+/// A tensor's values, row-major.
+fn values(t: &Tensor) -> Vec<f32> {
+    Vec::<f32>::try_from(t.detach().reshape(-1)).unwrap_or_default()
+}
+
+/// Copies `v` into the parameter `p` (no autograd).
+fn write(p: &Tensor, v: &[f32]) {
+    tch::no_grad(|| {
+        let mut p = p.shallow_clone();
+        p.copy_(&Tensor::from_slice(v).view(p.size().as_slice()));
+    });
+}
+
 /// TD3-TDCTM on tch's autograd.
 #[derive(Debug)]
 pub struct Reference {
@@ -211,8 +282,10 @@ pub struct Reference {
 
 impl Reference {
     /// A fresh learner for `shape` (K nodes, or K nodes and a fleet) with the hidden layers
-    /// `hidden` (any number, any widths); weights drawn from `rng` as PyTorch's `nn.Linear`
-    /// draws them (actor, then Q1, then Q2); targets start as copies.
+    /// `hidden` (any number, any widths), LayerNorm in the critics when
+    /// `cfg.critic_layer_norm`; the dense layers' weights drawn from `rng` as the fused backend
+    /// draws them ([`initial_weights`]: PyTorch's `nn.Linear` initialisation), so both backends
+    /// start from the same bits; targets start as copies.
     pub fn new(
         shape: impl Into<Shape>,
         hidden: &[i64],
@@ -226,9 +299,19 @@ impl Reference {
             tricks.dimension_spread,
         );
         let na = layout.action_dim() as i64;
-        let actor = Mlp::new(&layout, hidden, 0, na, rng);
-        let q1 = Mlp::new(&layout, hidden, na, 1, rng);
-        let q2 = Mlp::new(&layout, hidden, na, 1, rng);
+        let norm = cfg.critic_layer_norm;
+        let actor = Mlp::new(&layout, hidden, 0, na, false);
+        let q1 = Mlp::new(&layout, hidden, na, 1, norm);
+        let q2 = Mlp::new(&layout, hidden, na, 1, norm);
+        let (a0, c0) = initial_weights(layout, hidden, rng);
+        for ((_, p), w) in actor.dense().into_iter().zip(&a0) {
+            write(p, &w.values);
+        }
+        for (((_, p1), (_, p2)), w) in q1.dense().into_iter().zip(q2.dense()).zip(&c0) {
+            let half = w.values.len() / 2;
+            write(p1, &w.values[..half]);
+            write(p2, &w.values[half..]);
+        }
         let actor_opt = Adam::new(&actor.parameters(), cfg.actor_lr);
         let critic_params: Vec<&Tensor> =
             q1.parameters().into_iter().chain(q2.parameters()).collect();
@@ -250,7 +333,7 @@ impl Reference {
     }
 
     /// The network state from server observations: without trick 1, ζ is dropped.
-    fn state(&self, obs: &Tensor) -> Tensor {
+    fn net_input(&self, obs: &Tensor) -> Tensor {
         obs.narrow(1, 0, self.layout.state_dim() as i64)
     }
 
@@ -269,172 +352,123 @@ impl Reference {
             .chain(self.q2.parameters())
             .collect()
     }
-}
 
-impl Reference {
-    /// Both Adams' moments in the fused backend's flat layout (the actor's parameters in order;
-    /// the critics' stacked per parameter, Q1 then Q2), so that a checkpoint of either backend
-    /// has one format.
-    pub fn moments(&self) -> Moments {
-        let values = |t: &Tensor| Vec::<f32>::try_from(t.reshape(-1)).unwrap_or_default();
-        let flat = |v: &[Tensor]| -> Vec<f32> { v.iter().flat_map(values).collect() };
-        let n = self.q1.parameters().len();
-        let stacked = |v: &[Tensor]| -> Vec<f32> {
-            (0..n)
-                .flat_map(|i| [&v[i], &v[n + i]].into_iter().flat_map(values))
-                .collect()
-        };
-        Moments {
-            actor_m: flat(&self.actor_opt.m),
-            actor_v: flat(&self.actor_opt.v),
-            critic_m: stacked(&self.critic_opt.m),
-            critic_v: stacked(&self.critic_opt.v),
-            actor_step: self.actor_opt.step as u64,
-            critic_step: self.critic_opt.step as u64,
-            updates: self.updates,
+    /// Every tensor of [`Backend::state`] by name, in a fixed order: each network's parameters
+    /// (`actor.l1.w`, …, `q2_target.out.b`), then each Adam's moments, per parameter
+    /// (`adam.actor.m.l1.w`, …, `adam.critic.v.q2.out.b`).
+    fn state_tensors(&self) -> Vec<(String, &Tensor)> {
+        let mut v = Vec::new();
+        for (net, m) in [
+            ("actor", &self.actor),
+            ("actor_target", &self.actor_target),
+            ("q1", &self.q1),
+            ("q2", &self.q2),
+            ("q1_target", &self.q1_target),
+            ("q2_target", &self.q2_target),
+        ] {
+            v.extend(
+                m.named()
+                    .into_iter()
+                    .map(|(n, p)| (format!("{net}.{n}"), p)),
+            );
         }
-    }
-
-    /// Restores what [`Reference::moments`] returned (of a run of the same networks).
-    pub fn load_moments(&mut self, m: &Moments) -> Result<(), String> {
-        fn fill(dst: &[Tensor], src: &[f32], what: &str) -> Result<(), String> {
-            let want: usize = dst.iter().map(Tensor::numel).sum();
-            if want != src.len() {
-                return Err(format!("{what}: expected {want} values, got {}", src.len()));
+        let actor_names = self.actor.names();
+        let critic_names: Vec<String> = [("q1", &self.q1), ("q2", &self.q2)]
+            .into_iter()
+            .flat_map(|(q, m)| m.names().into_iter().map(move |n| format!("{q}.{n}")))
+            .collect();
+        for (opt, names, adam) in [
+            ("actor", &actor_names, &self.actor_opt),
+            ("critic", &critic_names, &self.critic_opt),
+        ] {
+            for (moment, ts) in [("m", &adam.m), ("v", &adam.v)] {
+                v.extend(
+                    names
+                        .iter()
+                        .zip(ts)
+                        .map(|(n, t)| (format!("adam.{opt}.{moment}.{n}"), t)),
+                );
             }
-            let mut off = 0;
-            tch::no_grad(|| {
-                for t in dst {
-                    let n = t.numel();
-                    let mut t = t.shallow_clone();
-                    t.copy_(&Tensor::from_slice(&src[off..off + n]).view(t.size().as_slice()));
-                    off += n;
-                }
-            });
-            Ok(())
         }
-        let n = self.q1.parameters().len();
-        let stacked = |v: &[Tensor]| -> Vec<Tensor> {
-            (0..n)
-                .flat_map(|i| [v[i].shallow_clone(), v[n + i].shallow_clone()])
-                .collect()
-        };
-        fill(&self.actor_opt.m, &m.actor_m, "adam.actor.m")?;
-        fill(&self.actor_opt.v, &m.actor_v, "adam.actor.v")?;
-        fill(&stacked(&self.critic_opt.m), &m.critic_m, "adam.critic.m")?;
-        fill(&stacked(&self.critic_opt.v), &m.critic_v, "adam.critic.v")?;
-        self.actor_opt.step = i32::try_from(m.actor_step).map_err(|e| e.to_string())?;
-        self.critic_opt.step = i32::try_from(m.critic_step).map_err(|e| e.to_string())?;
-        self.updates = m.updates;
-        Ok(())
+        v
     }
 }
 
-/// A learner's optimiser state and counters, in the fused backend's flat layout.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Moments {
-    /// The actor's Adam first moments.
-    pub actor_m: Vec<f32>,
-    /// The actor's Adam second moments.
-    pub actor_v: Vec<f32>,
-    /// The critics' first moments (per parameter: Q1's, then Q2's).
-    pub critic_m: Vec<f32>,
-    /// The critics' second moments.
-    pub critic_v: Vec<f32>,
-    /// Adam steps of the actor's optimiser.
-    pub actor_step: u64,
-    /// Adam steps of the critics' optimiser.
-    pub critic_step: u64,
-    /// Critic updates so far.
-    pub updates: u64,
-}
-
-/// Q1 and Q2 of one layer stacked as the fused critic stores them: `[2, …]`, biases `[2, 1, n]`.
+/// Q1 and Q2 of one layer stacked as the fused critic stores them: `[2, …]`, biases (and
+/// LayerNorm parameters) `[2, 1, n]`.
 fn stack(q1: &Mlp, q2: &Mlp) -> Vec<Named> {
-    q1.names()
+    q1.named()
         .into_iter()
-        .zip(q1.parameters().into_iter().zip(q2.parameters()))
-        .map(|(name, (a, b))| {
+        .zip(q2.parameters())
+        .map(|((name, a), b)| {
             let t = Tensor::stack(&[a.detach(), b.detach()], 0);
             let t = if t.dim() == 2 { t.unsqueeze(1) } else { t };
             Named {
                 name,
                 shape: t.size(),
-                values: Vec::<f32>::try_from(t.reshape(-1)).unwrap_or_default(),
+                values: values(&t),
             }
         })
         .collect()
 }
 
 fn single(net: &Mlp) -> Vec<Named> {
-    net.names()
+    net.named()
         .into_iter()
-        .zip(net.parameters())
         .map(|(name, p)| Named {
             name,
             shape: p.size(),
-            values: Vec::<f32>::try_from(p.detach().reshape(-1)).unwrap_or_default(),
+            values: values(p),
         })
         .collect()
 }
 
-fn load_single(what: &str, net: &Mlp, given: &[Named]) -> Result<(), String> {
-    let want: Vec<(String, Vec<i64>)> = net
-        .names()
+/// The names and shapes `net`'s parameters have in [`Networks`]: their own, or stacked for a
+/// pair of critics (`[2, …]`, a vector `[2, 1, n]`).
+fn layout_of(net: &Mlp, stacked: bool) -> Vec<(String, Vec<i64>)> {
+    net.named()
         .into_iter()
-        .zip(net.parameters().iter().map(|p| p.size()))
-        .collect();
-    let mut values = flat_values(what, &want, given)?.into_iter();
-    tch::no_grad(|| {
-        for p in net.parameters() {
-            let n = p.numel();
-            let v: Vec<f32> = values.by_ref().take(n).collect();
-            let mut p = p.shallow_clone();
-            p.copy_(&Tensor::from_slice(&v).view(p.size().as_slice()));
-        }
-    });
-    Ok(())
-}
-
-fn load_stacked(what: &str, q1: &Mlp, q2: &Mlp, given: &[Named]) -> Result<(), String> {
-    let want: Vec<(String, Vec<i64>)> = q1
-        .names()
-        .into_iter()
-        .zip(q1.parameters().iter().map(|p| {
+        .map(|(n, p)| {
+            if !stacked {
+                return (n, p.size());
+            }
             let mut s = vec![2];
             if p.dim() == 1 {
                 s.push(1);
             }
             s.extend(p.size());
-            s
-        }))
-        .collect();
-    flat_values(what, &want, given)?;
-    tch::no_grad(|| {
-        for (g, (a, b)) in given
-            .iter()
-            .zip(q1.parameters().into_iter().zip(q2.parameters()))
-        {
-            let t = Tensor::from_slice(&g.values).view(g.shape.as_slice());
-            for (i, p) in [a, b].into_iter().enumerate() {
-                let mut p = p.shallow_clone();
-                p.copy_(&t.get(i as i64).view(p.size().as_slice()));
-            }
-        }
-    });
-    Ok(())
+            (n, s)
+        })
+        .collect()
+}
+
+fn load_single(net: &Mlp, given: &[Named]) {
+    for ((_, p), g) in net.named().into_iter().zip(given) {
+        write(p, &g.values);
+    }
+}
+
+fn load_stacked(q1: &Mlp, q2: &Mlp, given: &[Named]) {
+    for (g, (a, b)) in given
+        .iter()
+        .zip(q1.parameters().into_iter().zip(q2.parameters()))
+    {
+        let half = g.values.len() / 2;
+        write(a, &g.values[..half]);
+        write(b, &g.values[half..]);
+    }
 }
 
 impl Backend for Reference {
     fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
         let o = Tensor::from_slice(obs).view([n as i64, -1]);
-        let a = tch::no_grad(|| self.pi(&self.actor, &self.state(&o)));
-        Vec::<f32>::try_from(a.reshape(-1)).unwrap_or_default()
+        let a = tch::no_grad(|| self.pi(&self.actor, &self.net_input(&o)));
+        values(&a)
     }
 
     fn target(&self, b: &Batch, noise: &Tensor) -> Tensor {
         tch::no_grad(|| {
-            let s2 = self.state(&b.next_obs);
+            let s2 = self.net_input(&b.next_obs);
             let c = self.cfg.target_noise_clip;
             let a2 = (self.pi(&self.actor_target, &s2) + noise.clamp(-c, c)).clamp(-1.0, 1.0);
             let q = self
@@ -449,9 +483,9 @@ impl Backend for Reference {
         })
     }
 
-    fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
+    fn update_with_noise(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
         let y = self.target(b, noise);
-        let s = self.state(&b.obs);
+        let s = self.net_input(&b.obs);
         let q1 = self.q(&self.q1, &s, &b.act);
         let q2 = self.q(&self.q2, &s, &b.act);
         let critic_loss =
@@ -489,6 +523,10 @@ impl Backend for Reference {
         stats
     }
 
+    fn noise_shape(&self) -> (f64, usize) {
+        (self.cfg.target_noise, self.layout.action_dim())
+    }
+
     fn updates(&self) -> u64 {
         self.updates
     }
@@ -503,15 +541,61 @@ impl Backend for Reference {
     }
 
     fn load_networks(&mut self, n: &Networks) -> Result<(), String> {
-        load_single("actor", &self.actor, &n.actor)?;
-        load_single("actor_target", &self.actor_target, &n.actor_target)?;
-        load_stacked("critic", &self.q1, &self.q2, &n.critic)?;
-        load_stacked(
+        // Every network is checked before any is written.
+        flat_values("actor", &layout_of(&self.actor, false), &n.actor)?;
+        flat_values(
+            "actor_target",
+            &layout_of(&self.actor, false),
+            &n.actor_target,
+        )?;
+        flat_values("critic", &layout_of(&self.q1, true), &n.critic)?;
+        flat_values(
             "critic_target",
-            &self.q1_target,
-            &self.q2_target,
+            &layout_of(&self.q1, true),
             &n.critic_target,
-        )
+        )?;
+        load_single(&self.actor, &n.actor);
+        load_single(&self.actor_target, &n.actor_target);
+        load_stacked(&self.q1, &self.q2, &n.critic);
+        load_stacked(&self.q1_target, &self.q2_target, &n.critic_target);
+        Ok(())
+    }
+
+    fn state(&self) -> State {
+        let mut tensors = Tensors::new();
+        for (name, t) in self.state_tensors() {
+            let shape = t.size().iter().map(|&d| d as usize).collect();
+            tensors.insert(name, (values(t), shape));
+        }
+        State {
+            tensors,
+            updates: self.updates,
+            actor_step: self.actor_opt.step as u64,
+            critic_step: self.critic_opt.step as u64,
+        }
+    }
+
+    fn load_state(&mut self, s: &State) -> Result<(), String> {
+        let steps = |n: u64, what: &str| {
+            i32::try_from(n)
+                .map_err(|_| format!("{what}: {n} Adam steps is more than this backend counts"))
+        };
+        let (actor_step, critic_step) = (
+            steps(s.actor_step, "actor")?,
+            steps(s.critic_step, "critic")?,
+        );
+        let named = self.state_tensors();
+        let mut checked = Vec::with_capacity(named.len());
+        for (name, t) in &named {
+            checked.push(entry(&s.tensors, name, t.numel())?);
+        }
+        for ((_, t), v) in named.iter().zip(checked) {
+            write(t, v);
+        }
+        self.actor_opt.step = actor_step;
+        self.critic_opt.step = critic_step;
+        self.updates = s.updates;
+        Ok(())
     }
 }
 
@@ -521,7 +605,7 @@ mod tests {
     use crate::config::Hidden;
     use crate::replay::Replay;
     use crate::td3::Agent;
-    use rand::SeedableRng;
+    use rand::{RngExt, SeedableRng};
 
     fn cfg() -> Td3Config {
         Td3Config {
@@ -661,7 +745,7 @@ mod tests {
                 let n = noise(&mut nrng, c.batch_size as i64, na);
                 let (fs, rs) = (
                     fused.update(&b, &n),
-                    Backend::update(&mut reference, &b, &n),
+                    Backend::update_with_noise(&mut reference, &b, &n),
                 );
                 let close = |x: f64, y: f64| (x - y).abs() <= 1e-4 * x.abs().max(1e-3);
                 assert!(
@@ -755,10 +839,10 @@ mod tests {
         // The critics fit one fixed minibatch (its target moves slowly with the targets).
         let b = replay(Shape::from(k)).sample(c.batch_size, &mut ChaCha8Rng::seed_from_u64(6));
         let n = Tensor::zeros([c.batch_size as i64, 2], (Kind::Float, tch::Device::Cpu));
-        let first = Backend::update(&mut r, &b, &n).critic_loss;
+        let first = Backend::update_with_noise(&mut r, &b, &n).critic_loss;
         let mut last = first;
         for _ in 0..300 {
-            last = Backend::update(&mut r, &b, &n).critic_loss;
+            last = Backend::update_with_noise(&mut r, &b, &n).critic_loss;
         }
         assert!(
             last.is_finite() && last < 0.2 * first,
@@ -774,5 +858,114 @@ mod tests {
         );
         let e = r.load_networks(&other.networks()).unwrap_err();
         assert!(e.starts_with("actor: expected parameters"), "{e}");
+    }
+
+    /// Both backends draw the same initial weights from the same generator, without one being
+    /// built from the other.
+    #[test]
+    fn both_backends_start_from_the_same_bits() {
+        for tricks in [
+            Tricks::default(),
+            Tricks {
+                dimension_spread: false,
+                ..Tricks::default()
+            },
+        ] {
+            let c = cfg();
+            let fused = Agent::new(4, &c, tricks, &mut ChaCha8Rng::seed_from_u64(9));
+            let reference = Reference::new(
+                4,
+                &c.hidden.layers(),
+                &c,
+                tricks,
+                &mut ChaCha8Rng::seed_from_u64(9),
+            );
+            assert_eq!(reference.networks(), fused.networks(), "{tricks:?}");
+        }
+    }
+
+    /// LayerNorm in the critics: its parameters are in the networks and the state, it learns,
+    /// and a state round trip is exact; a state that does not fit is refused whole.
+    #[test]
+    fn layer_norm_critics_train_and_their_state_round_trips() {
+        let c = Td3Config {
+            critic_layer_norm: true,
+            policy_delay: 1,
+            ..cfg()
+        };
+        let shape = Shape::from(3);
+        let new = |seed| {
+            Reference::new(
+                shape,
+                &[8, 12],
+                &c,
+                Tricks::default(),
+                &mut ChaCha8Rng::seed_from_u64(seed),
+            )
+        };
+        let mut r = new(5);
+        let names: Vec<String> = r.networks().critic.into_iter().map(|p| p.name).collect();
+        assert_eq!(
+            names[names.len() - 4..],
+            ["ln1.g", "ln1.b", "ln2.g", "ln2.b"].map(String::from)
+        );
+        assert!(!r.networks().actor.iter().any(|p| p.name.starts_with("ln")));
+        let crit = r.networks().critic;
+        assert_eq!(crit[crit.len() - 4].shape, [2, 1, 8]);
+        let data = replay(shape);
+        let mut brng = ChaCha8Rng::seed_from_u64(6);
+        let first = {
+            let b = data.sample(c.batch_size, &mut brng);
+            Backend::update(&mut r, &b, &mut brng).critic_loss
+        };
+        for _ in 0..40 {
+            let b = data.sample(c.batch_size, &mut brng);
+            Backend::update(&mut r, &b, &mut brng);
+        }
+        let gain = r.state().tensors["q1.ln1.g"].0.clone();
+        assert!(gain.iter().any(|g| (g - 1.0).abs() > 1e-4), "{gain:?}");
+        // Another learner takes the state and then updates exactly as this one does.
+        let saved = r.state();
+        let mut other = new(7);
+        assert_ne!(other.state(), saved);
+        other.load_state(&saved).unwrap();
+        assert_eq!(other.state(), saved);
+        let b = data.sample(c.batch_size, &mut brng);
+        let (mut g1, mut g2) = (brng.clone(), brng.clone());
+        let (x, y) = (
+            Backend::update(&mut r, &b, &mut g1),
+            Backend::update(&mut other, &b, &mut g2),
+        );
+        assert_eq!(x.critic_loss.to_bits(), y.critic_loss.to_bits());
+        assert!(first.is_finite() && x.critic_loss.is_finite());
+        assert_eq!(r.state(), other.state());
+        // A state without LayerNorm (or cut short) is refused, naming the tensor, and nothing
+        // changes.
+        let plain = Reference::new(
+            shape,
+            &[8, 12],
+            &Td3Config {
+                critic_layer_norm: false,
+                ..c.clone()
+            },
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(5),
+        )
+        .state();
+        let before = r.state();
+        let e = r.load_state(&plain).unwrap_err();
+        assert!(e.contains("lacks q1.ln1.g"), "{e}");
+        let mut cut = before.clone();
+        cut.tensors
+            .get_mut("adam.critic.v.q2.out.b")
+            .unwrap()
+            .0
+            .pop();
+        let e = r.load_state(&cut).unwrap_err();
+        assert!(
+            e.contains("adam.critic.v.q2.out.b: expected 1 values, got 0"),
+            "{e}"
+        );
+        assert_eq!(r.state(), before);
     }
 }

@@ -6,6 +6,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
 use crate::kernels;
+use crate::nets::Tensors;
 
 /// One minibatch, as tensors.
 #[derive(Debug)]
@@ -93,6 +94,88 @@ impl Replay {
         self.truncated[i] = f32::from(u8::from(truncated));
         self.pos = (self.pos + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
+    }
+
+    /// The stored transitions as named tensors (`replay.obs` `[len, dim]`, `replay.next_obs`,
+    /// `replay.act` `[len, A]`, `replay.rew` `[len]`, `replay.terminated`, `replay.truncated`),
+    /// for a checkpoint; [`Replay::load_tensors`] reads them back with `len` and `pos`.
+    pub fn tensors(&self) -> Tensors {
+        let (len, d, na) = (self.len, self.dim, self.act_dim);
+        let mut t = Tensors::new();
+        for (name, v, per) in self.fields() {
+            let shape = if per == 1 { vec![len] } else { vec![len, per] };
+            t.insert(name.to_owned(), (v[..len * per].to_vec(), shape));
+        }
+        debug_assert_eq!(t["replay.act"].1, [len, na]);
+        debug_assert_eq!(t["replay.obs"].0.len(), len * d);
+        t
+    }
+
+    /// The buffers by checkpoint name, with their values per transition.
+    fn fields(&self) -> [(&'static str, &Vec<f32>, usize); 6] {
+        let (d, na) = (self.dim, self.act_dim);
+        [
+            ("replay.obs", &self.obs, d),
+            ("replay.next_obs", &self.next_obs, d),
+            ("replay.act", &self.act, na),
+            ("replay.rew", &self.rew, 1),
+            ("replay.terminated", &self.terminated, 1),
+            ("replay.truncated", &self.truncated, 1),
+        ]
+    }
+
+    /// Restores what [`Replay::tensors`] wrote of a buffer holding `len` transitions whose next
+    /// write goes to `pos`. Every tensor and the position are checked first: an error (naming
+    /// what is wrong) changes nothing.
+    pub fn load_tensors(&mut self, t: &Tensors, len: usize, pos: usize) -> Result<(), String> {
+        if len > self.capacity {
+            return Err(format!(
+                "the replay holds {len} transitions, over the capacity {}",
+                self.capacity
+            ));
+        }
+        // The next write goes to `pos`: the end of the filled part until the buffer is full,
+        // then anywhere in it (the ring wraps).
+        let pos_ok = if len < self.capacity {
+            pos == len
+        } else {
+            pos < self.capacity
+        };
+        if !pos_ok {
+            return Err(format!(
+                "the replay position {pos} does not fit its {len} transitions (capacity {}): the checkpoint is corrupt",
+                self.capacity
+            ));
+        }
+        let mut given = Vec::with_capacity(6);
+        for (name, _, per) in self.fields() {
+            let (v, _) = t
+                .get(name)
+                .ok_or_else(|| format!("the checkpoint lacks {name}"))?;
+            if v.len() != len * per {
+                return Err(format!(
+                    "{name} holds {} values, but {len} transitions of {per} need {}: the checkpoint is truncated or corrupt",
+                    v.len(),
+                    len * per
+                ));
+            }
+            given.push(v);
+        }
+        let (d, na) = (self.dim, self.act_dim);
+        let dst = [
+            (&mut self.obs, d),
+            (&mut self.next_obs, d),
+            (&mut self.act, na),
+            (&mut self.rew, 1),
+            (&mut self.terminated, 1),
+            (&mut self.truncated, 1),
+        ];
+        for ((buf, per), v) in dst.into_iter().zip(given) {
+            buf[..len * per].copy_from_slice(v);
+        }
+        self.len = len;
+        self.pos = pos;
+        Ok(())
     }
 
     /// `n` transitions drawn uniformly with replacement.

@@ -3,7 +3,7 @@
 use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
-use crate::backend::{Backend, Networks, UpdateStats};
+use crate::backend::{Backend, Networks, State, UpdateStats};
 use crate::config::{BackendKind, Precision, Td3Config, Tricks};
 use crate::nets::Shape;
 use crate::reference::Reference;
@@ -20,8 +20,9 @@ pub enum Learner {
 }
 
 impl Learner {
-    /// A fresh learner of `cfg.backend`. Both draw the same initial weights from `rng` (the
-    /// reference takes the fused backend's), so runs of the two differ only by their arithmetic.
+    /// A fresh learner of `cfg.backend`, and only that one. Both backends draw the same initial
+    /// weights from `rng` ([`crate::nets::initial_weights`]), so runs of the two differ only by
+    /// their arithmetic.
     pub fn new(
         shape: impl Into<Shape>,
         cfg: &Td3Config,
@@ -32,9 +33,16 @@ impl Learner {
         if let Some(problem) = cfg.hidden.problem() {
             return Err(format!("td3.hidden: {problem}"));
         }
-        let fused = Agent::new(shape, cfg, tricks, rng);
         match cfg.backend {
-            BackendKind::Fused => Ok(Self::Fused(Box::new(fused))),
+            BackendKind::Fused => {
+                if cfg.critic_layer_norm {
+                    return Err(
+                        "td3.critic_layer_norm: only the reference backend has LayerNorm in the critics (set backend = \"reference\")"
+                            .into(),
+                    );
+                }
+                Ok(Self::Fused(Box::new(Agent::new(shape, cfg, tricks, rng))))
+            }
             BackendKind::Reference => {
                 if cfg.precision != Precision::F32 {
                     return Err(
@@ -42,15 +50,13 @@ impl Learner {
                             .into(),
                     );
                 }
-                let mut r = Reference::new(
+                Ok(Self::Reference(Box::new(Reference::new(
                     shape,
                     &cfg.hidden.layers(),
                     cfg,
                     tricks,
-                    &mut rand::SeedableRng::seed_from_u64(0),
-                );
-                r.load_networks(&fused.networks())?;
-                Ok(Self::Reference(Box::new(r)))
+                    rng,
+                ))))
             }
         }
     }
@@ -96,8 +102,16 @@ impl Backend for Learner {
         self.backend().target(b, noise)
     }
 
-    fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
-        self.backend_mut().update(b, noise)
+    fn update_with_noise(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
+        self.backend_mut().update_with_noise(b, noise)
+    }
+
+    fn noise_shape(&self) -> (f64, usize) {
+        self.backend().noise_shape()
+    }
+
+    fn update(&mut self, b: &Batch, rng: &mut ChaCha8Rng) -> UpdateStats {
+        self.backend_mut().update(b, rng)
     }
 
     fn updates(&self) -> u64 {
@@ -110,5 +124,13 @@ impl Backend for Learner {
 
     fn load_networks(&mut self, n: &Networks) -> Result<(), String> {
         self.backend_mut().load_networks(n)
+    }
+
+    fn state(&self) -> State {
+        self.backend().state()
+    }
+
+    fn load_state(&mut self, s: &State) -> Result<(), String> {
+        self.backend_mut().load_state(s)
     }
 }

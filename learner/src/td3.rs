@@ -18,11 +18,11 @@ use tch::Tensor;
 
 use crate::adam::Adam;
 pub use crate::backend::UpdateStats;
-use crate::backend::{Backend, Named, Networks, flat_values};
+use crate::backend::{Backend, Named, Networks, State, Tensors, entry, flat_values};
 use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
 use crate::kernels::Halves;
-use crate::nets::{Actor, InputLayout, Shape, TwinCritic};
+use crate::nets::{Actor, InputLayout, Shape, TwinCritic, to_vec};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
@@ -212,7 +212,7 @@ impl Agent {
     }
 
     /// The network state from server observations `[B, 2K+3]`: without trick 1, ζ is dropped.
-    pub fn state(&self, obs: &Tensor) -> Tensor {
+    pub fn net_input(&self, obs: &Tensor) -> Tensor {
         state(&self.layout, &self.tricks, obs)
     }
 
@@ -544,8 +544,12 @@ impl Backend for Agent {
         Agent::target(self, b, noise)
     }
 
-    fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
+    fn update_with_noise(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
         Agent::update(self, b, noise)
+    }
+
+    fn noise_shape(&self) -> (f64, usize) {
+        (self.cfg.target_noise, self.layout.action_dim())
     }
 
     fn updates(&self) -> u64 {
@@ -574,6 +578,71 @@ impl Backend for Agent {
             &mut self.critic_target.params,
             &n.critic_target,
         )
+    }
+
+    /// The four networks' flat storages (`actor`, `actor_target`, `critic`, `critic_target`)
+    /// and both Adams' moments (`adam.actor.m`, …), each one-dimensional.
+    fn state(&self) -> State {
+        let mut tensors = Tensors::new();
+        for (name, p) in self.state_tensors() {
+            let v = to_vec(p);
+            let n = v.len();
+            tensors.insert(name.to_owned(), (v, vec![n]));
+        }
+        State {
+            tensors,
+            updates: self.updates,
+            actor_step: self.actor_opt.step,
+            critic_step: self.critic_opt.step,
+        }
+    }
+
+    fn load_state(&mut self, s: &State) -> Result<(), String> {
+        let mut values = Vec::new();
+        for (name, p) in self.state_tensors() {
+            values.push(entry(&s.tensors, name, p.numel())?);
+        }
+        let [actor, actor_target, critic, critic_target, am, av, cm, cv] = values[..] else {
+            unreachable!("state_tensors lists eight tensors")
+        };
+        for (p, v) in [
+            (&mut self.actor.params, actor),
+            (&mut self.actor_target.params, actor_target),
+            (&mut self.critic.params, critic),
+            (&mut self.critic_target.params, critic_target),
+        ] {
+            p.load(v)?;
+        }
+        tch::no_grad(|| {
+            for (m, v) in [
+                (&mut self.actor_opt.m, am),
+                (&mut self.actor_opt.v, av),
+                (&mut self.critic_opt.m, cm),
+                (&mut self.critic_opt.v, cv),
+            ] {
+                m.copy_(&Tensor::from_slice(v));
+            }
+        });
+        self.actor_opt.step = s.actor_step;
+        self.critic_opt.step = s.critic_step;
+        self.updates = s.updates;
+        Ok(())
+    }
+}
+
+impl Agent {
+    /// The tensors of [`Backend::state`], by name, in a fixed order.
+    fn state_tensors(&self) -> [(&'static str, &Tensor); 8] {
+        [
+            ("actor", self.actor.params.flat()),
+            ("actor_target", self.actor_target.params.flat()),
+            ("critic", self.critic.params.flat()),
+            ("critic_target", self.critic_target.params.flat()),
+            ("adam.actor.m", &self.actor_opt.m),
+            ("adam.actor.v", &self.actor_opt.v),
+            ("adam.critic.m", &self.critic_opt.m),
+            ("adam.critic.v", &self.critic_opt.v),
+        ]
     }
 }
 
@@ -930,8 +999,8 @@ mod tests {
         assert_eq!(full.layout.state_dim(), 13);
         assert_eq!(no_info.layout.state_dim(), 12);
         let obs = Tensor::rand([4, 13], (Kind::Float, tch::Device::Cpu));
-        assert_eq!(no_info.state(&obs).size(), [4, 12]);
-        assert_eq!(full.state(&obs).size(), [4, 13]);
+        assert_eq!(no_info.net_input(&obs).size(), [4, 12]);
+        assert_eq!(full.net_input(&obs).size(), [4, 13]);
         // Spread: a 3 → 2K layer feeds [b, c, spread] (4K) to the first hidden layer.
         assert_eq!(full.actor.params.names()[0], "spread.w");
         assert_eq!(full.layout.feature_dim(), 20);
@@ -939,7 +1008,7 @@ mod tests {
         assert_eq!(no_spread.layout.feature_dim(), 13);
         assert_eq!(no_info.layout.low_dim(), 2);
         assert_eq!(
-            to_vec(&no_info.actor.forward(&no_info.state(&obs))).len(),
+            to_vec(&no_info.actor.forward(&no_info.net_input(&obs))).len(),
             8
         );
         assert_eq!(to_vec(&no_spread.actor.forward(&obs)).len(), 8);
@@ -956,5 +1025,29 @@ mod tests {
             to_env_action([0.0, 0.0], 20.0),
             [std::f32::consts::PI, 10.0]
         );
+    }
+
+    /// The fused backend's state round trips exactly, and one that does not fit is refused
+    /// whole, naming the tensor.
+    #[test]
+    fn the_state_round_trips_and_a_state_that_does_not_fit_changes_nothing() {
+        let c = small();
+        let mut a = Agent::new(4, &c, Tricks::default(), &mut ChaCha8Rng::seed_from_u64(1));
+        let r = varied_replay(4, 3);
+        let mut g = ChaCha8Rng::seed_from_u64(4);
+        for _ in 0..3 {
+            let b = r.sample(c.batch_size, &mut g);
+            Backend::update(&mut a, &b, &mut g);
+        }
+        let saved = Backend::state(&a);
+        let mut b = Agent::new(4, &c, Tricks::default(), &mut ChaCha8Rng::seed_from_u64(2));
+        b.load_state(&saved).unwrap();
+        assert_eq!(Backend::state(&b), saved);
+        let mut cut = saved.clone();
+        cut.tensors.get_mut("adam.critic.v").unwrap().0.truncate(5);
+        let before = Backend::state(&a);
+        let e = a.load_state(&cut).unwrap_err();
+        assert!(e.starts_with("adam.critic.v: expected"), "{e}");
+        assert_eq!(Backend::state(&a), before);
     }
 }

@@ -14,7 +14,6 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
-use tch::Tensor;
 use tracing::{info, warn};
 use uavdc_proto::v1 as pb;
 
@@ -23,7 +22,6 @@ use crate::config::TrainConfig;
 use crate::envs::{EnvPool, Envs, LaneState, RetryPolicy};
 use crate::metrics::{EpisodeRecord, MetricsWriter};
 use uavdc_learner::nets::to_vec;
-use uavdc_learner::reference::{Moments, Reference};
 use uavdc_learner::replay::{Batch, Replay};
 use uavdc_learner::td3::Agent;
 use uavdc_learner::{Backend, Learner};
@@ -174,29 +172,15 @@ struct Trainer {
 }
 
 impl Trainer {
-    fn tensors(&self) -> anyhow::Result<Tensors> {
-        let mut t = learner_tensors(&self.agent, &self.cfg)?;
-        let mut put = |name: &str, v: Vec<f32>, shape: Vec<usize>| {
-            t.insert(name.to_owned(), (v, shape));
-        };
-        let r = &self.replay;
-        let (len, d) = (r.len, r.dim);
-        put("replay.obs", r.obs[..len * d].to_vec(), vec![len, d]);
-        put(
-            "replay.next_obs",
-            r.next_obs[..len * d].to_vec(),
-            vec![len, d],
-        );
-        let na = r.act_dim;
-        put("replay.act", r.act[..len * na].to_vec(), vec![len, na]);
-        put("replay.rew", r.rew[..len].to_vec(), vec![len]);
-        put("replay.terminated", r.terminated[..len].to_vec(), vec![len]);
-        put("replay.truncated", r.truncated[..len].to_vec(), vec![len]);
-        Ok(t)
+    /// The learner's tensors (in its backend's own names) and the replay's.
+    fn tensors(&self) -> (Tensors, uavdc_learner::backend::State) {
+        let learner = self.agent.state();
+        let mut t = learner.tensors.clone();
+        t.extend(self.replay.tensors());
+        (t, learner)
     }
 
-    fn state(&self, lanes: &[LaneState]) -> State {
-        let c = counters(&self.agent);
+    fn state(&self, c: &uavdc_learner::backend::State, lanes: &[LaneState]) -> State {
         State {
             format: 1,
             config: self.cfg.clone(),
@@ -227,12 +211,9 @@ impl Trainer {
     }
 
     fn checkpoint(&self, lanes: &[LaneState]) -> anyhow::Result<()> {
-        let state = serde_json::to_string(&self.state(lanes))?;
-        checkpoint::write(
-            &checkpoint_path(&self.cfg.run_dir),
-            &self.tensors()?,
-            &state,
-        )
+        let (tensors, learner) = self.tensors();
+        let state = serde_json::to_string(&self.state(&learner, lanes))?;
+        checkpoint::write(&checkpoint_path(&self.cfg.run_dir), &tensors, &state)
     }
 
     /// One batched step of every lane, the transitions, and one update per environment step.
@@ -283,11 +264,9 @@ impl Trainer {
             }
             let started = Instant::now();
             self.replay.sample_into(&mut self.batch, &mut self.update);
-            let noise: Vec<f32> = (0..t.batch_size * na)
-                .map(|_| (self.update.sample::<f64, _>(StandardNormal) * t.target_noise) as f32)
-                .collect();
-            let noise = Tensor::from_slice(&noise).view([t.batch_size as i64, na as i64]);
-            let s = self.agent.update(&self.batch, &noise);
+            // The learner draws its target-policy noise from the same generator, after the
+            // minibatch.
+            let s = self.agent.update(&self.batch, &mut self.update);
             self.update_time += started.elapsed();
             tracing::trace!(
                 update = self.agent.updates(),
@@ -333,214 +312,18 @@ impl Trainer {
     }
 }
 
-/// The agent's tensors as checkpoint entries: the four networks and both Adams' moments.
-pub fn agent_tensors(a: &Agent) -> Tensors {
-    let mut t = Tensors::new();
-    for (name, p) in [
-        ("actor", a.actor.params.flat()),
-        ("actor_target", a.actor_target.params.flat()),
-        ("critic", a.critic.params.flat()),
-        ("critic_target", a.critic_target.params.flat()),
-        ("adam.actor.m", &a.actor_opt.m),
-        ("adam.actor.v", &a.actor_opt.v),
-        ("adam.critic.m", &a.critic_opt.m),
-        ("adam.critic.v", &a.critic_opt.v),
-    ] {
-        let v = to_vec(p);
-        let n = v.len();
-        t.insert(name.to_owned(), (v, vec![n]));
+/// The learner's part of a checkpoint: its tensors (everything but the replay's) and counters.
+fn learner_state(t: &Tensors, s: &State) -> uavdc_learner::backend::State {
+    uavdc_learner::backend::State {
+        tensors: t
+            .iter()
+            .filter(|(k, _)| !k.starts_with("replay."))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect(),
+        updates: s.updates,
+        actor_step: s.actor_adam_step,
+        critic_step: s.critic_adam_step,
     }
-    t
-}
-
-/// Loads what [`agent_tensors`] saved, plus the counters, into `agent`.
-pub fn load_agent(
-    agent: &mut Agent,
-    t: &Tensors,
-    updates: u64,
-    actor_step: u64,
-    critic_step: u64,
-) -> anyhow::Result<()> {
-    let get = |name: &str| {
-        t.get(name)
-            .map(|(v, _)| v.as_slice())
-            .with_context(|| format!("checkpoint lacks {name}"))
-    };
-    let a = agent;
-    for (name, p) in [
-        ("actor", &mut a.actor.params),
-        ("actor_target", &mut a.actor_target.params),
-        ("critic", &mut a.critic.params),
-        ("critic_target", &mut a.critic_target.params),
-    ] {
-        p.load(get(name)?).map_err(|e| {
-            anyhow::anyhow!("{name}: {e} (was the checkpoint made with another network size?)")
-        })?;
-    }
-    tch::no_grad(|| -> anyhow::Result<()> {
-        for (name, m) in [
-            ("adam.actor.m", &mut a.actor_opt.m),
-            ("adam.actor.v", &mut a.actor_opt.v),
-            ("adam.critic.m", &mut a.critic_opt.m),
-            ("adam.critic.v", &mut a.critic_opt.v),
-        ] {
-            let v = get(name)?;
-            if v.len() as i64 != m.numel() as i64 {
-                anyhow::bail!("{name}: expected {} values, got {}", m.numel(), v.len());
-            }
-            m.copy_(&Tensor::from_slice(v));
-        }
-        Ok(())
-    })?;
-    a.actor_opt.step = actor_step;
-    a.critic_opt.step = critic_step;
-    a.updates = updates;
-    Ok(())
-}
-
-fn restore_agent(agent: &mut Agent, t: &Tensors, s: &State) -> anyhow::Result<()> {
-    load_agent(agent, t, s.updates, s.actor_adam_step, s.critic_adam_step)
-}
-
-/// The learner's counters: critic updates and both Adams' steps.
-fn counters(l: &Learner) -> Moments {
-    match l {
-        Learner::Fused(a) => Moments {
-            updates: a.updates,
-            actor_step: a.actor_opt.step,
-            critic_step: a.critic_opt.step,
-            ..Moments::default()
-        },
-        Learner::Reference(r) => Moments {
-            actor_m: Vec::new(),
-            actor_v: Vec::new(),
-            critic_m: Vec::new(),
-            critic_v: Vec::new(),
-            ..r.moments()
-        },
-    }
-}
-
-/// A fused agent holding `r`'s networks and optimiser state: the reference backend's
-/// checkpoints are the fused backend's format, written and read through one.
-fn as_fused(r: &Reference, cfg: &TrainConfig) -> anyhow::Result<Agent> {
-    let mut a = Agent::new(
-        cfg.shape(),
-        &cfg.td3,
-        cfg.tricks,
-        &mut rng(cfg.seed, STREAM_INIT),
-    );
-    a.load_networks(&r.networks())
-        .map_err(|e| anyhow::anyhow!("reference networks: {e}"))?;
-    let m = r.moments();
-    tch::no_grad(|| {
-        for (dst, src) in [
-            (&mut a.actor_opt.m, &m.actor_m),
-            (&mut a.actor_opt.v, &m.actor_v),
-            (&mut a.critic_opt.m, &m.critic_m),
-            (&mut a.critic_opt.v, &m.critic_v),
-        ] {
-            dst.copy_(&Tensor::from_slice(src));
-        }
-    });
-    a.actor_opt.step = m.actor_step;
-    a.critic_opt.step = m.critic_step;
-    a.updates = m.updates;
-    Ok(a)
-}
-
-/// The learner's tensors as checkpoint entries (the same entries for both backends).
-fn learner_tensors(l: &Learner, cfg: &TrainConfig) -> anyhow::Result<Tensors> {
-    Ok(match l {
-        Learner::Fused(a) => agent_tensors(a),
-        Learner::Reference(r) => agent_tensors(&as_fused(r, cfg)?),
-    })
-}
-
-/// Restores a learner from a checkpoint of either backend.
-fn restore_learner(
-    l: &mut Learner,
-    t: &Tensors,
-    s: &State,
-    cfg: &TrainConfig,
-) -> anyhow::Result<()> {
-    match l {
-        Learner::Fused(a) => restore_agent(a, t, s),
-        Learner::Reference(r) => {
-            let mut a = as_fused(r, cfg)?;
-            restore_agent(&mut a, t, s)?;
-            r.load_networks(&a.networks())
-                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-            r.load_moments(&Moments {
-                actor_m: to_vec(&a.actor_opt.m),
-                actor_v: to_vec(&a.actor_opt.v),
-                critic_m: to_vec(&a.critic_opt.m),
-                critic_v: to_vec(&a.critic_opt.v),
-                actor_step: a.actor_opt.step,
-                critic_step: a.critic_opt.step,
-                updates: a.updates,
-            })
-            .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))
-        }
-    }
-}
-
-fn restore_replay(r: &mut Replay, t: &Tensors, s: &State) -> anyhow::Result<()> {
-    let (len, d, na) = (s.replay_len, r.dim, r.act_dim);
-    if len > r.capacity {
-        bail!(
-            "checkpoint replay holds {len} transitions, over the capacity {}",
-            r.capacity
-        );
-    }
-    // The next write goes to `pos`: the end of the filled part until the buffer is full, then
-    // anywhere in it (the ring wraps).
-    let pos_ok = if len < r.capacity {
-        s.replay_pos == len
-    } else {
-        s.replay_pos < r.capacity
-    };
-    if !pos_ok {
-        bail!(
-            "checkpoint replay position {} does not fit its {len} transitions (capacity {}): the checkpoint is corrupt",
-            s.replay_pos,
-            r.capacity
-        );
-    }
-    // Every tensor is checked before any is copied, so a corrupt checkpoint changes nothing.
-    let get = |name: &str, per: usize| -> anyhow::Result<&[f32]> {
-        let v = t
-            .get(name)
-            .map(|(v, _)| v.as_slice())
-            .with_context(|| format!("checkpoint lacks {name}"))?;
-        if v.len() != len * per {
-            bail!(
-                "checkpoint {name} holds {} values, but {len} transitions of {per} need {}: the checkpoint is truncated or corrupt",
-                v.len(),
-                len * per
-            );
-        }
-        Ok(v)
-    };
-    let (obs, next_obs, act) = (
-        get("replay.obs", d)?,
-        get("replay.next_obs", d)?,
-        get("replay.act", na)?,
-    );
-    let (rew, terminated, truncated) = (
-        get("replay.rew", 1)?,
-        get("replay.terminated", 1)?,
-        get("replay.truncated", 1)?,
-    );
-    r.obs[..len * d].copy_from_slice(obs);
-    r.next_obs[..len * d].copy_from_slice(next_obs);
-    r.act[..len * na].copy_from_slice(act);
-    r.rew[..len].copy_from_slice(rew);
-    r.terminated[..len].copy_from_slice(terminated);
-    r.truncated[..len].copy_from_slice(truncated);
-    r.len = len;
-    r.pos = s.replay_pos;
-    Ok(())
 }
 
 /// Reads the config saved in a run's checkpoint.
@@ -666,45 +449,63 @@ fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64)> {
     if let Ok(p) = serde_json::from_str::<PolicyState>(&state)
         && p.format == "uavdc.policy"
     {
-        let cfg = p.config;
-        let mut agent = Agent::new(
-            cfg.shape(),
-            &cfg.td3,
-            cfg.tricks,
-            &mut rng(cfg.seed, STREAM_INIT),
-        );
-        if agent.actor.params.names() != p.params.as_slice() {
-            bail!(
-                "{}: the policy's parameters {:?} are not this trainer's {:?}",
-                path.display(),
-                p.params,
-                agent.actor.params.names()
-            );
-        }
-        let mut flat = Vec::new();
+        let mut actor = Vec::with_capacity(p.params.len());
         for name in &p.params {
             let (v, _) = t
                 .get(&format!("actor.{name}"))
                 .with_context(|| format!("{}: lacks actor.{name}", path.display()))?;
-            flat.extend_from_slice(v);
+            actor.push((name.clone(), v.as_slice()));
         }
-        agent
-            .actor
-            .params
-            .load(&flat)
-            .map_err(|e| anyhow::anyhow!("{}: actor: {e}", path.display()))?;
-        agent.updates = p.updates;
-        return Ok((agent, cfg, p.episodes));
+        let agent = acting_agent(&p.config, &actor, p.updates)
+            .with_context(|| format!("{}", path.display()))?;
+        return Ok((agent, p.config, p.episodes));
     }
     let s: State = serde_json::from_str(&state).context("checkpoint state")?;
-    let mut agent = Agent::new(
-        s.config.shape(),
-        &s.config.td3,
-        s.config.tricks,
-        &mut rng(s.config.seed, STREAM_INIT),
-    );
-    restore_agent(&mut agent, &t, &s)?;
+    let c = &s.config;
+    // The run's own backend reads its state; its actor then acts on the fused passes.
+    let mut learner = Learner::new(c.shape(), &c.td3, c.tricks, &mut rng(c.seed, STREAM_INIT))
+        .map_err(|e| anyhow::anyhow!("{}: invalid config: {e}", path.display()))?;
+    learner
+        .load_state(&learner_state(&t, &s))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let actor = learner.networks().actor;
+    let actor: Vec<(String, &[f32])> = actor
+        .iter()
+        .map(|n| (n.name.clone(), n.values.as_slice()))
+        .collect();
+    let agent =
+        acting_agent(c, &actor, s.updates).with_context(|| format!("{}", path.display()))?;
     Ok((agent, s.config, s.episodes))
+}
+
+/// A fused agent of `cfg`'s networks that acts with the actor parameters `actor` (by name, in
+/// storage order); its critics are unused.
+fn acting_agent(
+    cfg: &TrainConfig,
+    actor: &[(String, &[f32])],
+    updates: u64,
+) -> anyhow::Result<Agent> {
+    let mut agent = Agent::new(
+        cfg.shape(),
+        &cfg.td3,
+        cfg.tricks,
+        &mut rng(cfg.seed, STREAM_INIT),
+    );
+    let names: Vec<&str> = actor.iter().map(|(n, _)| n.as_str()).collect();
+    if agent.actor.params.names() != names.as_slice() {
+        bail!(
+            "the policy's parameters {names:?} are not this trainer's {:?}",
+            agent.actor.params.names()
+        );
+    }
+    let flat: Vec<f32> = actor.iter().flat_map(|(_, v)| v.iter().copied()).collect();
+    agent
+        .actor
+        .params
+        .load(&flat)
+        .map_err(|e| anyhow::anyhow!("actor: {e}"))?;
+    agent.updates = updates;
+    Ok(agent)
 }
 
 /// The update threads a run of `cfg` trains with: `threads`, or every core for 0.
@@ -799,8 +600,13 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let (mut episodes, mut env_steps, mut sigma, mut losses, mut rows, mut wall, mut upd) =
         (0, 0, cfg.td3.sigma_start, LossAcc::default(), 0, 0.0, 0.0);
     if let Some((t, s)) = &loaded {
-        restore_learner(&mut agent, t, s, &cfg)?;
-        restore_replay(&mut replay, t, s)?;
+        // Both are checked whole before either is written: a corrupt checkpoint changes nothing.
+        agent
+            .load_state(&learner_state(t, s))
+            .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+        replay
+            .load_tensors(t, s.replay_len, s.replay_pos)
+            .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
         explore.set_word_pos(s.explore_pos.parse().context("explore_pos")?);
         update.set_word_pos(s.update_pos.parse().context("update_pos")?);
         lanes = s.lanes.clone();
@@ -1073,6 +879,8 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
 mod tests {
     use super::*;
     use crate::config::{Td3Config, Tricks};
+    use tch::Tensor;
+    use uavdc_learner::BackendKind;
 
     fn batch(seed: u64) -> (uavdc_learner::replay::Batch, Tensor) {
         let mut r = Replay::new(64, 11);
@@ -1095,44 +903,52 @@ mod tests {
 
     #[test]
     fn save_then_load_gives_identical_outputs_and_updates() {
-        let cfg = Td3Config {
-            hidden: 24.into(),
-            ..Td3Config::default()
-        };
-        let mut a = Agent::new(4, &cfg, Tricks::default(), &mut rng(1, STREAM_INIT));
-        // An even count: the last update before the save also updated the actor and the targets.
-        for i in 0..6 {
-            let (b, n) = batch(i);
-            a.update(&b, &n);
+        for backend in [BackendKind::Fused, BackendKind::Reference] {
+            let cfg = Td3Config {
+                hidden: 24.into(),
+                backend,
+                ..Td3Config::default()
+            };
+            let fresh =
+                |seed| Learner::new(4, &cfg, Tricks::default(), &mut rng(seed, STREAM_INIT));
+            let mut a = fresh(1).unwrap();
+            // An even count: the last update before the save also updated the actor and the
+            // targets.
+            for i in 0..6 {
+                let (b, n) = batch(i);
+                a.update_with_noise(&b, &n);
+            }
+            let dir = std::env::temp_dir()
+                .join(format!("uavdc-agent-{}-{backend:?}", std::process::id()));
+            let path = dir.join("a.safetensors");
+            let saved = a.state();
+            checkpoint::write(&path, &saved.tensors, "{}").unwrap();
+            let (t, _) = checkpoint::read(&path).unwrap();
+            let mut b = fresh(2).unwrap();
+            assert_ne!(a.networks(), b.networks());
+            b.load_state(&uavdc_learner::backend::State {
+                tensors: t,
+                ..saved.clone()
+            })
+            .unwrap();
+            assert_eq!(a.networks(), b.networks(), "{backend:?}");
+            let (probe, _) = batch(99);
+            let obs = to_vec(&probe.obs);
+            let bits = |x: Vec<f32>| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(a.act(&obs, 16)), bits(b.act(&obs, 16)), "{backend:?}");
+            // The optimiser state came along: the next updates are identical too.
+            for i in 10..14 {
+                let (bt, n) = batch(i);
+                let (sa, sb) = (a.update_with_noise(&bt, &n), b.update_with_noise(&bt, &n));
+                assert_eq!(
+                    sa.critic_loss.to_bits(),
+                    sb.critic_loss.to_bits(),
+                    "{backend:?} update {i}"
+                );
+            }
+            assert_eq!(a.state(), b.state(), "{backend:?}");
+            std::fs::remove_dir_all(dir).unwrap();
         }
-        let dir = std::env::temp_dir().join(format!("uavdc-agent-{}", std::process::id()));
-        let path = dir.join("a.safetensors");
-        checkpoint::write(&path, &agent_tensors(&a), "{}").unwrap();
-        let (t, _) = checkpoint::read(&path).unwrap();
-        let mut b = Agent::new(4, &cfg, Tricks::default(), &mut rng(2, STREAM_INIT));
-        load_agent(&mut b, &t, a.updates, a.actor_opt.step, a.critic_opt.step).unwrap();
-        let (probe, _) = batch(99);
-        let bits = |x: &Tensor| to_vec(x).iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-        assert_eq!(
-            bits(&a.actor.forward(&probe.obs)),
-            bits(&b.actor.forward(&probe.obs))
-        );
-        assert_eq!(
-            bits(&a.critic.forward(&probe.obs, &probe.act)),
-            bits(&b.critic.forward(&probe.obs, &probe.act))
-        );
-        // The optimiser state came along: the next updates are identical too.
-        for i in 10..14 {
-            let (bt, n) = batch(i);
-            let (sa, sb) = (a.update(&bt, &n), b.update(&bt, &n));
-            assert_eq!(
-                sa.critic_loss.to_bits(),
-                sb.critic_loss.to_bits(),
-                "update {i}"
-            );
-        }
-        assert_eq!(agent_tensors(&a), agent_tensors(&b));
-        std::fs::remove_dir_all(dir).unwrap();
     }
 }
 

@@ -103,7 +103,7 @@ fn a_corrupt_checkpoint_is_refused_on_resume_naming_what_is_wrong() {
     let before = std::fs::read(&path).unwrap();
     let e = format!("{:#}", train(tiny(&dir, 8), true, false).unwrap_err());
     assert!(
-        e.contains("checkpoint replay.act holds") && e.contains("truncated or corrupt"),
+        e.contains("checkpoint: replay.act holds") && e.contains("truncated or corrupt"),
         "{e}"
     );
     assert_eq!(
@@ -175,23 +175,49 @@ fn the_reference_backend_trains_resumes_exactly_and_tracks_the_fused_one() {
     train(reference(&b, 4), false, false).unwrap();
     let s = train(reference(&b, 10), true, false).unwrap();
     assert!(s.updates > 0);
-    // One checkpoint format for both backends, and an exact resume.
+    // An exact resume, from the reference backend's own checkpoint entries.
     assert_resumed_exactly(&a, &b);
     let ta = tensors(&a);
+    assert!(ta.contains_key("q2_target.out.b") && !ta.contains_key("critic"));
     // The same run on the fused backend starts from the same weights and, for the first
     // episodes, follows the same trajectory up to rounding: its networks stay close.
     train(tiny(&f, 10), false, false).unwrap();
     let tf = tensors(&f);
-    assert_eq!(ta.keys().collect::<Vec<_>>(), tf.keys().collect::<Vec<_>>());
-    for k in ["actor", "critic", "actor_target", "critic_target"] {
-        let (x, y) = (&ta[k].0, &tf[k].0);
+    let names = ["l1.w", "l1.b", "l2.w", "l2.b", "out.w", "out.b"];
+    let spread = ["spread.w", "spread.b"];
+    let params: Vec<&str> = spread.iter().chain(&names).copied().collect();
+    let of = |prefix: &str| -> Vec<f32> {
+        params
+            .iter()
+            .flat_map(|p| ta[&format!("{prefix}.{p}")].0.clone())
+            .collect()
+    };
+    // The fused critics are stacked per parameter: Q1's block, then Q2's.
+    let stacked = |q1: &str, q2: &str| -> Vec<f32> {
+        params
+            .iter()
+            .flat_map(|p| {
+                let mut v = ta[&format!("{q1}.{p}")].0.clone();
+                v.extend_from_slice(&ta[&format!("{q2}.{p}")].0);
+                v
+            })
+            .collect()
+    };
+    for (k, x) in [
+        ("actor", of("actor")),
+        ("actor_target", of("actor_target")),
+        ("critic", stacked("q1", "q2")),
+        ("critic_target", stacked("q1_target", "q2_target")),
+    ] {
+        let y = &tf[k].0;
+        assert_eq!(x.len(), y.len(), "{k}");
         let dot: f64 = x
             .iter()
             .zip(y)
             .map(|(p, q)| f64::from(*p) * f64::from(*q))
             .sum();
         let n = |v: &[f32]| v.iter().map(|p| f64::from(*p).powi(2)).sum::<f64>().sqrt();
-        let cos = dot / (n(x) * n(y));
+        let cos = dot / (n(&x) * n(y));
         assert!(
             cos > 0.99,
             "{k}: cosine {cos} between the backends' networks"
@@ -210,6 +236,63 @@ fn the_reference_backend_trains_resumes_exactly_and_tracks_the_fused_one() {
         std::fs::remove_dir_all(b),
         std::fs::remove_dir_all(f),
     );
+}
+
+/// A network only the reference backend has (LayerNorm in the critics) trains, resumes bit for
+/// bit and ships its policy, which acts as the run's own actor; the fused backend refuses it,
+/// naming the field.
+#[test]
+fn layer_norm_in_the_critics_trains_on_the_reference_backend_resumes_exactly_and_ships() {
+    use uavdc_trainer::config::BackendKind;
+    use uavdc_trainer::train::{load_actor, write_policy};
+    let normed = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.td3.backend = BackendKind::Reference;
+        c.td3.critic_layer_norm = true;
+        c
+    };
+    let (a, b) = (tmp("ln-full"), tmp("ln-split"));
+    train(normed(&a, 8), false, false).unwrap();
+    train(normed(&b, 3), false, false).unwrap();
+    assert!(train(normed(&b, 8), true, false).unwrap().updates > 0);
+    assert_resumed_exactly(&a, &b);
+    // The LayerNorms are in the checkpoint, with their Adam moments, and they learned.
+    let t = tensors(&a);
+    for q in ["q1", "q2", "q1_target", "q2_target"] {
+        for p in ["ln1.g", "ln1.b", "ln2.g", "ln2.b"] {
+            assert_eq!(t[&format!("{q}.{p}")].1, [32], "{q}.{p}");
+        }
+    }
+    assert!(t.contains_key("adam.critic.v.q2.ln2.g"));
+    assert!(
+        t["q1.ln1.g"].0.iter().any(|g| (g - 1.0).abs() > 1e-4),
+        "the gain never moved from 1"
+    );
+    assert!(!t.contains_key("actor.ln1.g"), "the actor has no LayerNorm");
+    // The config records the switch; the paper's config does not mention it.
+    let recorded = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    assert!(recorded.contains("critic_layer_norm = true"), "{recorded}");
+    let plain = toml::to_string(&tiny(&a, 8)).unwrap();
+    assert!(!plain.contains("critic_layer_norm"), "{plain}");
+    // The policy flies alone, as the run's actor does.
+    let policy = a.join("policy-only.safetensors");
+    write_policy(&checkpoint_path(&a), &policy).unwrap();
+    let (shipped, cfg) = load_actor(&policy).unwrap();
+    let (full, _) = load_actor(&checkpoint_path(&a)).unwrap();
+    let dim = cfg.shape().obs_dim();
+    let obs: Vec<f32> = (0..3 * dim)
+        .map(|i| (i as f32 * 0.37).sin().abs())
+        .collect();
+    assert_eq!(shipped.act(&obs, 3), full.act(&obs, 3));
+    // The fused backend has no LayerNorm: refused before anything runs.
+    let mut bad = normed(&tmp("ln-fused"), 2);
+    bad.td3.backend = BackendKind::Fused;
+    let e = train(bad, false, false).unwrap_err().to_string();
+    assert!(
+        e.contains("td3.critic_layer_norm") && e.contains("reference"),
+        "{e}"
+    );
+    let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
 }
 
 #[test]

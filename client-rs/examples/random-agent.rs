@@ -1,4 +1,4 @@
-//! The README's Rust agent (kept equal to it by a test, and as short as it is shown there):
+//! docs/RUST-CLIENT.md's Rust agent (kept equal to it by a test, and as short as it is shown there):
 //! scripted headings at full speed on 8 lanes of one server.
 //! Run: `cargo run -p uavdc-client --example random-agent` against a server on 50051.
 

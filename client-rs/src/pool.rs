@@ -188,6 +188,46 @@ impl Drop for EnvPool {
     }
 }
 
+/// Checks a step reply for `n` lanes of a group of `group_lanes` (observations of `dim` values,
+/// `obs_len` of them unpacked) before any of it is used: every per-lane field holds one entry per
+/// lane, and every finished lane is one of the group's with a whole final observation.
+fn check_step_reply(
+    r: &pb::StepResponse,
+    obs_len: usize,
+    n: usize,
+    dim: usize,
+    group_lanes: usize,
+) -> anyhow::Result<()> {
+    for (field, got, want) in [
+        ("obs", obs_len, n * dim),
+        ("rewards", r.rewards.len(), n),
+        ("terminated", r.terminated.len(), n),
+        ("truncated", r.truncated.len(), n),
+    ] {
+        if got != want {
+            bail!(
+                "malformed step reply: {field} holds {got} values for {n} lanes (expected {want})"
+            );
+        }
+    }
+    for f in &r.finished {
+        if f.lane as usize >= group_lanes {
+            bail!(
+                "malformed step reply: finished lane {} of a group of {group_lanes} lanes",
+                f.lane
+            );
+        }
+        let got = unpack_f32(&f.final_obs).len();
+        if got != dim {
+            bail!(
+                "malformed step reply: the final observation of lane {} holds {got} values (expected {dim})",
+                f.lane
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Whether an error means "this server (or its group) is gone" rather than a bad request.
 fn is_server_failure(s: &tonic::Status) -> bool {
     matches!(
@@ -874,13 +914,9 @@ impl EnvPool {
     ) -> anyhow::Result<()> {
         let dim = self.obs_dim();
         let obs = unpack_f32(&r.obs);
-        if obs.len() != ps.len() * dim || r.rewards.len() != ps.len() {
-            bail!(
-                "malformed step reply: {} values for {} lanes",
-                obs.len(),
-                ps.len()
-            );
-        }
+        let group_lanes = self.groups[g].as_ref().context("group")?.lanes.len();
+        // Everything is checked before anything is written: a malformed reply changes no lane.
+        check_step_reply(&r, obs.len(), ps.len(), dim, group_lanes)?;
         for (j, &p) in ps.iter().enumerate() {
             out.obs[p * dim..(p + 1) * dim].copy_from_slice(&obs[j * dim..(j + 1) * dim]);
             out.rewards[p] = r.rewards[j];
@@ -955,4 +991,61 @@ fn discovered(
         source: Some(t),
         gone: false,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use uavdc_proto::convert::pack_f32;
+
+    /// A well-formed reply for `n` lanes of `dim` values, lane 1 of them finished.
+    fn reply(n: usize, dim: usize) -> pb::StepResponse {
+        pb::StepResponse {
+            obs: pack_f32(&vec![0.5; n * dim]),
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            finished: vec![pb::EpisodeEnd {
+                lane: 1,
+                final_obs: pack_f32(&vec![0.25; dim]),
+                ..Default::default()
+            }],
+            infos: Vec::new(),
+        }
+    }
+
+    fn check(r: &pb::StepResponse) -> Result<(), String> {
+        check_step_reply(r, unpack_f32(&r.obs).len(), 3, 7, 4).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_malformed_step_reply_is_refused_naming_the_field() {
+        assert_eq!(check(&reply(3, 7)), Ok(()));
+        let mut cases: Vec<(pb::StepResponse, &str)> = Vec::new();
+        let mut r = reply(3, 7);
+        r.obs = pack_f32(&[0.0; 20]);
+        cases.push((r, "obs holds 20 values for 3 lanes (expected 21)"));
+        let mut r = reply(3, 7);
+        r.rewards.pop();
+        cases.push((r, "rewards holds 2 values for 3 lanes (expected 3)"));
+        let mut r = reply(3, 7);
+        r.terminated.push(true);
+        cases.push((r, "terminated holds 4 values for 3 lanes (expected 3)"));
+        let mut r = reply(3, 7);
+        r.truncated.clear();
+        cases.push((r, "truncated holds 0 values for 3 lanes (expected 3)"));
+        let mut r = reply(3, 7);
+        r.finished[0].lane = 4;
+        cases.push((r, "finished lane 4 of a group of 4 lanes"));
+        let mut r = reply(3, 7);
+        r.finished[0].final_obs = pack_f32(&[0.0; 6]);
+        cases.push((
+            r,
+            "the final observation of lane 1 holds 6 values (expected 7)",
+        ));
+        for (r, says) in cases {
+            let e = check(&r).unwrap_err();
+            assert_eq!(e, format!("malformed step reply: {says}"));
+        }
+    }
 }

@@ -10,7 +10,7 @@ use std::time::Instant;
 use futures::Stream;
 use tokio_util::sync::CancellationToken;
 use tonic::{Request, Response, Status, Streaming};
-use tracing::{debug, info};
+use tracing::{debug, error, info};
 use uavdc_proto::v1 as pb;
 use uavdc_proto::v1::env_server::Env;
 
@@ -49,6 +49,33 @@ impl EnvService {
     /// A service over `shared`.
     pub fn new(shared: Arc<Shared>) -> Self {
         Self { shared }
+    }
+
+    /// Runs a reset or step of group `id` like [`guarded`], and closes the group when it
+    /// panics: its lanes may be half-stepped, and nothing about them can be trusted any more.
+    /// The client is told so (`INTERNAL`, naming the group) and a later call on the group is
+    /// `NOT_FOUND`.
+    fn guarded_group<T>(
+        &self,
+        what: &str,
+        id: u64,
+        f: impl FnOnce() -> Result<T, ServiceError>,
+    ) -> Result<T, ServiceError> {
+        match catch_unwind(AssertUnwindSafe(f)) {
+            Ok(r) => r,
+            Err(_) => {
+                let closed = self.shared.registry.close(id).is_ok();
+                error!(
+                    group = id,
+                    call = what,
+                    closed,
+                    "panicked: the group is closed"
+                );
+                Err(ServiceError::Internal(format!(
+                    "{what} panicked (a bug in env-server): group {id} is closed, as its lanes cannot be trusted after it; create a new group"
+                )))
+            }
+        }
     }
 
     async fn create(
@@ -94,7 +121,7 @@ impl EnvService {
         let Group { env, obs, .. } = &mut *g;
         let lanes = (!req.lanes.is_empty()).then_some(req.lanes.as_slice());
         let mut infos = Vec::new();
-        guarded("reset", || {
+        self.guarded_group("reset", req.group_id, || {
             env.reset(lanes, &req.seeds, obs, req.want_info.then_some(&mut infos))
                 .map_err(ServiceError::from)
         })?;
@@ -154,7 +181,7 @@ impl EnvService {
                 "--max-message-bytes",
             ));
         }
-        guarded("step", || {
+        self.guarded_group("step", req.group_id, || {
             env.step_lanes(lanes, &req.actions, batch, req.want_info)
                 .map_err(ServiceError::from)
         })?;
@@ -352,5 +379,50 @@ impl Drop for Session {
                 info!(group = id, "session ended: closed the group it held");
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use uavdc_sim::{Autoreset, ScenarioConfig};
+
+    #[test]
+    fn a_group_whose_step_panics_is_closed_and_its_client_told() {
+        let shared = Arc::new(Shared {
+            registry: Registry::new(crate::Limits::default()),
+            shutdown: CancellationToken::new(),
+            metrics: Arc::new(Metrics::new(None)),
+        });
+        let svc = EnvService::new(shared.clone());
+        let cfg = ScenarioConfig {
+            num_nodes: Some(3),
+            ..ScenarioConfig::default()
+        };
+        let (id, _) = shared
+            .registry
+            .create(cfg.clone(), 2, Autoreset::SameStep)
+            .unwrap();
+        let (other, _) = shared.registry.create(cfg, 1, Autoreset::SameStep).unwrap();
+        let ok: Result<u8, _> = svc.guarded_group("step", id, || Ok(7));
+        assert_eq!(ok.unwrap(), 7);
+        let e = svc
+            .guarded_group::<()>("step", id, || panic!("a bug"))
+            .unwrap_err();
+        assert!(matches!(e, ServiceError::Internal(_)), "{e:?}");
+        assert!(
+            e.to_string().contains(&format!("group {id} is closed")),
+            "{e}"
+        );
+        assert!(matches!(
+            shared.registry.get(id),
+            Err(ServiceError::NotFound(_))
+        ));
+        // Other groups are untouched; an error that is not a panic closes nothing.
+        let refused: Result<(), _> = svc.guarded_group("step", other, || {
+            Err(ServiceError::invalid("actions", "bad"))
+        });
+        assert!(refused.is_err());
+        shared.registry.get(other).unwrap();
     }
 }

@@ -225,11 +225,11 @@ fn a_step_with_a_lane_out_of_range_or_given_twice_is_refused_and_changes_nothing
 
 #[test]
 fn the_readme_agent_is_the_random_agent_example() {
-    let readme = include_str!("../../../README.md");
+    let readme = include_str!("../../../docs/RUST-CLIENT.md");
     let section = readme
-        .split("## The Rust client")
+        .split("# The Rust client")
         .nth(1)
-        .expect("README has a Rust client section");
+        .expect("docs/RUST-CLIENT.md has its title");
     let code = section
         .split("```rust\n")
         .nth(1)
@@ -238,6 +238,6 @@ fn the_readme_agent_is_the_random_agent_example() {
     let example = include_str!("../../examples/random-agent.rs").replace("#[rustfmt::skip]\n", "");
     assert!(
         example.ends_with(code),
-        "README's Rust agent and examples/random-agent.rs differ"
+        "docs/RUST-CLIENT.md's Rust agent and examples/random-agent.rs differ"
     );
 }

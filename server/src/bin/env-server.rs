@@ -8,7 +8,7 @@ use uavdc_server::{ServerArgs, cli};
 
 /// jemalloc instead of glibc's malloc, with its background thread purging freed pages (dirty
 /// pages within jemalloc's default 10 s decay, allocations over 8 MiB at once): the RSS returns
-/// near its idle level after large groups close, where glibc kept most of it (README, "Memory
+/// near its idle level after large groups close, where glibc kept most of it (docs/SERVER.md, "Memory
 /// given back"; `tests/integration/memory.rs`, `tests/integration/churn.rs`).
 #[global_allocator]
 static GLOBAL: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;

@@ -28,7 +28,7 @@ const STEPS: u32 = 4;
 /// Seconds a group left behind lives (`--idle-timeout`).
 const IDLE_TIMEOUT_S: f64 = 2.0;
 /// After the churn the RSS must come back within this many bytes of its idle level, within
-/// [`RSS_WAIT`] (jemalloc's background purging; README, "Memory given back").
+/// [`RSS_WAIT`] (jemalloc's background purging; docs/SERVER.md, "Memory given back").
 const RSS_SLACK: u64 = 32 << 20;
 const RSS_WAIT: Duration = Duration::from_secs(12);
 

@@ -19,9 +19,9 @@ pub struct Adam {
     /// ε.
     pub eps: f64,
     /// First moment, same shape as the parameters.
-    pub m: Tensor,
+    pub(crate) m: Tensor,
     /// Second moment.
-    pub v: Tensor,
+    pub(crate) v: Tensor,
     /// Updates taken.
     pub step: u64,
 }

@@ -118,31 +118,3 @@ pub trait Backend {
     /// is checked before any is written: an error (naming the tensor) changes nothing.
     fn load_state(&mut self, s: &State) -> Result<(), String>;
 }
-
-/// Checks that `given` has the names and shapes of `want` and returns its values, concatenated.
-pub(crate) fn flat_values(
-    what: &str,
-    want: &[(String, Vec<i64>)],
-    given: &[Named],
-) -> Result<Vec<f32>, String> {
-    let names = |v: &mut dyn Iterator<Item = (&String, &Vec<i64>)>| {
-        v.map(|(n, s)| format!("{n}{s:?}"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let same = want.len() == given.len()
-        && want.iter().zip(given).all(|((n, s), g)| {
-            *n == g.name && *s == g.shape && g.values.len() as i64 == s.iter().product::<i64>()
-        });
-    if !same {
-        return Err(format!(
-            "{what}: expected parameters {}, got {}",
-            names(&mut want.iter().map(|(n, s)| (n, s))),
-            names(&mut given.iter().map(|g| (&g.name, &g.shape)))
-        ));
-    }
-    Ok(given
-        .iter()
-        .flat_map(|g| g.values.iter().copied())
-        .collect())
-}

@@ -1,14 +1,16 @@
 //! The actor and the twin critics of TD3-TDCTM (MODEL §5), with the dimension-spread input layer.
 //!
-//! Every network keeps all its parameters in one flat tensor, and each weight is a leaf aliasing a
-//! slice of it (a detached view with its own `requires_grad`): the optimiser, the Polyak update
-//! and checkpoints are then a handful of whole-tensor ops instead of a dozen per layer.
+//! The fused backend's storage of the actor and the twin critics of TD3-TDCTM (MODEL §5), with the
+//! dimension-spread input layer: what each network's parameters are called, their shapes, their
+//! initial values, and one flat tensor per network that holds them (the optimiser, the Polyak
+//! update and checkpoints are then a handful of whole-tensor ops instead of a dozen per layer).
+//! No handle to that storage leaves the crate: the update's passes borrow it as slices
+//! ([`crate::kernels::with_memory`]), which is sound only while nothing else can reach it.
 //!
-//! The twin critics are fused: each layer of both critics is one batched matmul (`baddbmm`) over
-//! a leading dimension of 2, and their parameters are stored alike (Q1's block, then Q2's, per
-//! parameter). Training, acting and evaluation run these networks through [`crate::passes`], on
-//! the flat storage; the libtorch forward passes here are the reference those passes are tested
-//! against (their values and, through autograd, their gradients).
+//! The twin critics are stored fused: per parameter Q1's block, then Q2's (`[2, …]`). Training,
+//! acting and evaluation run these networks through [`crate::passes`]; what the networks
+//! compute is defined once, by the reference backend ([`crate::reference`]), which the passes'
+//! tests hold them to (values and, through autograd, gradients).
 //!
 //! Initialisation matches PyTorch's `nn.Linear`: weights and biases uniform in
 //! `[-1/sqrt(fan_in), 1/sqrt(fan_in)]`, drawn from the trainer's seeded generator.
@@ -151,15 +153,15 @@ struct ParamSpec {
     fan_in: i64,
 }
 
-/// All parameters of one network in one flat tensor, with a leaf aliasing it per parameter.
+/// All parameters of one network in one flat tensor.
 #[derive(Debug)]
 pub struct ParamSet {
     /// The storage of all parameters (no autograd: in-place updates go here).
     flat: Tensor,
-    /// Leaves aliasing slices of `flat`, in spec order.
-    views: Vec<Tensor>,
     /// Names, in spec order (checkpoint keys).
     names: Vec<String>,
+    /// Shapes, in spec order.
+    shapes: Vec<Vec<i64>>,
     /// The values' bf16 copy for bf16 products ([`crate::bf16`]), when enabled: refreshed by
     /// [`load`](Self::load), [`refresh_half`](Self::refresh_half) and the update's optimiser
     /// steps.
@@ -213,19 +215,10 @@ impl ParamSet {
     }
 
     fn from_values(specs: &[ParamSpec], values: &[f32]) -> Self {
-        let flat = Tensor::from_slice(values);
-        let mut views = Vec::with_capacity(specs.len());
-        let mut off = 0i64;
-        for s in specs {
-            let n: i64 = s.shape.iter().product();
-            let view = flat.narrow(0, off, n).view(s.shape.as_slice());
-            views.push(view.detach().set_requires_grad(true));
-            off += n;
-        }
         Self {
-            flat,
-            views,
+            flat: Tensor::from_slice(values),
             names: specs.iter().map(|s| s.name.clone()).collect(),
+            shapes: specs.iter().map(|s| s.shape.clone()).collect(),
             half: None,
         }
     }
@@ -246,7 +239,7 @@ impl ParamSet {
     }
 
     /// The flat storage and the bf16 copy, which the update writes together.
-    pub fn flat_and_half(&mut self) -> (&Tensor, Option<&mut [u16]>) {
+    pub(crate) fn flat_and_half(&mut self) -> (&Tensor, Option<&mut [u16]>) {
         (&self.flat, self.half.as_deref_mut())
     }
 
@@ -267,8 +260,8 @@ impl ParamSet {
         }
     }
 
-    /// The flat storage (for the optimiser, Polyak updates and checkpoints).
-    pub fn flat(&self) -> &Tensor {
+    /// The flat storage (for the passes, the optimiser, Polyak updates and checkpoints).
+    pub(crate) fn flat(&self) -> &Tensor {
         &self.flat
     }
 
@@ -282,10 +275,36 @@ impl ParamSet {
         &self.names
     }
 
-    /// The parameters as tensors of their own shapes (aliasing the flat storage), in storage
-    /// order.
-    pub fn views(&self) -> &[Tensor] {
-        &self.views
+    /// Every parameter's name, shape and values (a copy), in storage order.
+    pub fn named(&self) -> Vec<Named> {
+        let values = to_vec(&self.flat);
+        let mut off = 0;
+        self.names
+            .iter()
+            .zip(&self.shapes)
+            .map(|(name, shape)| {
+                let n = shape.iter().product::<i64>() as usize;
+                off += n;
+                Named {
+                    name: name.clone(),
+                    shape: shape.clone(),
+                    values: values[off - n..off].to_vec(),
+                }
+            })
+            .collect()
+    }
+
+    /// Overwrites the values with `given`, which must have this set's names and shapes, in
+    /// order (`what` names the network in the error).
+    pub fn load_named(&mut self, what: &str, given: &[Named]) -> Result<(), String> {
+        let want: Vec<(String, Vec<i64>)> = self
+            .names
+            .iter()
+            .cloned()
+            .zip(self.shapes.iter().cloned())
+            .collect();
+        let values = flat_values(what, &want, given)?;
+        self.load(&values)
     }
 
     /// A deep copy with its own storage (targets start as copies of their online networks),
@@ -309,14 +328,34 @@ impl ParamSet {
         self.refresh_half();
         Ok(())
     }
+}
 
-    /// `d loss / d params` by autograd, flat in storage order (the tests' reference).
-    #[cfg(test)]
-    pub fn gradient(&self, loss: &Tensor) -> Tensor {
-        let grads = Tensor::run_backward(&[loss], &self.views, false, false);
-        let flat: Vec<Tensor> = grads.iter().map(|g| g.reshape(-1)).collect();
-        Tensor::cat(&flat, 0)
+/// Checks that `given` has the names and shapes of `want` and returns its values, concatenated.
+pub(crate) fn flat_values(
+    what: &str,
+    want: &[(String, Vec<i64>)],
+    given: &[Named],
+) -> Result<Vec<f32>, String> {
+    let names = |v: &mut dyn Iterator<Item = (&String, &Vec<i64>)>| {
+        v.map(|(n, s)| format!("{n}{s:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let same = want.len() == given.len()
+        && want.iter().zip(given).all(|((n, s), g)| {
+            *n == g.name && *s == g.shape && g.values.len() as i64 == s.iter().product::<i64>()
+        });
+    if !same {
+        return Err(format!(
+            "{what}: expected parameters {}, got {}",
+            names(&mut want.iter().map(|(n, s)| (n, s))),
+            names(&mut given.iter().map(|g| (&g.name, &g.shape)))
+        ));
     }
+    Ok(given
+        .iter()
+        .flat_map(|g| g.values.iter().copied())
+        .collect())
 }
 
 /// A tensor's values as a `Vec<f32>`.
@@ -376,17 +415,6 @@ fn layer_specs(
     v
 }
 
-/// `relu(low·Ws + bs)` concatenated after `[b, c]` (trick 3), or the raw state.
-fn features(layout: &InputLayout, s: &Tensor, spread: Option<(&Tensor, &Tensor)>) -> Tensor {
-    match spread {
-        Some((w, b)) => {
-            let (bc, low) = layout.split(s);
-            Tensor::cat(&[bc, b.addmm(&low, w).relu_()], 1)
-        }
-        None => s.shallow_clone(),
-    }
-}
-
 /// The deterministic policy π(s): ReLU hidden layers (two in the paper's model) and a tanh output
 /// of one value per action component (2 in the paper's model).
 #[derive(Debug)]
@@ -395,7 +423,7 @@ pub struct Actor {
     pub layout: InputLayout,
     /// Parameters: [spread.w, spread.b,] l1.w, l1.b, …, lN.w, lN.b, out.w, out.b; weights
     /// `[in, out]`.
-    pub params: ParamSet,
+    pub(crate) params: ParamSet,
     specs: Vec<ParamSpec>,
 }
 
@@ -425,23 +453,6 @@ impl Actor {
             specs: self.specs.clone(),
         }
     }
-
-    /// π(s) in `[-1, 1]^A` for states `[B, state_dim]`.
-    pub fn forward(&self, s: &Tensor) -> Tensor {
-        let p = &self.params.views;
-        let (spread, rest) = if self.layout.dimension_spread {
-            (Some((&p[0], &p[1])), &p[2..])
-        } else {
-            (None, &p[..])
-        };
-        let (hidden, out) = rest.split_at(rest.len() - 2);
-        let h = hidden
-            .chunks_exact(2)
-            .fold(features(&self.layout, s, spread), |x, l| {
-                l[1].addmm(&x, &l[0]).relu_()
-            });
-        two_column_dense(&h, &out[0], &out[1]).tanh_()
-    }
 }
 
 /// Both critics Q1, Q2 fused: every layer is one batched matmul over a leading dimension of 2.
@@ -451,7 +462,7 @@ pub struct TwinCritic {
     pub layout: InputLayout,
     /// Parameters: [spread.w [2,lo,2K], spread.b [2,1,2K],] l1.w [2,F+A,H1], l1.b [2,1,H1],
     /// l2.w [2,H1,H2], l2.b [2,1,H2], …, out.w [2,HN,1], out.b [2,1,1].
-    pub params: ParamSet,
+    pub(crate) params: ParamSet,
     specs: Vec<ParamSpec>,
 }
 
@@ -481,56 +492,6 @@ impl TwinCritic {
             specs: self.specs.clone(),
         }
     }
-
-    fn split(&self) -> (Option<(&Tensor, &Tensor)>, &[Tensor]) {
-        let p = &self.params.views;
-        if self.layout.dimension_spread {
-            (Some((&p[0], &p[1])), &p[2..])
-        } else {
-            (None, &p[..])
-        }
-    }
-
-    /// `[Q1, Q2]` as `[2, B, 1]` for states `[B, state_dim]` and actions `[B, A]`.
-    pub fn forward(&self, s: &Tensor, a: &Tensor) -> Tensor {
-        let (spread, p) = self.split();
-        let b = s.size()[0];
-        let x = match spread {
-            Some((w, bias)) => {
-                let (bc, low) = self.layout.split(s);
-                let lo = low
-                    .unsqueeze(0)
-                    .expand([2, b, self.layout.low_dim() as i64], false);
-                let sp = bias.baddbmm(&lo, w, 1.0, 1.0).relu_();
-                let na = self.layout.action_dim() as i64;
-                let fixed = Tensor::cat(&[bc, a.shallow_clone()], 1).unsqueeze(0);
-                let fixed = fixed.expand([2, b, 2 * self.layout.k as i64 + na], false);
-                // [b, c, spread, a]: the same order as the actor's features plus the action.
-                let (bc2, a2) = (
-                    fixed.narrow(2, 0, 2 * self.layout.k as i64),
-                    fixed.narrow(2, 2 * self.layout.k as i64, na),
-                );
-                Tensor::cat(&[bc2, sp, a2], 2)
-            }
-            None => {
-                let x = Tensor::cat(&[s.shallow_clone(), a.shallow_clone()], 1).unsqueeze(0);
-                let na = self.layout.action_dim() as i64;
-                x.expand([2, b, self.layout.state_dim() as i64 + na], false)
-            }
-        };
-        let (hidden, out) = p.split_at(p.len() - 2);
-        let h = hidden
-            .chunks_exact(2)
-            .fold(x, |x, l| l[1].baddbmm(&x, &l[0], 1.0, 1.0).relu_());
-        out[1].baddbmm(&h, &out[0], 1.0, 1.0)
-    }
-}
-
-/// `b + h·w` for an output layer of a few columns (`w` `[H, A]`), as the transposed view of
-/// `b + wᵀ·hᵀ`: MKL's product with two output columns is about four times slower than the
-/// same product with two output rows.
-fn two_column_dense(h: &Tensor, w: &Tensor, b: &Tensor) -> Tensor {
-    b.view([-1, 1]).addmm(&w.tr().contiguous(), &h.tr()).tr()
 }
 
 /// Multiply-adds of one forward pass of the actor and of one critic with the hidden layers
@@ -567,48 +528,31 @@ mod tests {
     fn init_is_bounded_like_pytorch_linear() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let a = Actor::new(layout(), &[32, 32], &mut rng);
-        let w = to_vec(&a.params.views[2]); // l1.w, fan_in = 4K = 16
+        let l1 = &a.params.named()[2]; // l1.w, fan_in = 4K = 16
+        assert_eq!(
+            (l1.name.as_str(), l1.shape.as_slice()),
+            ("l1.w", &[16, 32][..])
+        );
         let bound = 1.0 / 16f32.sqrt();
-        assert!(w.iter().all(|v| v.abs() <= bound));
-        let max = w.iter().fold(0f32, |m, v| m.max(v.abs()));
+        assert!(l1.values.iter().all(|v| v.abs() <= bound));
+        let max = l1.values.iter().fold(0f32, |m, v| m.max(v.abs()));
         assert!(max > 0.9 * bound, "{max}");
     }
 
     #[test]
-    fn fused_critics_differ() {
+    fn named_parameters_round_trip_and_a_wrong_shape_is_refused() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let c = TwinCritic::new(layout(), &[16, 16], &mut rng);
-        let s = Tensor::rand([5, 11], (Kind::Float, tch::Device::Cpu));
-        let a = Tensor::rand([5, 2], (Kind::Float, tch::Device::Cpu));
-        let q = c.forward(&s, &a);
-        assert_eq!(q.size(), [2, 5, 1]);
-        assert!((q.get(0) - q.get(1)).abs().max().double_value(&[]) > 1e-4);
-    }
-
-    #[test]
-    fn gradients_reach_the_flat_storage() {
-        let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let actor = Actor::new(layout(), &[8, 8], &mut rng);
-        let s = Tensor::rand([3, 11], (Kind::Float, tch::Device::Cpu));
-        let mut grads = Vec::new();
-        for _ in 0..2 {
-            let out = actor.forward(&s);
-            let g = to_vec(&actor.params.gradient(&out.sum(Kind::Float)));
-            assert_eq!(g.len() as i64, actor.params.numel());
-            // d Σout / d out.b[j] = Σ_batch (1 − tanh²), the last two entries of the flat gradient.
-            let o = to_vec(&out);
-            for j in 0..2 {
-                let want: f32 = o.chunks(2).map(|r| 1.0 - r[j] * r[j]).sum();
-                let got = g[g.len() - 2 + j];
-                assert!((got - want).abs() < 1e-5, "{got} vs {want}");
-            }
-            grads.push(g);
-        }
-        // Nothing accumulates: the second gradient equals the first, not twice it.
-        assert_eq!(grads[0], grads[1]);
-        // A changed flat tensor changes the output: the leaves share its storage.
-        let before = to_vec(&actor.forward(&s));
-        let _ = actor.params.flat().shallow_clone().g_add_scalar_(0.1);
-        assert_ne!(before, to_vec(&actor.forward(&s)));
+        let mut d = TwinCritic::new(layout(), &[16, 16], &mut rng);
+        assert_ne!(c.params.named(), d.params.named());
+        d.params.load_named("critic", &c.params.named()).unwrap();
+        assert_eq!(c.params.named(), d.params.named());
+        let mut bad = c.params.named();
+        bad[0].shape = vec![2, 8, 3];
+        let e = d.params.load_named("critic", &bad).unwrap_err();
+        assert!(
+            e.starts_with("critic: expected parameters spread.w[2, 3, 8]"),
+            "{e}"
+        );
     }
 }

@@ -1264,7 +1264,8 @@ mod tests {
     use super::*;
     use crate::config::Hidden;
     use crate::kernels::with_memory;
-    use crate::nets::{Actor, ParamSet, TwinCritic, to_vec};
+    use crate::nets::{Actor, TwinCritic, to_vec};
+    use crate::reference::Reference;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use tch::{Kind, Tensor};
@@ -1315,6 +1316,9 @@ mod tests {
         dims: Dims,
         actor: Actor,
         critic: TwinCritic,
+        /// The same networks on the reference backend: the definition the passes must equal.
+        reference: Reference,
+        hidden: Vec<i64>,
         obs: Tensor,
         act: Tensor,
         y: Tensor,
@@ -1324,6 +1328,10 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let obs_dim = layout.shape().obs_dim() as i64;
         let na = layout.action_dim() as i64;
+        let actor = Actor::new(layout, hidden, &mut rng);
+        let critic = TwinCritic::new(layout, hidden, &mut rng);
+        let reference =
+            Reference::holding(layout, hidden, actor.params.named(), critic.params.named());
         Case {
             layout,
             dims: Dims::new(
@@ -1331,8 +1339,10 @@ mod tests {
                 &Hidden::Layers(hidden.to_vec()).widths(),
                 obs_dim as usize,
             ),
-            actor: Actor::new(layout, hidden, &mut rng),
-            critic: TwinCritic::new(layout, hidden, &mut rng),
+            actor,
+            critic,
+            reference,
+            hidden: hidden.to_vec(),
             obs: wave(rows, obs_dim, 0.37),
             act: wave(rows, na, 1.3),
             y: wave(rows, 1, 0.9) + 0.5,
@@ -1351,10 +1361,6 @@ mod tests {
     }
 
     impl Case {
-        fn state(&self) -> Tensor {
-            self.obs.narrow(1, 0, self.layout.state_dim() as i64)
-        }
-
         fn rows(&self, lo: i64, n: i64) -> Self {
             let r = |t: &Tensor| t.narrow(0, lo, n).contiguous();
             Case {
@@ -1362,6 +1368,13 @@ mod tests {
                 dims: self.dims.clone(),
                 actor: self.actor.deep_clone(),
                 critic: self.critic.deep_clone(),
+                reference: Reference::holding(
+                    self.layout,
+                    &self.hidden,
+                    self.actor.params.named(),
+                    self.critic.params.named(),
+                ),
+                hidden: self.hidden.clone(),
                 obs: r(&self.obs),
                 act: r(&self.act),
                 y: r(&self.y),
@@ -1519,25 +1532,30 @@ mod tests {
         assert!(err <= 1e-5 * scale, "{err} vs {scale}");
     }
 
-    /// The pass's loss and gradient against the taped loss and its autograd gradient.
-    fn assert_matches_autograd((loss, grad): (f64, &Tensor), taped: &Tensor, params: &ParamSet) {
+    /// The pass's loss and gradient against the reference's taped loss and its autograd
+    /// gradient (`gradient` of the taped loss).
+    fn assert_matches_autograd(
+        (loss, grad): (f64, &Tensor),
+        taped: &Tensor,
+        gradient: impl FnOnce(&Tensor) -> Tensor,
+    ) {
         let want = taped.double_value(&[]);
         assert!(
             (loss - want).abs() < 1e-6 * want.abs().max(1.0),
             "{loss} vs {want}"
         );
-        assert_close(grad, &params.gradient(taped));
+        assert_close(grad, &gradient(taped));
     }
 
     #[test]
     fn the_critic_pass_equals_autograd() {
         for c in cases(6, 3) {
             let (loss, grad) = c.critic_pass(6, false);
-            let taped = (c.critic.forward(&c.state(), &c.act) - c.y.unsqueeze(0))
+            let taped = (c.reference.critics(&c.obs, &c.act) - c.y.unsqueeze(0))
                 .square()
                 .mean(Kind::Float)
                 * 2.0;
-            assert_matches_autograd((loss, &grad), &taped, &c.critic.params);
+            assert_matches_autograd((loss, &grad), &taped, |t| c.reference.critic_gradient(t));
         }
     }
 
@@ -1545,13 +1563,12 @@ mod tests {
     fn the_actor_pass_equals_autograd_through_q1_only() {
         for c in cases(6, 4) {
             let (loss, grad) = c.actor_pass(6, false);
-            let s = c.state();
-            let taped = -c
-                .critic
-                .forward(&s, &c.actor.forward(&s))
+            let r = &c.reference;
+            let taped = -r
+                .critics(&c.obs, &r.policy(&c.obs))
                 .get(0)
                 .mean(Kind::Float);
-            assert_matches_autograd((loss, &grad), &taped, &c.actor.params);
+            assert_matches_autograd((loss, &grad), &taped, |t| r.actor_gradient(t));
         }
     }
 
@@ -1572,7 +1589,7 @@ mod tests {
                     );
                 })
             };
-            let want = c.actor.forward(&c.state());
+            let want = c.reference.policy(&c.obs).detach();
             assert_close(&Tensor::from_slice(&out).view([5, na as i64]), &want);
         }
     }
@@ -1633,9 +1650,9 @@ mod tests {
                         );
                     })
                 };
-                let s = c.state();
-                let a = (c.actor.forward(&s) + noise.clamp(-0.1, 0.1)).clamp(-1.0, 1.0);
-                let q = c.critic.forward(&s, &a).amin(0, false);
+                let r = &c.reference;
+                let a = (r.policy(&c.obs) + noise.clamp(-0.1, 0.1)).clamp(-1.0, 1.0);
+                let q = r.critics(&c.obs, &a).amin(0, false).detach();
                 let done = if done_or_terminated {
                     term.shallow_clone()
                 } else {

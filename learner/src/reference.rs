@@ -20,9 +20,9 @@
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
-use crate::backend::{Backend, Named, Networks, State, Tensors, UpdateStats, entry, flat_values};
+use crate::backend::{Backend, Named, Networks, State, Tensors, UpdateStats, entry};
 use crate::config::{Td3Config, Tricks};
-use crate::nets::{InputLayout, Shape, initial_weights};
+use crate::nets::{InputLayout, Shape, flat_values, initial_weights};
 use crate::replay::Batch;
 
 /// LayerNorm's ε (PyTorch's default).
@@ -391,6 +391,73 @@ impl Reference {
             }
         }
         v
+    }
+}
+
+/// The reference as the definition the fused passes are tested against (`passes.rs`'s tests):
+/// its networks' values, and autograd's gradients laid out as the fused backend stores its
+/// parameters.
+#[cfg(test)]
+impl Reference {
+    /// A reference holding the fused layout's `actor` and `critic` parameters (the targets the
+    /// same), for the networks of `layout` with the hidden layers `hidden`.
+    pub(crate) fn holding(
+        layout: InputLayout,
+        hidden: &[i64],
+        actor: Vec<Named>,
+        critic: Vec<Named>,
+    ) -> Self {
+        let tricks = Tricks {
+            information_enhancement: layout.information_enhancement,
+            dimension_spread: layout.dimension_spread,
+            ..Tricks::default()
+        };
+        let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let mut r = Self::new(
+            layout.shape(),
+            hidden,
+            &Td3Config::default(),
+            tricks,
+            &mut rng,
+        );
+        r.load_networks(&Networks {
+            actor_target: actor.clone(),
+            actor,
+            critic_target: critic.clone(),
+            critic,
+        })
+        .expect("the fused layout's parameters");
+        r
+    }
+
+    /// π(s) for server observations `[B, obs_dim]`, on the tape.
+    pub(crate) fn policy(&self, obs: &Tensor) -> Tensor {
+        self.pi(&self.actor, &self.net_input(obs))
+    }
+
+    /// `[Q1, Q2]` as `[2, B, 1]` for server observations and actions, on the tape.
+    pub(crate) fn critics(&self, obs: &Tensor, a: &Tensor) -> Tensor {
+        let s = self.net_input(obs);
+        Tensor::stack(&[self.q(&self.q1, &s, a), self.q(&self.q2, &s, a)], 0)
+    }
+
+    /// `d loss / d actor`, flat in the fused actor's storage order.
+    pub(crate) fn actor_gradient(&self, loss: &Tensor) -> Tensor {
+        let grads = Tensor::run_backward(&[loss], &self.actor.parameters(), false, false);
+        Tensor::cat(&grads.iter().map(|g| g.reshape(-1)).collect::<Vec<_>>(), 0)
+    }
+
+    /// `d loss / d (Q1, Q2)`, flat in the fused critics' storage order (per parameter, Q1's
+    /// block then Q2's).
+    pub(crate) fn critic_gradient(&self, loss: &Tensor) -> Tensor {
+        let (p1, p2) = (self.q1.parameters(), self.q2.parameters());
+        let n = p1.len();
+        let params: Vec<&Tensor> = p1.into_iter().chain(p2).collect();
+        let g = Tensor::run_backward(&[loss], &params, false, false);
+        let flat: Vec<Tensor> = (0..n)
+            .flat_map(|i| [g[i].reshape(-1), g[n + i].reshape(-1)])
+            .collect();
+        Tensor::cat(&flat, 0)
     }
 }
 

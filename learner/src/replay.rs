@@ -8,21 +8,22 @@ use tch::{Device, Kind, Tensor};
 use crate::kernels;
 use crate::nets::Tensors;
 
-/// One minibatch, as tensors.
+/// One minibatch, as tensors. Its fields stay in the crate: the update lends their memory to
+/// its passes, which is sound only while nothing else can reach it.
 #[derive(Debug)]
 pub struct Batch {
     /// States `[B, obs_dim]` (the server's full observation).
-    pub obs: Tensor,
+    pub(crate) obs: Tensor,
     /// Actions in the actor's `[-1, 1]^A` space, `[B, A]` (A = 2 in the paper's model).
-    pub act: Tensor,
+    pub(crate) act: Tensor,
     /// Rewards `[B, 1]`.
-    pub rew: Tensor,
+    pub(crate) rew: Tensor,
     /// Next states `[B, obs_dim]`.
-    pub next_obs: Tensor,
+    pub(crate) next_obs: Tensor,
     /// 1 where the episode terminated (all nodes served), `[B, 1]`.
-    pub terminated: Tensor,
+    pub(crate) terminated: Tensor,
     /// 1 where the episode was truncated at N_max, `[B, 1]`.
-    pub truncated: Tensor,
+    pub(crate) truncated: Tensor,
 }
 
 /// A fixed-capacity ring of transitions.
@@ -100,14 +101,12 @@ impl Replay {
     /// `replay.act` `[len, A]`, `replay.rew` `[len]`, `replay.terminated`, `replay.truncated`),
     /// for a checkpoint; [`Replay::load_tensors`] reads them back with `len` and `pos`.
     pub fn tensors(&self) -> Tensors {
-        let (len, d, na) = (self.len, self.dim, self.act_dim);
+        let len = self.len;
         let mut t = Tensors::new();
         for (name, v, per) in self.fields() {
             let shape = if per == 1 { vec![len] } else { vec![len, per] };
             t.insert(name.to_owned(), (v[..len * per].to_vec(), shape));
         }
-        debug_assert_eq!(t["replay.act"].1, [len, na]);
-        debug_assert_eq!(t["replay.obs"].0.len(), len * d);
         t
     }
 
@@ -251,6 +250,11 @@ impl Batch {
             &self.terminated,
             &self.truncated,
         ]
+    }
+
+    /// The observations' values, row-major (a copy).
+    pub fn obs_values(&self) -> Vec<f32> {
+        crate::nets::to_vec(&self.obs)
     }
 
     /// Rows.

@@ -18,11 +18,11 @@ use tch::Tensor;
 
 use crate::adam::Adam;
 pub use crate::backend::UpdateStats;
-use crate::backend::{Backend, Named, Networks, State, Tensors, entry, flat_values};
+use crate::backend::{Backend, Named, Networks, State, Tensors, entry};
 use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
 use crate::kernels::Halves;
-use crate::nets::{Actor, InputLayout, Shape, TwinCritic, to_vec};
+use crate::nets::{Actor, InputLayout, Shape, TwinCritic, flat_values, to_vec};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
@@ -84,29 +84,33 @@ impl ActionMap {
     }
 }
 
-/// Actor, critics, targets and optimisers.
+/// Actor, critics, targets and optimisers: the fused backend.
+///
+/// Every tensor it holds is private and no method hands one out (parameters leave as copies,
+/// [`Named`]): the passes borrow their memory as slices ([`Agent::lend`]), which is sound only
+/// while nothing else can reach it.
 #[derive(Debug)]
 pub struct Agent {
     /// Network input layout.
-    pub layout: InputLayout,
+    layout: InputLayout,
     /// Hyper-parameters.
-    pub cfg: Td3Config,
+    cfg: Td3Config,
     /// Trick switches.
-    pub tricks: Tricks,
+    tricks: Tricks,
     /// π.
-    pub actor: Actor,
+    actor: Actor,
     /// π'.
-    pub actor_target: Actor,
+    actor_target: Actor,
     /// Q1, Q2.
-    pub critic: TwinCritic,
+    critic: TwinCritic,
     /// Q1', Q2'.
-    pub critic_target: TwinCritic,
+    critic_target: TwinCritic,
     /// Actor optimiser.
-    pub actor_opt: Adam,
+    actor_opt: Adam,
     /// Critic optimiser.
-    pub critic_opt: Adam,
+    critic_opt: Adam,
     /// Critic updates so far (the policy delay counts these).
-    pub updates: u64,
+    updates: u64,
     /// The networks' shapes for the update's passes.
     dims: Dims,
     /// The update's threads.
@@ -119,8 +123,8 @@ pub struct Agent {
     actor_grads: Vec<Tensor>,
 }
 
-// The update lends the agent's tensors to the passes (`kernels::with_memory`).
-#[allow(unsafe_code)]
+// The passes borrow the agent's tensors through `Agent::lend`, the one place that states why
+// that is sound; the actor's Adam step (`step_actor`) refers to it.
 impl Agent {
     /// A fresh agent; initial weights drawn from `rng` (actor first, then the critics); the targets
     /// start as exact copies.
@@ -211,6 +215,27 @@ impl Agent {
         self.shards.len()
     }
 
+    /// The networks' input layout.
+    pub fn layout(&self) -> InputLayout {
+        self.layout
+    }
+
+    /// The hyper-parameters.
+    pub fn config(&self) -> &Td3Config {
+        &self.cfg
+    }
+
+    /// The actor's parameters (names, shapes, values: a copy), as a policy file stores them.
+    pub fn actor_named(&self) -> Vec<Named> {
+        self.actor.params.named()
+    }
+
+    /// Overwrites the actor with `given` (a policy file's parameters: names and shapes must be
+    /// this agent's).
+    pub fn load_actor(&mut self, given: &[Named]) -> Result<(), String> {
+        self.actor.params.load_named("actor", given)
+    }
+
     /// The network state from server observations `[B, 2K+3]`: without trick 1, ζ is dropped.
     pub fn net_input(&self, obs: &Tensor) -> Tensor {
         state(&self.layout, &self.tricks, obs)
@@ -229,12 +254,9 @@ impl Agent {
         let mut out = vec![0.0f32; self.dims.na * n];
         let mut ws = lock(&self.workspaces[0]);
         let h = self.actor.params.half();
-        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
-        unsafe {
-            kernels::with_memory(&[self.actor.params.flat()], &[], |r, _| {
-                passes::act(&self.dims, Flat { f: r[0], h }, obs, &mut ws, &mut out);
-            })
-        };
+        Self::lend(&[self.actor.params.flat()], &[], |r, _| {
+            passes::act(&self.dims, Flat { f: r[0], h }, obs, &mut ws, &mut out);
+        });
         out
     }
 
@@ -259,21 +281,18 @@ impl Agent {
             self.actor_target.params.half(),
             self.critic_target.params.half(),
         );
-        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
-        unsafe {
-            kernels::with_memory(&reads, &[], |r, _| {
-                passes::target(
-                    &self.dims,
-                    self.target_rule(),
-                    (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
-                    r[2],
-                    r[3],
-                    (r[4], r[5], r[6]),
-                    &mut ws,
-                    &mut y,
-                );
-            })
-        };
+        Self::lend(&reads, &[], |r, _| {
+            passes::target(
+                &self.dims,
+                self.target_rule(),
+                (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
+                r[2],
+                r[3],
+                (r[4], r[5], r[6]),
+                &mut ws,
+                &mut y,
+            );
+        });
         Tensor::from_slice(&y).view([rows as i64, 1])
     }
 
@@ -288,61 +307,114 @@ impl Agent {
     /// One TD3 update on `b`: the critics always; the actor and both targets every
     /// `policy_delay` critic updates.
     pub fn update(&mut self, b: &Batch, noise: &Tensor) -> UpdateStats {
+        self.update_marked(b, noise, &mut |_| {})
+    }
+
+    /// [`Agent::update`], calling `mark` as each of its phases ends (for a profile: the `prof`
+    /// example times them).
+    pub fn update_marked(
+        &mut self,
+        b: &Batch,
+        noise: &Tensor,
+        mark: &mut dyn FnMut(Phase),
+    ) -> UpdateStats {
         // On every thread of the update (the shards take the caller's mode).
         let _mode = fpenv::Flush::set(self.cfg.flush_denormals);
-        let batch = b.rew.numel();
-        let n = self.shards.len();
-        let ranges = row_ranges(batch as i64, n);
-        let (d, rule, ws) = (&self.dims, self.target_rule(), &self.workspaces);
-        // The target policy's actions, rows split over the threads.
-        let mut a2 = vec![0.0f32; self.dims.na * batch];
-        let reads = [self.actor_target.params.flat(), &b.next_obs, noise];
-        let h = self.actor_target.params.half();
-        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
-        unsafe {
-            kernels::with_memory(&reads, &[], |r, _| {
-                let out = shard_parts(&mut a2, &ranges, d.na);
-                let actor = Flat { f: r[0], h };
-                self.shards.each(&|i| {
-                    let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
-                    let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], d.na));
-                    passes::target_actions(d, rule, actor, input, &mut ws, &mut out);
-                    Some(())
-                });
-            })
-        };
-        // Each target critic on the whole minibatch, one critic per thread.
-        let mut q = [vec![0.0f32; batch], vec![0.0f32; batch]];
-        let reads = [self.critic_target.params.flat(), &b.next_obs];
-        let h = self.critic_target.params.half();
-        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
-        unsafe {
-            kernels::with_memory(&reads, &[], |r, _| {
-                let critics = passes::critic_nets(d, Flat { f: r[0], h });
-                let q: Vec<Mutex<&mut Vec<f32>>> = q.iter_mut().map(Mutex::new).collect();
-                self.shards.each(&|i| {
-                    let mut ws = lock(ws.get(i)?);
-                    for c in critics_of(i, n) {
-                        passes::target_q(d, &critics[c], (r[1], &a2), &mut ws, &mut lock(&q[c]));
-                    }
-                    Some(())
-                });
-            })
-        };
-        let mut y = vec![0.0f32; batch];
-        let flags = [&b.rew, &b.terminated, &b.truncated];
-        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
-        unsafe {
-            kernels::with_memory(&flags, &[], |r, _| {
-                passes::td_target(rule, (r[0], r[1], r[2]), (&q[0], &q[1]), &mut y);
-            })
-        };
-        // Each critic's loss, whole-minibatch gradient and Adam step, one critic per thread: the
-        // step reads the gradient on the thread that wrote it. On policy-delay steps the target
-        // critics move too, in the same pass: the critics do not change between their step and
-        // the actor's, so this equals Polyak after both.
+        let ranges = row_ranges(b.rows() as i64, self.shards.len());
+        let a2 = self.target_actions(b, noise, &ranges);
+        mark(Phase::TargetActions);
+        let q = self.target_critics(b, &a2);
+        mark(Phase::TargetCritics);
+        let y = self.td_targets(b, &q);
+        mark(Phase::TdTargets);
         self.updates += 1;
         let delayed = self.updates.is_multiple_of(self.cfg.policy_delay);
+        let critic_loss = self.step_critics(b, &y, delayed);
+        mark(Phase::Critics);
+        let actor_loss = delayed.then(|| self.step_actor(b, &ranges));
+        if delayed {
+            mark(Phase::Actor);
+        }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+        }
+    }
+
+    /// Lends the memory of `reads` (shared) and `writes` (unique) to `f` as slices
+    /// ([`kernels::with_memory`]). The contract of every pass of the fused backend, stated once:
+    /// each tensor lent is the agent's own (a network's flat storage, an Adam moment, a
+    /// gradient) or a minibatch's, and no handle to any of them exists outside this crate
+    /// (their fields are private, and nothing hands one out), so nothing but `f` reads or
+    /// writes them while it runs: a pass holds the agent (mutably when it writes) and the
+    /// minibatch borrowed for the whole call.
+    #[allow(unsafe_code)]
+    fn lend<R>(
+        reads: &[&Tensor],
+        writes: &[&Tensor],
+        f: impl FnOnce(&[&[f32]], Vec<&mut [f32]>) -> R,
+    ) -> R {
+        // SAFETY: the contract above.
+        unsafe { kernels::with_memory(reads, writes, f) }
+    }
+
+    /// π'(s') + clipped noise, clipped to the action box: the target policy's actions, the
+    /// minibatch's rows split over the threads.
+    fn target_actions(&self, b: &Batch, noise: &Tensor, ranges: &[(i64, i64)]) -> Vec<f32> {
+        let (d, rule, ws) = (&self.dims, self.target_rule(), &self.workspaces);
+        let mut a2 = vec![0.0f32; d.na * b.rows()];
+        let h = self.actor_target.params.half();
+        let reads = [self.actor_target.params.flat(), &b.next_obs, noise];
+        Self::lend(&reads, &[], |r, _| {
+            let out = shard_parts(&mut a2, ranges, d.na);
+            let actor = Flat { f: r[0], h };
+            self.shards.each(&|i| {
+                let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
+                let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], d.na));
+                passes::target_actions(d, rule, actor, input, &mut ws, &mut out);
+                Some(())
+            });
+        });
+        a2
+    }
+
+    /// Each target critic on the whole minibatch and the target actions, one critic per thread.
+    fn target_critics(&self, b: &Batch, a2: &[f32]) -> [Vec<f32>; 2] {
+        let (d, ws, n) = (&self.dims, &self.workspaces, self.shards.len());
+        let mut q = [vec![0.0f32; b.rows()], vec![0.0f32; b.rows()]];
+        let h = self.critic_target.params.half();
+        let reads = [self.critic_target.params.flat(), &b.next_obs];
+        Self::lend(&reads, &[], |r, _| {
+            let critics = passes::critic_nets(d, Flat { f: r[0], h });
+            let q: Vec<Mutex<&mut Vec<f32>>> = q.iter_mut().map(Mutex::new).collect();
+            self.shards.each(&|i| {
+                let mut ws = lock(ws.get(i)?);
+                for c in critics_of(i, n) {
+                    passes::target_q(d, &critics[c], (r[1], a2), &mut ws, &mut lock(&q[c]));
+                }
+                Some(())
+            });
+        });
+        q
+    }
+
+    /// `y = r + (1 − d)·γ·min(Q1', Q2')`, from the target critics' values.
+    fn td_targets(&self, b: &Batch, q: &[Vec<f32>; 2]) -> Vec<f32> {
+        let mut y = vec![0.0f32; b.rows()];
+        let rule = self.target_rule();
+        Self::lend(&[&b.rew, &b.terminated, &b.truncated], &[], |r, _| {
+            passes::td_target(rule, (r[0], r[1], r[2]), (&q[0], &q[1]), &mut y);
+        });
+        y
+    }
+
+    /// Each critic's loss, whole-minibatch gradient and Adam step, one critic per thread: the
+    /// step reads the gradient on the thread that wrote it. On policy-delay steps (`delayed`)
+    /// the target critics move too, in the same pass: the critics do not change between their
+    /// step and the actor's, so this equals Polyak after both. Returns the sum of both losses.
+    fn step_critics(&mut self, b: &Batch, y: &[f32], delayed: bool) -> f64 {
+        let (d, ws, n) = (&self.dims, &self.workspaces, self.shards.len());
+        let batch = b.rows();
         let tau = self.cfg.tau as f32;
         let step = self.critic_opt.next_step();
         let (critic, critic_h) = self.critic.params.flat_and_half();
@@ -354,127 +426,141 @@ impl Agent {
             target,
             &self.critic_grad,
         ];
-        // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
-        let critic_loss = unsafe {
-            kernels::with_memory(&[&b.obs, &b.act], &writes, |r, w| {
-                let mut w = w.into_iter().map(|w| passes::critic_layers(d, w));
-                let mut next = || w.next().expect("five flat tensors");
-                let (p, m, v, t, g) = (next(), next(), next(), next(), next());
-                let (ph, th) = (
-                    passes::critic_halves(d, critic_h),
-                    passes::critic_halves(d, target_h),
-                );
-                let per_critic: Vec<Mutex<Option<CriticJob<'_>>>> = p
-                    .into_iter()
-                    .zip(m)
-                    .zip(v)
-                    .zip(t)
-                    .zip(g)
-                    .zip(ph.into_iter().zip(th))
-                    .map(|(((((p, m), v), t), g), (ph, th))| {
-                        Mutex::new(Some(CriticJob {
-                            c: CriticSlices { p, h: ph, g },
-                            m,
-                            v,
-                            t,
-                            th,
-                        }))
+        let shards = &self.shards;
+        Self::lend(&[&b.obs, &b.act], &writes, |r, w| {
+            let mut w = w.into_iter().map(|w| passes::critic_layers(d, w));
+            let mut next = || w.next().expect("five flat tensors");
+            let (p, m, v, t, g) = (next(), next(), next(), next(), next());
+            let (ph, th) = (
+                passes::critic_halves(d, critic_h),
+                passes::critic_halves(d, target_h),
+            );
+            let per_critic: Vec<Mutex<Option<CriticJob<'_>>>> = p
+                .into_iter()
+                .zip(m)
+                .zip(v)
+                .zip(t)
+                .zip(g)
+                .zip(ph.into_iter().zip(th))
+                .map(|(((((p, m), v), t), g), (ph, th))| {
+                    Mutex::new(Some(CriticJob {
+                        c: CriticSlices { p, h: ph, g },
+                        m,
+                        v,
+                        t,
+                        th,
+                    }))
+                })
+                .collect();
+            let out = shards.each(&|i| {
+                let mut ws = lock(ws.get(i)?);
+                let losses: Vec<(usize, f64)> = critics_of(i, n)
+                    .filter_map(|c| {
+                        let job = lock(&per_critic[c]).take()?;
+                        let m = job.m.parts();
+                        let th: Vec<Option<&mut [u16]>> = match job.th {
+                            Some(th) => th.parts().into_iter().map(Some).collect(),
+                            None => m.iter().map(|_| None).collect(),
+                        };
+                        let mut state: Vec<_> = m
+                            .into_iter()
+                            .zip(job.v.parts())
+                            .zip(job.t.parts())
+                            .zip(th)
+                            .collect();
+                        // The step refreshes the critic's bf16 copy and, with its Polyak step,
+                        // the target critic's, in its own loop.
+                        let mut adam =
+                            |i: usize, p: &mut [f32], g: &[f32], h: Option<&mut [u16]>| {
+                                let (((m, v), t), th) = &mut state[i];
+                                let target = delayed.then_some((&mut **t, tau));
+                                let halves = Halves {
+                                    params: h,
+                                    target: th.as_deref_mut().filter(|_| delayed),
+                                };
+                                kernels::adam_step(step, (p, m, v), &[g], target, halves);
+                            };
+                        let input = (r[0], r[1], y);
+                        let loss = passes::critic_loss_and_gradient(
+                            d, job.c, input, batch, &mut ws, &mut adam,
+                        );
+                        Some((c, loss))
                     })
                     .collect();
-                let out = self.shards.each(&|i| {
-                    let mut ws = lock(ws.get(i)?);
-                    let losses: Vec<(usize, f64)> = critics_of(i, n)
-                        .filter_map(|c| {
-                            let job = lock(&per_critic[c]).take()?;
-                            let m = job.m.parts();
-                            let th: Vec<Option<&mut [u16]>> = match job.th {
-                                Some(th) => th.parts().into_iter().map(Some).collect(),
-                                None => m.iter().map(|_| None).collect(),
-                            };
-                            let mut state: Vec<_> = m
-                                .into_iter()
-                                .zip(job.v.parts())
-                                .zip(job.t.parts())
-                                .zip(th)
-                                .collect();
-                            // The step refreshes the critic's bf16 copy and, with its Polyak
-                            // step, the target critic's, in its own loop.
-                            let mut adam =
-                                |i: usize, p: &mut [f32], g: &[f32], h: Option<&mut [u16]>| {
-                                    let (((m, v), t), th) = &mut state[i];
-                                    let target = delayed.then_some((&mut **t, tau));
-                                    let halves = Halves {
-                                        params: h,
-                                        target: th.as_deref_mut().filter(|_| delayed),
-                                    };
-                                    kernels::adam_step(step, (p, m, v), &[g], target, halves);
-                                };
-                            let input = (r[0], r[1], &y[..]);
-                            let loss = passes::critic_loss_and_gradient(
-                                d, job.c, input, batch, &mut ws, &mut adam,
-                            );
-                            Some((c, loss))
-                        })
-                        .collect();
-                    Some(losses)
-                });
-                // Summed in critic order, whatever thread ran which.
-                let mut losses: Vec<(usize, f64)> = out.into_iter().flatten().flatten().collect();
-                losses.sort_by_key(|l| l.0);
-                losses.iter().map(|l| l.1).sum::<f64>()
-            })
-        };
-        let mut stats = UpdateStats {
-            critic_loss,
-            actor_loss: None,
-        };
-        if delayed {
-            let reads = [self.actor.params.flat(), self.critic.params.flat(), &b.obs];
-            let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
-            let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
-            // SAFETY: the agent's own tensors (networks, moments, gradients) and the batch's, which no other handle reads or writes during the pass: the agent is borrowed for it, and the parameters' aliasing leaves are only used by tests' autograd.
-            let actor_loss = unsafe {
-                kernels::with_memory(&reads, &grads, |r, grads| {
-                    let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
-                    let out = self.shards.each(&|i| {
-                        // A minibatch smaller than the thread count leaves some threads no rows.
-                        let range = *ranges.get(i)?;
-                        let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
-                        let obs = shard(r[2], range, d.obs);
-                        let loss = passes::actor_loss_and_gradient(
-                            d,
-                            (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
-                            obs,
-                            batch,
-                            &mut g,
-                            &mut ws,
-                        );
-                        Some(loss)
-                    });
-                    out.into_iter().flatten().sum::<f64>()
-                })
-            };
-            // The bf16 copies of the actor and its target follow in the same pass.
-            let (actor, params) = self.actor.params.flat_and_half();
-            let (target, target_h) = self.actor_target.params.flat_and_half();
-            // SAFETY: the actor, its target and the gradients are the agent's own, and no
-            // other handle touches them during the step.
-            unsafe {
-                self.actor_opt.update(
-                    &self.shards,
-                    actor,
-                    &self.actor_grads[..ranges.len()],
-                    Some((target, self.cfg.tau)),
-                    Halves {
-                        params,
-                        target: target_h,
-                    },
-                );
-            }
-            stats.actor_loss = Some(actor_loss);
-        }
-        stats
+                Some(losses)
+            });
+            // Summed in critic order, whatever thread ran which.
+            let mut losses: Vec<(usize, f64)> = out.into_iter().flatten().flatten().collect();
+            losses.sort_by_key(|l| l.0);
+            losses.iter().map(|l| l.1).sum::<f64>()
+        })
     }
+
+    /// The actor's loss `−mean Q1(s, π(s))` and gradient on row shards, then its Adam step with
+    /// the Polyak step of its target (and both bf16 copies) in the same pass. Returns the loss.
+    #[allow(unsafe_code)]
+    fn step_actor(&mut self, b: &Batch, ranges: &[(i64, i64)]) -> f64 {
+        let (d, ws) = (&self.dims, &self.workspaces);
+        let batch = b.rows();
+        let reads = [self.actor.params.flat(), self.critic.params.flat(), &b.obs];
+        let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
+        let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
+        let shards = &self.shards;
+        let actor_loss = Self::lend(&reads, &grads, |r, grads| {
+            let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
+            let out = shards.each(&|i| {
+                // A minibatch smaller than the thread count leaves some threads no rows.
+                let range = *ranges.get(i)?;
+                let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
+                let obs = shard(r[2], range, d.obs);
+                let loss = passes::actor_loss_and_gradient(
+                    d,
+                    (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
+                    obs,
+                    batch,
+                    &mut g,
+                    &mut ws,
+                );
+                Some(loss)
+            });
+            out.into_iter().flatten().sum::<f64>()
+        });
+        // The bf16 copies of the actor and its target follow in the same pass.
+        let (actor, params) = self.actor.params.flat_and_half();
+        let (target, target_h) = self.actor_target.params.flat_and_half();
+        // SAFETY: `Agent::lend`'s contract: the actor, its target and the gradients are the
+        // agent's own, borrowed mutably for the step.
+        unsafe {
+            self.actor_opt.update(
+                &self.shards,
+                actor,
+                &self.actor_grads[..ranges.len()],
+                Some((target, self.cfg.tau)),
+                Halves {
+                    params,
+                    target: target_h,
+                },
+            );
+        }
+        actor_loss
+    }
+}
+
+/// The phases of one fused update, in order ([`Agent::update_marked`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// π'(s') with clipped noise, on row shards.
+    TargetActions,
+    /// Q1'(s', a') and Q2'(s', a'), one critic per thread.
+    TargetCritics,
+    /// The TD target from them.
+    TdTargets,
+    /// Both critics' losses, gradients and Adam steps (with the target critics' Polyak step on
+    /// policy-delay updates).
+    Critics,
+    /// The actor's loss, gradient and Adam step with its target's Polyak step (policy-delay
+    /// updates only).
+    Actor,
 }
 
 /// What one critic's loss, gradient and Adam step write: its parameters, bf16 copy and gradient
@@ -510,30 +596,6 @@ fn shard(t: &[f32], (lo, n): (i64, i64), w: usize) -> &[f32] {
     &t[lo as usize * w..(lo + n) as usize * w]
 }
 
-/// The named parameters of a parameter set.
-fn named(p: &crate::nets::ParamSet) -> Vec<Named> {
-    p.names()
-        .iter()
-        .zip(p.views())
-        .map(|(name, v)| Named {
-            name: name.clone(),
-            shape: v.size(),
-            values: crate::nets::to_vec(&v.detach().reshape(-1)),
-        })
-        .collect()
-}
-
-fn load_named(what: &str, p: &mut crate::nets::ParamSet, given: &[Named]) -> Result<(), String> {
-    let want: Vec<(String, Vec<i64>)> = p
-        .names()
-        .iter()
-        .cloned()
-        .zip(p.views().iter().map(Tensor::size))
-        .collect();
-    let values = flat_values(what, &want, given)?;
-    p.load(&values)
-}
-
 /// The fused backend.
 impl Backend for Agent {
     fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
@@ -558,26 +620,37 @@ impl Backend for Agent {
 
     fn networks(&self) -> Networks {
         Networks {
-            actor: named(&self.actor.params),
-            actor_target: named(&self.actor_target.params),
-            critic: named(&self.critic.params),
-            critic_target: named(&self.critic_target.params),
+            actor: self.actor.params.named(),
+            actor_target: self.actor_target.params.named(),
+            critic: self.critic.params.named(),
+            critic_target: self.critic_target.params.named(),
         }
     }
 
     fn load_networks(&mut self, n: &Networks) -> Result<(), String> {
-        load_named("actor", &mut self.actor.params, &n.actor)?;
-        load_named(
-            "actor_target",
-            &mut self.actor_target.params,
-            &n.actor_target,
-        )?;
-        load_named("critic", &mut self.critic.params, &n.critic)?;
-        load_named(
-            "critic_target",
-            &mut self.critic_target.params,
-            &n.critic_target,
-        )
+        // Every network is checked before any is written.
+        for (what, p, given) in [
+            ("actor", &self.actor.params, &n.actor),
+            ("actor_target", &self.actor_target.params, &n.actor_target),
+            ("critic", &self.critic.params, &n.critic),
+            (
+                "critic_target",
+                &self.critic_target.params,
+                &n.critic_target,
+            ),
+        ] {
+            let want: Vec<(String, Vec<i64>)> =
+                p.named().into_iter().map(|x| (x.name, x.shape)).collect();
+            flat_values(what, &want, given)?;
+        }
+        self.actor.params.load_named("actor", &n.actor)?;
+        self.actor_target
+            .params
+            .load_named("actor_target", &n.actor_target)?;
+        self.critic.params.load_named("critic", &n.critic)?;
+        self.critic_target
+            .params
+            .load_named("critic_target", &n.critic_target)
     }
 
     /// The four networks' flat storages (`actor`, `actor_target`, `critic`, `critic_target`)
@@ -1007,11 +1080,9 @@ mod tests {
         assert_eq!(no_spread.actor.params.names()[0], "l1.w");
         assert_eq!(no_spread.layout.feature_dim(), 13);
         assert_eq!(no_info.layout.low_dim(), 2);
-        assert_eq!(
-            to_vec(&no_info.actor.forward(&no_info.net_input(&obs))).len(),
-            8
-        );
-        assert_eq!(to_vec(&no_spread.actor.forward(&obs)).len(), 8);
+        let obs = to_vec(&obs);
+        assert_eq!(no_info.act(&obs, 4).len(), 8);
+        assert_eq!(no_spread.act(&obs, 4).len(), 8);
     }
 
     #[test]

@@ -372,7 +372,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     (Some(c), _) => {
                         let ckpt = resolve_checkpoint(c);
                         let (mut agent, cfg) = load_actor(&ckpt)?;
-                        let p = a.precision.unwrap_or(agent.cfg.precision);
+                        let p = a.precision.unwrap_or(agent.config().precision);
                         if let Err(e) = p.check_supported() {
                             let flag = if a.precision.is_some() {
                                 "--precision"

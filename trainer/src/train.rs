@@ -21,7 +21,7 @@ use crate::checkpoint::{self, Tensors};
 use crate::config::TrainConfig;
 use crate::envs::{EnvPool, Envs, LaneState, RetryPolicy};
 use crate::metrics::{EpisodeRecord, MetricsWriter};
-use uavdc_learner::nets::to_vec;
+use uavdc_learner::backend::Named;
 use uavdc_learner::replay::{Batch, Replay};
 use uavdc_learner::td3::Agent;
 use uavdc_learner::{Backend, Learner};
@@ -391,28 +391,23 @@ fn one_uav() -> usize {
 /// in `f32`, whatever precision the run trained in (the weights are `f32` either way; a bf16
 /// run acts with bf16 products, which round differently by up to about 1 %).
 pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
-    let (mut agent, cfg, episodes) = read_actor(checkpoint)?;
+    let (mut agent, cfg, episodes, updates) = read_actor(checkpoint)?;
     agent.set_precision(crate::config::Precision::F32);
     let mut t = Tensors::new();
-    for (name, view) in agent
-        .actor
-        .params
-        .names()
-        .iter()
-        .zip(agent.actor.params.views())
-    {
-        let shape: Vec<usize> = view.size().iter().map(|&d| d as usize).collect();
-        t.insert(format!("actor.{name}"), (to_vec(view), shape));
+    let actor = agent.actor_named();
+    for p in &actor {
+        let shape: Vec<usize> = p.shape.iter().map(|&d| d as usize).collect();
+        t.insert(format!("actor.{}", p.name), (p.values.clone(), shape));
     }
     // A probe for other implementations of the policy (the Python client's, say): observations
     // drawn in [0, 1] and this trainer's deterministic actions on them.
-    let (dim, na) = (agent.layout.shape().obs_dim(), agent.layout.action_dim());
+    let l = agent.layout();
+    let (dim, na) = (l.shape().obs_dim(), l.action_dim());
     let mut g = rng(0, STREAM_INIT);
     let probe: Vec<f32> = (0..PROBE_ROWS * dim).map(|_| g.random::<f32>()).collect();
     let acts = agent.act(&probe, PROBE_ROWS);
     t.insert("probe.obs".into(), (probe, vec![PROBE_ROWS, dim]));
     t.insert("probe.actions".into(), (acts, vec![PROBE_ROWS, na]));
-    let l = agent.layout;
     let meta = PolicyState {
         format: "uavdc.policy".into(),
         version: 1,
@@ -420,7 +415,7 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
             envs: Vec::new(),
             ..cfg.clone()
         },
-        params: agent.actor.params.names().to_vec(),
+        params: actor.into_iter().map(|p| p.name).collect(),
         k: l.k,
         information_enhancement: l.information_enhancement,
         dimension_spread: l.dimension_spread,
@@ -430,7 +425,7 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
             .altitude
             .then(|| [cfg.scenario.altitude_min(), cfg.scenario.altitude_max]),
         episodes,
-        updates: agent.updates,
+        updates,
         commit: crate::COMMIT.into(),
     };
     checkpoint::write(out, &t, &serde_json::to_string(&meta)?)
@@ -439,26 +434,30 @@ pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
 /// Loads the actor of a checkpoint (for evaluation), with its config: a full training
 /// checkpoint or a policy-only one ([`write_policy`]; its critics stay as initialised).
 pub fn load_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig)> {
-    let (agent, cfg, _) = read_actor(path)?;
+    let (agent, cfg, _, _) = read_actor(path)?;
     Ok((agent, cfg))
 }
 
-/// [`load_actor`], and the episodes the checkpoint's run had trained.
-fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64)> {
+/// [`load_actor`], and the episodes and critic updates the checkpoint's run had trained.
+fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64, u64)> {
     let (t, state) = checkpoint::read(path)?;
     if let Ok(p) = serde_json::from_str::<PolicyState>(&state)
         && p.format == "uavdc.policy"
     {
         let mut actor = Vec::with_capacity(p.params.len());
         for name in &p.params {
-            let (v, _) = t
+            let (v, shape) = t
                 .get(&format!("actor.{name}"))
                 .with_context(|| format!("{}: lacks actor.{name}", path.display()))?;
-            actor.push((name.clone(), v.as_slice()));
+            actor.push(Named {
+                name: name.clone(),
+                shape: shape.iter().map(|&d| d as i64).collect(),
+                values: v.clone(),
+            });
         }
-        let agent = acting_agent(&p.config, &actor, p.updates)
-            .with_context(|| format!("{}", path.display()))?;
-        return Ok((agent, p.config, p.episodes));
+        let agent =
+            acting_agent(&p.config, &actor).with_context(|| format!("{}", path.display()))?;
+        return Ok((agent, p.config, p.episodes, p.updates));
     }
     let s: State = serde_json::from_str(&state).context("checkpoint state")?;
     let c = &s.config;
@@ -468,43 +467,23 @@ fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64)> {
     learner
         .load_state(&learner_state(&t, &s))
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let actor = learner.networks().actor;
-    let actor: Vec<(String, &[f32])> = actor
-        .iter()
-        .map(|n| (n.name.clone(), n.values.as_slice()))
-        .collect();
-    let agent =
-        acting_agent(c, &actor, s.updates).with_context(|| format!("{}", path.display()))?;
-    Ok((agent, s.config, s.episodes))
+    let agent = acting_agent(c, &learner.networks().actor)
+        .with_context(|| format!("{}", path.display()))?;
+    Ok((agent, s.config, s.episodes, s.updates))
 }
 
-/// A fused agent of `cfg`'s networks that acts with the actor parameters `actor` (by name, in
-/// storage order); its critics are unused.
-fn acting_agent(
-    cfg: &TrainConfig,
-    actor: &[(String, &[f32])],
-    updates: u64,
-) -> anyhow::Result<Agent> {
+/// A fused agent of `cfg`'s networks that acts with the actor parameters `actor`; its critics
+/// are unused.
+fn acting_agent(cfg: &TrainConfig, actor: &[Named]) -> anyhow::Result<Agent> {
     let mut agent = Agent::new(
         cfg.shape(),
         &cfg.td3,
         cfg.tricks,
         &mut rng(cfg.seed, STREAM_INIT),
     );
-    let names: Vec<&str> = actor.iter().map(|(n, _)| n.as_str()).collect();
-    if agent.actor.params.names() != names.as_slice() {
-        bail!(
-            "the policy's parameters {names:?} are not this trainer's {:?}",
-            agent.actor.params.names()
-        );
-    }
-    let flat: Vec<f32> = actor.iter().flat_map(|(_, v)| v.iter().copied()).collect();
     agent
-        .actor
-        .params
-        .load(&flat)
-        .map_err(|e| anyhow::anyhow!("actor: {e}"))?;
-    agent.updates = updates;
+        .load_actor(actor)
+        .map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"))?;
     Ok(agent)
 }
 
@@ -933,7 +912,7 @@ mod tests {
             .unwrap();
             assert_eq!(a.networks(), b.networks(), "{backend:?}");
             let (probe, _) = batch(99);
-            let obs = to_vec(&probe.obs);
+            let obs = probe.obs_values();
             let bits = |x: Vec<f32>| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(a.act(&obs, 16)), bits(b.act(&obs, 16)), "{backend:?}");
             // The optimiser state came along: the next updates are identical too.

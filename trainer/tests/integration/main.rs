@@ -1,5 +1,5 @@
 //! The trainer end to end against real env-servers over gRPC, grouped by purpose. One test binary
-//! for the crate, not one per file (README, "Development").
+//! for the crate, not one per file (docs/DEVELOPMENT.md).
 
 mod auth;
 mod baselines;

@@ -318,7 +318,11 @@ fn a_network_of_any_hidden_layers_trains_resumes_exactly_and_ships_its_policy() 
     let (shipped, cfg) = load_actor(&policy).unwrap();
     let (full, _) = load_actor(&checkpoint_path(&a)).unwrap();
     assert_eq!(
-        shipped.actor.params.names(),
+        shipped
+            .actor_named()
+            .into_iter()
+            .map(|p| p.name)
+            .collect::<Vec<_>>(),
         [
             "spread.w", "spread.b", "l1.w", "l1.b", "l2.w", "l2.b", "l3.w", "l3.b", "out.w",
             "out.b"
@@ -504,7 +508,7 @@ fn a_fleet_with_altitude_control_trains_resumes_exactly_evaluates_and_plots() {
     assert_eq!(t["replay.act"].1[1], 6);
     // The actor's output layer has one unit per component.
     let (agent, cfg) = uavdc_trainer::train::load_actor(&checkpoint_path(&a)).unwrap();
-    assert_eq!(agent.layout.action_dim(), 6);
+    assert_eq!(agent.layout().action_dim(), 6);
     assert_eq!(cfg.scenario.num_uavs, 2);
 
     let trainer = env!("CARGO_BIN_EXE_trainer");
@@ -560,7 +564,7 @@ fn a_fleet_with_altitude_control_trains_resumes_exactly_evaluates_and_plots() {
     assert_eq!(meta["num_uavs"], 2);
     assert_eq!(meta["altitude_range"], serde_json::json!([60.0, 200.0]));
     let (p, _) = uavdc_trainer::train::load_actor(&policy).unwrap();
-    assert_eq!(p.layout.action_dim(), 6);
+    assert_eq!(p.layout().action_dim(), 6);
     // Every baseline flies the fleet too, on the same episode: the server takes each one's
     // actions, two UAVs' [θ, v, h] per lane with h held at the start altitude.
     let out = Command::new(trainer)

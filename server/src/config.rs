@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 
 /// Bounds on what clients may ask of one server. Exceeding one is `RESOURCE_EXHAUSTED`.
 #[derive(Clone, Debug, PartialEq)]
@@ -225,14 +225,7 @@ pub fn show_bytes(bytes: u64) -> String {
     }
 }
 
-/// Log output format.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum LogFormat {
-    /// Human-readable lines.
-    Text,
-    /// One JSON object per line.
-    Json,
-}
+pub use uavdc_cli::LogFormat;
 
 /// `env-server`: the uavdc environment server.
 #[derive(Clone, Debug, Parser)]

@@ -24,7 +24,6 @@
 //! ```
 
 pub mod auth;
-pub mod cli;
 pub mod config;
 pub mod error;
 pub mod guard;

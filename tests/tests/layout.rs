@@ -6,9 +6,10 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// The crates checked, by their `src` folders (relative to the workspace root).
-const CRATES: [&str; 8] = [
+const CRATES: [&str; 9] = [
     "proto/src",
-    "server/sim/src",
+    "sim/src",
+    "cli/src",
     "server/src",
     "client-rs/src",
     "learner/src",

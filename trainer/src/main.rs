@@ -7,8 +7,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
-use uavdc_server::LogFormat;
-use uavdc_server::cli::USAGE;
+use uavdc_cli::LogFormat;
+use uavdc_cli::USAGE;
 use uavdc_trainer::baselines;
 use uavdc_trainer::config::Precision;
 use uavdc_trainer::envs::Envs;
@@ -636,11 +636,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
-    let cli: Cli = match uavdc_server::cli::parse() {
+    let cli: Cli = match uavdc_cli::parse() {
         Ok(c) => c,
         Err(code) => return code,
     };
-    if let Err(code) = uavdc_server::cli::init_logs("trainer", &cli.log, LogFormat::Text) {
+    if let Err(code) = uavdc_cli::init_logs("trainer", &cli.log, LogFormat::Text) {
         return code;
     }
     match run(cli) {

@@ -4,7 +4,8 @@
 use std::process::ExitCode;
 
 use tracing::{info, warn};
-use uavdc_server::{ServerArgs, cli};
+use uavdc_cli as cli;
+use uavdc_server::ServerArgs;
 
 /// jemalloc instead of glibc's malloc, with its background thread purging freed pages (dirty
 /// pages within jemalloc's default 10 s decay, allocations over 8 MiB at once): the RSS returns

@@ -1,9 +1,17 @@
 //! What the uavdc binaries (`env-server`, `trainer`) do alike before their own work: parse the
-//! command line and install the log subscriber, with the same exit codes and messages.
+//! command line and install the log subscriber, with the same exit codes and messages. Its own
+//! crate, so that the trainer shares it without depending on the server crate.
 
 use std::process::ExitCode;
 
-use crate::config::LogFormat;
+/// Log output format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line.
+    Json,
+}
 
 /// The exit code of a usage error (`EX_USAGE`): a bad flag, value or log filter.
 pub const USAGE: u8 = 64;

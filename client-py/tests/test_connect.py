@@ -121,7 +121,10 @@ def _stop(procs: list) -> None:
 @pytest.mark.parametrize(("delay", "kwargs"), [(0.5, {}), (1.6, {}), (3.5, {"refused_timeout": None})])
 def test_waits_for_a_server_that_starts_a_moment_later(env_server_binary, delay, kwargs):
     """Refused at first, listening ``delay`` s later: found within the default 2 s of refusals, and
-    after them with ``refused_timeout=None``."""
+    after them with ``refused_timeout=None``. With 1.6 s the waiting channel may be in its
+    reconnect backoff at 2 s: the last attempt, on a fresh channel, must make a connection of its
+    own (it shared the waiting channel's subchannel: the case failed in each of three runs here,
+    with 1.6 s and 1.2 s, before it had one, and passed in four after)."""
     port = free_port()
     procs: list = []
     timer = _start_later(env_server_binary, port, delay, procs)

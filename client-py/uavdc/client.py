@@ -133,7 +133,11 @@ class Client:
                     address,
                     timeout,
                     refused_timeout,
-                    lambda: open_channel(address, credentials, token, options),
+                    # Its own subchannel: gRPC shares one per target between channels, and the
+                    # shared one may be in its reconnect backoff, refusing without a new attempt.
+                    lambda: open_channel(
+                        address, credentials, token, [*options, ("grpc.use_local_subchannel_pool", 1)]
+                    ),
                 )
             except BaseException:
                 self._channel.close()

@@ -491,8 +491,8 @@ pub fn adam_step(
 ///
 /// # Safety
 ///
-/// A `Tensor` is a shared handle: other handles (clones, views, the parameter leaves aliasing
-/// a network's flat storage) may reach the same memory. While `f` runs, nothing may write any
+/// A `Tensor` is a shared handle: other handles (shallow clones, views) may reach the same
+/// memory. While `f` runs, nothing may write any
 /// of these tensors' memory through another handle, or read a written one's, on this thread or
 /// another: no libtorch op on them, and no other `with_memory` or [`adam`] over them.
 pub unsafe fn with_memory<R>(

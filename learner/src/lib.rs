@@ -9,8 +9,8 @@
 //! - [`shards`]: the update's threads (the caller's and a spinning pool), one shard each.
 //! - [`kernels`]: the fused Adam pass with the Polyak step over flat tensors, and tensor memory
 //!   lent as slices (`unsafe`, as are [`blas`], [`fpenv`] and [`shards`]).
-//! - [`nets`]: actor and fused twin critics with the dimension-spread layer, PyTorch-like init,
-//!   flat parameter storage (and its bf16 copy).
+//! - [`nets`]: the fused backend's storage of the actor and the twin critics (names, shapes,
+//!   PyTorch-like initial weights, one flat tensor per network and its bf16 copy).
 //! - [`adam`]: Adam with saveable state, PyTorch's update rule.
 //! - [`replay`]: the replay ring, terminated and truncated kept apart, and its checkpoint tensors.
 //! - [`passes`]: the update's forward and backward passes on plain buffers, f32 or bf16 products.
@@ -19,7 +19,8 @@
 //!   *fused* backend.
 //! - [`reference`]: the same algorithm written with tch's modules and autograd, as a reader of
 //!   CleanRL's `td3_continuous_action.py` would write it, for any list of hidden layers — the
-//!   *reference* backend, tested equal to the fused one.
+//!   *reference* backend and the networks' one definition, which the fused passes are tested
+//!   against.
 //! - [`backend`]: what both backends offer (act, target, update, parameters in and out, the
 //!   learner's whole state for a checkpoint).
 //! - [`select`]: [`Learner`], the backend a config names.

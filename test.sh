@@ -38,6 +38,15 @@ if cargo tree --locked -p uavdc-planners -e normal --prefix none | grep -E '^(ua
   echo "uavdc-planners must not depend on the crates above" >&2
   exit 1
 fi
+step "the server library brings no allocator to its dependants, and the trainer does not depend on it directly"
+if cargo tree --locked -p uavdc-client --features embedded -e normal --prefix none | grep -E '^tikv-jemalloc'; then
+  echo "uavdc-client with the embedded server must not compile jemalloc (the env-server binary's allocator)" >&2
+  exit 1
+fi
+if cargo tree --locked -p uavdc-trainer -e normal --depth 1 --prefix none | grep -E '^uavdc-server '; then
+  echo "uavdc-trainer must not depend on uavdc-server directly (only through uavdc-client's embedded feature)" >&2
+  exit 1
+fi
 step "cargo test (release profile)"
 cargo test --locked --release --workspace
 step "ruff check (client-py, docker/tests, scripts, trainer/bench)"

@@ -297,14 +297,17 @@ impl ParamSet {
     /// Overwrites the values with `given`, which must have this set's names and shapes, in
     /// order (`what` names the network in the error).
     pub fn load_named(&mut self, what: &str, given: &[Named]) -> Result<(), String> {
-        let want: Vec<(String, Vec<i64>)> = self
-            .names
+        let values = flat_values(what, &self.layout(), given)?;
+        self.load(&values)
+    }
+
+    /// Every parameter's name and shape, in storage order (no values copied).
+    pub(crate) fn layout(&self) -> Vec<(String, Vec<i64>)> {
+        self.names
             .iter()
             .cloned()
             .zip(self.shapes.iter().cloned())
-            .collect();
-        let values = flat_values(what, &want, given)?;
-        self.load(&values)
+            .collect()
     }
 
     /// A deep copy with its own storage (targets start as copies of their online networks),

@@ -639,9 +639,7 @@ impl Backend for Agent {
                 &n.critic_target,
             ),
         ] {
-            let want: Vec<(String, Vec<i64>)> =
-                p.named().into_iter().map(|x| (x.name, x.shape)).collect();
-            flat_values(what, &want, given)?;
+            flat_values(what, &p.layout(), given)?;
         }
         self.actor.params.load_named("actor", &n.actor)?;
         self.actor_target

@@ -2,7 +2,7 @@
 //! Thin: parse and validate, set up logging, run, map errors to exit codes (64 bad usage,
 //! 1 failure, 130 interrupted).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -13,6 +13,7 @@ use uavdc_trainer::baselines;
 use uavdc_trainer::config::Precision;
 use uavdc_trainer::envs::Envs;
 use uavdc_trainer::eval::{EvalReport, Policy, Td3Policy, evaluate};
+use uavdc_trainer::experiments::Experiment;
 use uavdc_trainer::train::{
     checkpoint_config, checkpoint_path, load_actor, resolve_checkpoint, train,
 };
@@ -296,6 +297,23 @@ fn train_config(a: &TrainArgs) -> anyhow::Result<TrainConfig> {
     Ok(cfg)
 }
 
+/// A mistake on the command line: printed as `trainer: …`, exit code 64 (`USAGE`).
+#[derive(Debug)]
+struct Usage(String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
+/// Fails with a [`Usage`] error.
+fn usage<T>(msg: impl Into<String>) -> anyhow::Result<T> {
+    Err(Usage(msg.into()).into())
+}
+
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     if let Some(p) = &cli.token_file {
         uavdc_trainer::envs::use_token_file(p)?;
@@ -308,330 +326,333 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         uavdc_trainer::blas::check(false).map_err(|e| anyhow::anyhow!(e))?;
     }
     match cli.cmd {
-        Cmd::Train(a) => {
-            let cfg = train_config(&a)?;
-            if let Err(e) = cfg.validate() {
-                eprintln!("trainer: invalid config: {e}");
-                return Ok(ExitCode::from(USAGE));
-            }
-            let s = train(cfg.clone(), a.resume, !a.no_progress)?;
-            println!(
-                "trained {} episodes ({} env steps, {} updates) in {:.1} s, {:.1}% of it in updates; completion over the last {} episodes: {:.0}%",
-                s.episodes,
-                s.env_steps,
-                s.updates,
-                s.wall_s,
-                100.0 * s.update_s / s.wall_s.max(1e-9),
-                s.recent_episodes,
-                100.0 * s.recent_completion
-            );
-            if let Some(why) = &s.stop_detail {
-                println!("stopped early, {why}");
-            }
-            println!("checkpoint: {}", checkpoint_path(&cfg.run_dir).display());
-            if s.interrupted {
-                println!(
-                    "interrupted: continue with `trainer train --resume --run-dir {}`",
-                    cfg.run_dir.display()
-                );
-                return Ok(ExitCode::from(130));
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Cmd::Eval(a) => {
-            // --policy names a baseline, or else a checkpoint (like --checkpoint).
-            let baseline_names = baselines::NAMES;
-            let checkpoint = a.checkpoint.clone().or_else(|| {
-                a.policy
-                    .as_ref()
-                    .filter(|p| !baseline_names.contains(&p.as_str()))
-                    .map(PathBuf::from)
-            });
-            if let (None, Some(p)) = (&a.checkpoint, &checkpoint)
-                && !p.exists()
-            {
-                eprintln!(
-                    "trainer: --policy {}: neither a baseline ({}) nor a checkpoint",
-                    p.display(),
-                    baseline_names.join(", ")
-                );
-                return Ok(ExitCode::from(USAGE));
-            }
-            if a.precision.is_some() && checkpoint.is_none() {
-                eprintln!("trainer: --precision goes with a checkpoint (a TD3 policy)");
-                return Ok(ExitCode::from(USAGE));
-            }
-            if a.config.is_some() && checkpoint.is_some() {
-                eprintln!(
-                    "trainer: --config goes with a baseline; a checkpoint carries its own config"
-                );
-                return Ok(ExitCode::from(USAGE));
-            }
-            let (mut policy, cfg, out_default): (Box<dyn Policy>, TrainConfig, PathBuf) =
-                match (&checkpoint, &a.policy) {
-                    (Some(c), _) => {
-                        let ckpt = resolve_checkpoint(c);
-                        let (mut agent, cfg) = load_actor(&ckpt)?;
-                        let p = a.precision.unwrap_or(agent.config().precision);
-                        if let Err(e) = p.check_supported() {
-                            let flag = if a.precision.is_some() {
-                                "--precision"
-                            } else {
-                                "the run's [td3] precision (--precision f32 evaluates it in f32)"
-                            };
-                            eprintln!("trainer: {flag}: {e}");
-                            return Ok(ExitCode::from(USAGE));
-                        }
-                        agent.set_precision(p);
-                        let map = cfg.action_map();
-                        (
-                            Box::new(Td3Policy { agent, map }),
-                            cfg,
-                            ckpt.with_file_name("eval.json"),
-                        )
-                    }
-                    (None, Some(name)) => {
-                        let cfg = match &a.config {
-                            Some(p) => TrainConfig::from_path(p)?,
-                            None => TrainConfig::default(),
-                        };
-                        if let Err(e) = cfg.validate() {
-                            eprintln!("trainer: invalid config: {e}");
-                            return Ok(ExitCode::from(USAGE));
-                        }
-                        let policy = baselines::by_name(name, &cfg.baselines)?;
-                        (
-                            policy,
-                            cfg,
-                            PathBuf::from(format!("runs/baselines/eval-{name}.json")),
-                        )
-                    }
-                    (None, None) => {
-                        eprintln!(
-                            "trainer: eval needs --checkpoint PATH or --policy {}",
-                            baseline_names.join("|")
-                        );
-                        return Ok(ExitCode::from(USAGE));
-                    }
-                };
-            let (first_seed, episodes) = match a.set {
-                Some(set) => (set.set().first_seed, set.set().count),
-                None => (
-                    a.seed.unwrap_or(cfg.eval.seed),
-                    a.episodes.unwrap_or(cfg.eval.episodes),
-                ),
-            };
-            if episodes == 0 {
-                eprintln!("trainer: --episodes must be >= 1");
-                return Ok(ExitCode::from(USAGE));
-            }
-            // A named set other than the run's own [eval] missions gets its own report files.
-            let own_set = a.set.filter(|set| {
-                (set.set().first_seed, set.set().count) != (cfg.eval.seed, cfg.eval.episodes)
-            });
-            let out_default = match own_set {
-                Some(set) => {
-                    let stem = out_default
-                        .file_stem()
-                        .map_or_else(|| "eval".into(), |s| s.to_string_lossy().into_owned());
-                    out_default.with_file_name(format!("{stem}-{}.json", set.set().name))
-                }
-                None => out_default,
-            };
-            let missions = uavdc_trainer::missions::Missions::of(first_seed, episodes);
-            println!(
-                "missions: {} ({} from episode seed {})",
-                missions.set, episodes, first_seed
-            );
-            let envs = Envs::start(&a.envs)?;
-            let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-            let mut report =
-                evaluate(&envs, scenario, policy.as_mut(), episodes, first_seed, true)?;
-            let cache = a
-                .cache
-                .clone()
-                .unwrap_or_else(uavdc_trainer::baseline_cache::default_cache_dir);
-            let yardstick = |name: &str| {
-                uavdc_trainer::baseline_cache::cached_eval(
-                    &cache, &envs, &cfg, name, first_seed, episodes,
-                )
-            };
-            let oracle = if a.no_oracle && !a.baselines {
-                None
-            } else if report.policy == "oracle" {
-                Some(report.clone())
-            } else {
-                Some(yardstick("oracle")?)
-            };
-            let mut others = Vec::new();
-            if a.baselines {
-                for name in baseline_names.iter().filter(|n| **n != report.policy) {
-                    others.push(yardstick(name)?);
-                }
-            }
-            envs.stop();
-            if let Some(o) = &oracle {
-                if report.policy != "oracle" && !a.no_oracle {
-                    report.versus_oracle = Some(uavdc_trainer::eval::Paired::of(&report, o)?);
-                }
-                for r in &mut others {
-                    if r.policy != "oracle" {
-                        r.versus_oracle = Some(uavdc_trainer::eval::Paired::of(r, o)?);
-                    }
-                }
-            }
-            print!("{}", report.table());
-            if let Some(p) = &report.versus_oracle {
-                print!("{}", p.table());
-            }
-            let out = a.out.unwrap_or(out_default);
-            uavdc_trainer::checkpoint::write_atomic(
-                &out,
-                serde_json::to_string_pretty(&report)?.as_bytes(),
-            )?;
-            println!("report: {}", out.display());
-            if a.baselines {
-                let all: Vec<&EvalReport> = std::iter::once(&report).chain(&others).collect();
-                print!("\n{}", uavdc_trainer::eval::comparison(&all));
-                let path = out.with_file_name(match own_set {
-                    Some(set) => format!("eval-baselines-{}.json", set.set().name),
-                    None => "eval-baselines.json".to_owned(),
-                });
-                uavdc_trainer::checkpoint::write_atomic(
-                    &path,
-                    serde_json::to_string_pretty(&others)?.as_bytes(),
-                )?;
-                println!("baselines: {}", path.display());
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Cmd::Plot(a) => {
-            if let ([dir], None) = (&a.run_dir[..], &a.out) {
-                for p in plot::run_plots(dir)? {
-                    println!("wrote {}", p.display());
-                }
-                return Ok(ExitCode::SUCCESS);
-            }
-            let Some(out) = &a.out else {
-                eprintln!("trainer: plot with several --run-dir needs --out FILE.png");
-                return Ok(ExitCode::from(USAGE));
-            };
-            let mut runs = Vec::new();
-            for dir in &a.run_dir {
-                let recs = uavdc_trainer::metrics::read(dir)
-                    .with_context(|| format!("{}: metrics", dir.display()))?;
-                let name = dir
-                    .file_name()
-                    .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
-                runs.push((name, recs));
-            }
-            plot::curves(&runs, "learning curves", out)?;
-            println!("wrote {}", out.display());
-            Ok(ExitCode::SUCCESS)
-        }
-        Cmd::Experiment(a) => {
-            let id = a.id.to_lowercase();
-            if !experiments::ALL.contains(&id.as_str()) {
-                eprintln!(
-                    "trainer: unknown experiment {:?}; expected one of {}",
-                    a.id,
-                    experiments::ALL.join(", ")
-                );
-                return Ok(ExitCode::from(USAGE));
-            }
-            let preset = a.preset.name();
-            let out = a
-                .out
-                .unwrap_or_else(|| PathBuf::from(format!("results/{id}-{preset}")));
-            let opts = experiments::Options {
-                job: a.job,
-                tables_only: a.tables_only,
-                models: a.models.clone(),
-                threads: a.threads,
-                precision: a.precision,
-                no_wait: a.no_wait,
-                seeds: a.seeds,
-            };
-            if a.list_jobs {
-                let jobs = experiments::list_jobs(&id, a.preset, &out, &opts)?;
-                if a.json {
-                    println!("{}", serde_json::to_string_pretty(&jobs)?);
-                    return Ok(ExitCode::SUCCESS);
-                }
-                println!("{id} ({preset}): {} jobs", jobs.len());
-                for j in jobs {
-                    println!(
-                        "{:>3}  {:<40} {:<8} {:>5}/{:<5} episodes  {}",
-                        j.index,
-                        j.name,
-                        j.state,
-                        j.episodes,
-                        j.budget,
-                        j.stop.unwrap_or_default()
-                    );
-                    if let Some(m) = j.shipped {
-                        println!("     a run restores it from {}", m.display());
-                    }
-                }
-                return Ok(ExitCode::SUCCESS);
-            }
-            let started = std::time::Instant::now();
-            if let Some(Err(e)) = a.precision.map(Precision::check_supported) {
-                eprintln!("trainer: --precision: {e}");
-                return Ok(ExitCode::from(USAGE));
-            }
-            for p in experiments::run_with(&id, a.preset, &out, &a.envs, &opts)? {
-                println!("wrote {}", p.display());
-            }
-            println!(
-                "{id} ({preset}) finished in {:.1} s",
-                started.elapsed().as_secs_f64()
-            );
-            Ok(ExitCode::SUCCESS)
-        }
+        Cmd::Train(a) => train_cmd(&a),
+        Cmd::Eval(a) => eval_cmd(a),
+        Cmd::Plot(a) => plot_cmd(&a),
+        Cmd::Experiment(a) => experiment_cmd(a),
         Cmd::Bench(a) => {
             bench::run(&a)?;
             Ok(ExitCode::SUCCESS)
         }
-        Cmd::Aggregate(a) => {
-            let text = if a.scores.as_os_str() == "-" {
-                std::io::read_to_string(std::io::stdin()).context("reading standard input")?
-            } else {
-                std::fs::read_to_string(&a.scores)
-                    .with_context(|| format!("cannot read {}", a.scores.display()))?
-            };
-            let input: uavdc_trainer::stats::AggregateInput = match serde_json::from_str(&text) {
-                Ok(i) => i,
-                Err(e) => {
-                    eprintln!("trainer: --scores {}: {e}", a.scores.display());
-                    return Ok(ExitCode::from(USAGE));
-                }
-            };
-            if a.reps == 0 {
-                eprintln!("trainer: --reps must be >= 1");
-                return Ok(ExitCode::from(USAGE));
-            }
-            let b = uavdc_trainer::stats::Bootstrap {
-                reps: a.reps,
-                seed: a.seed,
-                ..Default::default()
-            };
-            match uavdc_trainer::stats::aggregate(&input, b) {
-                Ok(out) => {
-                    println!("{}", serde_json::to_string_pretty(&out)?);
-                    Ok(ExitCode::SUCCESS)
-                }
-                Err(e) => {
-                    eprintln!("trainer: --scores {}: {e}", a.scores.display());
-                    Ok(ExitCode::from(USAGE))
-                }
-            }
-        }
+        Cmd::Aggregate(a) => aggregate_cmd(&a),
         Cmd::Export(a) => {
             experiments::export_model(&a.run_dir, &a.out)?;
             println!("model: {}", a.out.display());
             Ok(ExitCode::SUCCESS)
         }
+    }
+}
+
+/// `trainer train`: exit code 130 when interrupted (the run then resumes).
+fn train_cmd(a: &TrainArgs) -> anyhow::Result<ExitCode> {
+    let cfg = train_config(a)?;
+    if let Err(e) = cfg.validate() {
+        return usage(format!("invalid config: {e}"));
+    }
+    let s = train(cfg.clone(), a.resume, !a.no_progress)?;
+    println!(
+        "trained {} episodes ({} env steps, {} updates) in {:.1} s, {:.1}% of it in updates; completion over the last {} episodes: {:.0}%",
+        s.episodes,
+        s.env_steps,
+        s.updates,
+        s.wall_s,
+        100.0 * s.update_s / s.wall_s.max(1e-9),
+        s.recent_episodes,
+        100.0 * s.recent_completion
+    );
+    if let Some(why) = &s.stop_detail {
+        println!("stopped early, {why}");
+    }
+    println!("checkpoint: {}", checkpoint_path(&cfg.run_dir).display());
+    if s.interrupted {
+        println!(
+            "interrupted: continue with `trainer train --resume --run-dir {}`",
+            cfg.run_dir.display()
+        );
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The policy `trainer eval` flies, its config, and where its report goes by default.
+fn eval_policy(a: &EvalArgs) -> anyhow::Result<(Box<dyn Policy>, TrainConfig, PathBuf)> {
+    // --policy names a baseline, or else a checkpoint (like --checkpoint).
+    let baseline_names = baselines::NAMES;
+    let checkpoint = a.checkpoint.clone().or_else(|| {
+        a.policy
+            .as_ref()
+            .filter(|p| !baseline_names.contains(&p.as_str()))
+            .map(PathBuf::from)
+    });
+    if let (None, Some(p)) = (&a.checkpoint, &checkpoint)
+        && !p.exists()
+    {
+        return usage(format!(
+            "--policy {}: neither a baseline ({}) nor a checkpoint",
+            p.display(),
+            baseline_names.join(", ")
+        ));
+    }
+    if a.precision.is_some() && checkpoint.is_none() {
+        return usage("--precision goes with a checkpoint (a TD3 policy)");
+    }
+    if a.config.is_some() && checkpoint.is_some() {
+        return usage("--config goes with a baseline; a checkpoint carries its own config");
+    }
+    match (&checkpoint, &a.policy) {
+        (Some(c), _) => {
+            let ckpt = resolve_checkpoint(c);
+            let (mut agent, cfg) = load_actor(&ckpt)?;
+            let p = a.precision.unwrap_or(agent.config().precision);
+            if let Err(e) = p.check_supported() {
+                let flag = if a.precision.is_some() {
+                    "--precision"
+                } else {
+                    "the run's [td3] precision (--precision f32 evaluates it in f32)"
+                };
+                return usage(format!("{flag}: {e}"));
+            }
+            agent.set_precision(p);
+            let map = cfg.action_map();
+            Ok((
+                Box::new(Td3Policy { agent, map }),
+                cfg,
+                ckpt.with_file_name("eval.json"),
+            ))
+        }
+        (None, Some(name)) => {
+            let cfg = match &a.config {
+                Some(p) => TrainConfig::from_path(p)?,
+                None => TrainConfig::default(),
+            };
+            if let Err(e) = cfg.validate() {
+                return usage(format!("invalid config: {e}"));
+            }
+            let policy = baselines::by_name(name, &cfg.baselines)?;
+            Ok((
+                policy,
+                cfg,
+                PathBuf::from(format!("runs/baselines/eval-{name}.json")),
+            ))
+        }
+        (None, None) => usage(format!(
+            "eval needs --checkpoint PATH or --policy {}",
+            baseline_names.join("|")
+        )),
+    }
+}
+
+/// `trainer eval`: flies the policy on the missions, pairs it with the Oracle on the same ones
+/// (and, with --baselines, every baseline), prints the tables and writes the reports.
+fn eval_cmd(a: EvalArgs) -> anyhow::Result<ExitCode> {
+    let baseline_names = baselines::NAMES;
+    let (mut policy, cfg, out_default) = eval_policy(&a)?;
+    let (first_seed, episodes) = match a.set {
+        Some(set) => (set.set().first_seed, set.set().count),
+        None => (
+            a.seed.unwrap_or(cfg.eval.seed),
+            a.episodes.unwrap_or(cfg.eval.episodes),
+        ),
+    };
+    if episodes == 0 {
+        return usage("--episodes must be >= 1");
+    }
+    // A named set other than the run's own [eval] missions gets its own report files.
+    let own_set = a.set.filter(|set| {
+        (set.set().first_seed, set.set().count) != (cfg.eval.seed, cfg.eval.episodes)
+    });
+    let out_default = match own_set {
+        Some(set) => {
+            let stem = out_default
+                .file_stem()
+                .map_or_else(|| "eval".into(), |s| s.to_string_lossy().into_owned());
+            out_default.with_file_name(format!("{stem}-{}.json", set.set().name))
+        }
+        None => out_default,
+    };
+    let missions = uavdc_trainer::missions::Missions::of(first_seed, episodes);
+    println!(
+        "missions: {} ({} from episode seed {})",
+        missions.set, episodes, first_seed
+    );
+    let envs = Envs::start(&a.envs)?;
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let mut report = evaluate(&envs, scenario, policy.as_mut(), episodes, first_seed, true)?;
+    let cache = a
+        .cache
+        .clone()
+        .unwrap_or_else(uavdc_trainer::baseline_cache::default_cache_dir);
+    let yardstick = |name: &str| {
+        uavdc_trainer::baseline_cache::cached_eval(&cache, &envs, &cfg, name, first_seed, episodes)
+    };
+    let oracle = if a.no_oracle && !a.baselines {
+        None
+    } else if report.policy == "oracle" {
+        Some(report.clone())
+    } else {
+        Some(yardstick("oracle")?)
+    };
+    let mut others = Vec::new();
+    if a.baselines {
+        for name in baseline_names.iter().filter(|n| **n != report.policy) {
+            others.push(yardstick(name)?);
+        }
+    }
+    envs.stop();
+    if let Some(o) = &oracle {
+        if report.policy != "oracle" && !a.no_oracle {
+            report.versus_oracle = Some(uavdc_trainer::eval::Paired::of(&report, o)?);
+        }
+        for r in &mut others {
+            if r.policy != "oracle" {
+                r.versus_oracle = Some(uavdc_trainer::eval::Paired::of(r, o)?);
+            }
+        }
+    }
+    print!("{}", report.table());
+    if let Some(p) = &report.versus_oracle {
+        print!("{}", p.table());
+    }
+    let out = a.out.unwrap_or(out_default);
+    uavdc_trainer::checkpoint::write_atomic(
+        &out,
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    println!("report: {}", out.display());
+    if a.baselines {
+        let all: Vec<&EvalReport> = std::iter::once(&report).chain(&others).collect();
+        print!("\n{}", uavdc_trainer::eval::comparison(&all));
+        let path = out.with_file_name(match own_set {
+            Some(set) => format!("eval-baselines-{}.json", set.set().name),
+            None => "eval-baselines.json".to_owned(),
+        });
+        uavdc_trainer::checkpoint::write_atomic(
+            &path,
+            serde_json::to_string_pretty(&others)?.as_bytes(),
+        )?;
+        println!("baselines: {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `trainer plot`: a run's figures, or several runs' learning curves in one.
+fn plot_cmd(a: &PlotArgs) -> anyhow::Result<ExitCode> {
+    if let ([dir], None) = (&a.run_dir[..], &a.out) {
+        for p in plot::run_plots(dir)? {
+            println!("wrote {}", p.display());
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let Some(out) = &a.out else {
+        return usage("plot with several --run-dir needs --out FILE.png");
+    };
+    let mut runs = Vec::new();
+    for dir in &a.run_dir {
+        let recs = uavdc_trainer::metrics::read(dir)
+            .with_context(|| format!("{}: metrics", dir.display()))?;
+        let name = dir
+            .file_name()
+            .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
+        runs.push((name, recs));
+    }
+    plot::curves(&runs, "learning curves", out)?;
+    println!("wrote {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `trainer experiment`: runs (or lists the jobs of) an experiment.
+fn experiment_cmd(a: ExperimentArgs) -> anyhow::Result<ExitCode> {
+    let id: Experiment = match a.id.parse() {
+        Ok(id) => id,
+        Err(e) => return usage(format!("{e}")),
+    };
+    let preset = a.preset.name();
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("results/{id}-{preset}")));
+    let opts = experiments::Options {
+        job: a.job,
+        tables_only: a.tables_only,
+        models: a.models.clone(),
+        threads: a.threads,
+        precision: a.precision,
+        no_wait: a.no_wait,
+        seeds: a.seeds,
+    };
+    if a.list_jobs {
+        return list_jobs_cmd(id, &a, &out, &opts);
+    }
+    let started = std::time::Instant::now();
+    if let Some(Err(e)) = a.precision.map(Precision::check_supported) {
+        return usage(format!("--precision: {e}"));
+    }
+    for p in experiments::run_with(id, a.preset, &out, &a.envs, &opts)? {
+        println!("wrote {}", p.display());
+    }
+    println!(
+        "{id} ({preset}) finished in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `trainer experiment --list-jobs`: the jobs and where each stands, as a table or JSON.
+fn list_jobs_cmd(
+    id: Experiment,
+    a: &ExperimentArgs,
+    out: &Path,
+    opts: &experiments::Options,
+) -> anyhow::Result<ExitCode> {
+    let jobs = experiments::list_jobs(id, a.preset, out, opts)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&jobs)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("{id} ({}): {} jobs", a.preset.name(), jobs.len());
+    for j in jobs {
+        println!(
+            "{:>3}  {:<40} {:<8} {:>5}/{:<5} episodes  {}",
+            j.index,
+            j.name,
+            j.state,
+            j.episodes,
+            j.budget,
+            j.stop.unwrap_or_default()
+        );
+        if let Some(m) = j.shipped {
+            println!("     a run restores it from {}", m.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `trainer aggregate`: rliable's aggregates of a score file.
+fn aggregate_cmd(a: &AggregateArgs) -> anyhow::Result<ExitCode> {
+    let text = if a.scores.as_os_str() == "-" {
+        std::io::read_to_string(std::io::stdin()).context("reading standard input")?
+    } else {
+        std::fs::read_to_string(&a.scores)
+            .with_context(|| format!("cannot read {}", a.scores.display()))?
+    };
+    let input: uavdc_trainer::stats::AggregateInput = match serde_json::from_str(&text) {
+        Ok(i) => i,
+        Err(e) => return usage(format!("--scores {}: {e}", a.scores.display())),
+    };
+    if a.reps == 0 {
+        return usage("--reps must be >= 1");
+    }
+    let b = uavdc_trainer::stats::Bootstrap {
+        reps: a.reps,
+        seed: a.seed,
+        ..Default::default()
+    };
+    match uavdc_trainer::stats::aggregate(&input, b) {
+        Ok(out) => {
+            println!("{}", serde_json::to_string_pretty(&out)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => usage(format!("--scores {}: {e}", a.scores.display())),
     }
 }
 
@@ -647,7 +668,11 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("trainer: {e:#}");
-            ExitCode::FAILURE
+            if e.downcast_ref::<Usage>().is_some() {
+                ExitCode::from(USAGE)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -5,14 +5,14 @@
 
 use std::time::SystemTime;
 
-use uavdc_trainer::experiments::{ALL, Preset, run};
+use uavdc_trainer::experiments::{Experiment, Preset, run};
 
 #[test]
 fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() {
     let root = std::env::temp_dir().join(format!("uavdc-experiments-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
-    for id in ALL {
-        let out = root.join(id);
+    for id in Experiment::ALL {
+        let out = root.join(id.id());
         let files = run(id, Preset::Quick, &out, &[]).unwrap();
         for f in ["results.json", "table.md"] {
             assert!(files.contains(&out.join(f)), "{id}: {files:?}");
@@ -29,9 +29,9 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
         );
         let table = std::fs::read_to_string(out.join("table.md")).unwrap();
         let row = match id {
-            "e4" => "no-reward-shaping",
-            "e7" => "gamma=0.8",
-            "e10" => "altitude-control",
+            Experiment::E4 => "no-reward-shaping",
+            Experiment::E7 => "gamma=0.8",
+            Experiment::E10 => "altitude-control",
             _ => "td3",
         };
         assert!(table.contains(row), "{id}: {table}");
@@ -68,8 +68,8 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
             (f.clone(), stamp(&f))
         })
         .collect();
-    run("e2", Preset::Quick, &root.join("e2"), &[]).unwrap();
-    run("e4", Preset::Quick, &root.join("e4"), &[]).unwrap();
+    run(Experiment::E2, Preset::Quick, &root.join("e2"), &[]).unwrap();
+    run(Experiment::E4, Preset::Quick, &root.join("e4"), &[]).unwrap();
     for (f, t) in before {
         assert_eq!(stamp(&f), t, "{} was redone", f.display());
     }
@@ -113,7 +113,7 @@ fn jobs_run_as_separate_processes_at_once_merge_into_the_sequential_table() {
     let root = std::env::temp_dir().join(format!("uavdc-jobs-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let (seq, par) = (root.join("seq"), root.join("par"));
-    run("e2", Preset::Quick, &seq.join("e2"), &[]).unwrap();
+    run(Experiment::E2, Preset::Quick, &seq.join("e2"), &[]).unwrap();
 
     let trainer = env!("CARGO_BIN_EXE_trainer");
     // `trainer experiment e2 --preset quick --out OUT EXTRA…`
@@ -401,7 +401,7 @@ fn tables_only_tabulates_the_jobs_done_so_far_and_names_the_rest() {
         tables_only: true,
         ..Options::default()
     };
-    let e = run_with("e4", Preset::Quick, &out, &[], &tables_only).unwrap_err();
+    let e = run_with(Experiment::E4, Preset::Quick, &out, &[], &tables_only).unwrap_err();
     assert!(
         format!("{e:#}").contains("none of its 5 jobs is done yet"),
         "{e:#}"
@@ -413,11 +413,11 @@ fn tables_only_tabulates_the_jobs_done_so_far_and_names_the_rest() {
     };
     // One job of five: no tables yet.
     assert!(
-        run_with("e4", Preset::Quick, &out, &[], &one)
+        run_with(Experiment::E4, Preset::Quick, &out, &[], &one)
             .unwrap()
             .is_empty()
     );
-    let files = run_with("e4", Preset::Quick, &out, &[], &tables_only).unwrap();
+    let files = run_with(Experiment::E4, Preset::Quick, &out, &[], &tables_only).unwrap();
     assert!(files.contains(&out.join("table.md")), "{files:?}");
     assert!(out.join("e4.png").exists());
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
@@ -428,7 +428,7 @@ fn tables_only_tabulates_the_jobs_done_so_far_and_names_the_rest() {
     assert!(table.contains("| no-reward-shaping |"), "{table}");
     assert!(!table.contains("| all-tricks |"), "{table}");
     let e = run_with(
-        "e4",
+        Experiment::E4,
         Preset::Quick,
         &out,
         &[],
@@ -457,7 +457,7 @@ fn seeds_run_as_two_processes_at_once_merge_into_the_sequential_table() {
         seeds: Some(2),
         ..Options::default()
     };
-    run_with("e8", Preset::Quick, &seq.join("e8"), &[], &two).unwrap();
+    run_with(Experiment::E8, Preset::Quick, &seq.join("e8"), &[], &two).unwrap();
     let trainer = env!("CARGO_BIN_EXE_trainer");
     let e8 = |extra: &[&str]| {
         let mut c = std::process::Command::new(trainer);

@@ -117,4 +117,9 @@ pub trait Backend {
     /// Restores what [`Backend::state`] returned for a learner of the same config. Every tensor
     /// is checked before any is written: an error (naming the tensor) changes nothing.
     fn load_state(&mut self, s: &State) -> Result<(), String>;
+
+    /// The behaviour-cloning term's weight from the next update on (`td3.bc_weight` until
+    /// set; the trainer's schedule lowers it). Nothing on a backend without the term (its
+    /// config refuses a weight).
+    fn set_bc_weight(&mut self, _w: f64) {}
 }

@@ -52,6 +52,23 @@ pub struct Td3Config {
     /// config while off, so configs of the paper's algorithm read as before.
     #[serde(skip_serializing_if = "is_false")]
     pub critic_layer_norm: bool,
+    /// The weight of a behaviour-cloning term on the actor: the squared distance between π(s)
+    /// and a teacher's action on the minibatch rows that have one (a planner's demonstration,
+    /// or its label of a state the learner visited). With it the actor's Q term is divided by
+    /// the minibatch's mean |Q| (TD3+BC's normalisation, Fujimoto & Gu 2021), for the whole
+    /// run, so that the weight means the same at every scale of return; the trainer may lower
+    /// it as training goes (`[teacher] bc_decay_episodes`). Beyond the paper; reference backend
+    /// only. Left out of a written config while 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub bc_weight: f64,
+    /// With `bc_weight`: imitate only where the critic rates the teacher's action above the
+    /// actor's, Q1(s, a_teacher) > Q1(s, π(s)) (the Q-filter of Nair et al., ICRA 2018).
+    #[serde(skip_serializing_if = "is_false")]
+    pub bc_q_filter: bool,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn is_false(b: &bool) -> bool {
@@ -188,6 +205,8 @@ impl Default for Td3Config {
             backend: BackendKind::Fused,
             flush_denormals: true,
             critic_layer_norm: false,
+            bc_weight: 0.0,
+            bc_q_filter: false,
         }
     }
 }

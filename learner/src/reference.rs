@@ -9,12 +9,14 @@
 //! It stands on its own: it draws its initial weights itself (the fused backend's, from the same
 //! generator: [`crate::nets::initial_weights`]), owns its state ([`Backend::state`], in its own
 //! names) and can have what the fused backend has not: LayerNorm after each hidden layer of the
-//! critics (`td3.critic_layer_norm`).
+//! critics (`td3.critic_layer_norm`), and a behaviour-cloning term on the actor towards a
+//! teacher's actions (`td3.bc_weight`, `td3.bc_q_filter`).
 //!
 //! Where the algorithm lives, for a reader who wants to change it:
 //! - the networks: `Mlp::new` and `Mlp::forward`;
 //! - the TD target: [`Backend::target`] for [`Reference`];
-//! - the losses and the update: [`Backend::update_with_noise`] for [`Reference`];
+//! - the losses and the update: [`Backend::update_with_noise`] for [`Reference`], the actor's
+//!   loss in `Reference::actor_loss`;
 //! - the optimiser: `Adam::step`; the targets' update: `polyak`.
 
 use rand_chacha::ChaCha8Rng;
@@ -278,6 +280,8 @@ pub struct Reference {
     actor_opt: Adam,
     critic_opt: Adam,
     updates: u64,
+    /// The behaviour-cloning term's weight now (`cfg.bc_weight` until the trainer sets it).
+    bc_weight: f64,
 }
 
 impl Reference {
@@ -329,6 +333,7 @@ impl Reference {
             actor_opt,
             critic_opt,
             updates: 0,
+            bc_weight: cfg.bc_weight,
         }
     }
 
@@ -343,6 +348,42 @@ impl Reference {
 
     fn q(&self, net: &Mlp, s: &Tensor, a: &Tensor) -> Tensor {
         net.forward(&self.layout, s, Some(a))
+    }
+
+    /// The actor's loss on the minibatch `b` (its states `s`): TD3's −mean Q1(s, π(s)) or, with
+    /// behaviour cloning (`cfg.bc_weight` > 0), TD3+BC's −mean Q1(s, π(s)) / mean |Q1| (the
+    /// divisor held constant) plus the weight times the mean over the rows with a teacher's
+    /// action a_T (those where Q1(s, a_T) > Q1(s, π(s)) with `cfg.bc_q_filter`) of
+    /// |π(s) − a_T|².
+    fn actor_loss(&self, b: &Batch, s: &Tensor) -> Tensor {
+        let pi = self.pi(&self.actor, s);
+        let q = self.q(&self.q1, s, &pi);
+        if self.cfg.bc_weight == 0.0 {
+            return -q.mean(Kind::Float);
+        }
+        let scale = q.abs().mean(Kind::Float).detach().clamp_min(1e-6);
+        let rl = -q.mean(Kind::Float) / scale;
+        let (Some(teacher), Some(labelled)) = (&b.teacher, &b.labelled) else {
+            return rl;
+        };
+        if self.bc_weight == 0.0 {
+            return rl;
+        }
+        let mask = if self.cfg.bc_q_filter {
+            let better = tch::no_grad(|| {
+                self.q(&self.q1, s, teacher)
+                    .gt_tensor(&q.detach())
+                    .to_kind(Kind::Float)
+            });
+            labelled * better
+        } else {
+            labelled.shallow_clone()
+        };
+        let sq = (&pi - teacher)
+            .square()
+            .sum_dim_intlist(1, true, Kind::Float);
+        let bc = (sq * &mask).sum(Kind::Float) / mask.sum(Kind::Float).clamp_min(1.0);
+        rl + self.bc_weight * bc
     }
 
     fn critic_parameters(&self) -> Vec<&Tensor> {
@@ -570,9 +611,7 @@ impl Backend for Reference {
             actor_loss: None,
         };
         if self.updates.is_multiple_of(self.cfg.policy_delay) {
-            let actor_loss = -self
-                .q(&self.q1, &s, &self.pi(&self.actor, &s))
-                .mean(Kind::Float);
+            let actor_loss = self.actor_loss(b, &s);
             let params: Vec<Tensor> = self
                 .actor
                 .parameters()
@@ -592,6 +631,10 @@ impl Backend for Reference {
 
     fn noise_shape(&self) -> (f64, usize) {
         (self.cfg.target_noise, self.layout.action_dim())
+    }
+
+    fn set_bc_weight(&mut self, w: f64) {
+        self.bc_weight = w;
     }
 
     fn updates(&self) -> u64 {
@@ -1034,5 +1077,102 @@ mod tests {
             "{e}"
         );
         assert_eq!(r.state(), before);
+    }
+
+    /// Behaviour cloning pulls the actor to the teacher's actions on the labelled rows, and
+    /// only there; the Q-filter drops the rows where the critic rates the teacher's action
+    /// lower; with the weight set to 0 the loss is TD3+BC's normalised Q term alone.
+    #[test]
+    fn behaviour_cloning_pulls_the_actor_to_the_teacher_on_labelled_rows() {
+        let shape = Shape::from(3);
+        let (dim, na) = (shape.obs_dim(), shape.action_dim());
+        let teacher = [0.6_f32, -0.4];
+        // Half the states have the teacher's label; the others a label of the opposite sign
+        // that they do not have (labelled 0).
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut data = Replay::with_action_dim(64, dim, na).with_labels();
+        let mut states = Vec::new();
+        for i in 0..64_u32 {
+            let o: Vec<f32> = (0..dim).map(|_| rng.random::<f32>()).collect();
+            let a: Vec<f32> = (0..na).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+            let labelled = i.is_multiple_of(2);
+            data.push_labelled(
+                &o,
+                &a,
+                0.0,
+                &o,
+                false,
+                false,
+                labelled.then_some(&teacher[..]),
+            );
+            states.push((o, labelled));
+        }
+        let c = Td3Config {
+            bc_weight: 50.0,
+            policy_delay: 1,
+            ..cfg()
+        };
+        let mut r = Reference::new(
+            shape,
+            &[16, 16],
+            &c,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(4),
+        );
+        let mut brng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..300 {
+            let b = data.sample(32, &mut brng);
+            assert!(b.has_labels());
+            Backend::update(&mut r, &b, &mut brng);
+        }
+        let dist = |o: &[f32]| {
+            let a = r.act(o, 1);
+            ((a[0] - teacher[0]).powi(2) + (a[1] - teacher[1]).powi(2)).sqrt()
+        };
+        let labelled: Vec<f32> = states.iter().filter(|s| s.1).map(|s| dist(&s.0)).collect();
+        let worst = labelled.iter().copied().fold(0.0_f32, f32::max);
+        assert!(
+            worst < 0.15,
+            "labelled states' distance to the teacher: {worst}"
+        );
+
+        // The loss: TD3+BC's normalised Q term plus the weight times the squared distance on
+        // the labelled rows; the filter keeps only rows where Q1(s, a_T) > Q1(s, π(s)).
+        let b = data.sample(32, &mut brng);
+        let s0 = r.net_input(&b.obs);
+        let pi = r.pi(&r.actor, &s0);
+        let q = r.q(&r.q1, &s0, &pi);
+        let rl = -q.mean(Kind::Float) / q.abs().mean(Kind::Float);
+        let t = b.teacher.as_ref().unwrap();
+        let m = b.labelled.as_ref().unwrap();
+        let sq = (&pi - t).square().sum_dim_intlist(1, true, Kind::Float);
+        let bc = (&sq * m).sum(Kind::Float) / m.sum(Kind::Float);
+        let want = (&rl + &bc * 50.0).double_value(&[]);
+        assert!(
+            (r.actor_loss(&b, &s0).double_value(&[]) - want).abs() < 1e-4 * want.abs().max(1.0)
+        );
+        r.set_bc_weight(0.0);
+        assert!((r.actor_loss(&b, &s0).double_value(&[]) - rl.double_value(&[])).abs() < 1e-5);
+        r.set_bc_weight(50.0);
+        let mut filtered = Reference::new(
+            shape,
+            &[16, 16],
+            &Td3Config {
+                bc_q_filter: true,
+                ..c.clone()
+            },
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(4),
+        );
+        filtered.load_state(&r.state()).unwrap();
+        let better = r.q(&r.q1, &s0, t).gt_tensor(&q).to_kind(Kind::Float);
+        let fm = m * &better;
+        let fbc = (&sq * &fm).sum(Kind::Float) / fm.sum(Kind::Float).clamp_min(1.0);
+        let want = (&rl + &fbc * 50.0).double_value(&[]);
+        let got = filtered.actor_loss(&b, &s0).double_value(&[]);
+        assert!(
+            (got - want).abs() < 1e-4 * want.abs().max(1.0),
+            "{got} {want}"
+        );
     }
 }

@@ -24,6 +24,19 @@ pub struct Batch {
     pub(crate) terminated: Tensor,
     /// 1 where the episode was truncated at N_max, `[B, 1]`.
     pub(crate) truncated: Tensor,
+    /// A teacher's action per row, `[B, A]`, in a batch made [`Batch::with_labels`].
+    pub(crate) teacher: Option<Tensor>,
+    /// 1 where the row has a teacher's action, `[B, 1]`, beside `teacher`.
+    pub(crate) labelled: Option<Tensor>,
+}
+
+/// A teacher's action per transition, for a buffer made [`Replay::with_labels`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Labels {
+    /// `[capacity][act_dim]`, in the actor's `[-1, 1]^A` space.
+    pub act: Vec<f32>,
+    /// `[capacity]`, 1 where the transition has a teacher's action, else 0.
+    pub has: Vec<f32>,
 }
 
 /// A fixed-capacity ring of transitions.
@@ -51,6 +64,8 @@ pub struct Replay {
     pub terminated: Vec<f32>,
     /// `[capacity]`, 0 or 1.
     pub truncated: Vec<f32>,
+    /// The teacher's actions, when the buffer keeps them (behaviour cloning).
+    pub labels: Option<Labels>,
 }
 
 impl Replay {
@@ -73,10 +88,21 @@ impl Replay {
             rew: vec![0.0; capacity],
             terminated: vec![0.0; capacity],
             truncated: vec![0.0; capacity],
+            labels: None,
         }
     }
 
-    /// Stores one transition, overwriting the oldest when full.
+    /// The same buffer keeping a teacher's action beside each transition
+    /// ([`Replay::push_labelled`]), which minibatches made [`Batch::with_labels`] carry.
+    pub fn with_labels(mut self) -> Self {
+        self.labels = Some(Labels {
+            act: vec![0.0; self.capacity * self.act_dim],
+            has: vec![0.0; self.capacity],
+        });
+        self
+    }
+
+    /// Stores one transition, overwriting the oldest when full (without a teacher's action).
     pub fn push(
         &mut self,
         obs: &[f32],
@@ -86,7 +112,35 @@ impl Replay {
         terminated: bool,
         truncated: bool,
     ) {
+        self.push_labelled(obs, act, rew, next_obs, terminated, truncated, None);
+    }
+
+    /// [`Replay::push`] with a teacher's action for the transition's state (`None`: it has
+    /// none). Panics when given one and the buffer keeps none.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_labelled(
+        &mut self,
+        obs: &[f32],
+        act: impl AsRef<[f32]>,
+        rew: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        label: Option<&[f32]>,
+    ) {
         let (i, d, a) = (self.pos, self.dim, self.act_dim);
+        match (&mut self.labels, label) {
+            (Some(l), Some(t)) => {
+                l.act[i * a..(i + 1) * a].copy_from_slice(t);
+                l.has[i] = 1.0;
+            }
+            (Some(l), None) => {
+                l.act[i * a..(i + 1) * a].fill(0.0);
+                l.has[i] = 0.0;
+            }
+            (None, Some(_)) => panic!("a teacher's action for a buffer that keeps none"),
+            (None, None) => {}
+        }
         self.obs[i * d..(i + 1) * d].copy_from_slice(obs);
         self.next_obs[i * d..(i + 1) * d].copy_from_slice(next_obs);
         self.act[i * a..(i + 1) * a].copy_from_slice(act.as_ref());
@@ -98,38 +152,78 @@ impl Replay {
     }
 
     /// The stored transitions as named tensors (`replay.obs` `[len, dim]`, `replay.next_obs`,
-    /// `replay.act` `[len, A]`, `replay.rew` `[len]`, `replay.terminated`, `replay.truncated`),
-    /// for a checkpoint; [`Replay::load_tensors`] reads them back with `len` and `pos`.
+    /// `replay.act` `[len, A]`, `replay.rew` `[len]`, `replay.terminated`, `replay.truncated`,
+    /// and with labels `replay.teacher` `[len, A]` and `replay.labelled` `[len]`), for a
+    /// checkpoint; [`Replay::load_tensors`] reads them back with `len` and `pos`.
     pub fn tensors(&self) -> Tensors {
+        self.tensors_as("replay")
+    }
+
+    /// [`Replay::tensors`] under another prefix than `replay` (a second buffer's, say).
+    pub fn tensors_as(&self, prefix: &str) -> Tensors {
         let len = self.len;
         let mut t = Tensors::new();
         for (name, v, per) in self.fields() {
             let shape = if per == 1 { vec![len] } else { vec![len, per] };
-            t.insert(name.to_owned(), (v[..len * per].to_vec(), shape));
+            t.insert(format!("{prefix}.{name}"), (v[..len * per].to_vec(), shape));
         }
         t
     }
 
-    /// The buffers by checkpoint name, with their values per transition.
-    fn fields(&self) -> [(&'static str, &Vec<f32>, usize); 6] {
+    /// The buffers by checkpoint name (after the prefix), with their values per transition.
+    fn fields(&self) -> Vec<(&'static str, &Vec<f32>, usize)> {
         let (d, na) = (self.dim, self.act_dim);
-        [
-            ("replay.obs", &self.obs, d),
-            ("replay.next_obs", &self.next_obs, d),
-            ("replay.act", &self.act, na),
-            ("replay.rew", &self.rew, 1),
-            ("replay.terminated", &self.terminated, 1),
-            ("replay.truncated", &self.truncated, 1),
-        ]
+        let mut f = vec![
+            ("obs", &self.obs, d),
+            ("next_obs", &self.next_obs, d),
+            ("act", &self.act, na),
+            ("rew", &self.rew, 1),
+            ("terminated", &self.terminated, 1),
+            ("truncated", &self.truncated, 1),
+        ];
+        if let Some(l) = &self.labels {
+            f.push(("teacher", &l.act, na));
+            f.push(("labelled", &l.has, 1));
+        }
+        f
+    }
+
+    /// [`Replay::fields`], writable, in the same order.
+    fn fields_mut(&mut self) -> Vec<(&'static str, &mut Vec<f32>, usize)> {
+        let (d, na) = (self.dim, self.act_dim);
+        let mut f = vec![
+            ("obs", &mut self.obs, d),
+            ("next_obs", &mut self.next_obs, d),
+            ("act", &mut self.act, na),
+            ("rew", &mut self.rew, 1),
+            ("terminated", &mut self.terminated, 1),
+            ("truncated", &mut self.truncated, 1),
+        ];
+        if let Some(l) = &mut self.labels {
+            f.push(("teacher", &mut l.act, na));
+            f.push(("labelled", &mut l.has, 1));
+        }
+        f
     }
 
     /// Restores what [`Replay::tensors`] wrote of a buffer holding `len` transitions whose next
     /// write goes to `pos`. Every tensor and the position are checked first: an error (naming
     /// what is wrong) changes nothing.
     pub fn load_tensors(&mut self, t: &Tensors, len: usize, pos: usize) -> Result<(), String> {
+        self.load_tensors_as("replay", t, len, pos)
+    }
+
+    /// [`Replay::load_tensors`] of what [`Replay::tensors_as`] wrote under `prefix`.
+    pub fn load_tensors_as(
+        &mut self,
+        prefix: &str,
+        t: &Tensors,
+        len: usize,
+        pos: usize,
+    ) -> Result<(), String> {
         if len > self.capacity {
             return Err(format!(
-                "the replay holds {len} transitions, over the capacity {}",
+                "the {prefix} buffer holds {len} transitions, over the capacity {}",
                 self.capacity
             ));
         }
@@ -142,14 +236,15 @@ impl Replay {
         };
         if !pos_ok {
             return Err(format!(
-                "the replay position {pos} does not fit its {len} transitions (capacity {}): the checkpoint is corrupt",
+                "the {prefix} buffer's position {pos} does not fit its {len} transitions (capacity {}): the checkpoint is corrupt",
                 self.capacity
             ));
         }
-        let mut given = Vec::with_capacity(6);
+        let mut given = Vec::new();
         for (name, _, per) in self.fields() {
+            let name = format!("{prefix}.{name}");
             let (v, _) = t
-                .get(name)
+                .get(&name)
                 .ok_or_else(|| format!("the checkpoint lacks {name}"))?;
             if v.len() != len * per {
                 return Err(format!(
@@ -160,16 +255,7 @@ impl Replay {
             }
             given.push(v);
         }
-        let (d, na) = (self.dim, self.act_dim);
-        let dst = [
-            (&mut self.obs, d),
-            (&mut self.next_obs, d),
-            (&mut self.act, na),
-            (&mut self.rew, 1),
-            (&mut self.terminated, 1),
-            (&mut self.truncated, 1),
-        ];
-        for ((buf, per), v) in dst.into_iter().zip(given) {
+        for ((_, buf, per), v) in self.fields_mut().into_iter().zip(given) {
             buf[..len * per].copy_from_slice(v);
         }
         self.len = len;
@@ -180,6 +266,9 @@ impl Replay {
     /// `n` transitions drawn uniformly with replacement.
     pub fn sample(&self, n: usize, rng: &mut ChaCha8Rng) -> Batch {
         let mut b = Batch::zeros_for(n, self.dim, self.act_dim);
+        if self.labels.is_some() {
+            b = b.with_labels();
+        }
         self.sample_into(&mut b, rng);
         b
     }
@@ -187,9 +276,35 @@ impl Replay {
     /// As many transitions as `b` has rows, drawn as [`sample`](Self::sample) draws them, into
     /// `b`'s tensors: the update loop's path, which allocates nothing. Panics unless `b` was
     /// made for this buffer's observation length, or when the buffer is empty.
-    #[allow(unsafe_code)]
     pub fn sample_into(&self, b: &mut Batch, rng: &mut ChaCha8Rng) {
+        self.sample_rows_into(b, 0..b.rows(), rng);
+    }
+
+    /// `b`'s rows `own` from this buffer, then the rest from `other` (the demonstrations, say),
+    /// each drawn as [`sample_into`](Self::sample_into) draws: with no rows from `other`, the
+    /// same draws and batch as `sample_into`.
+    pub fn sample_mixed_into(
+        &self,
+        other: &Replay,
+        own: usize,
+        b: &mut Batch,
+        rng: &mut ChaCha8Rng,
+    ) {
+        let n = b.rows();
+        assert!(own <= n, "{own} of {n} rows");
+        self.sample_rows_into(b, 0..own, rng);
+        other.sample_rows_into(b, own..n, rng);
+    }
+
+    /// Transitions drawn uniformly with replacement into `b`'s `rows`, one draw per row in
+    /// order; a batch with labels gets each row's teacher action (none, `labelled` 0, from a
+    /// buffer that keeps none).
+    #[allow(unsafe_code)]
+    fn sample_rows_into(&self, b: &mut Batch, rows: std::ops::Range<usize>, rng: &mut ChaCha8Rng) {
         let (n, d, a) = (b.rows(), self.dim, self.act_dim);
+        if rows.is_empty() {
+            return;
+        }
         assert!(self.len > 0, "sampling an empty replay buffer");
         assert_eq!(
             b.obs.size(),
@@ -201,12 +316,27 @@ impl Replay {
             [n as i64, a as i64],
             "a batch for actions of another length"
         );
+        let mut fields: Vec<&Tensor> = b.fields().to_vec();
+        if let (Some(t), Some(l)) = (&b.teacher, &b.labelled) {
+            fields.push(t);
+            fields.push(l);
+        }
         // SAFETY: the batch's fields are written under a unique borrow of the batch, and nothing else holds them.
         unsafe {
-            kernels::with_memory(&[], &b.fields(), |_, w| {
+            kernels::with_memory(&[], &fields, |_, mut w| {
+                let labels = if w.len() == 8 {
+                    let l = w.split_off(6);
+                    Some(l)
+                } else {
+                    None
+                };
                 let [obs, act, rew, next_obs, term, trunc]: [&mut [f32]; 6] =
                     w.try_into().expect("six fields");
-                for r in 0..n {
+                let mut labels = labels.map(|l| {
+                    let [t, h]: [&mut [f32]; 2] = l.try_into().expect("two label fields");
+                    (t, h)
+                });
+                for r in rows {
                     let i = rng.random_range(0..self.len);
                     obs[r * d..(r + 1) * d].copy_from_slice(&self.obs[i * d..(i + 1) * d]);
                     next_obs[r * d..(r + 1) * d]
@@ -215,6 +345,18 @@ impl Replay {
                     rew[r] = self.rew[i];
                     term[r] = self.terminated[i];
                     trunc[r] = self.truncated[i];
+                    if let Some((t, h)) = labels.as_mut() {
+                        match &self.labels {
+                            Some(l) => {
+                                t[r * a..(r + 1) * a].copy_from_slice(&l.act[i * a..(i + 1) * a]);
+                                h[r] = l.has[i];
+                            }
+                            None => {
+                                t[r * a..(r + 1) * a].fill(0.0);
+                                h[r] = 0.0;
+                            }
+                        }
+                    }
                 }
             })
         };
@@ -237,7 +379,22 @@ impl Batch {
             next_obs: z(dim),
             terminated: z(1),
             truncated: z(1),
+            teacher: None,
+            labelled: None,
         }
+    }
+
+    /// The same batch with room for a teacher's action per row (behaviour cloning).
+    pub fn with_labels(mut self) -> Self {
+        let (n, a) = (self.rows() as i64, self.act.size()[1]);
+        self.teacher = Some(Tensor::zeros([n, a], (Kind::Float, Device::Cpu)));
+        self.labelled = Some(Tensor::zeros([n, 1], (Kind::Float, Device::Cpu)));
+        self
+    }
+
+    /// Whether it has room for teacher actions ([`Batch::with_labels`]).
+    pub fn has_labels(&self) -> bool {
+        self.teacher.is_some()
     }
 
     /// Its tensors, in field order.
@@ -323,5 +480,69 @@ mod tests {
         let mut r = Replay::new(4, 3);
         r.push(&[0.0; 3], [0.0; 2], 0.0, &[0.0; 3], false, false);
         r.sample_into(&mut Batch::zeros(2, 5), &mut ChaCha8Rng::seed_from_u64(0));
+    }
+
+    /// A buffer with labels keeps each transition's teacher action (or none), its minibatches
+    /// carry them, its checkpoint round trip (under any prefix) is exact, and a mixed draw with
+    /// no rows of the other buffer is the plain draw.
+    #[test]
+    fn labels_are_kept_sampled_and_checkpointed_and_mixing_draws_as_documented() {
+        let mut r = Replay::new(8, 2).with_labels();
+        for i in 0..6_usize {
+            let v = i as f32;
+            let label = [v / 10.0, -v / 10.0];
+            r.push_labelled(
+                &[v, v],
+                [v, v],
+                v,
+                &[v, v],
+                false,
+                false,
+                i.is_multiple_of(2).then_some(&label[..]),
+            );
+        }
+        let b = r.sample(32, &mut ChaCha8Rng::seed_from_u64(1));
+        let (rew, t, h) = (
+            crate::nets::to_vec(&b.rew),
+            crate::nets::to_vec(b.teacher.as_ref().unwrap()),
+            crate::nets::to_vec(b.labelled.as_ref().unwrap()),
+        );
+        for row in 0..32 {
+            let i = rew[row] as usize;
+            let has = i.is_multiple_of(2);
+            assert_eq!(h[row], f32::from(u8::from(has)));
+            let want = if has {
+                [i as f32 / 10.0, -(i as f32) / 10.0]
+            } else {
+                [0.0, 0.0]
+            };
+            assert_eq!(t[2 * row..2 * row + 2], want);
+        }
+        let saved = r.tensors_as("demos");
+        assert!(saved.contains_key("demos.teacher") && saved.contains_key("demos.labelled"));
+        let mut back = Replay::new(8, 2).with_labels();
+        back.load_tensors_as("demos", &saved, r.len, r.pos).unwrap();
+        assert_eq!(back, r);
+        // A buffer without labels lacks nothing a labelled one's checkpoint needs, and the other
+        // way round the labels are asked for by name.
+        let e = Replay::new(8, 2)
+            .with_labels()
+            .load_tensors(&Replay::new(8, 2).tensors(), 0, 0);
+        assert_eq!(e.unwrap_err(), "the checkpoint lacks replay.teacher");
+
+        let mut other = Replay::new(8, 2);
+        other.push(&[9.0, 9.0], [9.0, 9.0], 9.0, &[9.0, 9.0], false, false);
+        let (mut g1, mut g2) = (ChaCha8Rng::seed_from_u64(4), ChaCha8Rng::seed_from_u64(4));
+        let (mut a, mut m) = (Batch::zeros(16, 2), Batch::zeros(16, 2));
+        r.sample_into(&mut a, &mut g1);
+        r.sample_mixed_into(&other, 16, &mut m, &mut g2);
+        assert_eq!(
+            a.fields().map(crate::nets::to_vec),
+            m.fields().map(crate::nets::to_vec)
+        );
+        // 12 rows of this buffer, then 4 of the other, in that order.
+        r.sample_mixed_into(&other, 12, &mut m, &mut g2);
+        let rew = crate::nets::to_vec(&m.rew);
+        assert!(rew[..12].iter().all(|&v| v < 6.0) && rew[12..].iter().all(|&v| v == 9.0));
     }
 }

@@ -33,11 +33,26 @@ impl Learner {
         if let Some(problem) = cfg.hidden.problem() {
             return Err(format!("td3.hidden: {problem}"));
         }
+        if !(cfg.bc_weight.is_finite() && cfg.bc_weight >= 0.0) {
+            return Err(format!(
+                "td3.bc_weight: must be a finite weight >= 0, not {}",
+                cfg.bc_weight
+            ));
+        }
+        if cfg.bc_q_filter && cfg.bc_weight == 0.0 {
+            return Err("td3.bc_q_filter: filters the behaviour-cloning term, which is off (td3.bc_weight = 0)".into());
+        }
         match cfg.backend {
             BackendKind::Fused => {
                 if cfg.critic_layer_norm {
                     return Err(
                         "td3.critic_layer_norm: only the reference backend has LayerNorm in the critics (set backend = \"reference\")"
+                            .into(),
+                    );
+                }
+                if cfg.bc_weight != 0.0 {
+                    return Err(
+                        "td3.bc_weight: only the reference backend has the behaviour-cloning term (set backend = \"reference\")"
                             .into(),
                     );
                 }
@@ -132,5 +147,9 @@ impl Backend for Learner {
 
     fn load_state(&mut self, s: &State) -> Result<(), String> {
         self.backend_mut().load_state(s)
+    }
+
+    fn set_bc_weight(&mut self, w: f64) {
+        self.backend_mut().set_bc_weight(w);
     }
 }

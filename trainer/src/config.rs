@@ -60,6 +60,96 @@ impl Default for ConvergenceConfig {
     }
 }
 
+/// A planner as teacher (beyond the paper; every field off by default, and then the run is the
+/// paper's algorithm, bit for bit). The teacher only trains: the policy acts alone, from its
+/// observation, as without it.
+///
+/// - `demos`: missions the teacher flies before training (episode seeds `demo_seed ..`), kept in
+///   a replay buffer of their own; once there, every minibatch draws `demo_fraction` of its rows
+///   from them and the rest from the learner's own transitions (RLPD's symmetric sampling: Ball et
+///   al., ICML 2023).
+/// - `label`: the teacher labels every state the learner visits with its own action from there
+///   (DAgger: Ross et al., AISTATS 2011), planning afresh from that state; with
+///   `td3.bc_weight` > 0 the actor is pulled towards the labels (and towards the demonstrations'
+///   actions) by a behaviour-cloning term (reference backend), whose weight falls linearly to 0
+///   over `bc_decay_episodes` episodes (0: it stays).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeacherConfig {
+    /// The planner (one of the baselines, e.g. `oracle`; its parameters are `[baselines]`');
+    /// empty: no teacher.
+    pub planner: String,
+    /// Missions the teacher flies before training, as demonstrations.
+    pub demos: u32,
+    /// Episode seed of the first demonstration (disjoint from the named mission sets).
+    pub demo_seed: u64,
+    /// The share of each minibatch drawn from the demonstrations.
+    pub demo_fraction: f64,
+    /// Label the learner's own states with the teacher's actions (for `td3.bc_weight`).
+    pub label: bool,
+    /// Episodes over which the behaviour-cloning weight falls linearly to 0 (0: constant).
+    pub bc_decay_episodes: u64,
+}
+
+impl Default for TeacherConfig {
+    fn default() -> Self {
+        Self {
+            planner: String::new(),
+            demos: 0,
+            demo_seed: 5_000_000,
+            demo_fraction: 0.5,
+            label: false,
+            bc_decay_episodes: 0,
+        }
+    }
+}
+
+impl TeacherConfig {
+    /// Whether the run has a teacher at all.
+    pub fn is_on(&self) -> bool {
+        !self.planner.is_empty()
+    }
+
+    fn is_off(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The behaviour-cloning weight for the updates after `episodes` episodes, from the
+    /// configured `w0`.
+    pub fn bc_weight(&self, w0: f64, episodes: u64) -> f64 {
+        if self.bc_decay_episodes == 0 {
+            w0
+        } else {
+            w0 * (1.0 - episodes as f64 / self.bc_decay_episodes as f64).max(0.0)
+        }
+    }
+}
+
+/// Model selection on the validation missions (beyond the paper; off by default): every
+/// `every` episodes the run's deterministic policy flies the validation set (MODEL §6), and the
+/// best so far (fewest missed missions, then the lowest mean completion time, a missed mission
+/// at its step cap) is kept as the run's policy; with `patience` > 0 the run stops after that
+/// many evaluations without a better one (instead of the training-episode convergence rule).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SelectionConfig {
+    /// Episodes between evaluations (0: no selection).
+    pub every: u64,
+    /// Evaluations without improvement before the run stops (0: never).
+    pub patience: u32,
+}
+
+impl SelectionConfig {
+    /// Whether selection is on.
+    pub fn is_on(&self) -> bool {
+        self.every > 0
+    }
+
+    fn is_off(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 /// Everything one training run needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -94,6 +184,12 @@ pub struct TrainConfig {
     pub convergence: ConvergenceConfig,
     /// Parameters of the baselines (Scan, ACO, RRT, Oracle).
     pub baselines: crate::baselines::BaselineConfig,
+    /// A planner as teacher (off by default; left out of a written config while off).
+    #[serde(skip_serializing_if = "TeacherConfig::is_off")]
+    pub teacher: TeacherConfig,
+    /// Model selection on the validation missions (off by default; left out while off).
+    #[serde(skip_serializing_if = "SelectionConfig::is_off")]
+    pub selection: SelectionConfig,
 }
 
 impl Default for TrainConfig {
@@ -114,6 +210,8 @@ impl Default for TrainConfig {
             eval: EvalConfig::default(),
             convergence: ConvergenceConfig::default(),
             baselines: crate::baselines::BaselineConfig::default(),
+            teacher: TeacherConfig::default(),
+            selection: SelectionConfig::default(),
         }
     }
 }
@@ -270,6 +368,66 @@ impl TrainConfig {
             "the reference backend (td3.backend = \"reference\") computes in f32 only",
         );
         need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
+        let tc = &self.teacher;
+        if tc.is_on() {
+            if let Err(e) = uavdc_planners::check_name(&tc.planner) {
+                need(false, "teacher.planner", &e.to_string());
+            }
+        } else {
+            need(
+                tc.demos == 0 && !tc.label,
+                "teacher.planner",
+                "teacher.demos and teacher.label need a planner (e.g. \"oracle\")",
+            );
+        }
+        need(
+            (0.0..1.0).contains(&tc.demo_fraction),
+            "teacher.demo_fraction",
+            "must be in [0, 1): the learner's own transitions fill the rest of each minibatch",
+        );
+        need(tc.demos <= 100_000, "teacher.demos", "must be <= 100000");
+        if let Some(set) = crate::missions::SETS.iter().find(|s| {
+            tc.demo_seed < s.first_seed + u64::from(s.count)
+                && s.first_seed < tc.demo_seed.saturating_add(u64::from(tc.demos))
+        }) {
+            need(
+                tc.demos == 0,
+                "teacher.demo_seed",
+                &format!(
+                    "the demonstrations' seeds {}..{} meet the {} missions ({}..{}): choose another",
+                    tc.demo_seed,
+                    tc.demo_seed.saturating_add(u64::from(tc.demos)),
+                    set.name,
+                    set.first_seed,
+                    set.first_seed + u64::from(set.count)
+                ),
+            );
+        }
+        need(
+            t.bc_weight == 0.0 || tc.label || tc.demos > 0,
+            "td3.bc_weight",
+            "clones a teacher's actions: needs teacher.label or teacher.demos",
+        );
+        need(
+            !tc.label || t.bc_weight > 0.0,
+            "teacher.label",
+            "labels are for the behaviour-cloning term: set td3.bc_weight > 0",
+        );
+        need(
+            t.bc_weight.is_finite() && t.bc_weight >= 0.0,
+            "td3.bc_weight",
+            "must be a finite number >= 0",
+        );
+        need(
+            !t.bc_q_filter || t.bc_weight > 0.0,
+            "td3.bc_q_filter",
+            "filters the behaviour-cloning term, which is off (td3.bc_weight = 0)",
+        );
+        need(
+            t.bc_weight == 0.0 || t.backend == BackendKind::Reference,
+            "td3.bc_weight",
+            "only the reference backend (td3.backend = \"reference\") has the behaviour-cloning term",
+        );
         let cv = &self.convergence;
         need(cv.window >= 1, "convergence.window", "must be >= 1");
         need(

@@ -20,6 +20,8 @@
 //! - [`baselines`]: Scan, ACO, RRT, Greedy flight and the planner as policies.
 //! - [`baseline_cache`]: their evaluations, cached by scenario, missions and revisions.
 //! - [`experiments`]: the paper's experiments E1–E8 as resumable job lists.
+//! - [`teacher`]: a planner as teacher (`[teacher]`, beyond the paper): demonstrations and
+//!   labels of the learner's states.
 //! - [`plot`]: learning curves and trajectories as PNG.
 //! - [`bench`]: update throughput against PyTorch eager and a matmul.
 pub mod baseline_cache;
@@ -35,6 +37,7 @@ pub mod metrics;
 pub mod missions;
 pub mod plot;
 pub mod stats;
+pub mod teacher;
 pub mod tensorboard;
 pub mod train;
 

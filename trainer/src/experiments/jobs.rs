@@ -14,7 +14,7 @@ use crate::checkpoint::write_atomic;
 use crate::config::TrainConfig;
 use crate::envs::Envs;
 use crate::plot;
-use crate::train::{checkpoint_path, policy_path, train, write_policy};
+use crate::train::{checkpoint_path, ship_policy, train};
 use uavdc_learner::Hidden;
 
 /// Where the jobs of the experiments writing into `out` live: beside it, so that experiments
@@ -199,7 +199,7 @@ pub(super) fn train_job(
     if s.interrupted {
         bail!("interrupted: run the same command again to resume");
     }
-    write_policy(&checkpoint_path(&dir), &policy_path(&dir))?;
+    ship_policy(&dir)?;
     let eval = eval_td3(envs, &cfg, &dir)?;
     write_atomic(
         &dir.join("eval.json"),

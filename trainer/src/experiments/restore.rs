@@ -11,7 +11,7 @@ use super::jobs::{DONE, holds_run, read_json, run_difference};
 use super::lock::{LOCK, held_elsewhere};
 use crate::checkpoint::write_atomic;
 use crate::config::TrainConfig;
-use crate::train::{checkpoint_path, policy_path, write_policy};
+use crate::train::{policy_path, ship_policy};
 
 /// The episode at which the shipped run in `model` (its config `shipped` and `stop.json` `stop`)
 /// stopped, when it is the run `cfg` would train although their episode caps differ: every other
@@ -202,7 +202,7 @@ pub(super) fn restore_shipped(model: &Path, dir: &Path, cfg: &TrainConfig) -> an
 }
 
 /// The files of a finished run that ship as a model: small, enough to evaluate and plot it.
-pub const MODEL_FILES: [&str; 8] = [
+pub const MODEL_FILES: [&str; 9] = [
     "config.toml",
     "policy.safetensors",
     "eval.json",
@@ -211,13 +211,15 @@ pub const MODEL_FILES: [&str; 8] = [
     "map.json",
     "stop.json",
     "invocations.jsonl",
+    // With [selection]: every validation evaluation.
+    "selection.jsonl",
 ];
 
 /// Copies a finished run's [`MODEL_FILES`] into `out` (a `models/<name>/` folder), writing a
 /// policy-only checkpoint first if the run has none.
 pub fn export_model(run_dir: &Path, out: &Path) -> anyhow::Result<()> {
     if !policy_path(run_dir).exists() {
-        write_policy(&checkpoint_path(run_dir), &policy_path(run_dir))?;
+        ship_policy(run_dir)?;
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     for f in MODEL_FILES {

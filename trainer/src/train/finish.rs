@@ -22,6 +22,8 @@ pub(super) struct Outcome {
     pub(super) interrupted: bool,
     /// The convergence rule's verdict, when it held.
     pub(super) converged: Option<String>,
+    /// The selection rule's verdict, when it held (`[selection] patience`).
+    pub(super) selected: Option<String>,
 }
 
 /// Appends one line about this invocation to the run's `invocations.jsonl`: the trainer's
@@ -50,9 +52,12 @@ pub(super) fn finish(run: &Run, sinks: &Sinks, o: Outcome) -> anyhow::Result<Sum
         "interrupted"
     } else if o.converged.is_some() {
         "converged"
+    } else if o.selected.is_some() {
+        "validation"
     } else {
         "budget"
     };
+    let verdict = o.converged.or(o.selected);
     let summary = Summary {
         episodes: run.episodes,
         env_steps: run.env_steps,
@@ -63,7 +68,7 @@ pub(super) fn finish(run: &Run, sinks: &Sinks, o: Outcome) -> anyhow::Result<Sum
         update_s: run.update_s(),
         interrupted: o.interrupted,
         stop: stop_reason,
-        stop_detail: o.converged.clone(),
+        stop_detail: verdict.clone(),
     };
     log_invocation(
         &cfg.run_dir,
@@ -81,7 +86,7 @@ pub(super) fn finish(run: &Run, sinks: &Sinks, o: Outcome) -> anyhow::Result<Sum
     if o.interrupted {
         let _ = std::fs::remove_file(stop_path(&cfg.run_dir));
     } else {
-        let detail = o.converged.unwrap_or_else(|| {
+        let detail = verdict.unwrap_or_else(|| {
             format!(
                 "budget: {} of {} episodes trained{}",
                 run.episodes,

@@ -9,6 +9,7 @@
 
 mod finish;
 mod policy;
+mod select;
 mod sinks;
 mod state;
 
@@ -23,6 +24,7 @@ use tracing::{info, warn};
 use uavdc_proto::v1 as pb;
 
 pub use policy::{load_actor, write_policy};
+pub use select::best_policy_path;
 
 use crate::checkpoint::{self, Tensors};
 use crate::config::TrainConfig;
@@ -66,9 +68,10 @@ pub struct Summary {
     pub update_s: f64,
     /// Stopped by SIGINT/SIGTERM before the budget.
     pub interrupted: bool,
-    /// Why it stopped: `budget`, `converged` or `interrupted`.
+    /// Why it stopped: `budget`, `converged`, `validation` (`[selection] patience`) or
+    /// `interrupted`.
     pub stop: &'static str,
-    /// The convergence rule's verdict when it stopped the run.
+    /// The convergence rule's (or the selection rule's) verdict when it stopped the run.
     pub stop_detail: Option<String>,
 }
 
@@ -110,14 +113,34 @@ pub fn policy_path(run_dir: &Path) -> PathBuf {
     run_dir.join("policy.safetensors")
 }
 
-/// The checkpoint a run directory (or a shipped model's directory) evaluates with: the full
-/// checkpoint when there is one, else the policy-only one.
+/// The checkpoint a run directory (or a shipped model's directory) evaluates with: the policy
+/// model selection chose (`best-policy.safetensors`, with `[selection]`) when there is one, else
+/// the full checkpoint when there is one, else the policy-only one.
 pub fn resolve_checkpoint(p: &Path) -> PathBuf {
     if !p.is_dir() {
         return p.to_path_buf();
     }
-    let full = checkpoint_path(p);
-    if full.exists() { full } else { policy_path(p) }
+    let (best, full) = (best_policy_path(p), checkpoint_path(p));
+    if best.exists() {
+        best
+    } else if full.exists() {
+        full
+    } else {
+        policy_path(p)
+    }
+}
+
+/// Writes the policy a finished run in `run_dir` ships (`policy.safetensors`): the one model
+/// selection chose when the run has one, else its last actor.
+pub fn ship_policy(run_dir: &Path) -> anyhow::Result<()> {
+    let best = best_policy_path(run_dir);
+    if best.exists() {
+        let bytes =
+            std::fs::read(&best).with_context(|| format!("cannot read {}", best.display()))?;
+        checkpoint::write_atomic(&policy_path(run_dir), &bytes)
+    } else {
+        write_policy(&checkpoint_path(run_dir), &policy_path(run_dir))
+    }
 }
 
 /// The update threads a run of `cfg` trains with: `threads`, or every core for 0.
@@ -181,13 +204,13 @@ fn prepare(cfg: &TrainConfig, resume: bool) -> anyhow::Result<(Option<(Tensors, 
 }
 
 /// Connects the run's lanes (`lanes`: their seeds and histories) to `envs` and writes the map
-/// the server describes (`map.json`, for the plots); returns the pool and its first
-/// observations.
+/// the server describes (`map.json`, for the plots); returns the pool, its first observations
+/// and the Describe reply.
 fn connect(
     envs: &Envs,
     cfg: &TrainConfig,
     lanes: Vec<LaneState>,
-) -> anyhow::Result<(EnvPool, Vec<f32>)> {
+) -> anyhow::Result<(EnvPool, Vec<f32>, pb::DescribeResponse)> {
     let dim = cfg.shape().obs_dim();
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
     let (pool, obs) = envs.rt.block_on(EnvPool::connect(
@@ -204,12 +227,13 @@ fn connect(
             pool.obs_dim()
         );
     }
-    let map = crate::plot::MapInfo::from_describe(&envs.rt.block_on(pool.describe())?);
+    let described = envs.rt.block_on(pool.describe())?;
+    let map = crate::plot::MapInfo::from_describe(&described);
     checkpoint::write_atomic(
         &cfg.run_dir.join("map.json"),
         serde_json::to_string(&map)?.as_bytes(),
     )?;
-    Ok((pool, obs))
+    Ok((pool, obs, described))
 }
 
 /// Trains per `cfg` (or continues the run in `cfg.run_dir` when `resume`).
@@ -220,8 +244,16 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let mut sinks = Sinks::open(&cfg, &run, &toml, progress)?;
     let envs = Envs::start(&cfg.envs)?;
     let stop = install_signal_flag(&envs.rt);
-    let (mut pool, mut obs) = connect(&envs, &cfg, run.take_lanes())?;
+    let (mut pool, mut obs, described) = connect(&envs, &cfg, run.take_lanes())?;
     run.start_clock();
+    if cfg.teacher.label {
+        run.teacher = Some(crate::teacher::Teacher::new(&cfg, &described)?);
+    }
+    if run.resumed {
+        select::resume(&cfg.run_dir, &run.selection)?;
+    } else if let Some(demos) = run.demos.as_mut() {
+        crate::teacher::fly_demos(&envs, &cfg, demos)?;
+    }
     let from_episode = run.episodes;
     // What the convergence rule sees: every episode so far (a resumed run reads its metrics).
     let mut history: Vec<crate::convergence::Episode> = if run.metrics_rows > 0 {
@@ -234,7 +266,8 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     };
     let mut converged = crate::convergence::converged(&cfg.convergence, &history);
     let mut interrupted = false;
-    while converged.is_none() && run.episodes < cfg.episodes {
+    let mut selected: Option<String> = None;
+    while converged.is_none() && selected.is_none() && run.episodes < cfg.episodes {
         if stop.load(Ordering::SeqCst) {
             interrupted = true;
             break;
@@ -253,10 +286,17 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         }
         for r in &records {
             sinks.episode(r)?;
+            if selected.is_none() {
+                selected = select::after_episode(&mut run, &envs, r.episode)?;
+                if let Some(why) = &selected {
+                    info!(episode = r.episode, "{why}");
+                }
+            }
             if cfg.checkpoint_every > 0
                 && r.episode % cfg.checkpoint_every == 0
                 && r.episode < cfg.episodes
                 && converged.is_none()
+                && selected.is_none()
             {
                 run.checkpoint(&pool.lanes, sinks.metrics_rows())?;
             }
@@ -274,6 +314,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
             threads,
             interrupted,
             converged,
+            selected,
         },
     )
 }

@@ -59,7 +59,20 @@ fn one_uav() -> usize {
 /// in `f32`, whatever precision the run trained in (the weights are `f32` either way; a bf16
 /// run acts with bf16 products, which round differently by up to about 1 %).
 pub fn write_policy(checkpoint: &Path, out: &Path) -> anyhow::Result<()> {
-    let (mut agent, cfg, episodes, updates) = read_actor(checkpoint)?;
+    let (agent, cfg, episodes, updates) = read_actor(checkpoint)?;
+    write_policy_of(&cfg, &agent.actor_named(), episodes, updates, out)
+}
+
+/// [`write_policy`] of the actor parameters `actor` of a run of `cfg` that had trained
+/// `episodes` episodes and `updates` critic updates.
+pub(super) fn write_policy_of(
+    cfg: &TrainConfig,
+    actor: &[Named],
+    episodes: u64,
+    updates: u64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let mut agent = acting_agent(cfg, actor)?;
     agent.set_precision(crate::config::Precision::F32);
     let mut t = Tensors::new();
     let actor = agent.actor_named();
@@ -142,7 +155,7 @@ fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64, u64)> {
 
 /// A fused agent of `cfg`'s networks that acts with the actor parameters `actor`; its critics
 /// are unused.
-fn acting_agent(cfg: &TrainConfig, actor: &[Named]) -> anyhow::Result<Agent> {
+pub(super) fn acting_agent(cfg: &TrainConfig, actor: &[Named]) -> anyhow::Result<Agent> {
     let mut agent = Agent::new(
         cfg.shape(),
         &cfg.td3,

@@ -58,6 +58,14 @@ pub(super) struct State {
     metrics_rows: u64,
     wall_s: f64,
     update_s: f64,
+    /// The demonstrations' buffer (`[teacher] demos`; 0 without).
+    #[serde(default)]
+    demos_len: usize,
+    #[serde(default)]
+    demos_pos: usize,
+    /// Model selection's state (`[selection]`).
+    #[serde(default)]
+    pub(super) selection: super::select::SelectionState,
 }
 
 /// The learner's part of a checkpoint: its tensors (everything but the replay's) and counters.
@@ -65,7 +73,7 @@ pub(super) fn learner_state(t: &Tensors, s: &State) -> uavdc_learner::backend::S
     uavdc_learner::backend::State {
         tensors: t
             .iter()
-            .filter(|(k, _)| !k.starts_with("replay."))
+            .filter(|(k, _)| !k.starts_with("replay.") && !k.starts_with("demos."))
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect(),
         updates: s.updates,
@@ -80,6 +88,12 @@ pub(super) struct Run {
     pub(super) cfg: TrainConfig,
     pub(super) agent: Learner,
     replay: Replay,
+    /// The teacher's demonstrations (`[teacher] demos`), flown before the first step.
+    pub(super) demos: Option<Replay>,
+    /// The teacher, labelling the states the learner visits (`[teacher] label`).
+    pub(super) teacher: Option<crate::teacher::Teacher>,
+    /// Model selection's state (`[selection]`).
+    pub(super) selection: super::select::SelectionState,
     /// The minibatch each update samples into (reused: no allocation per update).
     batch: Batch,
     explore: ChaCha8Rng,
@@ -138,12 +152,28 @@ impl Run {
             // libtorch's.)
             tch::set_num_threads(1);
         }
-        let replay = Replay::with_action_dim(cfg.td3.replay_capacity, dim, shape.action_dim());
+        let na = shape.action_dim();
+        // Behaviour cloning needs a teacher's action beside each transition.
+        let labels = cfg.td3.bc_weight > 0.0;
+        let with_labels = |r: Replay| if labels { r.with_labels() } else { r };
+        let replay = with_labels(Replay::with_action_dim(cfg.td3.replay_capacity, dim, na));
+        // Room for every step of every demonstration.
+        let demos = (cfg.teacher.demos > 0).then(|| {
+            with_labels(Replay::with_action_dim(
+                cfg.teacher.demos as usize * cfg.scenario.max_steps as usize,
+                dim,
+                na,
+            ))
+        });
+        let batch = Batch::zeros_for(cfg.td3.batch_size, dim, na);
         let mut run = Self {
             cfg: cfg.clone(),
             agent,
-            batch: Batch::zeros_for(cfg.td3.batch_size, dim, shape.action_dim()),
+            batch: if labels { batch.with_labels() } else { batch },
             replay,
+            demos,
+            teacher: None,
+            selection: Default::default(),
             explore: rng(cfg.seed, STREAM_EXPLORE),
             update: rng(cfg.seed, STREAM_UPDATE),
             episodes: 0,
@@ -178,6 +208,11 @@ impl Run {
         self.replay
             .load_tensors(t, s.replay_len, s.replay_pos)
             .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+        if let Some(d) = &mut self.demos {
+            d.load_tensors_as("demos", t, s.demos_len, s.demos_pos)
+                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+        }
+        self.selection = s.selection.clone();
         self.explore
             .set_word_pos(s.explore_pos.parse().context("explore_pos")?);
         self.update
@@ -215,6 +250,9 @@ impl Run {
         let learner = self.agent.state();
         let mut t = learner.tensors.clone();
         t.extend(self.replay.tensors());
+        if let Some(d) = &self.demos {
+            t.extend(d.tensors_as("demos"));
+        }
         (t, learner)
     }
 
@@ -242,6 +280,9 @@ impl Run {
             metrics_rows,
             wall_s: self.wall_s(),
             update_s: self.update_s(),
+            demos_len: self.demos.as_ref().map_or(0, |d| d.len),
+            demos_pos: self.demos.as_ref().map_or(0, |d| d.pos),
+            selection: self.selection.clone(),
         }
     }
 
@@ -292,6 +333,20 @@ impl Run {
             norm.push(a);
         }
         let env_actions: Vec<Vec<f32>> = norm.iter().map(|a| map.apply(a)).collect();
+        // The teacher's labels of the states acted from, while the cloning term has a weight.
+        let bc_weight = self
+            .cfg
+            .teacher
+            .bc_weight(self.cfg.td3.bc_weight, self.episodes);
+        let labels: Option<Vec<Vec<f32>>> = match &mut self.teacher {
+            Some(t) if self.cfg.teacher.label && bc_weight > 0.0 => Some(
+                obs.chunks_exact(dim)
+                    .take(lanes)
+                    .map(|o| t.label(o))
+                    .collect(),
+            ),
+            _ => None,
+        };
         let all: Vec<usize> = (0..lanes).collect();
         let out = envs.rt.block_on(pool.step(&all, &env_actions))?;
         for i in 0..lanes {
@@ -299,15 +354,26 @@ impl Run {
                 Some(f) => &f.final_obs[..],
                 None => &out.obs[i * dim..(i + 1) * dim],
             };
-            self.replay.push(
+            self.replay.push_labelled(
                 &obs[i * dim..(i + 1) * dim],
                 &norm[i],
                 out.rewards[i] as f32,
                 next,
                 out.terminated[i],
                 out.truncated[i],
+                labels.as_ref().map(|l| &l[i][..]),
             );
         }
+        if self.cfg.td3.bc_weight > 0.0 {
+            self.agent.set_bc_weight(bc_weight);
+        }
+        // The demonstrations' share of each minibatch's rows, once there are some.
+        let demo_rows = match &self.demos {
+            Some(d) if d.len > 0 => {
+                (self.cfg.teacher.demo_fraction * self.cfg.td3.batch_size as f64).round() as usize
+            }
+            _ => 0,
+        };
         self.env_steps += lanes as u64;
         let t = &self.cfg.td3;
         for _ in 0..lanes {
@@ -315,7 +381,15 @@ impl Run {
                 break;
             }
             let started = Instant::now();
-            self.replay.sample_into(&mut self.batch, &mut self.update);
+            match &self.demos {
+                Some(d) if demo_rows > 0 => self.replay.sample_mixed_into(
+                    d,
+                    self.cfg.td3.batch_size - demo_rows,
+                    &mut self.batch,
+                    &mut self.update,
+                ),
+                _ => self.replay.sample_into(&mut self.batch, &mut self.update),
+            }
             // The learner draws its target-policy noise from the same generator, after the
             // minibatch.
             let s = self.agent.update(&self.batch, &mut self.update);

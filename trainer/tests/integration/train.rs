@@ -295,6 +295,105 @@ fn layer_norm_in_the_critics_trains_on_the_reference_backend_resumes_exactly_and
     let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
 }
 
+/// A planner as teacher and model selection on the validation missions (beyond the paper):
+/// the Oracle's demonstrations fill a buffer of their own and half of each minibatch, its labels
+/// of the learner's states feed the behaviour-cloning term (reference backend), and every few
+/// episodes the policy flies the validation set, the best one kept and shipped. Such a run
+/// resumes bit for bit (the demonstrations, the labels and the selection's state with it), the
+/// demonstrations sit in the checkpoint, the shipped policy is the selected one, and with every
+/// switch off the config and the bits are the paper's. The fused backend refuses the cloning
+/// term, naming the field; the teacher's fields are checked.
+#[test]
+fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected_policy() {
+    use uavdc_trainer::config::BackendKind;
+    use uavdc_trainer::train::{best_policy_path, load_actor, resolve_checkpoint, ship_policy};
+    let taught = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.td3.backend = BackendKind::Reference;
+        c.td3.bc_weight = 1.0;
+        c.td3.bc_q_filter = true;
+        c.teacher.planner = "oracle".into();
+        c.teacher.demos = 3;
+        c.teacher.label = true;
+        c.teacher.bc_decay_episodes = 6;
+        c.selection.every = 2;
+        c
+    };
+    let (a, b) = (tmp("teacher-full"), tmp("teacher-split"));
+    train(taught(&a, 8), false, false).unwrap();
+    train(taught(&b, 3), false, false).unwrap();
+    assert!(train(taught(&b, 8), true, false).unwrap().updates > 0);
+    assert_resumed_exactly(&a, &b);
+    let t = tensors(&a);
+    let demos = t["demos.obs"].1[0];
+    // Three missions of at most 25 steps each, every step a labelled transition.
+    assert!((3..=75).contains(&demos), "{demos} demonstration steps");
+    assert!(t["demos.labelled"].0.iter().all(|&h| h == 1.0));
+    // The learner's own states have the teacher's labels while its weight lasts (episodes
+    // 0..6 of 8).
+    let own = &t["replay.labelled"].0;
+    assert!(own.iter().any(|&h| h == 1.0) && own.iter().any(|&h| h == 0.0));
+    // Four validation evaluations (episodes 2, 4, 6, 8), the same in both runs; the best one is
+    // what the run ships and evaluates.
+    let log = |d: &Path| std::fs::read_to_string(d.join("selection.jsonl")).unwrap();
+    assert_eq!(log(&a).lines().count(), 4, "{}", log(&a));
+    assert_eq!(log(&a), log(&b));
+    assert!(log(&a).contains("\"missions\":50"), "{}", log(&a));
+    assert_eq!(resolve_checkpoint(&a), best_policy_path(&a));
+    ship_policy(&a).unwrap();
+    assert_eq!(
+        std::fs::read(a.join("policy.safetensors")).unwrap(),
+        std::fs::read(best_policy_path(&a)).unwrap()
+    );
+    // The same policy was selected (its metadata names each run's folder).
+    assert_eq!(
+        checkpoint::read(&best_policy_path(&a)).unwrap().0,
+        checkpoint::read(&best_policy_path(&b)).unwrap().0
+    );
+    let (policy, _) = load_actor(&a.join("policy.safetensors")).unwrap();
+    assert_eq!(policy.layout().k, 4);
+    // The config records every switch; a config with them off reads as the paper's.
+    let recorded = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    for f in [
+        "[teacher]",
+        "planner = \"oracle\"",
+        "bc_weight = 1.0",
+        "[selection]",
+    ] {
+        assert!(recorded.contains(f), "{f}: {recorded}");
+    }
+    let plain = toml::to_string(&tiny(&a, 8)).unwrap();
+    for f in ["[teacher]", "[selection]", "bc_weight", "bc_q_filter"] {
+        assert!(!plain.contains(f), "{f}: {plain}");
+    }
+    // The fused backend has no cloning term; the teacher's fields are checked.
+    let mut fused = taught(&tmp("teacher-fused"), 2);
+    fused.td3.backend = BackendKind::Fused;
+    let e = train(fused, false, false).unwrap_err().to_string();
+    assert!(
+        e.contains("td3.bc_weight") && e.contains("reference"),
+        "{e}"
+    );
+    let mut bad = taught(&tmp("teacher-bad"), 2);
+    bad.teacher.planner = "sage".into();
+    bad.teacher.demo_seed = 2_000_010;
+    bad.teacher.demo_fraction = 1.0;
+    let e = bad.validate().unwrap_err();
+    for f in [
+        "teacher.planner",
+        "teacher.demo_seed",
+        "validation",
+        "teacher.demo_fraction",
+    ] {
+        assert!(e.contains(f), "{f}: {e}");
+    }
+    let mut no_teacher = tiny(&tmp("teacher-none"), 2);
+    no_teacher.teacher.demos = 5;
+    let e = no_teacher.validate().unwrap_err();
+    assert!(e.contains("teacher.planner"), "{e}");
+    let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
+}
+
 #[test]
 fn a_network_of_any_hidden_layers_trains_resumes_exactly_and_ships_its_policy() {
     use uavdc_trainer::config::Hidden;

@@ -1,0 +1,205 @@
+//! A planner as teacher (`[teacher]`, beyond the paper): its demonstrations and its labels of
+//! the states the learner visits, in the actor's action space.
+//!
+//! The teacher is one of the baselines (`uavdc-planners`), built in-process from the training
+//! group's Describe reply, so it plans on the map the server describes and reads each state
+//! from the observation, as it does when it is evaluated. It only trains: the policy never
+//! consults it when it acts.
+//!
+//! - [`fly_demos`]: the teacher flies whole missions over gRPC, from the episode seeds
+//!   `teacher.demo_seed ..`, as an evaluation flies them; every step becomes a transition of
+//!   the demonstrations' buffer, its action the teacher's mapped back into `[-1, 1]^A`
+//!   ([`normalize`]), labelled with itself when the buffer keeps labels.
+//! - [`Teacher::label`]: the teacher's action from one state, planned afresh from there (a
+//!   function of the observation alone, so a resumed run labels as the uninterrupted one).
+
+use anyhow::Context;
+use tracing::info;
+use uavdc_learner::replay::Replay;
+use uavdc_learner::td3::ActionMap;
+use uavdc_planners::{Planner, Scene};
+use uavdc_proto::v1 as pb;
+
+use crate::config::TrainConfig;
+use crate::envs::{EnvPool, Envs, LaneState, RetryPolicy};
+
+/// The actor's outputs in `[-1, 1]^A` whose environment action ([`ActionMap::apply`]) is `env`:
+/// per UAV, the heading θ (any angle, taken modulo 2π) as `θ/π − 1`, the speed as `2v/v_max − 1`
+/// and, with altitude control, the altitude as `2(h − h_min)/(h_max − h_min) − 1`, each clamped
+/// to `[-1, 1]`.
+pub fn normalize(map: &ActionMap, env: &[f32]) -> Vec<f32> {
+    let per = 2 + usize::from(map.altitude.is_some());
+    let mut out = Vec::with_capacity(env.len());
+    for u in env.chunks_exact(per) {
+        let theta = f64::from(u[0]).rem_euclid(std::f64::consts::TAU);
+        out.push((theta / std::f64::consts::PI - 1.0).clamp(-1.0, 1.0) as f32);
+        out.push((2.0 * u[1] / map.v_max - 1.0).clamp(-1.0, 1.0));
+        if let Some((lo, hi)) = map.altitude {
+            out.push((2.0 * (u[2] - lo) / (hi - lo) - 1.0).clamp(-1.0, 1.0));
+        }
+    }
+    out
+}
+
+/// The teacher of a run: its planner and how its actions map into the actor's space.
+pub struct Teacher {
+    planner: Box<dyn Planner>,
+    map: ActionMap,
+}
+
+impl std::fmt::Debug for Teacher {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Teacher").field("map", &self.map).finish()
+    }
+}
+
+impl Teacher {
+    /// `cfg`'s `teacher.planner` on the scenario a group's Describe reply describes.
+    pub fn new(cfg: &TrainConfig, described: &pb::DescribeResponse) -> anyhow::Result<Self> {
+        let scene = Scene::from_describe(described).context("teacher")?;
+        let planner = uavdc_planners::by_name(&cfg.teacher.planner, &scene, &cfg.baselines)
+            .context("teacher.planner")?;
+        Ok(Self {
+            planner,
+            map: cfg.action_map(),
+        })
+    }
+
+    /// The teacher's action from the state `obs` (one lane's observation), planned afresh from
+    /// it, in the actor's `[-1, 1]^A`.
+    pub fn label(&mut self, obs: &[f32]) -> Vec<f32> {
+        self.planner.start_episode(0, obs);
+        let a = self.planner.actions(&[0], obs);
+        normalize(&self.map, &a[0])
+    }
+}
+
+/// What the demonstrations were.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demos {
+    /// Missions flown.
+    pub missions: u32,
+    /// Missions in which every node was served.
+    pub completed: u32,
+    /// Mean completion time over the missions, s (a missed one at its step cap).
+    pub mean_time: f64,
+    /// Transitions stored.
+    pub transitions: usize,
+}
+
+/// The teacher of `cfg` flies `teacher.demos` missions from `teacher.demo_seed` on `envs`, as an
+/// evaluation flies them (the planner keeps its plan from step to step), and stores every step in
+/// `into`, with the teacher's own action as its label when the buffer keeps labels.
+pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::Result<Demos> {
+    let t = &cfg.teacher;
+    let n = t.demos as usize;
+    let lanes: Vec<LaneState> = (0..u64::from(t.demos))
+        .map(|i| LaneState {
+            seed: t.demo_seed + i,
+            history: Vec::new(),
+        })
+        .collect();
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let (mut pool, obs) = envs.rt.block_on(EnvPool::connect(
+        &envs.urls,
+        &crate::envs::connect_options(),
+        scenario,
+        lanes,
+        pb::AutoresetMode::AutoresetDisabled,
+        RetryPolicy::default(),
+    ))?;
+    let dim = pool.obs_dim();
+    let described = envs.rt.block_on(pool.describe())?;
+    let scene = Scene::from_describe(&described).context("teacher")?;
+    let mut planner =
+        uavdc_planners::by_name(&t.planner, &scene, &cfg.baselines).context("teacher.planner")?;
+    let map = cfg.action_map();
+    let labelled = into.labels.is_some();
+    let mut current = obs;
+    let mut active: Vec<usize> = (0..n).collect();
+    for (i, o) in current.chunks_exact(dim).enumerate() {
+        planner.start_episode(i, o);
+    }
+    let (mut completed, mut time_sum, mut transitions) = (0u32, 0.0, 0usize);
+    while !active.is_empty() {
+        let acts = planner.actions(&active, &current);
+        let out = envs.rt.block_on(pool.step(&active, &acts))?;
+        let mut ended = vec![false; active.len()];
+        for (j, &lane) in active.iter().enumerate() {
+            let finished = out.finished.iter().find(|f| f.lane == lane);
+            let next = match finished {
+                Some(f) => &f.final_obs[..],
+                None => &out.obs[j * dim..(j + 1) * dim],
+            };
+            let a = normalize(&map, &acts[j]);
+            into.push_labelled(
+                &current[j * dim..(j + 1) * dim],
+                &a,
+                out.rewards[j] as f32,
+                next,
+                out.terminated[j],
+                out.truncated[j],
+                labelled.then_some(&a[..]),
+            );
+            transitions += 1;
+            if let Some(f) = finished {
+                ended[j] = true;
+                completed += u32::from(f.metrics.completed);
+                time_sum += f.metrics.completion_time;
+            }
+        }
+        let keep: Vec<usize> = (0..active.len()).filter(|&j| !ended[j]).collect();
+        current = keep
+            .iter()
+            .flat_map(|&j| out.obs[j * dim..(j + 1) * dim].to_vec())
+            .collect();
+        active = keep.iter().map(|&j| active[j]).collect();
+    }
+    envs.rt.block_on(pool.close());
+    let d = Demos {
+        missions: t.demos,
+        completed,
+        mean_time: time_sum / f64::from(t.demos.max(1)),
+        transitions,
+    };
+    info!(
+        planner = %t.planner,
+        missions = d.missions,
+        completed = d.completed,
+        mean_time = d.mean_time,
+        transitions = d.transitions,
+        "teacher: demonstrations flown"
+    );
+    Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Mapping a planner's action into the actor's space and back gives the action again (the
+    /// heading modulo 2π), with altitude control too.
+    #[test]
+    fn normalize_inverts_the_action_map() {
+        let map = ActionMap {
+            v_max: 20.0,
+            uavs: 2,
+            altitude: Some((60.0, 140.0)),
+        };
+        let env = [
+            -0.5_f32, 12.0, 100.0, // a heading below 0
+            3.0, 0.0, 140.0,
+        ];
+        let a = normalize(&map, &env);
+        assert!(a.iter().all(|v| (-1.0..=1.0).contains(v)), "{a:?}");
+        let back = map.apply(&a);
+        let tau = std::f32::consts::TAU;
+        assert!(((back[0] - (env[0] + tau)).abs()) < 1e-4, "{back:?}");
+        for i in [1, 2, 3, 4, 5] {
+            assert!((back[i] - env[i]).abs() < 1e-3, "{i}: {back:?}");
+        }
+        // Out of range: clamped.
+        let a = normalize(&ActionMap::paper(20.0), &[1.0, 50.0]);
+        assert_eq!(a[1], 1.0);
+    }
+}

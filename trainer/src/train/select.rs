@@ -1,0 +1,146 @@
+//! Model selection on the validation missions (`[selection]`, beyond the paper): every `every`
+//! episodes the run's deterministic policy flies the validation set, the best so far is kept as
+//! `best-policy.safetensors` (the policy the run ships), each evaluation is a line of
+//! `selection.jsonl`, and with `patience` the run stops once that many evaluations in a row
+//! found nothing better.
+//!
+//! Better means fewer missed missions, then a lower mean completion time (a missed mission at
+//! its step cap). Evaluating draws nothing from the training generators: a run with selection
+//! trains the same bits as one without, up to where its rule stops it.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tracing::info;
+
+use super::policy::write_policy_of;
+use super::state::Run;
+use crate::envs::Envs;
+use crate::eval::{Td3Policy, evaluate};
+use crate::missions::VALIDATION;
+use uavdc_learner::Backend;
+
+/// The selected policy of a run directory (with `[selection]`).
+pub fn best_policy_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("best-policy.safetensors")
+}
+
+/// Where selection stands, as a checkpoint saves it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub(super) struct SelectionState {
+    /// The best evaluation so far: missed missions, mean completion time, its episode.
+    best: Option<(u32, f64, u64)>,
+    /// Evaluations since the best.
+    since_best: u32,
+    /// Evaluations so far (the lines of `selection.jsonl`).
+    evaluations: u64,
+}
+
+impl SelectionState {
+    /// Whether (missed, mean time) beats the best so far.
+    fn improves(&self, missed: u32, time: f64) -> bool {
+        self.best
+            .is_none_or(|(m, t, _)| missed < m || (missed == m && time < t))
+    }
+}
+
+/// Evaluates `run`'s policy on the validation missions after episode `episode` (when it is one
+/// of `[selection] every`'s), keeps it if it is the best so far, and returns the stopping
+/// rule's verdict when it holds.
+pub(super) fn after_episode(
+    run: &mut Run,
+    envs: &Envs,
+    episode: u64,
+) -> anyhow::Result<Option<String>> {
+    let sel = run.cfg.selection;
+    if !sel.is_on() || !episode.is_multiple_of(sel.every) {
+        return Ok(None);
+    }
+    let cfg = &run.cfg;
+    let actor = run.agent.networks().actor;
+    let mut policy = Td3Policy {
+        agent: super::policy::acting_agent(cfg, &actor)?,
+        map: cfg.action_map(),
+    };
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let r = evaluate(
+        envs,
+        scenario,
+        &mut policy,
+        VALIDATION.count,
+        VALIDATION.first_seed,
+        false,
+    )?;
+    let done = r.per_episode.iter().filter(|e| e.completed).count() as u32;
+    let missed = VALIDATION.count - done;
+    let time = r.completion_time.mean;
+    let better = run.selection.improves(missed, time);
+    if better {
+        write_policy_of(
+            cfg,
+            &actor,
+            run.episodes,
+            run.agent.updates(),
+            &best_policy_path(&cfg.run_dir),
+        )?;
+        run.selection.best = Some((missed, time, episode));
+        run.selection.since_best = 0;
+    } else {
+        run.selection.since_best += 1;
+    }
+    run.selection.evaluations += 1;
+    let line = serde_json::json!({
+        "episode": episode,
+        "completed": done,
+        "missions": VALIDATION.count,
+        "mean_completion_time": time,
+        "best": better,
+        "since_best": run.selection.since_best,
+    });
+    log_line(&cfg.run_dir, &line)?;
+    info!(
+        episode,
+        completed = done,
+        mean_completion_time = time,
+        best = better,
+        "validation"
+    );
+    if sel.patience > 0 && run.selection.since_best >= sel.patience {
+        let (m, t, e) = run.selection.best.unwrap_or((missed, time, episode));
+        return Ok(Some(format!(
+            "validation: {} evaluations in a row found no better policy than episode {e}'s ({}/{} validation missions completed, mean completion time {t:.2} s)",
+            run.selection.since_best,
+            VALIDATION.count - m,
+            VALIDATION.count
+        )));
+    }
+    Ok(None)
+}
+
+/// A resumed run's `selection.jsonl` cut to the evaluations its checkpoint counted (one made
+/// after the checkpoint is made again).
+pub(super) fn resume(run_dir: &Path, s: &SelectionState) -> anyhow::Result<()> {
+    let p = run_dir.join("selection.jsonl");
+    let Ok(text) = std::fs::read_to_string(&p) else {
+        return Ok(());
+    };
+    let kept: String = text
+        .lines()
+        .take(s.evaluations as usize)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    crate::checkpoint::write_atomic(&p, kept.as_bytes())
+}
+
+/// Appends `line` to the run's `selection.jsonl`.
+fn log_line(run_dir: &Path, line: &serde_json::Value) -> anyhow::Result<()> {
+    use std::io::Write;
+    let p = run_dir.join("selection.jsonl");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&p)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?;
+    writeln!(f, "{line}")?;
+    Ok(())
+}

@@ -379,11 +379,25 @@ impl Reference {
         } else {
             labelled.shallow_clone()
         };
-        let sq = (&pi - teacher)
+        let sq = self
+            .action_gap(&pi, teacher)
             .square()
             .sum_dim_intlist(1, true, Kind::Float);
         let bc = (sq * &mask).sum(Kind::Float) / mask.sum(Kind::Float).clamp_min(1.0);
         rl + self.bc_weight * bc
+    }
+
+    /// `a − b` for actions in the actor's space, each UAV's heading component taken the short
+    /// way round: `a₀ = −1` and `a₀ = 1` are the same heading (θ = 0 and 2π, §5's map), so its
+    /// difference is brought into `[−1, 1]` (period 2).
+    fn action_gap(&self, a: &Tensor, b: &Tensor) -> Tensor {
+        let shape = self.layout.shape();
+        let (na, per) = (shape.action_dim(), shape.per_uav());
+        let heading: Vec<f32> = (0..na).map(|j| f32::from(u8::from(j % per == 0))).collect();
+        let heading = Tensor::from_slice(&heading).view([1, na as i64]);
+        let d = a - b;
+        let wrap = (&d / 2.0).round() * 2.0 * heading;
+        d - wrap
     }
 
     fn critic_parameters(&self) -> Vec<&Tensor> {
@@ -1079,6 +1093,26 @@ mod tests {
         assert_eq!(r.state(), before);
     }
 
+    /// The gap to a teacher's action takes each heading the short way round (−1 and 1 are
+    /// one heading), and nothing else.
+    #[test]
+    fn the_heading_gap_wraps_and_the_speed_gap_does_not() {
+        let r = Reference::new(
+            Shape::from(3),
+            &[8],
+            &cfg(),
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(1),
+        );
+        let a = Tensor::from_slice(&[0.95_f32, 0.95, -0.2, -0.9]).view([2, 2]);
+        let b = Tensor::from_slice(&[-0.95_f32, -0.95, 0.3, 0.9]).view([2, 2]);
+        let gap = crate::nets::to_vec(&r.action_gap(&a, &b));
+        let want = [-0.1_f32, 1.9, -0.5, -1.8];
+        for (g, w) in gap.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "{gap:?}");
+        }
+    }
+
     /// Behaviour cloning pulls the actor to the teacher's actions on the labelled rows, and
     /// only there; the Q-filter drops the rows where the critic rates the teacher's action
     /// lower; with the weight set to 0 the loss is TD3+BC's normalised Q term alone.
@@ -1145,7 +1179,10 @@ mod tests {
         let rl = -q.mean(Kind::Float) / q.abs().mean(Kind::Float);
         let t = b.teacher.as_ref().unwrap();
         let m = b.labelled.as_ref().unwrap();
-        let sq = (&pi - t).square().sum_dim_intlist(1, true, Kind::Float);
+        let sq = r
+            .action_gap(&pi, t)
+            .square()
+            .sum_dim_intlist(1, true, Kind::Float);
         let bc = (&sq * m).sum(Kind::Float) / m.sum(Kind::Float);
         let want = (&rl + &bc * 50.0).double_value(&[]);
         assert!(

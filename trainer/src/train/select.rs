@@ -16,7 +16,7 @@ use tracing::info;
 use super::policy::write_policy_of;
 use super::state::Run;
 use crate::envs::Envs;
-use crate::eval::{Td3Policy, evaluate};
+use crate::eval::{EvalReport, Paired, Td3Policy, evaluate};
 use crate::missions::VALIDATION;
 use uavdc_learner::Backend;
 
@@ -71,6 +71,10 @@ pub(super) fn after_episode(
         VALIDATION.first_seed,
         false,
     )?;
+    // The Oracle on the same missions, flown once per run (beside it, `validation-oracle.json`):
+    // each evaluation's line carries its paired ratio to it.
+    let oracle = validation_oracle(envs, cfg)?;
+    let paired = Paired::of(&r, &oracle)?;
     let done = r.per_episode.iter().filter(|e| e.completed).count() as u32;
     let missed = VALIDATION.count - done;
     let time = r.completion_time.mean;
@@ -94,6 +98,9 @@ pub(super) fn after_episode(
         "completed": done,
         "missions": VALIDATION.count,
         "mean_completion_time": time,
+        "ratio_iqm": paired.ratio_iqm.point,
+        "ratio_median": paired.ratio_median,
+        "wall_s": run.wall_s(),
         "best": better,
         "since_best": run.selection.since_best,
     });
@@ -102,6 +109,7 @@ pub(super) fn after_episode(
         episode,
         completed = done,
         mean_completion_time = time,
+        ratio_iqm = paired.ratio_iqm.point,
         best = better,
         "validation"
     );
@@ -115,6 +123,30 @@ pub(super) fn after_episode(
         )));
     }
     Ok(None)
+}
+
+/// The Oracle's report on the validation missions of `cfg`'s scenario: the run's
+/// `validation-oracle.json`, flown and written when it has none.
+fn validation_oracle(envs: &Envs, cfg: &crate::config::TrainConfig) -> anyhow::Result<EvalReport> {
+    let p = cfg.run_dir.join("validation-oracle.json");
+    if let Some(r) = std::fs::read_to_string(&p)
+        .ok()
+        .and_then(|t| serde_json::from_str::<EvalReport>(&t).ok())
+    {
+        return Ok(r);
+    }
+    let mut oracle = crate::baselines::by_name("oracle", &cfg.baselines)?;
+    let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
+    let r = evaluate(
+        envs,
+        scenario,
+        oracle.as_mut(),
+        VALIDATION.count,
+        VALIDATION.first_seed,
+        false,
+    )?;
+    crate::checkpoint::write_atomic(&p, serde_json::to_string(&r)?.as_bytes())?;
+    Ok(r)
 }
 
 /// A resumed run's `selection.jsonl` cut to the evaluations its checkpoint counted (one made

@@ -335,10 +335,30 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     assert!(own.iter().any(|&h| h == 1.0) && own.iter().any(|&h| h == 0.0));
     // Four validation evaluations (episodes 2, 4, 6, 8), the same in both runs; the best one is
     // what the run ships and evaluates.
-    let log = |d: &Path| std::fs::read_to_string(d.join("selection.jsonl")).unwrap();
-    assert_eq!(log(&a).lines().count(), 4, "{}", log(&a));
-    assert_eq!(log(&a), log(&b));
-    assert!(log(&a).contains("\"missions\":50"), "{}", log(&a));
+    let log = |d: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(d.join("selection.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                v.as_object_mut().unwrap().remove("wall_s").unwrap();
+                v
+            })
+            .collect()
+    };
+    let evals = log(&a);
+    assert_eq!(evals.len(), 4, "{evals:?}");
+    assert_eq!(evals, log(&b));
+    assert_eq!(evals[0]["missions"], 50);
+    assert_eq!(
+        evals
+            .iter()
+            .map(|e| e["episode"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        [2, 4, 6, 8]
+    );
+    assert!(evals.iter().all(|e| e["ratio_iqm"].as_f64().unwrap() > 0.5));
+    assert!(a.join("validation-oracle.json").exists());
     assert_eq!(resolve_checkpoint(&a), best_policy_path(&a));
     ship_policy(&a).unwrap();
     assert_eq!(

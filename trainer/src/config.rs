@@ -69,7 +69,7 @@ impl Default for ConvergenceConfig {
 ///   from them and the rest from the learner's own transitions (RLPD's symmetric sampling: Ball et
 ///   al., ICML 2023).
 /// - `label`: the teacher labels every state the learner visits with its own action from there
-///   (DAgger: Ross et al., AISTATS 2011), planning afresh from that state; with
+///   (DAgger: Ross et al., AISTATS 2011), flying along each of the learner's episodes; with
 ///   `td3.bc_weight` > 0 the actor is pulled towards the labels (and towards the demonstrations'
 ///   actions) by a behaviour-cloning term (reference backend), whose weight falls linearly to 0
 ///   over `bc_decay_episodes` episodes (0: it stays).

@@ -10,8 +10,10 @@
 //!   `teacher.demo_seed ..`, as an evaluation flies them; every step becomes a transition of
 //!   the demonstrations' buffer, its action the teacher's mapped back into `[-1, 1]^A`
 //!   ([`normalize`]), labelled with itself when the buffer keeps labels.
-//! - [`Teacher::label`]: the teacher's action from one state, planned afresh from there (a
-//!   function of the observation alone, so a resumed run labels as the uninterrupted one).
+//! - [`Teacher::labels`]: the teacher's action from each lane's state as the learner flies it,
+//!   the teacher planning along each episode as it does when it flies (it keeps its plan while
+//!   the plan still holds); a resumed run rebuilds that state by replaying each lane's episode
+//!   so far in-process ([`Teacher::replay`]), so it labels as the uninterrupted run.
 
 use anyhow::Context;
 use tracing::info;
@@ -65,12 +67,41 @@ impl Teacher {
         })
     }
 
-    /// The teacher's action from the state `obs` (one lane's observation), planned afresh from
-    /// it, in the actor's `[-1, 1]^A`.
-    pub fn label(&mut self, obs: &[f32]) -> Vec<f32> {
-        self.planner.start_episode(0, obs);
-        let a = self.planner.actions(&[0], obs);
-        normalize(&self.map, &a[0])
+    /// Lane `lane` starts an episode at `obs`: the teacher plans it from there.
+    pub fn start(&mut self, lane: usize, obs: &[f32]) {
+        self.planner.start_episode(lane, obs);
+    }
+
+    /// The teacher's actions from the current observations `obs` of lanes `0..lanes`
+    /// (row-major), in the actor's `[-1, 1]^A`: what it would do there, as it flies, keeping its
+    /// plan from step to step where the plan still holds (as in an evaluation).
+    pub fn labels(&mut self, obs: &[f32], lanes: usize) -> Vec<Vec<f32>> {
+        let all: Vec<usize> = (0..lanes).collect();
+        self.planner
+            .actions(&all, obs)
+            .iter()
+            .map(|a| normalize(&self.map, a))
+            .collect()
+    }
+
+    /// Rebuilds the teacher's state for lanes resumed in mid-episode: each lane's episode so far
+    /// (its seed and actions, as the checkpoint holds them) is replayed in an in-process
+    /// simulator of `cfg`'s scenario, the teacher planning along at every step as it did, so a
+    /// resumed run labels as the uninterrupted one.
+    pub fn replay(&mut self, cfg: &TrainConfig, lanes: &[LaneState]) -> anyhow::Result<()> {
+        let mut env = uavdc_sim::Env::new(cfg.env_scenario())
+            .map_err(|e| anyhow::anyhow!("teacher: the scenario: {e}"))?;
+        for (lane, state) in lanes.iter().enumerate() {
+            let mut obs = env.reset(state.seed);
+            self.start(lane, &obs);
+            for a in &state.history {
+                self.planner.actions(&[lane], &obs);
+                env.step(a)
+                    .map_err(|e| anyhow::anyhow!("teacher: replaying lane {lane}: {e}"))?;
+                obs = env.obs();
+            }
+        }
+        Ok(())
     }
 }
 

@@ -244,10 +244,19 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let mut sinks = Sinks::open(&cfg, &run, &toml, progress)?;
     let envs = Envs::start(&cfg.envs)?;
     let stop = install_signal_flag(&envs.rt);
-    let (mut pool, mut obs, described) = connect(&envs, &cfg, run.take_lanes())?;
+    let lanes = run.take_lanes();
+    let (mut pool, mut obs, described) = connect(&envs, &cfg, lanes.clone())?;
     run.start_clock();
     if cfg.teacher.label {
-        run.teacher = Some(crate::teacher::Teacher::new(&cfg, &described)?);
+        let mut t = crate::teacher::Teacher::new(&cfg, &described)?;
+        if run.resumed {
+            t.replay(&cfg, &lanes)?;
+        } else {
+            for (lane, o) in obs.chunks_exact(pool.obs_dim()).enumerate() {
+                t.start(lane, o);
+            }
+        }
+        run.teacher = Some(t);
     }
     if run.resumed {
         select::resume(&cfg.run_dir, &run.selection)?;

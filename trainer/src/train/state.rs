@@ -338,13 +338,9 @@ impl Run {
             .cfg
             .teacher
             .bc_weight(self.cfg.td3.bc_weight, self.episodes);
+        let labelling = self.cfg.teacher.label && bc_weight > 0.0;
         let labels: Option<Vec<Vec<f32>>> = match &mut self.teacher {
-            Some(t) if self.cfg.teacher.label && bc_weight > 0.0 => Some(
-                obs.chunks_exact(dim)
-                    .take(lanes)
-                    .map(|o| t.label(o))
-                    .collect(),
-            ),
+            Some(t) if labelling => Some(t.labels(obs, lanes)),
             _ => None,
         };
         let all: Vec<usize> = (0..lanes).collect();
@@ -408,6 +404,12 @@ impl Run {
             }
         }
         *obs = out.obs;
+        // A lane whose episode ended starts its next one in the same step: the teacher plans it.
+        if let Some(t) = self.teacher.as_mut().filter(|_| labelling) {
+            for f in &out.finished {
+                t.start(f.lane, &obs[f.lane * dim..(f.lane + 1) * dim]);
+            }
+        }
         let mut records = Vec::new();
         for f in out.finished {
             self.episodes += 1;

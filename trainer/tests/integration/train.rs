@@ -332,7 +332,7 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     // The learner's own states have the teacher's labels while its weight lasts (episodes
     // 0..6 of 8).
     let own = &t["replay.labelled"].0;
-    assert!(own.iter().any(|&h| h == 1.0) && own.iter().any(|&h| h == 0.0));
+    assert!(own.contains(&1.0) && own.contains(&0.0));
     // Four validation evaluations (episodes 2, 4, 6, 8), the same in both runs; the best one is
     // what the run ships and evaluates.
     let log = |d: &Path| -> Vec<serde_json::Value> {
@@ -386,6 +386,22 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     for f in ["[teacher]", "[selection]", "bc_weight", "bc_q_filter"] {
         assert!(!plain.contains(f), "{f}: {plain}");
     }
+    // Demonstrations alone need nothing of the learner: the fused backend trains with them and
+    // resumes exactly too.
+    let demos_only = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.teacher.planner = "greedy".into();
+        c.teacher.demos = 2;
+        c.teacher.demo_fraction = 0.25;
+        c
+    };
+    let (c, d) = (tmp("demos-full"), tmp("demos-split"));
+    train(demos_only(&c, 6), false, false).unwrap();
+    train(demos_only(&d, 2), false, false).unwrap();
+    train(demos_only(&d, 6), true, false).unwrap();
+    assert_resumed_exactly(&c, &d);
+    assert!(!tensors(&c).contains_key("demos.labelled"));
+    let _ = (std::fs::remove_dir_all(c), std::fs::remove_dir_all(d));
     // The fused backend has no cloning term; the teacher's fields are checked.
     let mut fused = taught(&tmp("teacher-fused"), 2);
     fused.td3.backend = BackendKind::Fused;

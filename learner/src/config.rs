@@ -65,6 +65,16 @@ pub struct Td3Config {
     /// actor's, Q1(s, a_teacher) > Q1(s, π(s)) (the Q-filter of Nair et al., ICRA 2018).
     #[serde(skip_serializing_if = "is_false")]
     pub bc_q_filter: bool,
+    /// n of n-step returns: the TD target of a transition sums the next n rewards, discounted,
+    /// and bootstraps from the state n steps on with γⁿ (fewer where the episode ends first:
+    /// γᵏ for the k steps there were). 1 is §5's one-step target. Beyond the paper; reference
+    /// backend only. Left out of a written config while 1.
+    #[serde(skip_serializing_if = "is_one")]
+    pub n_step: u32,
+}
+
+fn is_one(n: &u32) -> bool {
+    *n == 1
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -207,6 +217,7 @@ impl Default for Td3Config {
             critic_layer_norm: false,
             bc_weight: 0.0,
             bc_q_filter: false,
+            n_step: 1,
         }
     }
 }

@@ -601,7 +601,11 @@ impl Backend for Reference {
             } else {
                 (&b.terminated + &b.truncated).clamp_max(1.0)
             };
-            &b.rew + (1.0 - done) * self.cfg.gamma * q
+            match (&b.discount, self.cfg.n_step) {
+                // n-step returns: each row's own γᵏ.
+                (Some(g), n) if n > 1 => &b.rew + (1.0 - done) * g * q,
+                _ => &b.rew + (1.0 - done) * self.cfg.gamma * q,
+            }
         })
     }
 
@@ -1211,5 +1215,51 @@ mod tests {
             (got - want).abs() < 1e-4 * want.abs().max(1.0),
             "{got} {want}"
         );
+    }
+
+    /// With n-step returns each row bootstraps with its own discount (γᵏ, from the batch), and
+    /// terminated rows not at all; with n = 1 the target is §5's, γ for every row.
+    #[test]
+    fn n_step_targets_bootstrap_with_each_rows_discount() {
+        let shape = Shape::from(3);
+        let (dim, na) = (shape.obs_dim(), shape.action_dim());
+        let mut data = Replay::with_action_dim(8, dim, na).with_discounts();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        for i in 0..8_u8 {
+            let o: Vec<f32> = (0..dim).map(|_| rng.random::<f32>()).collect();
+            let g = [0.99_f32, 0.9801, 0.970299][usize::from(i % 3)];
+            data.push_discounted(&o, [0.1, -0.2], 1.0, &o, i == 5, false, None, Some(g));
+        }
+        let new = |n_step| {
+            Reference::new(
+                shape,
+                &[8],
+                &Td3Config { n_step, ..cfg() },
+                Tricks::default(),
+                &mut ChaCha8Rng::seed_from_u64(3),
+            )
+        };
+        let (one, three) = (new(1), new(3));
+        let b = data.sample(16, &mut rng);
+        let noise = Tensor::zeros([16, na as i64], (Kind::Float, tch::Device::Cpu));
+        let (y1, y3) = (
+            crate::nets::to_vec(&one.target(&b, &noise)),
+            crate::nets::to_vec(&three.target(&b, &noise)),
+        );
+        let (g, term) = (
+            crate::nets::to_vec(b.discount.as_ref().unwrap()),
+            crate::nets::to_vec(&b.terminated),
+        );
+        assert!(term.contains(&1.0) && term.contains(&0.0), "{term:?}");
+        for r in 0..16 {
+            // Both learners have the same weights: the same Q'(s', a'), recovered from y1.
+            let q = (y1[r] - 1.0) / 0.99;
+            let want = if term[r] == 1.0 { 1.0 } else { 1.0 + g[r] * q };
+            assert!(
+                (y3[r] - want).abs() < 1e-4,
+                "row {r}: {} against {want}",
+                y3[r]
+            );
+        }
     }
 }

@@ -28,6 +28,9 @@ pub struct Batch {
     pub(crate) teacher: Option<Tensor>,
     /// 1 where the row has a teacher's action, `[B, 1]`, beside `teacher`.
     pub(crate) labelled: Option<Tensor>,
+    /// The discount of each row's bootstrap, `[B, 1]`, in a batch made
+    /// [`Batch::with_discounts`] (n-step returns).
+    pub(crate) discount: Option<Tensor>,
 }
 
 /// A teacher's action per transition, for a buffer made [`Replay::with_labels`].
@@ -66,6 +69,9 @@ pub struct Replay {
     pub truncated: Vec<f32>,
     /// The teacher's actions, when the buffer keeps them (behaviour cloning).
     pub labels: Option<Labels>,
+    /// `[capacity]`: each transition's bootstrap discount (γᵏ of an n-step return), when the
+    /// buffer keeps them.
+    pub discount: Option<Vec<f32>>,
 }
 
 impl Replay {
@@ -89,7 +95,15 @@ impl Replay {
             terminated: vec![0.0; capacity],
             truncated: vec![0.0; capacity],
             labels: None,
+            discount: None,
         }
+    }
+
+    /// The same buffer keeping each transition's bootstrap discount
+    /// ([`Replay::push_discounted`]), which minibatches made [`Batch::with_discounts`] carry.
+    pub fn with_discounts(mut self) -> Self {
+        self.discount = Some(vec![0.0; self.capacity]);
+        self
     }
 
     /// The same buffer keeping a teacher's action beside each transition
@@ -128,7 +142,30 @@ impl Replay {
         truncated: bool,
         label: Option<&[f32]>,
     ) {
+        self.push_discounted(obs, act, rew, next_obs, terminated, truncated, label, None);
+    }
+
+    /// [`Replay::push_labelled`] with the transition's bootstrap discount (an n-step return's
+    /// γᵏ; `None`: 0 in a buffer that keeps discounts). Panics when given a discount and the
+    /// buffer keeps none.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_discounted(
+        &mut self,
+        obs: &[f32],
+        act: impl AsRef<[f32]>,
+        rew: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+        label: Option<&[f32]>,
+        discount: Option<f32>,
+    ) {
         let (i, d, a) = (self.pos, self.dim, self.act_dim);
+        match (&mut self.discount, discount) {
+            (Some(v), g) => v[i] = g.unwrap_or(0.0),
+            (None, Some(_)) => panic!("a discount for a buffer that keeps none"),
+            (None, None) => {}
+        }
         match (&mut self.labels, label) {
             (Some(l), Some(t)) => {
                 l.act[i * a..(i + 1) * a].copy_from_slice(t);
@@ -185,6 +222,9 @@ impl Replay {
             f.push(("teacher", &l.act, na));
             f.push(("labelled", &l.has, 1));
         }
+        if let Some(g) = &self.discount {
+            f.push(("discount", g, 1));
+        }
         f
     }
 
@@ -202,6 +242,9 @@ impl Replay {
         if let Some(l) = &mut self.labels {
             f.push(("teacher", &mut l.act, na));
             f.push(("labelled", &mut l.has, 1));
+        }
+        if let Some(g) = &mut self.discount {
+            f.push(("discount", g, 1));
         }
         f
     }
@@ -269,6 +312,9 @@ impl Replay {
         if self.labels.is_some() {
             b = b.with_labels();
         }
+        if self.discount.is_some() {
+            b = b.with_discounts();
+        }
         self.sample_into(&mut b, rng);
         b
     }
@@ -321,9 +367,14 @@ impl Replay {
             fields.push(t);
             fields.push(l);
         }
+        let discounted = b.discount.is_some();
+        if let Some(g) = &b.discount {
+            fields.push(g);
+        }
         // SAFETY: the batch's fields are written under a unique borrow of the batch, and nothing else holds them.
         unsafe {
             kernels::with_memory(&[], &fields, |_, mut w| {
+                let mut disc = discounted.then(|| w.pop().expect("the discount field"));
                 let labels = if w.len() == 8 {
                     let l = w.split_off(6);
                     Some(l)
@@ -345,6 +396,9 @@ impl Replay {
                     rew[r] = self.rew[i];
                     term[r] = self.terminated[i];
                     trunc[r] = self.truncated[i];
+                    if let Some(g) = disc.as_mut() {
+                        g[r] = self.discount.as_ref().map_or(0.0, |v| v[i]);
+                    }
                     if let Some((t, h)) = labels.as_mut() {
                         match &self.labels {
                             Some(l) => {
@@ -381,7 +435,15 @@ impl Batch {
             truncated: z(1),
             teacher: None,
             labelled: None,
+            discount: None,
         }
+    }
+
+    /// The same batch with room for each row's bootstrap discount (n-step returns).
+    pub fn with_discounts(mut self) -> Self {
+        let n = self.rows() as i64;
+        self.discount = Some(Tensor::zeros([n, 1], (Kind::Float, Device::Cpu)));
+        self
     }
 
     /// The same batch with room for a teacher's action per row (behaviour cloning).

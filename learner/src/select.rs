@@ -39,6 +39,12 @@ impl Learner {
                 cfg.bc_weight
             ));
         }
+        if !(1..=1000).contains(&cfg.n_step) {
+            return Err(format!(
+                "td3.n_step: must be in 1..=1000, not {}",
+                cfg.n_step
+            ));
+        }
         if cfg.bc_q_filter && cfg.bc_weight == 0.0 {
             return Err("td3.bc_q_filter: filters the behaviour-cloning term, which is off (td3.bc_weight = 0)".into());
         }
@@ -47,6 +53,12 @@ impl Learner {
                 if cfg.critic_layer_norm {
                     return Err(
                         "td3.critic_layer_norm: only the reference backend has LayerNorm in the critics (set backend = \"reference\")"
+                            .into(),
+                    );
+                }
+                if cfg.n_step != 1 {
+                    return Err(
+                        "td3.n_step: only the reference backend has n-step returns (set backend = \"reference\")"
                             .into(),
                     );
                 }

@@ -424,6 +424,16 @@ impl TrainConfig {
             "filters the behaviour-cloning term, which is off (td3.bc_weight = 0)",
         );
         need(
+            (1..=1000).contains(&t.n_step),
+            "td3.n_step",
+            "must be in 1..=1000",
+        );
+        need(
+            t.n_step == 1 || t.backend == BackendKind::Reference,
+            "td3.n_step",
+            "only the reference backend (td3.backend = \"reference\") has n-step returns",
+        );
+        need(
             t.bc_weight == 0.0 || t.backend == BackendKind::Reference,
             "td3.bc_weight",
             "only the reference backend (td3.backend = \"reference\") has the behaviour-cloning term",

@@ -20,6 +20,7 @@
 //! - [`baselines`]: Scan, ACO, RRT, Greedy flight and the planner as policies.
 //! - [`baseline_cache`]: their evaluations, cached by scenario, missions and revisions.
 //! - [`experiments`]: the paper's experiments E1–E8 as resumable job lists.
+//! - [`nstep`]: n-step returns' per-lane windows (`[td3] n_step`, beyond the paper).
 //! - [`teacher`]: a planner as teacher (`[teacher]`, beyond the paper): demonstrations and
 //!   labels of the learner's states.
 //! - [`plot`]: learning curves and trajectories as PNG.
@@ -35,6 +36,7 @@ pub mod eval;
 pub mod experiments;
 pub mod metrics;
 pub mod missions;
+pub mod nstep;
 pub mod plot;
 pub mod stats;
 pub mod teacher;

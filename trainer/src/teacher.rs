@@ -146,6 +146,9 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
         uavdc_planners::by_name(&t.planner, &scene, &cfg.baselines).context("teacher.planner")?;
     let map = cfg.action_map();
     let labelled = into.labels.is_some();
+    // With n-step returns the demonstrations' transitions are n-step ones too.
+    let mut nstep =
+        (cfg.td3.n_step > 1).then(|| crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, n));
     let mut current = obs;
     let mut active: Vec<usize> = (0..n).collect();
     for (i, o) in current.chunks_exact(dim).enumerate() {
@@ -163,15 +166,26 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
                 None => &out.obs[j * dim..(j + 1) * dim],
             };
             let a = normalize(&map, &acts[j]);
-            into.push_labelled(
-                &current[j * dim..(j + 1) * dim],
-                &a,
-                out.rewards[j] as f32,
-                next,
-                out.terminated[j],
-                out.truncated[j],
-                labelled.then_some(&a[..]),
-            );
+            let o = &current[j * dim..(j + 1) * dim];
+            let (rew, term, trunc) = (out.rewards[j] as f32, out.terminated[j], out.truncated[j]);
+            match &mut nstep {
+                Some(ns) => ns.push(
+                    lane,
+                    crate::nstep::Pending {
+                        obs: o.to_vec(),
+                        act: a.clone(),
+                        rew,
+                        label: labelled.then(|| a.clone()),
+                    },
+                    next,
+                    term,
+                    trunc,
+                    into,
+                ),
+                None => {
+                    into.push_labelled(o, &a, rew, next, term, trunc, labelled.then_some(&a[..]))
+                }
+            }
             transitions += 1;
             if let Some(f) = finished {
                 ended[j] = true;

@@ -66,6 +66,9 @@ pub(super) struct State {
     /// Model selection's state (`[selection]`).
     #[serde(default)]
     pub(super) selection: super::select::SelectionState,
+    /// The lanes' n-step windows (`[td3] n_step` > 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    nstep: Option<crate::nstep::NStep>,
 }
 
 /// The learner's part of a checkpoint: its tensors (everything but the replay's) and counters.
@@ -94,6 +97,8 @@ pub(super) struct Run {
     pub(super) teacher: Option<crate::teacher::Teacher>,
     /// Model selection's state (`[selection]`).
     pub(super) selection: super::select::SelectionState,
+    /// The lanes' n-step windows (`[td3] n_step` > 1).
+    nstep: Option<crate::nstep::NStep>,
     /// The minibatch each update samples into (reused: no allocation per update).
     batch: Batch,
     explore: ChaCha8Rng,
@@ -155,7 +160,11 @@ impl Run {
         let na = shape.action_dim();
         // Behaviour cloning needs a teacher's action beside each transition.
         let labels = cfg.td3.bc_weight > 0.0;
-        let with_labels = |r: Replay| if labels { r.with_labels() } else { r };
+        let nstep = cfg.td3.n_step > 1;
+        let with_labels = |r: Replay| {
+            let r = if labels { r.with_labels() } else { r };
+            if nstep { r.with_discounts() } else { r }
+        };
         let replay = with_labels(Replay::with_action_dim(cfg.td3.replay_capacity, dim, na));
         // Room for every step of every demonstration.
         let demos = (cfg.teacher.demos > 0).then(|| {
@@ -169,7 +178,15 @@ impl Run {
         let mut run = Self {
             cfg: cfg.clone(),
             agent,
-            batch: if labels { batch.with_labels() } else { batch },
+            batch: match (labels, nstep) {
+                (true, true) => batch.with_labels().with_discounts(),
+                (true, false) => batch.with_labels(),
+                (false, true) => batch.with_discounts(),
+                (false, false) => batch,
+            },
+            nstep: nstep.then(|| {
+                crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, cfg.lanes as usize)
+            }),
             replay,
             demos,
             teacher: None,
@@ -213,6 +230,11 @@ impl Run {
                 .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
         }
         self.selection = s.selection.clone();
+        if self.nstep.is_some() {
+            self.nstep = Some(s.nstep.clone().context(
+                "checkpoint: the run has n-step returns, but the checkpoint has no n-step windows",
+            )?);
+        }
         self.explore
             .set_word_pos(s.explore_pos.parse().context("explore_pos")?);
         self.update
@@ -283,6 +305,7 @@ impl Run {
             demos_len: self.demos.as_ref().map_or(0, |d| d.len),
             demos_pos: self.demos.as_ref().map_or(0, |d| d.pos),
             selection: self.selection.clone(),
+            nstep: self.nstep.clone(),
         }
     }
 
@@ -350,15 +373,31 @@ impl Run {
                 Some(f) => &f.final_obs[..],
                 None => &out.obs[i * dim..(i + 1) * dim],
             };
-            self.replay.push_labelled(
-                &obs[i * dim..(i + 1) * dim],
-                &norm[i],
-                out.rewards[i] as f32,
-                next,
-                out.terminated[i],
-                out.truncated[i],
-                labels.as_ref().map(|l| &l[i][..]),
-            );
+            let label = labels.as_ref().map(|l| &l[i][..]);
+            match &mut self.nstep {
+                Some(ns) => ns.push(
+                    i,
+                    crate::nstep::Pending {
+                        obs: obs[i * dim..(i + 1) * dim].to_vec(),
+                        act: norm[i].clone(),
+                        rew: out.rewards[i] as f32,
+                        label: label.map(<[f32]>::to_vec),
+                    },
+                    next,
+                    out.terminated[i],
+                    out.truncated[i],
+                    &mut self.replay,
+                ),
+                None => self.replay.push_labelled(
+                    &obs[i * dim..(i + 1) * dim],
+                    &norm[i],
+                    out.rewards[i] as f32,
+                    next,
+                    out.terminated[i],
+                    out.truncated[i],
+                    label,
+                ),
+            }
         }
         if self.cfg.td3.bc_weight > 0.0 {
             self.agent.set_bc_weight(bc_weight);

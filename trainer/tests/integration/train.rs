@@ -298,8 +298,9 @@ fn layer_norm_in_the_critics_trains_on_the_reference_backend_resumes_exactly_and
 /// A planner as teacher and model selection on the validation missions (beyond the paper):
 /// the Oracle's demonstrations fill a buffer of their own and half of each minibatch, its labels
 /// of the learner's states feed the behaviour-cloning term (reference backend), and every few
-/// episodes the policy flies the validation set, the best one kept and shipped. Such a run
-/// resumes bit for bit (the demonstrations, the labels and the selection's state with it), the
+/// episodes the policy flies the validation set, the best one kept and shipped; the targets are
+/// 3-step returns. Such a run resumes bit for bit (the demonstrations, the labels, the n-step
+/// windows and the selection's state with it), the
 /// demonstrations sit in the checkpoint, the shipped policy is the selected one, and with every
 /// switch off the config and the bits are the paper's. The fused backend refuses the cloning
 /// term, naming the field; the teacher's fields are checked.
@@ -317,6 +318,7 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
         c.teacher.label = true;
         c.teacher.bc_decay_episodes = 6;
         c.selection.every = 2;
+        c.td3.n_step = 3;
         c
     };
     let (a, b) = (tmp("teacher-full"), tmp("teacher-split"));
@@ -378,12 +380,19 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
         "[teacher]",
         "planner = \"oracle\"",
         "bc_weight = 1.0",
+        "n_step = 3",
         "[selection]",
     ] {
         assert!(recorded.contains(f), "{f}: {recorded}");
     }
     let plain = toml::to_string(&tiny(&a, 8)).unwrap();
-    for f in ["[teacher]", "[selection]", "bc_weight", "bc_q_filter"] {
+    for f in [
+        "[teacher]",
+        "[selection]",
+        "bc_weight",
+        "bc_q_filter",
+        "n_step",
+    ] {
         assert!(!plain.contains(f), "{f}: {plain}");
     }
     // Demonstrations alone need nothing of the learner: the fused backend trains with them and
@@ -407,9 +416,15 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     fused.td3.backend = BackendKind::Fused;
     let e = train(fused, false, false).unwrap_err().to_string();
     assert!(
-        e.contains("td3.bc_weight") && e.contains("reference"),
+        e.contains("td3.bc_weight") && e.contains("reference") && e.contains("td3.n_step"),
         "{e}"
     );
+    // n-step transitions: γᵏ beside each, k ≤ 3.
+    let g = &t["replay.discount"].0;
+    let gamma = 0.99_f32;
+    let within = |d: f32, k: i32| (d - gamma.powi(k)).abs() < 1e-6;
+    assert!(g.iter().all(|&d| (1..=3).any(|k| within(d, k))), "{g:?}");
+    assert!(g.iter().any(|&d| within(d, 3)), "{g:?}");
     let mut bad = taught(&tmp("teacher-bad"), 2);
     bad.teacher.planner = "sage".into();
     bad.teacher.demo_seed = 2_000_010;

@@ -122,4 +122,11 @@ pub trait Backend {
     /// set; the trainer's schedule lowers it). Nothing on a backend without the term (its
     /// config refuses a weight).
     fn set_bc_weight(&mut self, _w: f64) {}
+
+    /// One step of the actor alone towards the teacher's actions on `b`'s labelled rows (the
+    /// behaviour-cloning term without the Q term; the critics untouched), its target set to it:
+    /// the cloning loss, or `None` on a backend without the term.
+    fn imitation_step(&mut self, _b: &Batch) -> Option<f64> {
+        None
+    }
 }

@@ -655,6 +655,27 @@ impl Backend for Reference {
         self.bc_weight = w;
     }
 
+    fn imitation_step(&mut self, b: &Batch) -> Option<f64> {
+        let (teacher, labelled) = (b.teacher.as_ref()?, b.labelled.as_ref()?);
+        let s = self.net_input(&b.obs);
+        let pi = self.pi(&self.actor, &s);
+        let sq = self
+            .action_gap(&pi, teacher)
+            .square()
+            .sum_dim_intlist(1, true, Kind::Float);
+        let loss = (sq * labelled).sum(Kind::Float) / labelled.sum(Kind::Float).clamp_min(1.0);
+        let params: Vec<Tensor> = self
+            .actor
+            .parameters()
+            .into_iter()
+            .map(Tensor::shallow_clone)
+            .collect();
+        self.actor_opt
+            .step(&loss, &params.iter().collect::<Vec<_>>());
+        polyak(&self.actor, &self.actor_target, 1.0);
+        Some(loss.double_value(&[]))
+    }
+
     fn updates(&self) -> u64 {
         self.updates
     }
@@ -1261,5 +1282,54 @@ mod tests {
                 y3[r]
             );
         }
+    }
+
+    /// The actor alone steps towards the teacher: its cloning loss falls, its target follows it,
+    /// and the critics do not move.
+    #[test]
+    fn imitation_steps_fit_the_actor_alone() {
+        let shape = Shape::from(3);
+        let (dim, na) = (shape.obs_dim(), shape.action_dim());
+        let mut data = Replay::with_action_dim(32, dim, na).with_labels();
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        for _ in 0..32 {
+            let o: Vec<f32> = (0..dim).map(|_| rng.random::<f32>()).collect();
+            let t = [o[0] - 0.5, 0.3];
+            data.push_labelled(&o, [0.0, 0.0], 0.0, &o, false, false, Some(&t));
+        }
+        let c = Td3Config {
+            actor_lr: 1e-3,
+            ..cfg()
+        };
+        let mut r = Reference::new(
+            shape,
+            &[16],
+            &c,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(9),
+        );
+        let before = r.networks();
+        let first = r.imitation_step(&data.sample(32, &mut rng)).unwrap();
+        let mut last = first;
+        for _ in 0..300 {
+            last = r.imitation_step(&data.sample(32, &mut rng)).unwrap();
+        }
+        assert!(last < 0.1 * first, "{first} -> {last}");
+        let after = r.networks();
+        assert_eq!(after.critic, before.critic);
+        assert_eq!(after.critic_target, before.critic_target);
+        assert_eq!(after.actor_target, after.actor);
+        assert_ne!(after.actor, before.actor);
+        // A batch without labels has nothing to clone.
+        let mut plain = Replay::new(4, dim);
+        plain.push(
+            &vec![0.0; dim],
+            [0.0, 0.0],
+            0.0,
+            &vec![0.0; dim],
+            false,
+            false,
+        );
+        assert_eq!(r.imitation_step(&plain.sample(2, &mut rng)), None);
     }
 }

@@ -164,4 +164,8 @@ impl Backend for Learner {
     fn set_bc_weight(&mut self, w: f64) {
         self.backend_mut().set_bc_weight(w);
     }
+
+    fn imitation_step(&mut self, b: &Batch) -> Option<f64> {
+        self.backend_mut().imitation_step(b)
+    }
 }

@@ -73,6 +73,8 @@ impl Default for ConvergenceConfig {
 ///   `td3.bc_weight` > 0 the actor is pulled towards the labels (and towards the demonstrations'
 ///   actions) by a behaviour-cloning term (reference backend), whose weight falls linearly to 0
 ///   over `bc_decay_episodes` episodes (0: it stays).
+/// - `pretrain_steps`: before the first environment step, that many steps of the actor alone
+///   towards the demonstrations' actions (a clone to start from; the critics learn online).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeacherConfig {
@@ -89,6 +91,10 @@ pub struct TeacherConfig {
     pub label: bool,
     /// Episodes over which the behaviour-cloning weight falls linearly to 0 (0: constant).
     pub bc_decay_episodes: u64,
+    /// Steps of the actor alone towards the demonstrations' actions before the first
+    /// environment step (behaviour cloning without the critic; reference backend, with
+    /// `td3.bc_weight` > 0): a clone of the teacher to start from.
+    pub pretrain_steps: u64,
 }
 
 impl Default for TeacherConfig {
@@ -100,6 +106,7 @@ impl Default for TeacherConfig {
             demo_fraction: 0.5,
             label: false,
             bc_decay_episodes: 0,
+            pretrain_steps: 0,
         }
     }
 }
@@ -407,6 +414,16 @@ impl TrainConfig {
             t.bc_weight == 0.0 || tc.label || tc.demos > 0,
             "td3.bc_weight",
             "clones a teacher's actions: needs teacher.label or teacher.demos",
+        );
+        need(
+            tc.pretrain_steps == 0 || (tc.demos > 0 && t.bc_weight > 0.0),
+            "teacher.pretrain_steps",
+            "clones the demonstrations: needs teacher.demos and td3.bc_weight > 0",
+        );
+        need(
+            tc.pretrain_steps <= 10_000_000,
+            "teacher.pretrain_steps",
+            "must be <= 10000000",
         );
         need(
             !tc.label || t.bc_weight > 0.0,

@@ -262,6 +262,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
         select::resume(&cfg.run_dir, &run.selection)?;
     } else if let Some(demos) = run.demos.as_mut() {
         crate::teacher::fly_demos(&envs, &cfg, demos)?;
+        run.pretrain()?;
     }
     let from_episode = run.episodes;
     // What the convergence rule sees: every episode so far (a resumed run reads its metrics).

@@ -256,6 +256,35 @@ impl Run {
         Ok(())
     }
 
+    /// `[teacher] pretrain_steps` steps of the actor alone towards the demonstrations, on
+    /// minibatches drawn from them with the update generator (a fresh run, before its first
+    /// step).
+    pub(super) fn pretrain(&mut self) -> anyhow::Result<()> {
+        let steps = self.cfg.teacher.pretrain_steps;
+        let Some(demos) = self.demos.as_ref().filter(|d| d.len > 0 && steps > 0) else {
+            return Ok(());
+        };
+        let started = Instant::now();
+        let (mut first, mut last) = (None, 0.0);
+        for _ in 0..steps {
+            demos.sample_into(&mut self.batch, &mut self.update);
+            last = self
+                .agent
+                .imitation_step(&self.batch)
+                .context("teacher.pretrain_steps: the backend has no cloning term")?;
+            first.get_or_insert(last);
+        }
+        self.update_time += started.elapsed();
+        info!(
+            steps,
+            first_loss = first.unwrap_or(last),
+            last_loss = last,
+            seconds = started.elapsed().as_secs_f64(),
+            "teacher: the actor cloned the demonstrations"
+        );
+        Ok(())
+    }
+
     /// The lanes to connect the pool with (the run's from then on are the pool's).
     pub(super) fn take_lanes(&mut self) -> Vec<LaneState> {
         std::mem::take(&mut self.lanes)

@@ -296,7 +296,8 @@ fn layer_norm_in_the_critics_trains_on_the_reference_backend_resumes_exactly_and
 }
 
 /// A planner as teacher and model selection on the validation missions (beyond the paper):
-/// the Oracle's demonstrations fill a buffer of their own and half of each minibatch, its labels
+/// the Oracle's demonstrations fill a buffer of their own and half of each minibatch (and the
+/// actor alone clones them for 20 steps before the first environment step), its labels
 /// of the learner's states feed the behaviour-cloning term (reference backend), and every few
 /// episodes the policy flies the validation set, the best one kept and shipped; the targets are
 /// 3-step returns. Such a run resumes bit for bit (the demonstrations, the labels, the n-step
@@ -319,6 +320,7 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
         c.teacher.bc_decay_episodes = 6;
         c.selection.every = 2;
         c.td3.n_step = 3;
+        c.teacher.pretrain_steps = 20;
         c
     };
     let (a, b) = (tmp("teacher-full"), tmp("teacher-split"));

@@ -400,6 +400,18 @@ impl Reference {
         d - wrap
     }
 
+    /// One Adam step of the actor on `loss`.
+    fn step_actor(&mut self, loss: &Tensor) {
+        let params: Vec<Tensor> = self
+            .actor
+            .parameters()
+            .into_iter()
+            .map(Tensor::shallow_clone)
+            .collect();
+        self.actor_opt
+            .step(loss, &params.iter().collect::<Vec<_>>());
+    }
+
     fn critic_parameters(&self) -> Vec<&Tensor> {
         self.q1
             .parameters()
@@ -630,14 +642,7 @@ impl Backend for Reference {
         };
         if self.updates.is_multiple_of(self.cfg.policy_delay) {
             let actor_loss = self.actor_loss(b, &s);
-            let params: Vec<Tensor> = self
-                .actor
-                .parameters()
-                .into_iter()
-                .map(Tensor::shallow_clone)
-                .collect();
-            self.actor_opt
-                .step(&actor_loss, &params.iter().collect::<Vec<_>>());
+            self.step_actor(&actor_loss);
             stats.actor_loss = Some(actor_loss.double_value(&[]));
             let tau = self.cfg.tau;
             polyak(&self.q1, &self.q1_target, tau);
@@ -664,14 +669,7 @@ impl Backend for Reference {
             .square()
             .sum_dim_intlist(1, true, Kind::Float);
         let loss = (sq * labelled).sum(Kind::Float) / labelled.sum(Kind::Float).clamp_min(1.0);
-        let params: Vec<Tensor> = self
-            .actor
-            .parameters()
-            .into_iter()
-            .map(Tensor::shallow_clone)
-            .collect();
-        self.actor_opt
-            .step(&loss, &params.iter().collect::<Vec<_>>());
+        self.step_actor(&loss);
         polyak(&self.actor, &self.actor_target, 1.0);
         Some(loss.double_value(&[]))
     }

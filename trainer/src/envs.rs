@@ -68,6 +68,24 @@ impl Envs {
         Ok(Self { rt, urls, embedded })
     }
 
+    /// A new group of `scenario` on these servers holding `lanes` (their seeds and histories),
+    /// with the process's connection options; the pool and its first observations.
+    pub fn connect(
+        &self,
+        scenario: uavdc_proto::v1::Scenario,
+        lanes: Vec<LaneState>,
+        autoreset: uavdc_proto::v1::AutoresetMode,
+    ) -> anyhow::Result<(EnvPool, Vec<f32>)> {
+        self.rt.block_on(EnvPool::connect(
+            &self.urls,
+            &connect_options(),
+            scenario,
+            lanes,
+            autoreset,
+            RetryPolicy::default(),
+        ))
+    }
+
     /// Whether the servers are one embedded here (no URL was given).
     pub fn is_embedded(&self) -> bool {
         self.embedded.is_some()
@@ -79,4 +97,15 @@ impl Envs {
             let _ = self.rt.block_on(s.shutdown());
         }
     }
+}
+
+/// Lanes that start fresh episodes from the seeds `first_seed .. first_seed + n` (one mission
+/// each, as an evaluation flies them).
+pub fn fresh_lanes(first_seed: u64, n: u64) -> Vec<LaneState> {
+    (0..n)
+        .map(|i| LaneState {
+            seed: first_seed + i,
+            history: Vec::new(),
+        })
+        .collect()
 }

@@ -6,7 +6,6 @@ use uavdc_proto::layout::ObsLayout;
 use uavdc_proto::v1 as pb;
 
 use crate::envs::Envs;
-use crate::envs::{EnvPool, LaneState, RetryPolicy};
 use crate::missions::Missions;
 use crate::stats::{self, Bootstrap, Estimate};
 use uavdc_learner::td3::{ActionMap, Agent};
@@ -347,20 +346,11 @@ pub fn evaluate(
     seed: u64,
     trajectories: bool,
 ) -> anyhow::Result<EvalReport> {
-    let lanes: Vec<LaneState> = (0..u64::from(episodes))
-        .map(|i| LaneState {
-            seed: seed + i,
-            history: Vec::new(),
-        })
-        .collect();
-    let (mut pool, obs) = envs.rt.block_on(EnvPool::connect(
-        &envs.urls,
-        &crate::envs::connect_options(),
+    let (mut pool, obs) = envs.connect(
         scenario,
-        lanes,
+        crate::envs::fresh_lanes(seed, u64::from(episodes)),
         pb::AutoresetMode::AutoresetDisabled,
-        RetryPolicy::default(),
-    ))?;
+    )?;
     let dim = pool.obs_dim();
     let reply = envs.rt.block_on(pool.describe())?;
     policy.bind(&reply)?;

@@ -23,7 +23,7 @@ use uavdc_planners::{Planner, Scene};
 use uavdc_proto::v1 as pb;
 
 use crate::config::TrainConfig;
-use crate::envs::{EnvPool, Envs, LaneState, RetryPolicy};
+use crate::envs::{Envs, LaneState};
 
 /// The actor's outputs in `[-1, 1]^A` whose environment action ([`ActionMap::apply`]) is `env`:
 /// per UAV, the heading θ (any angle, taken modulo 2π) as `θ/π − 1`, the speed as `2v/v_max − 1`
@@ -124,21 +124,12 @@ pub struct Demos {
 pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::Result<Demos> {
     let t = &cfg.teacher;
     let n = t.demos as usize;
-    let lanes: Vec<LaneState> = (0..u64::from(t.demos))
-        .map(|i| LaneState {
-            seed: t.demo_seed + i,
-            history: Vec::new(),
-        })
-        .collect();
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-    let (mut pool, obs) = envs.rt.block_on(EnvPool::connect(
-        &envs.urls,
-        &crate::envs::connect_options(),
+    let (mut pool, obs) = envs.connect(
         scenario,
-        lanes,
+        crate::envs::fresh_lanes(t.demo_seed, u64::from(t.demos)),
         pb::AutoresetMode::AutoresetDisabled,
-        RetryPolicy::default(),
-    ))?;
+    )?;
     let dim = pool.obs_dim();
     let described = envs.rt.block_on(pool.describe())?;
     let scene = Scene::from_describe(&described).context("teacher")?;

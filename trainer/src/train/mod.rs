@@ -28,7 +28,7 @@ pub use select::best_policy_path;
 
 use crate::checkpoint::{self, Tensors};
 use crate::config::TrainConfig;
-use crate::envs::{EnvPool, Envs, LaneState, RetryPolicy};
+use crate::envs::{EnvPool, Envs, LaneState};
 use finish::{Outcome, finish};
 use sinks::Sinks;
 use state::{Run, State};
@@ -213,14 +213,7 @@ fn connect(
 ) -> anyhow::Result<(EnvPool, Vec<f32>, pb::DescribeResponse)> {
     let dim = cfg.shape().obs_dim();
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-    let (pool, obs) = envs.rt.block_on(EnvPool::connect(
-        &envs.urls,
-        &crate::envs::connect_options(),
-        scenario,
-        lanes,
-        pb::AutoresetMode::AutoresetSameStep,
-        RetryPolicy::default(),
-    ))?;
+    let (pool, obs) = envs.connect(scenario, lanes, pb::AutoresetMode::AutoresetSameStep)?;
     if pool.obs_dim() != dim {
         bail!(
             "server reports obs_dim {} but the scenario implies {dim}",

@@ -86,6 +86,7 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
             }
         });
     }
+    let shutdown = shutdown_signal()?;
     // The first line on stdout: scripts and tests read the real port from it; with
     // --metrics-addr a second one says where the metrics are.
     let mut lines = format!("env-server listening on {addr}\n");
@@ -99,28 +100,29 @@ async fn serve(args: ServerArgs, config: uavdc_server::ServerConfig) -> anyhow::
         let _ = out.write_all(lines.as_bytes()).and_then(|()| out.flush());
     }
     let metrics = metrics.map(|(l, _)| l);
-    uavdc_server::serve(listener, metrics, config, shutdown_signal()).await?;
+    uavdc_server::serve(listener, metrics, config, shutdown).await?;
     Ok(())
 }
 
-/// Resolves on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
+/// Installs the SIGINT and SIGTERM handlers now, and resolves on either. Installed before the
+/// port is announced: a signal sent as soon as the server answers (a test's, a supervisor's)
+/// then always shuts it down gracefully, never by the signal's default action.
+fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = ()>> {
     #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut int = signal(SignalKind::interrupt())?;
+        let mut term = signal(SignalKind::terminate())?;
+        Ok(async move {
+            tokio::select! {
+                _ = int.recv() => info!(signal = "SIGINT", "signal received"),
+                _ = term.recv() => info!(signal = "SIGTERM", "signal received"),
             }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        () = ctrl_c => info!(signal = "SIGINT", "signal received"),
-        () = term => info!(signal = "SIGTERM", "signal received"),
+        })
     }
+    #[cfg(not(unix))]
+    Ok(async {
+        let _ = tokio::signal::ctrl_c().await;
+        info!(signal = "SIGINT", "signal received");
+    })
 }

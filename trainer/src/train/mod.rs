@@ -80,25 +80,25 @@ pub fn stop_path(run_dir: &Path) -> PathBuf {
     run_dir.join("stop.json")
 }
 
-/// Sets a flag on SIGINT or SIGTERM (the loop checkpoints and stops at the next step).
-fn install_signal_flag(rt: &tokio::runtime::Runtime) -> Arc<AtomicBool> {
+/// Sets a flag on SIGINT or SIGTERM (the loop checkpoints and stops at the next step). The
+/// handlers are installed before this returns, so a signal that comes at once is never the
+/// default action's (which would end the run without its checkpoint).
+fn install_signal_flag(rt: &tokio::runtime::Runtime) -> anyhow::Result<Arc<AtomicBool>> {
+    use tokio::signal::unix::{SignalKind, signal};
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
+    let _in = rt.enter();
+    let mut int = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+    let mut term = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
     rt.spawn(async move {
-        let ctrl_c = tokio::signal::ctrl_c();
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(t) => t,
-                Err(_) => return,
-            };
         tokio::select! {
-            _ = ctrl_c => {}
+            _ = int.recv() => {}
             _ = term.recv() => {}
         }
         warn!("signal received: checkpointing and stopping after this step");
         f.store(true, Ordering::SeqCst);
     });
-    flag
+    Ok(flag)
 }
 
 /// Reads the config saved in a run's checkpoint.
@@ -236,7 +236,7 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     let mut run = Run::start(&cfg, threads, loaded)?;
     let mut sinks = Sinks::open(&cfg, &run, &toml, progress)?;
     let envs = Envs::start(&cfg.envs)?;
-    let stop = install_signal_flag(&envs.rt);
+    let stop = install_signal_flag(&envs.rt)?;
     let lanes = run.take_lanes();
     let (mut pool, mut obs, described) = connect(&envs, &cfg, lanes.clone())?;
     run.start_clock();

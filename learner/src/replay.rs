@@ -266,7 +266,7 @@ impl Replay {
     ) -> Result<(), String> {
         if len > self.capacity {
             return Err(format!(
-                "the {prefix} buffer holds {len} transitions, over the capacity {}",
+                "the {prefix} holds {len} transitions, over the capacity {}",
                 self.capacity
             ));
         }
@@ -279,7 +279,7 @@ impl Replay {
         };
         if !pos_ok {
             return Err(format!(
-                "the {prefix} buffer's position {pos} does not fit its {len} transitions (capacity {}): the checkpoint is corrupt",
+                "the {prefix} position {pos} does not fit its {len} transitions (capacity {}): the checkpoint is corrupt",
                 self.capacity
             ));
         }

@@ -77,7 +77,8 @@ struct AggregateArgs {
 #[derive(Debug, Args)]
 struct ExperimentArgs {
     /// e1 … e8 (the paper's experiments), e6-nlos (E6 with NLoS links that close), e9 (fleet
-    /// size M) or e10 (fixed altitude against altitude control).
+    /// size M), e10 (fixed altitude against altitude control) or e11 (the learner's additions
+    /// beyond the paper).
     id: String,
     /// Budget: quick (minutes) or paper (the paper's budgets).
     #[arg(long, value_enum, default_value_t = experiments::Preset::Quick)]

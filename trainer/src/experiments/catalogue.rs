@@ -36,11 +36,14 @@ pub enum Experiment {
     E9,
     /// Fixed altitude against altitude control.
     E10,
+    /// The learner's additions (MODEL §9) against the paper's TD3-TDCTM: all together, each
+    /// alone and all but each.
+    E11,
 }
 
 impl Experiment {
     /// Every experiment, in the order of the docs.
-    pub const ALL: [Self; 11] = [
+    pub const ALL: [Self; 12] = [
         Self::E1,
         Self::E2,
         Self::E3,
@@ -52,6 +55,7 @@ impl Experiment {
         Self::E8,
         Self::E9,
         Self::E10,
+        Self::E11,
     ];
 
     /// Its id on the command line and in file names (`e2`, `e6-nlos`).
@@ -68,6 +72,7 @@ impl Experiment {
             Self::E8 => "e8",
             Self::E9 => "e9",
             Self::E10 => "e10",
+            Self::E11 => "e11",
         }
     }
 }
@@ -158,6 +163,9 @@ pub struct Job {
     pub name: String,
     /// The trainer seed (the run's `seed`: initialisation, exploration noise, replay sampling).
     pub seed: u64,
+    /// At most this many trainer seeds of the job run (`None`: all of `--seeds`): E11's single
+    /// additions run at 3 where its two main arms run at 5.
+    pub seeds: Option<u32>,
     /// The sweep variable's value (for the tables and figures).
     pub x: f64,
     /// What sets it apart (its row name in the tables: [`Arm::label`]).
@@ -309,6 +317,7 @@ fn k_sweep(p: Preset) -> Vec<Job> {
         .into_iter()
         .map(|k| Job {
             seed: 0,
+            seeds: None,
             name: format!("k{k}"),
             x: f64::from(k),
             arm: Arm::Td3,
@@ -329,7 +338,10 @@ pub(super) fn seeded_plan(id: Experiment, p: Preset, seeds: u32) -> anyhow::Resu
     let mut plan = plan(id, p);
     let base = std::mem::take(&mut plan.jobs);
     for s in 0..u64::from(seeds) {
-        plan.jobs.extend(base.iter().map(|j| {
+        let kept = base
+            .iter()
+            .filter(|j| j.seeds.is_none_or(|m| s < u64::from(m)));
+        plan.jobs.extend(kept.map(|j| {
             let mut job = j.clone();
             if s > 0 {
                 job.seed = s;
@@ -370,6 +382,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                         c.scenario.altitude = h;
                         Job {
                             seed: 0,
+                            seeds: None,
                             // At the default altitude it is the K sweep's run.
                             name: if h == default_h {
                                 format!("k{k}")
@@ -411,6 +424,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                         c.scenario.eta_nlos = E6_NLOS_ETA_DB;
                         Job {
                             seed: 0,
+                            seeds: None,
                             name: format!("k{k}-nlos{E6_NLOS_ETA_DB}"),
                             x: f64::from(k),
                             arm: Arm::Td3,
@@ -452,6 +466,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                     .enumerate()
                     .map(|(i, (name, cfg))| Job {
                         seed: 0,
+                        seeds: None,
                         name: format!("k{k}-{name}"),
                         x: i as f64,
                         arm: Arm::Named(name),
@@ -513,6 +528,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                     .unwrap_or_else(|| format!("k{k}-grid-{}", cell.slug()));
                 jobs.push(Job {
                     seed: 0,
+                    seeds: None,
                     name,
                     x: i as f64,
                     arm: Arm::Cell(cell),
@@ -534,6 +550,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                 x_name: "K",
                 jobs: vec![Job {
                     seed: 0,
+                    seeds: None,
                     name: format!("k{k}"),
                     x: f64::from(k),
                     arm: Arm::Td3,
@@ -560,6 +577,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                         c.scenario.num_uavs = m;
                         Job {
                             seed: 0,
+                            seeds: None,
                             name: if m == 1 {
                                 format!("k{k}")
                             } else {
@@ -589,6 +607,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                 jobs: vec![
                     Job {
                         seed: 0,
+                        seeds: None,
                         name: format!("k{k}"),
                         x: 0.0,
                         arm: Arm::Named("fixed-altitude".into()),
@@ -596,6 +615,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                     },
                     Job {
                         seed: 0,
+                        seeds: None,
                         name: format!("k{k}-altitude-control"),
                         x: 1.0,
                         arm: Arm::Named("altitude-control".into()),
@@ -606,6 +626,103 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                 show: Show::Ablation,
             }
         }
+        Experiment::E11 => e11(&base, p),
+    }
+}
+
+/// How an addition changes a config at a preset.
+type Addition = fn(&mut TrainConfig, Preset);
+
+/// The learner's additions of MODEL §9 (beyond the paper), each a change of the paper's config.
+const ADDITIONS: [(&str, Addition); 5] = [
+    ("demos", |c, p| {
+        // The Oracle's missions, half of every minibatch (RLPD).
+        c.teacher.planner = "oracle".into();
+        c.teacher.demos = if p == Preset::Quick { 5 } else { 100 };
+    }),
+    ("dagger", |c, p| {
+        // The Oracle labels the learner's states; the actor clones them (weight 100: the
+        // cloning term leads), after a clone of the demonstrations when there are some.
+        c.td3.backend = crate::config::BackendKind::Reference;
+        c.teacher.planner = "oracle".into();
+        c.teacher.label = true;
+        c.td3.bc_weight = 100.0;
+        if c.teacher.demos > 0 {
+            c.teacher.pretrain_steps = if p == Preset::Quick { 50 } else { 5000 };
+        }
+    }),
+    ("n-step", |c, _| {
+        c.td3.backend = crate::config::BackendKind::Reference;
+        c.td3.n_step = 3;
+    }),
+    ("layer-norm", |c, _| {
+        c.td3.backend = crate::config::BackendKind::Reference;
+        c.td3.critic_layer_norm = true;
+    }),
+    ("selection", |c, p| {
+        c.selection.every = if p == Preset::Quick { 10 } else { 50 };
+    }),
+];
+
+/// E11: at K = 25 (quick: 5), the paper's TD3-TDCTM (the K sweep's run) and all additions
+/// together at every trainer seed, each addition alone and all but each at three at most; one
+/// budget for all (the preset's, with its convergence rule).
+fn e11(base: &TrainConfig, p: Preset) -> Plan {
+    let k = if p == Preset::Quick { 5 } else { 25 };
+    let paper = with_k(base, k);
+    let with = |names: &[&str]| {
+        let mut c = paper.clone();
+        // In ADDITIONS' order: the demonstrations before the labels that clone them first.
+        for (name, add) in ADDITIONS {
+            if names.contains(&name) {
+                add(&mut c, p);
+            }
+        }
+        c
+    };
+    let all: Vec<&str> = ADDITIONS.iter().map(|a| a.0).collect();
+    let mut arms: Vec<(String, String, TrainConfig, Option<u32>)> = vec![
+        ("td3".into(), format!("k{k}"), paper.clone(), None),
+        ("all".into(), format!("k{k}-all"), with(&all), None),
+    ];
+    for name in &all {
+        arms.push((
+            (*name).to_owned(),
+            format!("k{k}-{name}"),
+            with(&[name]),
+            Some(3),
+        ));
+    }
+    for name in &all {
+        let rest: Vec<&str> = all.iter().copied().filter(|n| n != name).collect();
+        arms.push((
+            format!("all-but-{name}"),
+            format!("k{k}-all-but-{name}"),
+            with(&rest),
+            Some(3),
+        ));
+    }
+    Plan {
+        title: format!("E11: the learner's additions at K = {k}"),
+        x_name: "arm",
+        jobs: arms
+            .into_iter()
+            .enumerate()
+            .map(|(i, (label, name, cfg, seeds))| Job {
+                seed: 0,
+                seeds,
+                name,
+                x: i as f64,
+                arm: if label == "td3" {
+                    Arm::Td3
+                } else {
+                    Arm::Named(label)
+                },
+                cfg,
+            })
+            .collect(),
+        baselines: false,
+        show: Show::Ablation,
     }
 }
 
@@ -634,9 +751,9 @@ mod tests {
             assert_eq!(e.id().to_uppercase().parse::<Experiment>().unwrap(), e);
             assert_eq!(e.to_string(), e.id());
         }
-        let err = "e11".parse::<Experiment>().unwrap_err().to_string();
+        let err = "e12".parse::<Experiment>().unwrap_err().to_string();
         assert!(
-            err.contains("unknown experiment \"e11\"") && err.contains("e6-nlos, e7"),
+            err.contains("unknown experiment \"e12\"") && err.contains("e6-nlos, e7"),
             "{err}"
         );
     }
@@ -676,5 +793,52 @@ mod tests {
             shared.iter().map(|j| cell(j).label()).collect::<Vec<_>>(),
             ["gamma=0.99 buffer=50000", "hidden=400 buffer=50000"]
         );
+    }
+
+    /// E11: the paper's arm (the K sweep's run, so the shipped seeds are restored) and all
+    /// additions at every seed, each addition alone and all but each at three; every arm's
+    /// config is valid and differs from the paper's in its additions only.
+    #[test]
+    fn e11_runs_the_paper_and_all_additions_at_five_seeds_and_the_rest_at_three() {
+        let plan = seeded_plan(Experiment::E11, Preset::Paper, 5).unwrap();
+        assert_eq!(plan.jobs.len(), 2 * 5 + 10 * 3);
+        let names: Vec<&str> = plan.jobs.iter().map(|j| j.name.as_str()).collect();
+        for n in [
+            "k25",
+            "k25-s4",
+            "k25-all-s4",
+            "k25-demos-s2",
+            "k25-all-but-n-step-s2",
+        ] {
+            assert!(names.contains(&n), "{n}: {names:?}");
+        }
+        assert!(!names.contains(&"k25-demos-s3"), "{names:?}");
+        let sweep = seeded_plan(Experiment::E2, Preset::Paper, 1).unwrap();
+        let k25 = sweep.jobs.iter().find(|j| j.name == "k25").unwrap();
+        assert_eq!(plan.jobs[0].cfg, k25.cfg);
+        for j in &plan.jobs {
+            j.cfg
+                .validate()
+                .unwrap_or_else(|e| panic!("{}: {e}", j.name));
+        }
+        let all = &plan.jobs[1].cfg;
+        assert_eq!(
+            (
+                all.teacher.demos,
+                all.teacher.label,
+                all.teacher.pretrain_steps,
+                all.td3.n_step,
+                all.td3.critic_layer_norm,
+                all.selection.every
+            ),
+            (100, true, 5000, 3, true, 50)
+        );
+        let alone = |n: &str| &plan.jobs.iter().find(|j| j.name == n).unwrap().cfg;
+        assert_eq!(
+            alone("k25-demos").td3.backend,
+            crate::config::BackendKind::Fused
+        );
+        assert_eq!(alone("k25-dagger").teacher.pretrain_steps, 0);
+        assert!(!alone("k25-all-but-layer-norm").td3.critic_layer_norm);
     }
 }

@@ -376,6 +376,7 @@ mod tests {
         // run is not restored from one of another name (as the run does).
         let grid = |name: &str| Job {
             seed: 0,
+            seeds: None,
             name: name.to_owned(),
             x: 0.0,
             arm: Arm::Td3,

@@ -252,6 +252,13 @@ fn polyak(online: &Mlp, target: &Mlp, tau: f64) {
     });
 }
 
+/// `[1, A]` for `shape`'s actions: 1 at each UAV's heading component (`[θ, v(, h)]` per UAV).
+fn heading_mask(shape: Shape) -> Tensor {
+    let (na, per) = (shape.action_dim(), shape.per_uav());
+    let mask: Vec<f32> = (0..na).map(|j| f32::from(u8::from(j % per == 0))).collect();
+    Tensor::from_slice(&mask).view([1, na as i64])
+}
+
 /// A tensor's values, row-major.
 fn values(t: &Tensor) -> Vec<f32> {
     Vec::<f32>::try_from(t.detach().reshape(-1)).unwrap_or_default()
@@ -282,6 +289,8 @@ pub struct Reference {
     updates: u64,
     /// The behaviour-cloning term's weight now (`cfg.bc_weight` until the trainer sets it).
     bc_weight: f64,
+    /// `[1, A]`: 1 at each UAV's heading component, 0 elsewhere ([`Reference::action_gap`]).
+    heading: Tensor,
 }
 
 impl Reference {
@@ -334,6 +343,7 @@ impl Reference {
             critic_opt,
             updates: 0,
             bc_weight: cfg.bc_weight,
+            heading: heading_mask(layout.shape()),
         }
     }
 
@@ -391,12 +401,8 @@ impl Reference {
     /// way round: `a₀ = −1` and `a₀ = 1` are the same heading (θ = 0 and 2π, §5's map), so its
     /// difference is brought into `[−1, 1]` (period 2).
     fn action_gap(&self, a: &Tensor, b: &Tensor) -> Tensor {
-        let shape = self.layout.shape();
-        let (na, per) = (shape.action_dim(), shape.per_uav());
-        let heading: Vec<f32> = (0..na).map(|j| f32::from(u8::from(j % per == 0))).collect();
-        let heading = Tensor::from_slice(&heading).view([1, na as i64]);
         let d = a - b;
-        let wrap = (&d / 2.0).round() * 2.0 * heading;
+        let wrap = (&d / 2.0).round() * 2.0 * &self.heading;
         d - wrap
     }
 

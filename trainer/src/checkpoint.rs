@@ -62,6 +62,19 @@ pub fn write_atomic(path: &Path, data: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Appends `line` and a newline to `path` (created if missing), fsynced: the log files a run
+/// keeps a line per event in (`invocations.jsonl`, `selection.jsonl`).
+pub fn append_line(path: &Path, line: &str) -> anyhow::Result<()> {
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    writeln!(f, "{line}")?;
+    f.sync_all()?;
+    Ok(())
+}
+
 /// Reads a checkpoint: its tensors and its JSON state.
 pub fn read(path: &Path) -> anyhow::Result<(Tensors, String)> {
     let buffer = std::fs::read(path)

@@ -430,20 +430,30 @@ pub fn evaluate(
             });
             paths[f.lane].clear();
         }
-        let keep: Vec<usize> = (0..active.len())
-            .filter(|&j| done[active[j]].is_none())
-            .collect();
-        current = keep
-            .iter()
-            .flat_map(|&j| out.obs[j * dim..(j + 1) * dim].to_vec())
-            .collect();
-        active = keep.iter().map(|&j| active[j]).collect();
+        (active, current) = still_flying(&active, &out.obs, dim, |j| done[active[j]].is_none());
     }
     envs.rt.block_on(pool.close());
     let eps = done.into_iter().flatten().collect();
     let mut report = EvalReport::from_episodes(policy.name(), eps);
     report.missions = Some(Missions::of(seed, episodes));
     Ok(report)
+}
+
+/// The lanes of `active` still flying after a step (`flying(j)` for the j-th of them, in
+/// order) and their observations, from the step's observations `obs` (`dim` values per stepped
+/// lane).
+pub(crate) fn still_flying(
+    active: &[usize],
+    obs: &[f32],
+    dim: usize,
+    flying: impl Fn(usize) -> bool,
+) -> (Vec<usize>, Vec<f32>) {
+    let keep: Vec<usize> = (0..active.len()).filter(|&j| flying(j)).collect();
+    let current = keep
+        .iter()
+        .flat_map(|&j| obs[j * dim..(j + 1) * dim].to_vec())
+        .collect();
+    (keep.iter().map(|&j| active[j]).collect(), current)
 }
 
 #[cfg(test)]

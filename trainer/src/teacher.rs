@@ -132,10 +132,8 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
     )?;
     let dim = pool.obs_dim();
     let described = envs.rt.block_on(pool.describe())?;
-    let scene = Scene::from_describe(&described).context("teacher")?;
-    let mut planner =
-        uavdc_planners::by_name(&t.planner, &scene, &cfg.baselines).context("teacher.planner")?;
-    let map = cfg.action_map();
+    let mut teacher = Teacher::new(cfg, &described)?;
+    let map = teacher.map;
     let labelled = into.labels.is_some();
     // With n-step returns the demonstrations' transitions are n-step ones too.
     let mut nstep =
@@ -143,11 +141,11 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
     let mut current = obs;
     let mut active: Vec<usize> = (0..n).collect();
     for (i, o) in current.chunks_exact(dim).enumerate() {
-        planner.start_episode(i, o);
+        teacher.start(i, o);
     }
     let (mut completed, mut time_sum, mut transitions) = (0u32, 0.0, 0usize);
     while !active.is_empty() {
-        let acts = planner.actions(&active, &current);
+        let acts = teacher.planner.actions(&active, &current);
         let out = envs.rt.block_on(pool.step(&active, &acts))?;
         let mut ended = vec![false; active.len()];
         for (j, &lane) in active.iter().enumerate() {
@@ -184,12 +182,7 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
                 time_sum += f.metrics.completion_time;
             }
         }
-        let keep: Vec<usize> = (0..active.len()).filter(|&j| !ended[j]).collect();
-        current = keep
-            .iter()
-            .flat_map(|&j| out.obs[j * dim..(j + 1) * dim].to_vec())
-            .collect();
-        active = keep.iter().map(|&j| active[j]).collect();
+        (active, current) = crate::eval::still_flying(&active, &out.obs, dim, |j| !ended[j]);
     }
     envs.rt.block_on(pool.close());
     let d = Demos {

@@ -174,6 +174,21 @@ pub struct Job {
     pub cfg: TrainConfig,
 }
 
+impl Job {
+    /// Trainer seed 0's job `name` at sweep point `x`, its row `arm`, training `cfg`, at every
+    /// seed of `--seeds`.
+    fn new(name: String, x: f64, arm: Arm, cfg: TrainConfig) -> Self {
+        Self {
+            name,
+            seed: 0,
+            seeds: None,
+            x,
+            arm,
+            cfg,
+        }
+    }
+}
+
 /// What sets a job's run apart within its experiment: the row it is named by in the tables.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Arm {
@@ -315,14 +330,7 @@ fn k_sweep(p: Preset) -> Vec<Job> {
     let base = preset_config(p);
     ks(p)
         .into_iter()
-        .map(|k| Job {
-            seed: 0,
-            seeds: None,
-            name: format!("k{k}"),
-            x: f64::from(k),
-            arm: Arm::Td3,
-            cfg: with_k(&base, k),
-        })
+        .map(|k| Job::new(format!("k{k}"), f64::from(k), Arm::Td3, with_k(&base, k)))
         .collect()
 }
 
@@ -380,19 +388,17 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                     .map(|h| {
                         let mut c = with_k(&base, k);
                         c.scenario.altitude = h;
-                        Job {
-                            seed: 0,
-                            seeds: None,
+                        Job::new(
                             // At the default altitude it is the K sweep's run.
-                            name: if h == default_h {
+                            if h == default_h {
                                 format!("k{k}")
                             } else {
                                 format!("k{k}-h{h}")
                             },
-                            x: h,
-                            arm: Arm::Td3,
-                            cfg: c,
-                        }
+                            h,
+                            Arm::Td3,
+                            c,
+                        )
                     })
                     .collect(),
                 // The planners at each altitude say whether the channel favours one.
@@ -422,14 +428,12 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                     .map(|k| {
                         let mut c = with_k(&base, k);
                         c.scenario.eta_nlos = E6_NLOS_ETA_DB;
-                        Job {
-                            seed: 0,
-                            seeds: None,
-                            name: format!("k{k}-nlos{E6_NLOS_ETA_DB}"),
-                            x: f64::from(k),
-                            arm: Arm::Td3,
-                            cfg: c,
-                        }
+                        Job::new(
+                            format!("k{k}-nlos{E6_NLOS_ETA_DB}"),
+                            f64::from(k),
+                            Arm::Td3,
+                            c,
+                        )
                     })
                     .collect(),
                 baselines: true,
@@ -464,13 +468,8 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                 jobs: arms
                     .into_iter()
                     .enumerate()
-                    .map(|(i, (name, cfg))| Job {
-                        seed: 0,
-                        seeds: None,
-                        name: format!("k{k}-{name}"),
-                        x: i as f64,
-                        arm: Arm::Named(name),
-                        cfg,
+                    .map(|(i, (name, cfg))| {
+                        Job::new(format!("k{k}-{name}"), i as f64, Arm::Named(name), cfg)
                     })
                     .collect(),
                 baselines: false,
@@ -526,14 +525,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                     .find(|j| j.cfg == cfg)
                     .map(|j| j.name.clone())
                     .unwrap_or_else(|| format!("k{k}-grid-{}", cell.slug()));
-                jobs.push(Job {
-                    seed: 0,
-                    seeds: None,
-                    name,
-                    x: i as f64,
-                    arm: Arm::Cell(cell),
-                    cfg,
-                });
+                jobs.push(Job::new(name, i as f64, Arm::Cell(cell), cfg));
             }
             Plan {
                 title: format!("E7: hyper-parameter grids at K = {k}"),
@@ -548,14 +540,12 @@ fn plan(id: Experiment, p: Preset) -> Plan {
             Plan {
                 title: format!("E8: trajectory of TD3 at K = {k}"),
                 x_name: "K",
-                jobs: vec![Job {
-                    seed: 0,
-                    seeds: None,
-                    name: format!("k{k}"),
-                    x: f64::from(k),
-                    arm: Arm::Td3,
-                    cfg: with_k(&base, k),
-                }],
+                jobs: vec![Job::new(
+                    format!("k{k}"),
+                    f64::from(k),
+                    Arm::Td3,
+                    with_k(&base, k),
+                )],
                 baselines: false,
                 show: Show::Trajectory,
             }
@@ -575,18 +565,16 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                     .map(|m| {
                         let mut c = with_k(&base, k);
                         c.scenario.num_uavs = m;
-                        Job {
-                            seed: 0,
-                            seeds: None,
-                            name: if m == 1 {
+                        Job::new(
+                            if m == 1 {
                                 format!("k{k}")
                             } else {
                                 format!("k{k}-m{m}")
                             },
-                            x: f64::from(m),
-                            arm: Arm::Td3,
-                            cfg: c,
-                        }
+                            f64::from(m),
+                            Arm::Td3,
+                            c,
+                        )
                     })
                     .collect(),
                 // The fleet baselines share the nodes out between the UAVs (MODEL §6).
@@ -605,22 +593,18 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                 title: format!("E10: fixed altitude against altitude control at K = {k}"),
                 x_name: "arm",
                 jobs: vec![
-                    Job {
-                        seed: 0,
-                        seeds: None,
-                        name: format!("k{k}"),
-                        x: 0.0,
-                        arm: Arm::Named("fixed-altitude".into()),
-                        cfg: fixed,
-                    },
-                    Job {
-                        seed: 0,
-                        seeds: None,
-                        name: format!("k{k}-altitude-control"),
-                        x: 1.0,
-                        arm: Arm::Named("altitude-control".into()),
-                        cfg: control,
-                    },
+                    Job::new(
+                        format!("k{k}"),
+                        0.0,
+                        Arm::Named("fixed-altitude".into()),
+                        fixed,
+                    ),
+                    Job::new(
+                        format!("k{k}-altitude-control"),
+                        1.0,
+                        Arm::Named("altitude-control".into()),
+                        control,
+                    ),
                 ],
                 baselines: false,
                 show: Show::Ablation,
@@ -708,17 +692,16 @@ fn e11(base: &TrainConfig, p: Preset) -> Plan {
         jobs: arms
             .into_iter()
             .enumerate()
-            .map(|(i, (label, name, cfg, seeds))| Job {
-                seed: 0,
-                seeds,
-                name,
-                x: i as f64,
-                arm: if label == "td3" {
+            .map(|(i, (label, name, cfg, seeds))| {
+                let arm = if label == "td3" {
                     Arm::Td3
                 } else {
                     Arm::Named(label)
-                },
-                cfg,
+                };
+                Job {
+                    seeds,
+                    ..Job::new(name, i as f64, arm, cfg)
+                }
             })
             .collect(),
         baselines: false,

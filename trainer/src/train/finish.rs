@@ -1,9 +1,6 @@
 //! The end of an invocation: how the run stopped (`stop.json`, for a run that finished), this
 //! invocation's line in `invocations.jsonl`, and the [`Summary`] returned.
 
-use std::path::Path;
-
-use anyhow::Context;
 use tracing::info;
 
 use super::sinks::Sinks;
@@ -24,22 +21,6 @@ pub(super) struct Outcome {
     pub(super) converged: Option<String>,
     /// The selection rule's verdict, when it held (`[selection] patience`).
     pub(super) selected: Option<String>,
-}
-
-/// Appends one line about this invocation to the run's `invocations.jsonl`: the trainer's
-/// commit, the episodes it started and ended at, its threads, whether it flushed subnormals and
-/// how it ended.
-fn log_invocation(run_dir: &Path, line: &serde_json::Value) -> anyhow::Result<()> {
-    use std::io::Write;
-    let p = run_dir.join("invocations.jsonl");
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&p)
-        .with_context(|| format!("cannot write {}", p.display()))?;
-    writeln!(f, "{line}")?;
-    f.sync_all()?;
-    Ok(())
 }
 
 /// Records how the invocation ended (`invocations.jsonl`; `stop.json` unless it was
@@ -70,8 +51,10 @@ pub(super) fn finish(run: &Run, sinks: &Sinks, o: Outcome) -> anyhow::Result<Sum
         stop: stop_reason,
         stop_detail: verdict.clone(),
     };
-    log_invocation(
-        &cfg.run_dir,
+    // One line about this invocation: the trainer's commit, the episodes it started and ended
+    // at, its threads, whether it flushed subnormals and how it ended.
+    checkpoint::append_line(
+        &cfg.run_dir.join("invocations.jsonl"),
         &serde_json::json!({
             "commit": crate::COMMIT,
             "version": env!("CARGO_PKG_VERSION"),
@@ -81,7 +64,8 @@ pub(super) fn finish(run: &Run, sinks: &Sinks, o: Outcome) -> anyhow::Result<Sum
             "flush_denormals": cfg.td3.flush_denormals,
             "wall_s": run.this_invocation_s(),
             "stop": stop_reason,
-        }),
+        })
+        .to_string(),
     )?;
     if o.interrupted {
         let _ = std::fs::remove_file(stop_path(&cfg.run_dir));

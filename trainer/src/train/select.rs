@@ -10,6 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
+use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use tracing::info;
 
@@ -73,9 +74,15 @@ pub(super) fn after_episode(
     )?;
     // The Oracle on the same missions, flown once per run (beside it, `validation-oracle.json`):
     // each evaluation's line carries its paired ratio to it.
-    let oracle = validation_oracle(envs, cfg)?;
-    let paired = Paired::of(&r, &oracle)?;
-    let done = r.per_episode.iter().filter(|e| e.completed).count() as u32;
+    if run.validation_oracle.is_none() {
+        run.validation_oracle = Some(validation_oracle(envs, cfg)?);
+    }
+    let oracle = run
+        .validation_oracle
+        .as_ref()
+        .context("the Oracle's flights")?;
+    let paired = Paired::of(&r, oracle)?;
+    let done = paired.completed as u32;
     let missed = VALIDATION.count - done;
     let time = r.completion_time.mean;
     let better = run.selection.improves(missed, time);
@@ -104,7 +111,7 @@ pub(super) fn after_episode(
         "best": better,
         "since_best": run.selection.since_best,
     });
-    log_line(&cfg.run_dir, &line)?;
+    crate::checkpoint::append_line(&cfg.run_dir.join("selection.jsonl"), &line.to_string())?;
     info!(
         episode,
         completed = done,
@@ -126,7 +133,8 @@ pub(super) fn after_episode(
 }
 
 /// The Oracle's report on the validation missions of `cfg`'s scenario: the run's
-/// `validation-oracle.json`, flown and written when it has none.
+/// `validation-oracle.json`, flown and written when it has none (read once per invocation: the
+/// run keeps it).
 fn validation_oracle(envs: &Envs, cfg: &crate::config::TrainConfig) -> anyhow::Result<EvalReport> {
     let p = cfg.run_dir.join("validation-oracle.json");
     if let Some(r) = std::fs::read_to_string(&p)
@@ -162,17 +170,4 @@ pub(super) fn resume(run_dir: &Path, s: &SelectionState) -> anyhow::Result<()> {
         .map(|l| format!("{l}\n"))
         .collect();
     crate::checkpoint::write_atomic(&p, kept.as_bytes())
-}
-
-/// Appends `line` to the run's `selection.jsonl`.
-fn log_line(run_dir: &Path, line: &serde_json::Value) -> anyhow::Result<()> {
-    use std::io::Write;
-    let p = run_dir.join("selection.jsonl");
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&p)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?;
-    writeln!(f, "{line}")?;
-    Ok(())
 }

@@ -97,6 +97,8 @@ pub(super) struct Run {
     pub(super) teacher: Option<crate::teacher::Teacher>,
     /// Model selection's state (`[selection]`).
     pub(super) selection: super::select::SelectionState,
+    /// The Oracle's flights of the validation missions, once selection has read them.
+    pub(super) validation_oracle: Option<crate::eval::EvalReport>,
     /// The lanes' n-step windows (`[td3] n_step` > 1).
     nstep: Option<crate::nstep::NStep>,
     /// The minibatch each update samples into (reused: no allocation per update).
@@ -161,29 +163,22 @@ impl Run {
         // Behaviour cloning needs a teacher's action beside each transition.
         let labels = cfg.td3.bc_weight > 0.0;
         let nstep = cfg.td3.n_step > 1;
-        let with_labels = |r: Replay| {
+        // A buffer of `capacity` transitions, keeping what the switches need beside each.
+        let buffer = |capacity: usize| {
+            let r = Replay::with_action_dim(capacity, dim, na);
             let r = if labels { r.with_labels() } else { r };
             if nstep { r.with_discounts() } else { r }
         };
-        let replay = with_labels(Replay::with_action_dim(cfg.td3.replay_capacity, dim, na));
+        let replay = buffer(cfg.td3.replay_capacity);
         // Room for every step of every demonstration.
-        let demos = (cfg.teacher.demos > 0).then(|| {
-            with_labels(Replay::with_action_dim(
-                cfg.teacher.demos as usize * cfg.scenario.max_steps as usize,
-                dim,
-                na,
-            ))
-        });
+        let demos = (cfg.teacher.demos > 0)
+            .then(|| buffer(cfg.teacher.demos as usize * cfg.scenario.max_steps as usize));
         let batch = Batch::zeros_for(cfg.td3.batch_size, dim, na);
+        let batch = if labels { batch.with_labels() } else { batch };
         let mut run = Self {
             cfg: cfg.clone(),
             agent,
-            batch: match (labels, nstep) {
-                (true, true) => batch.with_labels().with_discounts(),
-                (true, false) => batch.with_labels(),
-                (false, true) => batch.with_discounts(),
-                (false, false) => batch,
-            },
+            batch: if nstep { batch.with_discounts() } else { batch },
             nstep: nstep.then(|| {
                 crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, cfg.lanes as usize)
             }),
@@ -191,6 +186,7 @@ impl Run {
             demos,
             teacher: None,
             selection: Default::default(),
+            validation_oracle: None,
             explore: rng(cfg.seed, STREAM_EXPLORE),
             update: rng(cfg.seed, STREAM_UPDATE),
             episodes: 0,

@@ -20,6 +20,7 @@ from uavdc.scenario import build_scenario
 K = 8
 FLEET = {"num_nodes": K, "num_uavs": 3, "altitude_control": True, "max_steps": 40}
 UAV_KEYS = {"x", "y", "altitude", "hover_time", "step_energy", "energy", "served_now", "boundary_violation"}
+UAV_KEYS |= {"pheromone", "credit"}
 
 
 def names(m: int, alt: bool) -> tuple[str, ...]:

@@ -178,7 +178,8 @@ class UavdcEnv(_GroupEnv, gym.Env):
     draws the episode seed from ``np_random``. ``step`` returns the per-step details in ``info``
     (``x, y, pheromone, snr_db, los, served_now, hover_time, step_time, step_energy,
     boundary_violation, elapsed_time, energy, steps, served_total``, and ``uavs``: one dict per UAV
-    with ``x, y, altitude, hover_time, step_energy, energy, served_now, boundary_violation``) and,
+    with ``x, y, altitude, hover_time, step_energy, energy, served_now, boundary_violation,
+    pheromone, credit``) and,
     on the step that ends the episode, ``info["metrics"]`` (the server's episode metrics) and
     ``info["episode_seed"]``.
     Stepping after the end without a reset raises :class:`uavdc.errors.FailedPreconditionError`.

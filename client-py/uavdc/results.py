@@ -68,8 +68,10 @@ def _obs(buf: bytes, rows: int, obs_dim: int) -> np.ndarray:
 
 def uav_info_to_dict(u: pb.UavInfo) -> dict[str, Any]:
     """One ``UavInfo`` as a dict: ``x, y, altitude`` (m), ``hover_time`` (s), ``step_energy`` and
-    ``energy`` (J), ``served_now`` (the nodes it served in the step, int64 array) and
-    ``boundary_violation`` (its move was cancelled)."""
+    ``energy`` (J), ``served_now`` (the nodes it served in the step, int64 array),
+    ``boundary_violation`` (its move was cancelled), and its credit (MODEL §8): ``pheromone`` (its
+    own ζ_m) and ``credit`` (§4's reward from its own ζ_m; the lane's reward with one UAV). A
+    server from before the credit sends 0 for both."""
     return {
         "x": u.x,
         "y": u.y,
@@ -79,6 +81,8 @@ def uav_info_to_dict(u: pb.UavInfo) -> dict[str, Any]:
         "energy": u.energy,
         "served_now": np.array(u.served_now, dtype=np.int64),
         "boundary_violation": u.boundary_violation,
+        "pheromone": u.pheromone,
+        "credit": u.credit,
     }
 
 

@@ -53,6 +53,12 @@ pub struct UavInfo {
     pub served_now: Vec<u32>,
     /// Its move was cancelled (it would have left the area or come too close to another UAV).
     pub boundary_violation: bool,
+    /// Its own pheromone ζ_m: the lane's ζ counting only the nodes this UAV served and its own
+    /// cancelled moves (MODEL §8, per-UAV credit); the lane's ζ with one UAV.
+    pub pheromone: f64,
+    /// Its credit for the last step: the reward of §4 with its own ζ_m (the completion bonus is
+    /// the fleet's); the lane's reward, bit for bit, with one UAV. 0 at the reset state.
+    pub credit: f64,
 }
 
 /// What a user can read about the last step (MODEL §4, per-step info). With a fleet, the
@@ -131,6 +137,9 @@ struct Uav {
     last_hover: f64,
     last_energy: f64,
     last_violation: bool,
+    /// Its own pheromone ζ_m and the last step's credit (MODEL §8).
+    zeta: f64,
+    last_credit: f64,
 }
 
 /// One UAV's move within a step, before it is applied.
@@ -406,6 +415,20 @@ impl Lane {
         // (5) Pheromone, time, energy, step count.
         let penalty = w.boundary_penalty * f64::from(violations);
         self.zeta += f64::from(newly) * c.kappa_cov - c.kappa_dis - penalty;
+        if self.uavs.len() > 1 {
+            // Each UAV's own ζ_m: its nodes, its cancelled move (the same sum with one UAV).
+            for (u, uav) in self.uavs.iter_mut().enumerate() {
+                let own = self
+                    .served_by
+                    .iter()
+                    .filter(|&&by| by as usize == u)
+                    .count() as u32;
+                let penalty = w.boundary_penalty * f64::from(u32::from(uav.last_violation));
+                uav.zeta += f64::from(own) * c.kappa_cov - c.kappa_dis - penalty;
+            }
+        } else {
+            self.uavs[0].zeta = self.zeta;
+        }
         let step_time = c.flight_time + hover;
         let mut step_energy = 0.0;
         for (u, mv) in self.uavs.iter_mut().zip(&self.moves) {
@@ -431,11 +454,17 @@ impl Lane {
         } else {
             0.0
         };
-        let reward = if c.reward_shaping {
-            2.0 / (1.0 + (-self.zeta * w.zeta_scale).exp()) - 1.0 + bonus
-        } else {
-            bonus
+        let shaped = |zeta: f64| {
+            if c.reward_shaping {
+                2.0 / (1.0 + (-zeta * w.zeta_scale).exp()) - 1.0 + bonus
+            } else {
+                bonus
+            }
         };
+        let reward = shaped(self.zeta);
+        for u in &mut self.uavs {
+            u.last_credit = shaped(u.zeta);
+        }
         self.episode_return += reward;
         if terminated || truncated {
             self.status = LaneStatus::Done;
@@ -576,6 +605,8 @@ impl Lane {
                     .map(|(&n, _)| n)
                     .collect(),
                 boundary_violation: s.last_violation,
+                pheromone: s.zeta,
+                credit: s.last_credit,
             })
             .collect();
         StepInfo {

@@ -293,6 +293,8 @@ pub fn info_to_proto(i: &uavdc_sim::StepInfo) -> pb::StepInfo {
                 energy: u.energy,
                 served_now: u.served_now.clone(),
                 boundary_violation: u.boundary_violation,
+                pheromone: u.pheromone,
+                credit: u.credit,
             })
             .collect(),
     }

@@ -499,3 +499,78 @@ fn fleet_settings_are_validated_by_name() {
             .contains("altitude:")
     );
 }
+
+/// Each UAV's credit (MODEL §8): its own pheromone counts its own services and cancelled moves,
+/// the UAVs' pheromones sum to the lane's but for the M − 1 extra step costs, and its credit is
+/// §4's reward of it (with the fleet's completion bonus); with one UAV both are the lane's, bit
+/// for bit, shaped or not.
+#[test]
+fn each_uav_is_credited_with_its_own_pheromone() {
+    for (m, shaping) in [(1, true), (1, false), (3, true), (2, false)] {
+        let cfg = ScenarioConfig {
+            num_nodes: Some(12),
+            max_steps: 60,
+            reward_shaping: shaping,
+            ..fleet(m, m == 3)
+        };
+        let w = world(cfg);
+        let (kc, kd, pob) = (w.cfg.kappa_cov, w.cfg.kappa_dis, w.cfg.boundary_penalty());
+        let mut env = Env::from_world(w.clone());
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let (mut served, mut cancelled) = (0, 0);
+        for seed in 0..6 {
+            env.reset(seed);
+            let mut own = vec![0.0f64; m as usize];
+            assert!(
+                env.lane()
+                    .info()
+                    .uavs
+                    .iter()
+                    .all(|u| u.pheromone == 0.0 && u.credit == 0.0)
+            );
+            loop {
+                let r = env.step(&random_fleet_actions(&mut rng, &w, 1)).unwrap();
+                let info = env.lane().info();
+                for (z, u) in own.iter_mut().zip(&info.uavs) {
+                    *z += u.served_now.len() as f64 * kc
+                        - kd
+                        - pob * f64::from(u8::from(u.boundary_violation));
+                    served += u.served_now.len();
+                    cancelled += usize::from(u.boundary_violation);
+                    assert!(
+                        (u.pheromone - *z).abs() < 1e-9,
+                        "ζ_m {} against {z}",
+                        u.pheromone
+                    );
+                    let bonus = if r.terminated {
+                        f64::from(w.cfg.max_steps - info.steps)
+                    } else {
+                        0.0
+                    };
+                    let want = if shaping {
+                        2.0 / (1.0 + (-u.pheromone * w.zeta_scale).exp()) - 1.0 + bonus
+                    } else {
+                        bonus
+                    };
+                    assert_eq!(u.credit.to_bits(), want.to_bits());
+                }
+                let sum: f64 = own.iter().sum();
+                let extra = f64::from(m - 1) * kd * f64::from(info.steps);
+                assert!((sum - (info.pheromone - extra)).abs() < 1e-9);
+                if m == 1 {
+                    let u = &info.uavs[0];
+                    assert_eq!(u.pheromone.to_bits(), info.pheromone.to_bits());
+                    assert_eq!(u.credit.to_bits(), r.reward.to_bits());
+                }
+                if r.terminated || r.truncated {
+                    break;
+                }
+            }
+        }
+        // Not vacuous: services and cancelled moves happened.
+        assert!(
+            served > 10 && cancelled > 0,
+            "M = {m}: {served} served, {cancelled} cancelled"
+        );
+    }
+}

@@ -301,7 +301,7 @@ class StepInfo(_message.Message):
     def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., pheromone: _Optional[float] = ..., snr_db: _Optional[_Iterable[float]] = ..., los: _Optional[_Iterable[bool]] = ..., served_now: _Optional[_Iterable[int]] = ..., hover_time: _Optional[float] = ..., step_time: _Optional[float] = ..., step_energy: _Optional[float] = ..., boundary_violation: _Optional[bool] = ..., elapsed_time: _Optional[float] = ..., energy: _Optional[float] = ..., steps: _Optional[int] = ..., served_total: _Optional[int] = ..., uavs: _Optional[_Iterable[_Union[UavInfo, _Mapping]]] = ...) -> None: ...
 
 class UavInfo(_message.Message):
-    __slots__ = ("x", "y", "altitude", "hover_time", "step_energy", "energy", "served_now", "boundary_violation")
+    __slots__ = ("x", "y", "altitude", "hover_time", "step_energy", "energy", "served_now", "boundary_violation", "pheromone", "credit")
     X_FIELD_NUMBER: _ClassVar[int]
     Y_FIELD_NUMBER: _ClassVar[int]
     ALTITUDE_FIELD_NUMBER: _ClassVar[int]
@@ -310,6 +310,8 @@ class UavInfo(_message.Message):
     ENERGY_FIELD_NUMBER: _ClassVar[int]
     SERVED_NOW_FIELD_NUMBER: _ClassVar[int]
     BOUNDARY_VIOLATION_FIELD_NUMBER: _ClassVar[int]
+    PHEROMONE_FIELD_NUMBER: _ClassVar[int]
+    CREDIT_FIELD_NUMBER: _ClassVar[int]
     x: float
     y: float
     altitude: float
@@ -318,7 +320,9 @@ class UavInfo(_message.Message):
     energy: float
     served_now: _containers.RepeatedScalarFieldContainer[int]
     boundary_violation: bool
-    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., altitude: _Optional[float] = ..., hover_time: _Optional[float] = ..., step_energy: _Optional[float] = ..., energy: _Optional[float] = ..., served_now: _Optional[_Iterable[int]] = ..., boundary_violation: _Optional[bool] = ...) -> None: ...
+    pheromone: float
+    credit: float
+    def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., altitude: _Optional[float] = ..., hover_time: _Optional[float] = ..., step_energy: _Optional[float] = ..., energy: _Optional[float] = ..., served_now: _Optional[_Iterable[int]] = ..., boundary_violation: _Optional[bool] = ..., pheromone: _Optional[float] = ..., credit: _Optional[float] = ...) -> None: ...
 
 class EpisodeMetrics(_message.Message):
     __slots__ = ("completed", "steps", "completion_time", "flight_energy", "path_length", "boundary_violations", "los_service_ratio", "episode_return", "served")

@@ -31,6 +31,8 @@ pub struct BaselineConfig {
     pub oracle_margin_db: f64,
     /// Oracle: most rounds of point choice, order search and dropping per plan.
     pub oracle_rounds: usize,
+    /// Altitude Oracle: spacing of its candidate altitudes above h_min, m.
+    pub oracle_altitude_step: f64,
 }
 
 impl Default for BaselineConfig {
@@ -48,6 +50,7 @@ impl Default for BaselineConfig {
             oracle_grid: 10.0,
             oracle_margin_db: 1.0,
             oracle_rounds: 6,
+            oracle_altitude_step: 10.0,
         }
     }
 }

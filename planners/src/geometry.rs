@@ -79,6 +79,17 @@ impl Geometry {
         a
     }
 
+    /// A lane's action from every UAV's `[θ, v]` and the altitude it asks for (altitude
+    /// control only).
+    pub(crate) fn action_at(&self, moves: &[[f32; 2]], altitudes: &[f32]) -> Vec<f32> {
+        debug_assert!(self.hold.is_some() && moves.len() == altitudes.len());
+        let mut a = Vec::with_capacity(moves.len() * 3);
+        for (&[theta, v], &h) in moves.iter().zip(altitudes) {
+            a.extend([theta, v, h]);
+        }
+        a
+    }
+
     /// `[θ, v]` towards `to`, landing on it when it is within one move.
     pub(crate) fn towards(&self, from: P2, to: P2) -> [f32; 2] {
         let d = dist(from, to);

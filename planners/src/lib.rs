@@ -13,6 +13,9 @@
 //!   a covering tour over candidate points (generalised TSP with dynamic programming for the
 //!   points, 2-opt and or-opt for the order, a node a move stopped covering put back by cheapest
 //!   insertion, nodes covered on the way dropped) and flies it.
+//! - [`AltitudeOracle`] (`oracle-alt`, not among the tables' [`NAMES`]): with altitude control,
+//!   the Oracle at the altitude each UAV's planned tour is predicted fastest at; without it, the
+//!   Oracle.
 //!
 //! With a fleet every planner shares the work out between the UAVs, and with one UAV each flies
 //! exactly as above:
@@ -26,7 +29,8 @@
 //! - The Oracle splits its node set the same way ([`split_tour`] over a 2-opt tour) and plans one
 //!   covering tour per UAV over its part, again at every step.
 //!
-//! With altitude control they hold the scenario's altitude (where every episode starts). None plans
+//! With altitude control they hold the scenario's altitude (where every episode starts), but for
+//! the altitude Oracle, which chooses one per UAV and mission. None plans
 //! around `min_separation`: a move it cancels is tried again at the next step.
 //!
 //! A planner knows the scenario through a [`Scene`]: a group's Describe reply (its parameters, its
@@ -53,6 +57,7 @@ mod config;
 mod geometry;
 mod greedy;
 mod oracle;
+mod oracle_alt;
 mod rrt;
 mod scan;
 mod tour;
@@ -61,6 +66,7 @@ pub use aco::Aco;
 pub use config::BaselineConfig;
 pub use greedy::Greedy;
 pub use oracle::Oracle;
+pub use oracle_alt::AltitudeOracle;
 pub use rrt::{Rrt, rrt_path};
 pub use scan::{Scan, scan_band, scan_track};
 pub use tour::{
@@ -73,7 +79,7 @@ use uavdc_sim::{ConfigError, ScenarioConfig, World};
 
 /// A planner driving lanes: the same contract as the trainer's evaluation policies.
 pub trait Planner: std::fmt::Debug {
-    /// Its name in [`NAMES`].
+    /// Its name in [`PLANNERS`].
     fn name(&self) -> &'static str;
     /// A lane starts an episode from `obs` (a planner plans from the UAVs' starts; Greedy
     /// flight needs no plan).
@@ -86,8 +92,8 @@ pub trait Planner: std::fmt::Debug {
 /// What cannot become a planner.
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
-    /// Not one of [`NAMES`].
-    #[error("unknown planner {0:?}: expected one of {names}", names = NAMES.join(", "))]
+    /// Not one of [`PLANNERS`].
+    #[error("unknown planner {0:?}: expected one of {names}", names = PLANNERS.join(", "))]
     Unknown(String),
     /// A Describe reply without a part the planners need.
     #[error("the Describe reply carries no {0}")]
@@ -162,18 +168,25 @@ impl Scene {
 /// it. 2: the Oracle puts back every node a reordering of its tour stopped covering.
 pub const REVISION: u32 = 2;
 
-/// The planners by name, in the order the tables show them.
+/// The baselines by name, in the order the tables show them (every experiment's).
 pub const NAMES: [&str; 5] = ["scan", "aco", "rrt", "greedy", "oracle"];
 
-/// Whether `name` is one of [`NAMES`] (an error naming them otherwise).
+/// The altitude Oracle's name ([`AltitudeOracle`]): the experiments with altitude control add it
+/// to their baselines.
+pub const ORACLE_ALT: &str = "oracle-alt";
+
+/// Every planner by name: [`NAMES`] and [`ORACLE_ALT`].
+pub const PLANNERS: [&str; 6] = ["scan", "aco", "rrt", "greedy", "oracle", ORACLE_ALT];
+
+/// Whether `name` is one of [`PLANNERS`] (an error naming them otherwise).
 pub fn check_name(name: &str) -> Result<&'static str, PlannerError> {
-    NAMES
+    PLANNERS
         .into_iter()
         .find(|n| *n == name)
         .ok_or_else(|| PlannerError::Unknown(name.to_owned()))
 }
 
-/// A planner by name (one of [`NAMES`]) for `scene`.
+/// A planner by name (one of [`PLANNERS`]) for `scene`.
 pub fn by_name(
     name: &str,
     scene: &Scene,
@@ -184,7 +197,8 @@ pub fn by_name(
         "aco" => Box::new(Aco::new(scene, cfg)),
         "rrt" => Box::new(Rrt::new(scene, cfg)),
         "greedy" => Box::new(Greedy::new(scene)),
-        // "oracle", the last of NAMES.
-        _ => Box::new(Oracle::new(scene, cfg)),
+        "oracle" => Box::new(Oracle::new(scene, cfg)),
+        // ORACLE_ALT, the last of PLANNERS.
+        _ => Box::new(AltitudeOracle::new(scene, cfg)),
     })
 }

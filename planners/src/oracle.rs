@@ -28,35 +28,49 @@ use crate::{BaselineConfig, Planner, Scene};
 /// UAV served on its way leaves every plan).
 #[derive(Debug)]
 pub struct Oracle {
-    geo: Geometry,
+    pub(crate) geo: Geometry,
     /// Grid spacing (m) and points per side.
     spacing: f64,
     n: usize,
+    /// The altitude it plans at, m.
+    pub(crate) altitude: f64,
     /// Per grid point (row-major, `i·n + j` at `[i·g, j·g]`): the nodes it covers.
     covers: Vec<Vec<u16>>,
+    /// Per grid point: each covered node's upload time there with the mean channel, s (beside
+    /// `covers`; [`crate::AltitudeOracle`] predicts hover times with it).
+    uploads: Vec<Vec<f32>>,
     /// Per node: the candidate points the planner chooses from (a coarser subset of its region).
     candidates: Vec<Vec<usize>>,
     rounds: usize,
     /// Per UAV ([`Geometry::slot`]): the nodes it is to serve (every node with one UAV).
-    parts: Vec<Vec<usize>>,
+    pub(crate) parts: Vec<Vec<usize>>,
     /// Per UAV: the tour being flown, (node, point) pairs.
-    plans: Vec<Vec<(usize, P2)>>,
+    pub(crate) plans: Vec<Vec<(usize, P2)>>,
 }
 
 /// Stride (in grid points) of the planner's candidate subset of each region.
 const CANDIDATE_STRIDE: usize = 2;
 
 impl Oracle {
-    /// Precomputes the coverage of every grid point with the scenario's exact LoS.
+    /// Precomputes the coverage of every grid point with the scenario's exact LoS, at the
+    /// scenario's altitude.
     pub fn new(scene: &Scene, b: &BaselineConfig) -> Self {
+        Self::at_altitude(scene, b, scene.world.cfg.altitude)
+    }
+
+    /// The same, planning at altitude `h` (m).
+    pub(crate) fn at_altitude(scene: &Scene, b: &BaselineConfig, h: f64) -> Self {
         let (cfg, world) = (&scene.world.cfg, &scene.world);
         let geo = Geometry::new(scene);
         let g = b.oracle_grid.max(1.0);
         let n = (cfg.area_side / g).floor() as usize + 1;
-        let h = cfg.altitude;
         let ch = &world.channel;
         let need = ch.threshold * 10f64.powf(b.oracle_margin_db / 10.0);
+        let upload = |snr: f64| {
+            (cfg.file_size_bits / (cfg.bandwidth * (1.0 + snr).log2() + cfg.rate_guard)) as f32
+        };
         let mut covers = vec![Vec::new(); n * n];
+        let mut uploads = vec![Vec::new(); n * n];
         let mut regions = vec![Vec::new(); geo.nodes.len()];
         let mut candidates = vec![Vec::new(); geo.nodes.len()];
         for i in 0..n {
@@ -69,8 +83,10 @@ impl Oracle {
                         continue;
                     }
                     let los = world.grid.los(q[0], q[1], p[0], p[1], h);
-                    if ch.snr(d2, los, 1.0) >= need {
+                    let snr = ch.snr(d2, los, 1.0);
+                    if snr >= need {
                         covers[i * n + j].push(k as u16);
+                        uploads[i * n + j].push(upload(snr));
                         regions[k].push(i * n + j);
                         if i % CANDIDATE_STRIDE == 0 && j % CANDIDATE_STRIDE == 0 {
                             candidates[k].push(i * n + j);
@@ -88,7 +104,9 @@ impl Oracle {
             geo,
             spacing: g,
             n,
+            altitude: h,
             covers,
+            uploads,
             candidates,
             rounds: b.oracle_rounds,
             parts: Vec::new(),
@@ -121,6 +139,56 @@ impl Oracle {
         }
     }
 
+    /// The slowest mean-channel upload of node `k` at the grid points around `p` that cover it
+    /// (0 where none does), s.
+    fn upload_at(&self, p: P2, k: usize) -> f64 {
+        let lo = |x: f64| ((x / self.spacing).floor().max(0.0) as usize).min(self.n - 1);
+        let hi = |x: f64| ((x / self.spacing).ceil().max(0.0) as usize).min(self.n - 1);
+        let (i0, i1, j0, j1) = (lo(p[0]), hi(p[0]), lo(p[1]), hi(p[1]));
+        let mut t = 0.0f64;
+        for (i, j) in [(i0, j0), (i0, j1), (i1, j0), (i1, j1)] {
+            let idx = i * self.n + j;
+            if let Some(at) = self.covers[idx].iter().position(|&c| c as usize == k) {
+                t = t.max(f64::from(self.uploads[idx][at]));
+            }
+        }
+        t
+    }
+
+    /// The mission time, s, that flying `plan` from `start` is predicted to take with the mean
+    /// channel until it has served every node of `todo`: each step's flight time, and at each
+    /// step the slowest upload of the nodes first covered there (one service per node, no
+    /// per-step cap). A node the plan never covers adds a day, so that a plan covering more
+    /// nodes is always the faster.
+    pub(crate) fn predicted_time(&self, start: P2, plan: &[(usize, P2)], todo: &[usize]) -> f64 {
+        let k = self.geo.nodes.len();
+        let pts: Vec<P2> = plan.iter().map(|e| e.1).collect();
+        let mut open = vec![false; k];
+        for &n in todo {
+            open[n] = true;
+        }
+        let mut left = todo.len();
+        let mut t = 0.0;
+        let mut now = vec![false; k];
+        for e in self.endpoints(start, &pts) {
+            if left == 0 {
+                break;
+            }
+            now.fill(false);
+            self.covered_at(e, &mut now);
+            let mut hover = 0.0f64;
+            for n in 0..k {
+                if now[n] && open[n] {
+                    open[n] = false;
+                    left -= 1;
+                    hover = hover.max(self.upload_at(e, n));
+                }
+            }
+            t += self.geo.flight_time + hover;
+        }
+        t + left as f64 * 86_400.0
+    }
+
     /// Steps of a straight leg of length `d` (whole steps; a hair of length to break ties).
     fn leg(&self, a: P2, b: P2) -> f64 {
         let d = dist(a, b) / self.geo.step;
@@ -129,7 +197,7 @@ impl Oracle {
 
     /// Steps of flying `pts` from `start`; a tour that starts where the UAV is waits one step
     /// there.
-    fn tour_cost(&self, start: P2, pts: &[P2]) -> f64 {
+    pub(crate) fn tour_cost(&self, start: P2, pts: &[P2]) -> f64 {
         let mut at = start;
         let mut c = 0.0;
         for &p in pts {
@@ -144,7 +212,7 @@ impl Oracle {
 
     /// The step endpoints of flying `pts` in order from `start`, landing on each point (a first
     /// point where the UAV is: one step of waiting there).
-    fn endpoints(&self, start: P2, pts: &[P2]) -> Vec<P2> {
+    pub(crate) fn endpoints(&self, start: P2, pts: &[P2]) -> Vec<P2> {
         let mut out = Vec::new();
         if pts.first().is_some_and(|&p| dist(start, p) <= 1e-9) {
             out.push(start);
@@ -320,7 +388,7 @@ impl Oracle {
     /// nodes and takes the new plan when the rest of the current one no longer covers them
     /// (fading refused a service) or costs more steps (a service came early); otherwise it keeps
     /// the current plan, so two plans of equal cost cannot take turns.
-    fn fly(&mut self, slot: usize, pos: P2, served: &[bool]) -> [f32; 2] {
+    pub(crate) fn fly(&mut self, slot: usize, pos: P2, served: &[bool]) -> [f32; 2] {
         let todo: Vec<usize> = self.parts[slot]
             .iter()
             .copied()
@@ -342,7 +410,7 @@ impl Oracle {
     }
 
     /// Plans the tour from `start` over the nodes `todo`.
-    fn plan(&self, start: P2, todo: &[usize]) -> Vec<(usize, P2)> {
+    pub(crate) fn plan(&self, start: P2, todo: &[usize]) -> Vec<(usize, P2)> {
         let k = todo.len();
         let pts: Vec<P2> = todo.iter().map(|&i| self.geo.nodes[i]).collect();
         let mut order: Vec<usize> = nearest_neighbour_tour(start, &pts)

@@ -8,7 +8,7 @@ use uavdc_proto::v1 as pb;
 
 use crate::eval::Policy;
 
-pub use uavdc_planners::{BaselineConfig, NAMES};
+pub use uavdc_planners::{BaselineConfig, NAMES, ORACLE_ALT, PLANNERS};
 
 /// A planner as an evaluation policy; it plans once bound to its group.
 #[derive(Debug)]
@@ -50,7 +50,7 @@ impl Baseline {
     }
 }
 
-/// A baseline by name (one of [`NAMES`]); an unknown name is an error naming them.
+/// A baseline by name (one of [`PLANNERS`]); an unknown name is an error naming them.
 pub fn by_name(name: &str, b: &BaselineConfig) -> anyhow::Result<Box<dyn Policy>> {
     Ok(Box::new(Baseline {
         name: uavdc_planners::check_name(name)?,

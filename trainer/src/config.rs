@@ -510,6 +510,11 @@ impl TrainConfig {
             "baselines.oracle_margin_db",
             "must be finite",
         );
+        need(
+            b.oracle_altitude_step.is_finite() && b.oracle_altitude_step >= 1.0,
+            "baselines.oracle_altitude_step",
+            "must be >= 1 m",
+        );
         if let Err(e) = self.scenario.validate() {
             errs.push(
                 e.to_string()

@@ -193,8 +193,8 @@ struct EvalArgs {
     /// holding policy.safetensors (models/k25): the TD3 policy.
     #[arg(long, conflicts_with = "policy")]
     checkpoint: Option<PathBuf>,
-    /// scan, aco, rrt, greedy or oracle (on the scenario of --config), or a checkpoint path
-    /// (the same as --checkpoint).
+    /// scan, aco, rrt, greedy, oracle or oracle-alt (on the scenario of --config), or a
+    /// checkpoint path (the same as --checkpoint).
     #[arg(long)]
     policy: Option<String>,
     /// TOML config whose [scenario] (and [eval]) a baseline runs on; default: the model's defaults.
@@ -378,7 +378,7 @@ fn train_cmd(a: &TrainArgs) -> anyhow::Result<ExitCode> {
 /// The policy `trainer eval` flies, its config, and where its report goes by default.
 fn eval_policy(a: &EvalArgs) -> anyhow::Result<(Box<dyn Policy>, TrainConfig, PathBuf)> {
     // --policy names a baseline, or else a checkpoint (like --checkpoint).
-    let baseline_names = baselines::NAMES;
+    let baseline_names = baselines::PLANNERS;
     let checkpoint = a.checkpoint.clone().or_else(|| {
         a.policy
             .as_ref()

@@ -258,6 +258,16 @@ pub const E6_NLOS_ETA_DB: f64 = 4.0;
 /// The baselines every sweep with baselines evaluates.
 pub const BASELINES: [&str; 5] = baselines::NAMES;
 
+/// The baselines evaluated at a job's scenario: [`BASELINES`], and with altitude control the
+/// altitude Oracle too (`oracle-alt`, the strongest planner there).
+pub fn baselines_at(cfg: &TrainConfig) -> Vec<&'static str> {
+    let mut v = BASELINES.to_vec();
+    if cfg.scenario.altitude_control {
+        v.push(baselines::ORACLE_ALT);
+    }
+    v
+}
+
 /// What one experiment trains and how it is shown.
 pub(super) struct Plan {
     /// The figures' and tables' title.
@@ -606,7 +616,8 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                         control,
                     ),
                 ],
-                baselines: false,
+                // Every baseline at both arms, and the altitude Oracle with altitude control.
+                baselines: true,
                 show: Show::Ablation,
             }
         }

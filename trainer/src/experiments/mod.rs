@@ -29,7 +29,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 
-pub use catalogue::{Arm, BASELINES, E6_NLOS_ETA_DB, Experiment, GridCell, Job, Preset, Varied};
+pub use catalogue::{
+    Arm, BASELINES, E6_NLOS_ETA_DB, Experiment, GridCell, Job, Preset, Varied, baselines_at,
+};
 pub use evals::TEST_EVAL;
 pub use report::{Row, TestArm};
 pub use restore::{MODEL_FILES, export_model};
@@ -264,7 +266,7 @@ fn finish_job(
     let dir = train_job(root, envs, job, opts)?;
     test_eval(root, envs, job, &dir)?;
     if baselines {
-        for b in BASELINES {
+        for b in baselines_at(&job.cfg) {
             eval_baseline(root, envs, &job.cfg, b)?;
             baseline_cache::cached_eval(root, envs, &job.cfg, b, TEST.first_seed, TEST.count)?;
         }

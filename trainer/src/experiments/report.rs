@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 
-use super::catalogue::{Arm, BASELINES, Experiment, Job, Metric, Plan, Show};
+use super::catalogue::{Arm, Experiment, Job, Metric, Plan, Show, baselines_at};
 use super::evals::{eval_baseline, test_eval};
 use super::jobs::{job_dir, read_json};
 use crate::baseline_cache;
@@ -68,7 +68,7 @@ pub(super) fn tabulate(
             run_dir: Some(dir.clone()),
         });
         if plan.baselines {
-            for b in BASELINES {
+            for b in baselines_at(&job.cfg) {
                 rows.push(Row {
                     x_name: plan.x_name.into(),
                     x: job.x,
@@ -334,7 +334,7 @@ fn test_arms(plan: &Plan, root: &Path, envs: &Envs) -> anyhow::Result<Vec<TestAr
                 TEST.first_seed,
                 TEST.count,
             )?;
-            for name in BASELINES {
+            for name in baselines_at(cfg) {
                 let mut r = if name == "oracle" {
                     oracle.clone()
                 } else {

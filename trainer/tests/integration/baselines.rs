@@ -195,3 +195,51 @@ fn the_oracle_is_clearly_faster_than_greedy_flight_on_the_default_scenario() {
     );
     envs.stop();
 }
+
+/// The altitude Oracle over a real server: without altitude control it flies the Oracle's
+/// episodes exactly; with it each UAV climbs or descends to one altitude of its candidates and
+/// holds it, and every mission completes, with one UAV and with two.
+#[test]
+fn the_altitude_oracle_holds_one_chosen_altitude_and_is_the_oracle_without_control() {
+    let envs = Envs::start(&[]).unwrap();
+    let b = BaselineConfig::default();
+    let fly = |name: &str, cfg: &ScenarioConfig| {
+        let scenario = uavdc_proto::convert::scenario_to_proto(cfg, true);
+        let mut policy = by_name(name, &b).unwrap();
+        evaluate(&envs, scenario, policy.as_mut(), 5, 100, true).unwrap()
+    };
+    let fixed = ScenarioConfig {
+        num_nodes: Some(25),
+        ..ScenarioConfig::default()
+    };
+    let (o, a) = (fly("oracle", &fixed), fly("oracle-alt", &fixed));
+    for (x, y) in o.per_episode.iter().zip(&a.per_episode) {
+        assert_eq!((x.steps, x.energy.to_bits()), (y.steps, y.energy.to_bits()));
+    }
+    let mut left_95 = 0;
+    for m in [1, 2] {
+        let cfg = ScenarioConfig {
+            altitude_control: true,
+            num_uavs: m,
+            ..fixed.clone()
+        };
+        let r = fly("oracle-alt", &cfg);
+        assert_eq!(r.completion_rate, 1.0, "M = {m}: {}", r.table());
+        for e in &r.per_episode {
+            assert_eq!(e.uav_trajectories.len(), m as usize);
+            for path in &e.uav_trajectories {
+                // Climbing or descending at most 12.5 m a step towards one altitude, then holding it.
+                let last = path.last().unwrap()[2];
+                let first_at = path
+                    .iter()
+                    .position(|p| (p[2] - last).abs() < 1e-3)
+                    .unwrap();
+                assert!(first_at as f64 <= ((last - 95.0).abs() / 12.5).ceil() + 1e-9);
+                assert!(path[first_at..].iter().all(|p| (p[2] - last).abs() < 1e-3));
+                left_95 += usize::from((last - 95.0).abs() > 1e-3);
+            }
+        }
+    }
+    assert!(left_95 > 0, "every UAV kept the start altitude");
+    envs.stop();
+}

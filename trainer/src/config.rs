@@ -75,6 +75,10 @@ impl Default for ConvergenceConfig {
 ///   over `bc_decay_episodes` episodes (0: it stays).
 /// - `pretrain_steps`: before the first environment step, that many steps of the actor alone
 ///   towards the demonstrations' actions (a clone to start from; the critics learn online).
+/// - `dagger_rounds`: after that, rounds of DAgger proper (Ross et al., AISTATS 2011): the actor
+///   flies `dagger_episodes` missions (the seeds after the demonstrations'), the teacher labels
+///   every state it visits, the transitions join the demonstrations, and the actor alone takes
+///   `dagger_steps` cloning steps on them all; then training goes on online.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeacherConfig {
@@ -95,6 +99,13 @@ pub struct TeacherConfig {
     /// environment step (behaviour cloning without the critic; reference backend, with
     /// `td3.bc_weight` > 0): a clone of the teacher to start from.
     pub pretrain_steps: u64,
+    /// Rounds of DAgger before the first environment step (after `pretrain_steps`): the actor
+    /// flies, the teacher labels, the actor clones everything labelled so far.
+    pub dagger_rounds: u32,
+    /// Missions the actor flies per DAgger round.
+    pub dagger_episodes: u32,
+    /// Cloning steps of the actor alone per DAgger round.
+    pub dagger_steps: u64,
 }
 
 impl Default for TeacherConfig {
@@ -107,6 +118,9 @@ impl Default for TeacherConfig {
             label: false,
             bc_decay_episodes: 0,
             pretrain_steps: 0,
+            dagger_rounds: 0,
+            dagger_episodes: 20,
+            dagger_steps: 2000,
         }
     }
 }
@@ -119,6 +133,17 @@ impl TeacherConfig {
 
     fn is_off(&self) -> bool {
         *self == Self::default()
+    }
+
+    /// The episode seeds the teacher's phase before training flies, from `demo_seed`: the
+    /// demonstrations', then every DAgger round's.
+    pub fn seeds_flown(&self) -> u64 {
+        u64::from(self.demos) + u64::from(self.dagger_rounds) * u64::from(self.dagger_episodes)
+    }
+
+    /// The first episode seed of DAgger round `round` (from 0).
+    pub fn dagger_seed(&self, round: u32) -> u64 {
+        self.demo_seed + u64::from(self.demos) + u64::from(round) * u64::from(self.dagger_episodes)
     }
 
     /// The behaviour-cloning weight for the updates after `episodes` episodes, from the
@@ -382,9 +407,9 @@ impl TrainConfig {
             }
         } else {
             need(
-                tc.demos == 0 && !tc.label,
+                tc.demos == 0 && !tc.label && tc.dagger_rounds == 0,
                 "teacher.planner",
-                "teacher.demos and teacher.label need a planner (e.g. \"oracle\")",
+                "teacher.demos, teacher.label and teacher.dagger_rounds need a planner (e.g. \"oracle\")",
             );
         }
         need(
@@ -395,15 +420,15 @@ impl TrainConfig {
         need(tc.demos <= 100_000, "teacher.demos", "must be <= 100000");
         if let Some(set) = crate::missions::SETS.iter().find(|s| {
             tc.demo_seed < s.first_seed + u64::from(s.count)
-                && s.first_seed < tc.demo_seed.saturating_add(u64::from(tc.demos))
+                && s.first_seed < tc.demo_seed.saturating_add(tc.seeds_flown())
         }) {
             need(
-                tc.demos == 0,
+                tc.seeds_flown() == 0,
                 "teacher.demo_seed",
                 &format!(
-                    "the demonstrations' seeds {}..{} meet the {} missions ({}..{}): choose another",
+                    "the demonstrations' and DAgger rounds' seeds {}..{} meet the {} missions ({}..{}): choose another",
                     tc.demo_seed,
-                    tc.demo_seed.saturating_add(u64::from(tc.demos)),
+                    tc.demo_seed.saturating_add(tc.seeds_flown()),
                     set.name,
                     set.first_seed,
                     set.first_seed + u64::from(set.count)
@@ -424,6 +449,26 @@ impl TrainConfig {
             tc.pretrain_steps <= 10_000_000,
             "teacher.pretrain_steps",
             "must be <= 10000000",
+        );
+        need(
+            tc.dagger_rounds == 0 || t.bc_weight > 0.0,
+            "teacher.dagger_rounds",
+            "clones the teacher's labels: set td3.bc_weight > 0 (teacher.bc_decay_episodes fades it online)",
+        );
+        need(
+            tc.dagger_rounds <= 1000,
+            "teacher.dagger_rounds",
+            "must be <= 1000",
+        );
+        need(
+            (1..=10_000).contains(&tc.dagger_episodes),
+            "teacher.dagger_episodes",
+            "must be in 1..=10000",
+        );
+        need(
+            (1..=10_000_000).contains(&tc.dagger_steps),
+            "teacher.dagger_steps",
+            "must be in 1..=10000000",
         );
         need(
             !tc.label || t.bc_weight > 0.0,

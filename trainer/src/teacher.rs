@@ -19,6 +19,7 @@ use anyhow::Context;
 use tracing::info;
 use uavdc_learner::replay::Replay;
 use uavdc_learner::td3::ActionMap;
+use uavdc_learner::{Backend, Learner};
 use uavdc_planners::{Planner, Scene};
 use uavdc_proto::v1 as pb;
 
@@ -123,11 +124,57 @@ pub struct Demos {
 /// `into`, with the teacher's own action as its label when the buffer keeps labels.
 pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::Result<Demos> {
     let t = &cfg.teacher;
-    let n = t.demos as usize;
+    let d = fly(envs, cfg, t.demo_seed, t.demos, None, into)?;
+    info!(
+        planner = %t.planner,
+        missions = d.missions,
+        completed = d.completed,
+        mean_time = d.mean_time,
+        transitions = d.transitions,
+        "teacher: demonstrations flown"
+    );
+    Ok(d)
+}
+
+/// DAgger round `round` (from 0): `actor` flies `teacher.dagger_episodes` missions from
+/// [`crate::config::TeacherConfig::dagger_seed`], acting on its mean action (no exploration
+/// noise), while the teacher flies along each of them as it flies along the learner's episodes
+/// and labels every state; each step is stored in `into` with the actor's action and the
+/// teacher's label.
+pub fn fly_dagger(
+    envs: &Envs,
+    cfg: &TrainConfig,
+    round: u32,
+    actor: &Learner,
+    into: &mut Replay,
+) -> anyhow::Result<Demos> {
+    let t = &cfg.teacher;
+    fly(
+        envs,
+        cfg,
+        t.dagger_seed(round),
+        t.dagger_episodes,
+        Some(actor),
+        into,
+    )
+}
+
+/// `n` missions from `first_seed`, flown by `actor` (or by the teacher when `None`), the teacher
+/// planning along every one of them; every step is stored in `into` (as n-step transitions with
+/// `td3.n_step` > 1) with the teacher's action as its label.
+fn fly(
+    envs: &Envs,
+    cfg: &TrainConfig,
+    first_seed: u64,
+    n: u32,
+    actor: Option<&Learner>,
+    into: &mut Replay,
+) -> anyhow::Result<Demos> {
+    let lanes = n as usize;
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
     let (mut pool, obs) = envs.connect(
         scenario,
-        crate::envs::fresh_lanes(t.demo_seed, u64::from(t.demos)),
+        crate::envs::fresh_lanes(first_seed, u64::from(n)),
         pb::AutoresetMode::AutoresetDisabled,
     )?;
     let dim = pool.obs_dim();
@@ -135,17 +182,30 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
     let mut teacher = Teacher::new(cfg, &described)?;
     let map = teacher.map;
     let labelled = into.labels.is_some();
-    // With n-step returns the demonstrations' transitions are n-step ones too.
-    let mut nstep =
-        (cfg.td3.n_step > 1).then(|| crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, n));
+    // With n-step returns the stored transitions are n-step ones too.
+    let mut nstep = (cfg.td3.n_step > 1)
+        .then(|| crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, lanes));
     let mut current = obs;
-    let mut active: Vec<usize> = (0..n).collect();
+    let mut active: Vec<usize> = (0..lanes).collect();
     for (i, o) in current.chunks_exact(dim).enumerate() {
         teacher.start(i, o);
     }
     let (mut completed, mut time_sum, mut transitions) = (0u32, 0.0, 0usize);
     while !active.is_empty() {
-        let acts = teacher.planner.actions(&active, &current);
+        let taught = teacher.planner.actions(&active, &current);
+        // The actor's actions in its own space, or the teacher's mapped into it.
+        let norm: Vec<Vec<f32>> = match actor {
+            Some(a) => a
+                .act(&current, active.len())
+                .chunks_exact(map.dim())
+                .map(<[f32]>::to_vec)
+                .collect(),
+            None => taught.iter().map(|a| normalize(&map, a)).collect(),
+        };
+        let acts: Vec<Vec<f32>> = match actor {
+            Some(_) => norm.iter().map(|a| map.apply(a)).collect(),
+            None => taught.clone(),
+        };
         let out = envs.rt.block_on(pool.step(&active, &acts))?;
         let mut ended = vec![false; active.len()];
         for (j, &lane) in active.iter().enumerate() {
@@ -154,7 +214,8 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
                 Some(f) => &f.final_obs[..],
                 None => &out.obs[j * dim..(j + 1) * dim],
             };
-            let a = normalize(&map, &acts[j]);
+            let a = &norm[j];
+            let label = normalize(&map, &taught[j]);
             let o = &current[j * dim..(j + 1) * dim];
             let (rew, term, trunc) = (out.rewards[j] as f32, out.terminated[j], out.truncated[j]);
             match &mut nstep {
@@ -164,7 +225,7 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
                         obs: o.to_vec(),
                         act: a.clone(),
                         rew,
-                        label: labelled.then(|| a.clone()),
+                        label: labelled.then(|| label.clone()),
                     },
                     next,
                     term,
@@ -172,7 +233,7 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
                     into,
                 ),
                 None => {
-                    into.push_labelled(o, &a, rew, next, term, trunc, labelled.then_some(&a[..]))
+                    into.push_labelled(o, a, rew, next, term, trunc, labelled.then_some(&label[..]))
                 }
             }
             transitions += 1;
@@ -185,21 +246,12 @@ pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::R
         (active, current) = crate::eval::still_flying(&active, &out.obs, dim, |j| !ended[j]);
     }
     envs.rt.block_on(pool.close());
-    let d = Demos {
-        missions: t.demos,
+    Ok(Demos {
+        missions: n,
         completed,
-        mean_time: time_sum / f64::from(t.demos.max(1)),
+        mean_time: time_sum / f64::from(n.max(1)),
         transitions,
-    };
-    info!(
-        planner = %t.planner,
-        missions = d.missions,
-        completed = d.completed,
-        mean_time = d.mean_time,
-        transitions = d.transitions,
-        "teacher: demonstrations flown"
-    );
-    Ok(d)
+    })
 }
 
 #[cfg(test)]

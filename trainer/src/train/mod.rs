@@ -254,8 +254,11 @@ pub fn train(cfg: TrainConfig, resume: bool, progress: bool) -> anyhow::Result<S
     if run.resumed {
         select::resume(&cfg.run_dir, &run.selection)?;
     } else if let Some(demos) = run.demos.as_mut() {
-        crate::teacher::fly_demos(&envs, &cfg, demos)?;
+        if cfg.teacher.demos > 0 {
+            crate::teacher::fly_demos(&envs, &cfg, demos)?;
+        }
         run.pretrain()?;
+        run.dagger(&envs)?;
     }
     let from_episode = run.episodes;
     // What the convergence rule sees: every episode so far (a resumed run reads its metrics).

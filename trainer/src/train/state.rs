@@ -170,9 +170,9 @@ impl Run {
             if nstep { r.with_discounts() } else { r }
         };
         let replay = buffer(cfg.td3.replay_capacity);
-        // Room for every step of every demonstration.
-        let demos = (cfg.teacher.demos > 0)
-            .then(|| buffer(cfg.teacher.demos as usize * cfg.scenario.max_steps as usize));
+        // Room for every step of every demonstration and every DAgger round.
+        let flown = cfg.teacher.seeds_flown() as usize;
+        let demos = (flown > 0).then(|| buffer(flown * cfg.scenario.max_steps as usize));
         let batch = Batch::zeros_for(cfg.td3.batch_size, dim, na);
         let batch = if labels { batch.with_labels() } else { batch };
         let mut run = Self {
@@ -278,6 +278,63 @@ impl Run {
             seconds = started.elapsed().as_secs_f64(),
             "teacher: the actor cloned the demonstrations"
         );
+        Ok(())
+    }
+
+    /// `[teacher] dagger_rounds` rounds of DAgger (a fresh run, after [`Run::pretrain`]): in
+    /// each the actor flies `dagger_episodes` missions with the teacher labelling along, their
+    /// steps join the demonstrations' buffer, and the actor alone takes `dagger_steps` cloning
+    /// steps on minibatches of everything there. Each round is a line of `dagger.jsonl`.
+    pub(super) fn dagger(&mut self, envs: &Envs) -> anyhow::Result<()> {
+        let t = self.cfg.teacher.clone();
+        let Some(demos) = self.demos.as_mut() else {
+            return Ok(());
+        };
+        for round in 0..t.dagger_rounds {
+            let started = Instant::now();
+            let flown = crate::teacher::fly_dagger(envs, &self.cfg, round, &self.agent, demos)?;
+            let (mut first, mut last) = (None, 0.0);
+            for _ in 0..t.dagger_steps {
+                demos.sample_into(&mut self.batch, &mut self.update);
+                last = self
+                    .agent
+                    .imitation_step(&self.batch)
+                    .context("teacher.dagger_rounds: the backend has no cloning term")?;
+                first.get_or_insert(last);
+            }
+            let seconds = started.elapsed().as_secs_f64();
+            self.update_time += started.elapsed();
+            let wall_s = self.wall_before + self.started.elapsed().as_secs_f64();
+            info!(
+                round = round + 1,
+                of = t.dagger_rounds,
+                completed = flown.completed,
+                missions = flown.missions,
+                mean_time = flown.mean_time,
+                labelled = demos.len,
+                first_loss = first.unwrap_or(last),
+                last_loss = last,
+                seconds,
+                "teacher: DAgger round"
+            );
+            let line = serde_json::json!({
+                "round": round + 1,
+                "first_seed": t.dagger_seed(round),
+                "missions": flown.missions,
+                "completed": flown.completed,
+                "mean_time": flown.mean_time,
+                "transitions": flown.transitions,
+                "labelled": demos.len,
+                "first_loss": first.unwrap_or(last),
+                "last_loss": last,
+                "seconds": seconds,
+                "wall_s": wall_s,
+            });
+            crate::checkpoint::append_line(
+                &self.cfg.run_dir.join("dagger.jsonl"),
+                &line.to_string(),
+            )?;
+        }
         Ok(())
     }
 

@@ -447,6 +447,91 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
 }
 
+/// DAgger rounds before training (beyond the paper): in each, the actor flies its missions (the
+/// seeds after the demonstrations'), the Oracle labels every state it visits, those steps join
+/// the demonstrations' buffer with the actor's own actions and the teacher's labels, and the actor
+/// alone clones them; `dagger.jsonl` has a line per round. The run resumes bit for bit after the
+/// rounds (which are not flown again), and the fields are checked by name.
+#[test]
+fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
+    use uavdc_trainer::config::BackendKind;
+    let dagger = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.td3.backend = BackendKind::Reference;
+        c.td3.bc_weight = 1.0;
+        c.teacher.planner = "oracle".into();
+        c.teacher.demos = 2;
+        c.teacher.pretrain_steps = 10;
+        c.teacher.dagger_rounds = 2;
+        c.teacher.dagger_episodes = 3;
+        c.teacher.dagger_steps = 15;
+        c
+    };
+    let (a, b) = (tmp("dagger-full"), tmp("dagger-split"));
+    train(dagger(&a, 6), false, false).unwrap();
+    train(dagger(&b, 2), false, false).unwrap();
+    assert!(train(dagger(&b, 6), true, false).unwrap().updates > 0);
+    assert_resumed_exactly(&a, &b);
+    let rounds = |d: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(d.join("dagger.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                let o = v.as_object_mut().unwrap();
+                o.remove("wall_s").unwrap();
+                o.remove("seconds").unwrap();
+                v
+            })
+            .collect()
+    };
+    let log = rounds(&a);
+    assert_eq!(log, rounds(&b), "the resumed run flew no round again");
+    assert_eq!(log.len(), 2, "{log:?}");
+    let first_seeds: Vec<u64> = log
+        .iter()
+        .map(|r| r["first_seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(first_seeds, [5_000_002, 5_000_005]);
+    let t = tensors(&a);
+    let stored = t["demos.obs"].1[0] as u64;
+    let labelled: Vec<u64> = log
+        .iter()
+        .map(|r| r["labelled"].as_u64().unwrap())
+        .collect();
+    assert_eq!(labelled[1], stored);
+    let steps = |r: &serde_json::Value| r["transitions"].as_u64().unwrap();
+    assert_eq!(labelled[1] - labelled[0], steps(&log[1]));
+    assert!(
+        log.iter()
+            .all(|r| (3..=75).contains(&steps(r)) && r["missions"] == 3)
+    );
+    assert!(t["demos.labelled"].0.iter().all(|&h| h == 1.0));
+    // The rounds store the actor's own actions beside the teacher's labels; a demonstration's
+    // action is its label.
+    let (act, teacher) = (&t["demos.act"].0, &t["demos.teacher"].0);
+    let demo_values = 2 * (labelled[0] - steps(&log[0])) as usize;
+    assert_eq!(act[..demo_values], teacher[..demo_values]);
+    assert_ne!(act[demo_values..], teacher[demo_values..]);
+    // The fields are checked by name.
+    let mut bad = dagger(&tmp("dagger-bad"), 2);
+    bad.td3.bc_weight = 0.0;
+    bad.teacher.dagger_episodes = 0;
+    bad.teacher.pretrain_steps = 0;
+    let e = bad.validate().unwrap_err();
+    for f in ["teacher.dagger_rounds", "teacher.dagger_episodes"] {
+        assert!(e.contains(f), "{f}: {e}");
+    }
+    let mut seeds = dagger(&tmp("dagger-seeds"), 2);
+    seeds.teacher.demo_seed = 1_999_995;
+    let e = seeds.validate().unwrap_err();
+    assert!(
+        e.contains("teacher.demo_seed") && e.contains("DAgger"),
+        "{e}"
+    );
+    let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
+}
+
 #[test]
 fn a_network_of_any_hidden_layers_trains_resumes_exactly_and_ships_its_policy() {
     use uavdc_trainer::config::Hidden;

@@ -79,6 +79,10 @@ impl Default for ConvergenceConfig {
 ///   flies `dagger_episodes` missions (the seeds after the demonstrations'), the teacher labels
 ///   every state it visits, the transitions join the demonstrations, and the actor alone takes
 ///   `dagger_steps` cloning steps on them all; then training goes on online.
+/// - `fresh_labels`: the learner's states are labelled by plans made afresh from each of them
+///   (a function of the state alone) rather than by the teacher flying along.
+/// - `label_margin`: labels pulled that far inside `[-1, 1]` (the teacher flies at `v_max`, a
+///   label the actor's `tanh` reaches only by saturating).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeacherConfig {
@@ -93,6 +97,13 @@ pub struct TeacherConfig {
     pub demo_fraction: f64,
     /// Label the learner's own states with the teacher's actions (for `td3.bc_weight`).
     pub label: bool,
+    /// The labels of the learner's states (online and in DAgger rounds) are planned afresh from
+    /// each state, so that they are a function of the state alone, instead of by a teacher that
+    /// flies along the episode and keeps its plan while it holds.
+    pub fresh_labels: bool,
+    /// Every label (and a demonstration's label) is pulled this far inside `[-1, 1]`, so that the
+    /// actor's `tanh` can reach it without saturating (0: labels as the teacher's actions map).
+    pub label_margin: f64,
     /// Episodes over which the behaviour-cloning weight falls linearly to 0 (0: constant).
     pub bc_decay_episodes: u64,
     /// Steps of the actor alone towards the demonstrations' actions before the first
@@ -116,6 +127,8 @@ impl Default for TeacherConfig {
             demo_seed: 5_000_000,
             demo_fraction: 0.5,
             label: false,
+            fresh_labels: false,
+            label_margin: 0.0,
             bc_decay_episodes: 0,
             pretrain_steps: 0,
             dagger_rounds: 0,
@@ -454,6 +467,16 @@ impl TrainConfig {
             tc.dagger_rounds == 0 || t.bc_weight > 0.0,
             "teacher.dagger_rounds",
             "clones the teacher's labels: set td3.bc_weight > 0 (teacher.bc_decay_episodes fades it online)",
+        );
+        need(
+            !tc.fresh_labels || tc.label || tc.dagger_rounds > 0,
+            "teacher.fresh_labels",
+            "is how the learner's states are labelled: needs teacher.label or teacher.dagger_rounds",
+        );
+        need(
+            (0.0..0.5).contains(&tc.label_margin),
+            "teacher.label_margin",
+            "must be in [0, 0.5)",
         );
         need(
             tc.dagger_rounds <= 1000,

@@ -44,10 +44,26 @@ pub fn normalize(map: &ActionMap, env: &[f32]) -> Vec<f32> {
     out
 }
 
+/// A label of the cloning term: `a` (in the actor's `[-1, 1]^A`) pulled `margin` inside the
+/// bounds, so that a target the `tanh` output can reach with finite inputs (`[teacher]
+/// label_margin`; 0 leaves it as it is).
+pub fn inside(a: &[f32], margin: f32) -> Vec<f32> {
+    if margin == 0.0 {
+        return a.to_vec();
+    }
+    a.iter()
+        .map(|&x| x.clamp(-1.0 + margin, 1.0 - margin))
+        .collect()
+}
+
 /// The teacher of a run: its planner and how its actions map into the actor's space.
 pub struct Teacher {
     planner: Box<dyn Planner>,
     map: ActionMap,
+    /// Labels are planned afresh from each state (`[teacher] fresh_labels`).
+    fresh: bool,
+    /// How far inside `[-1, 1]` every label is pulled (`[teacher] label_margin`).
+    margin: f32,
 }
 
 impl std::fmt::Debug for Teacher {
@@ -65,6 +81,8 @@ impl Teacher {
         Ok(Self {
             planner,
             map: cfg.action_map(),
+            fresh: cfg.teacher.fresh_labels,
+            margin: cfg.teacher.label_margin as f32,
         })
     }
 
@@ -78,11 +96,23 @@ impl Teacher {
     /// plan from step to step where the plan still holds (as in an evaluation).
     pub fn labels(&mut self, obs: &[f32], lanes: usize) -> Vec<Vec<f32>> {
         let all: Vec<usize> = (0..lanes).collect();
-        self.planner
-            .actions(&all, obs)
+        self.plan(&all, obs)
             .iter()
-            .map(|a| normalize(&self.map, a))
+            .map(|a| inside(&normalize(&self.map, a), self.margin))
             .collect()
+    }
+
+    /// The teacher's actions at the observations `obs` of `lanes` (global indices), in the
+    /// environment's units: flying along (its plans kept from step to step while they hold), or
+    /// with `fresh_labels` each planned from its state alone as at an episode's start.
+    fn plan(&mut self, lanes: &[usize], obs: &[f32]) -> Vec<Vec<f32>> {
+        if self.fresh {
+            let dim = obs.len() / lanes.len().max(1);
+            for (&lane, o) in lanes.iter().zip(obs.chunks_exact(dim)) {
+                self.planner.start_episode(lane, o);
+            }
+        }
+        self.planner.actions(lanes, obs)
     }
 
     /// Rebuilds the teacher's state for lanes resumed in mid-episode: each lane's episode so far
@@ -192,7 +222,12 @@ fn fly(
     }
     let (mut completed, mut time_sum, mut transitions) = (0u32, 0.0, 0usize);
     while !active.is_empty() {
-        let taught = teacher.planner.actions(&active, &current);
+        // The teacher's own flight keeps its plans; labels of the actor's states are planned
+        // as `fresh_labels` says.
+        let taught = match actor {
+            Some(_) => teacher.plan(&active, &current),
+            None => teacher.planner.actions(&active, &current),
+        };
         // The actor's actions in its own space, or the teacher's mapped into it.
         let norm: Vec<Vec<f32>> = match actor {
             Some(a) => a
@@ -215,7 +250,7 @@ fn fly(
                 None => &out.obs[j * dim..(j + 1) * dim],
             };
             let a = &norm[j];
-            let label = normalize(&map, &taught[j]);
+            let label = inside(&normalize(&map, &taught[j]), teacher.margin);
             let o = &current[j * dim..(j + 1) * dim];
             let (rew, term, trunc) = (out.rewards[j] as f32, out.terminated[j], out.truncated[j]);
             match &mut nstep {

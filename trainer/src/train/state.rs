@@ -261,19 +261,18 @@ impl Run {
             return Ok(());
         };
         let started = Instant::now();
-        let (mut first, mut last) = (None, 0.0);
-        for _ in 0..steps {
-            demos.sample_into(&mut self.batch, &mut self.update);
-            last = self
-                .agent
-                .imitation_step(&self.batch)
-                .context("teacher.pretrain_steps: the backend has no cloning term")?;
-            first.get_or_insert(last);
-        }
+        let (first, last) = clone_steps(
+            &mut self.agent,
+            demos,
+            &mut self.batch,
+            &mut self.update,
+            steps,
+            "teacher.pretrain_steps",
+        )?;
         self.update_time += started.elapsed();
         info!(
             steps,
-            first_loss = first.unwrap_or(last),
+            first_loss = first,
             last_loss = last,
             seconds = started.elapsed().as_secs_f64(),
             "teacher: the actor cloned the demonstrations"
@@ -293,15 +292,14 @@ impl Run {
         for round in 0..t.dagger_rounds {
             let started = Instant::now();
             let flown = crate::teacher::fly_dagger(envs, &self.cfg, round, &self.agent, demos)?;
-            let (mut first, mut last) = (None, 0.0);
-            for _ in 0..t.dagger_steps {
-                demos.sample_into(&mut self.batch, &mut self.update);
-                last = self
-                    .agent
-                    .imitation_step(&self.batch)
-                    .context("teacher.dagger_rounds: the backend has no cloning term")?;
-                first.get_or_insert(last);
-            }
+            let (first, last) = clone_steps(
+                &mut self.agent,
+                demos,
+                &mut self.batch,
+                &mut self.update,
+                t.dagger_steps,
+                "teacher.dagger_rounds",
+            )?;
             let seconds = started.elapsed().as_secs_f64();
             self.update_time += started.elapsed();
             let wall_s = self.wall_before + self.started.elapsed().as_secs_f64();
@@ -312,7 +310,7 @@ impl Run {
                 missions = flown.missions,
                 mean_time = flown.mean_time,
                 labelled = demos.len,
-                first_loss = first.unwrap_or(last),
+                first_loss = first,
                 last_loss = last,
                 seconds,
                 "teacher: DAgger round"
@@ -325,7 +323,7 @@ impl Run {
                 "mean_time": flown.mean_time,
                 "transitions": flown.transitions,
                 "labelled": demos.len,
-                "first_loss": first.unwrap_or(last),
+                "first_loss": first,
                 "last_loss": last,
                 "seconds": seconds,
                 "wall_s": wall_s,
@@ -559,6 +557,28 @@ impl Run {
         }
         Ok(records)
     }
+}
+
+/// `steps` steps of the actor alone towards the labels of `from` (behaviour cloning, no critic),
+/// each on a minibatch drawn with `rng`: the first and the last step's loss. `field` names the
+/// switch in the error of a backend without the cloning term.
+fn clone_steps(
+    agent: &mut Learner,
+    from: &Replay,
+    batch: &mut Batch,
+    rng: &mut ChaCha8Rng,
+    steps: u64,
+    field: &str,
+) -> anyhow::Result<(f64, f64)> {
+    let (mut first, mut last) = (None, 0.0);
+    for _ in 0..steps {
+        from.sample_into(batch, rng);
+        last = agent
+            .imitation_step(batch)
+            .with_context(|| format!("{field}: the backend has no cloning term"))?;
+        first.get_or_insert(last);
+    }
+    Ok((first.unwrap_or(last), last))
 }
 
 #[cfg(test)]

@@ -513,6 +513,35 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     let demo_values = 2 * (labelled[0] - steps(&log[0])) as usize;
     assert_eq!(act[..demo_values], teacher[..demo_values]);
     assert_ne!(act[demo_values..], teacher[demo_values..]);
+    // With fresh labels every label of the actor's states is the plan a teacher started at that
+    // state makes: a function of the state alone...
+    let f = tmp("dagger-fresh");
+    let mut fresh = dagger(&f, 2);
+    fresh.teacher.fresh_labels = true;
+    // ... and with a margin every label lies that far inside [-1, 1].
+    fresh.teacher.label_margin = 0.01;
+    train(fresh.clone(), false, false).unwrap();
+    let t = tensors(&f);
+    let (obs, teacher) = (&t["demos.obs"], &t["demos.teacher"].0);
+    let dim = obs.1[1] as usize;
+    let scene = uavdc_planners::Scene::from_config(fresh.env_scenario()).unwrap();
+    let mut oracle = uavdc_planners::by_name("oracle", &scene, &fresh.baselines).unwrap();
+    let map = fresh.action_map();
+    let rows = obs.1[0] as usize;
+    for r in (demo_values / 2..rows).step_by(7) {
+        let o = &obs.0[r * dim..(r + 1) * dim];
+        oracle.start_episode(0, o);
+        let a = uavdc_trainer::teacher::normalize(&map, &oracle.actions(&[0], o)[0]);
+        let a = uavdc_trainer::teacher::inside(&a, 0.01);
+        assert_eq!(a, teacher[2 * r..2 * r + 2], "row {r}");
+    }
+    assert!(
+        teacher.iter().all(|x| x.abs() <= 0.99),
+        "a label outside the margin"
+    );
+    // The demonstrations' own actions are as flown (the Oracle flies at v_max: a₁ = 1).
+    assert!(t["demos.act"].0[..demo_values].contains(&1.0));
+    let _ = std::fs::remove_dir_all(f);
     // The fields are checked by name.
     let mut bad = dagger(&tmp("dagger-bad"), 2);
     bad.td3.bc_weight = 0.0;
@@ -520,6 +549,13 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     bad.teacher.pretrain_steps = 0;
     let e = bad.validate().unwrap_err();
     for f in ["teacher.dagger_rounds", "teacher.dagger_episodes"] {
+        assert!(e.contains(f), "{f}: {e}");
+    }
+    let mut bad = tiny(&tmp("fresh-bad"), 2);
+    bad.teacher.planner = "oracle".into();
+    bad.teacher.fresh_labels = true;
+    let e = bad.validate().unwrap_err();
+    for f in ["teacher.fresh_labels"] {
         assert!(e.contains(f), "{f}: {e}");
     }
     let mut seeds = dagger(&tmp("dagger-seeds"), 2);

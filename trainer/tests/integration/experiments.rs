@@ -44,7 +44,10 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
     // E10 evaluates the baselines at both arms, and the altitude Oracle where altitude control is
     // on (only there).
     let e10 = std::fs::read_to_string(root.join("e10/table.md")).unwrap();
-    assert!(e10.contains("| greedy |") && e10.matches("| oracle-alt |").count() == 2, "{e10}");
+    assert!(
+        e10.contains("| greedy |") && e10.matches("| oracle-alt |").count() == 2,
+        "{e10}"
+    );
     // Every finished job ships its policy-only checkpoint, evaluation and how it stopped.
     for name in ["k4", "k6", "k5-all-tricks", "k5-no-reward-shaping", "k8"] {
         let dir = root.join("jobs/quick").join(name);

@@ -523,11 +523,11 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     train(fresh.clone(), false, false).unwrap();
     let t = tensors(&f);
     let (obs, teacher) = (&t["demos.obs"], &t["demos.teacher"].0);
-    let dim = obs.1[1] as usize;
+    let dim = obs.1[1];
     let scene = uavdc_planners::Scene::from_config(fresh.env_scenario()).unwrap();
     let mut oracle = uavdc_planners::by_name("oracle", &scene, &fresh.baselines).unwrap();
     let map = fresh.action_map();
-    let rows = obs.1[0] as usize;
+    let rows = obs.1[0];
     for r in (demo_values / 2..rows).step_by(7) {
         let o = &obs.0[r * dim..(r + 1) * dim];
         oracle.start_episode(0, o);
@@ -555,9 +555,7 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     bad.teacher.planner = "oracle".into();
     bad.teacher.fresh_labels = true;
     let e = bad.validate().unwrap_err();
-    for f in ["teacher.fresh_labels"] {
-        assert!(e.contains(f), "{f}: {e}");
-    }
+    assert!(e.contains("teacher.fresh_labels"), "{e}");
     let mut seeds = dagger(&tmp("dagger-seeds"), 2);
     seeds.teacher.demo_seed = 1_999_995;
     let e = seeds.validate().unwrap_err();

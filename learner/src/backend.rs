@@ -129,4 +129,11 @@ pub trait Backend {
     fn imitation_step(&mut self, _b: &Batch) -> Option<f64> {
         None
     }
+
+    /// Draws the actor's weights afresh from `rng`, as a new learner draws them, sets its target
+    /// to them and clears the actor's optimiser (the critics untouched): `false` on a backend
+    /// without it.
+    fn reset_actor(&mut self, _rng: &mut ChaCha8Rng) -> bool {
+        false
+    }
 }

@@ -680,6 +680,21 @@ impl Backend for Reference {
         Some(loss.double_value(&[]))
     }
 
+    fn reset_actor(&mut self, rng: &mut ChaCha8Rng) -> bool {
+        let layers = &self.actor.layers;
+        let hidden: Vec<i64> = layers[..layers.len() - 1]
+            .iter()
+            .map(|d| d.w.size()[1])
+            .collect();
+        let (a0, _) = initial_weights(self.layout, &hidden, rng);
+        for ((_, p), w) in self.actor.dense().into_iter().zip(&a0) {
+            write(p, &w.values);
+        }
+        polyak(&self.actor, &self.actor_target, 1.0);
+        self.actor_opt = Adam::new(&self.actor.parameters(), self.cfg.actor_lr);
+        true
+    }
+
     fn updates(&self) -> u64 {
         self.updates
     }
@@ -1290,6 +1305,49 @@ mod tests {
 
     /// The actor alone steps towards the teacher: its cloning loss falls, its target follows it,
     /// and the critics do not move.
+    #[test]
+    fn reset_actor_draws_it_afresh_and_leaves_the_critics() {
+        let shape = Shape::from(3);
+        let (dim, na) = (shape.obs_dim(), shape.action_dim());
+        let c = cfg();
+        let mut r = Reference::new(
+            shape,
+            &[16, 8],
+            &c,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(9),
+        );
+        let mut data = Replay::with_action_dim(8, dim, na).with_labels();
+        for i in 0..8 {
+            let o = vec![i as f32 / 8.0; dim];
+            data.push_labelled(&o, [0.0, 0.0], 0.0, &o, false, false, Some(&[0.5, -0.5]));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..5 {
+            r.imitation_step(&data.sample(8, &mut rng)).unwrap();
+        }
+        let before = r.networks();
+        assert!(r.reset_actor(&mut ChaCha8Rng::seed_from_u64(4)));
+        let after = r.networks();
+        let fresh = Reference::new(
+            shape,
+            &[16, 8],
+            &c,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(4),
+        );
+        assert_ne!(after.actor, before.actor);
+        assert_eq!(after.actor, fresh.networks().actor);
+        assert_eq!(after.actor_target, after.actor);
+        assert_eq!(after.critic, before.critic);
+        assert_eq!(after.critic_target, before.critic_target);
+        // Its optimiser starts again: the next step is a fresh learner's first.
+        let b = data.sample(8, &mut rng);
+        let mut fresh = fresh;
+        assert_eq!(r.imitation_step(&b), fresh.imitation_step(&b));
+        assert_eq!(r.networks().actor, fresh.networks().actor);
+    }
+
     #[test]
     fn imitation_steps_fit_the_actor_alone() {
         let shape = Shape::from(3);

@@ -168,4 +168,8 @@ impl Backend for Learner {
     fn imitation_step(&mut self, b: &Batch) -> Option<f64> {
         self.backend_mut().imitation_step(b)
     }
+
+    fn reset_actor(&mut self, rng: &mut ChaCha8Rng) -> bool {
+        self.backend_mut().reset_actor(rng)
+    }
 }

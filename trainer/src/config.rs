@@ -117,6 +117,9 @@ pub struct TeacherConfig {
     pub dagger_episodes: u32,
     /// Cloning steps of the actor alone per DAgger round.
     pub dagger_steps: u64,
+    /// Each DAgger round draws the actor afresh (its optimiser cleared) before it clones
+    /// everything labelled so far, instead of going on from the last round's weights.
+    pub dagger_reset: bool,
 }
 
 impl Default for TeacherConfig {
@@ -134,6 +137,7 @@ impl Default for TeacherConfig {
             dagger_rounds: 0,
             dagger_episodes: 20,
             dagger_steps: 2000,
+            dagger_reset: false,
         }
     }
 }
@@ -477,6 +481,11 @@ impl TrainConfig {
             (0.0..0.5).contains(&tc.label_margin),
             "teacher.label_margin",
             "must be in [0, 0.5)",
+        );
+        need(
+            !tc.dagger_reset || tc.dagger_rounds > 0,
+            "teacher.dagger_reset",
+            "resets the actor in DAgger rounds: needs teacher.dagger_rounds > 0",
         );
         need(
             tc.dagger_rounds <= 1000,

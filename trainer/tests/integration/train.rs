@@ -520,6 +520,8 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     fresh.teacher.fresh_labels = true;
     // ... and with a margin every label lies that far inside [-1, 1].
     fresh.teacher.label_margin = 0.01;
+    // (and each round starts from a freshly drawn actor, which changes no label).
+    fresh.teacher.dagger_reset = true;
     train(fresh.clone(), false, false).unwrap();
     let t = tensors(&f);
     let (obs, teacher) = (&t["demos.obs"], &t["demos.teacher"].0);
@@ -556,6 +558,10 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     bad.teacher.fresh_labels = true;
     let e = bad.validate().unwrap_err();
     assert!(e.contains("teacher.fresh_labels"), "{e}");
+    let mut bad = tiny(&tmp("reset-bad"), 2);
+    bad.teacher.dagger_reset = true;
+    let e = bad.validate().unwrap_err();
+    assert!(e.contains("teacher.dagger_reset"), "{e}");
     let mut seeds = dagger(&tmp("dagger-seeds"), 2);
     seeds.teacher.demo_seed = 1_999_995;
     let e = seeds.validate().unwrap_err();

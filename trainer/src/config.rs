@@ -417,6 +417,11 @@ impl TrainConfig {
             "the reference backend (td3.backend = \"reference\") computes in f32 only",
         );
         need(self.eval.episodes >= 1, "eval.episodes", "must be >= 1");
+        need(
+            self.selection.patience == 0 || self.selection.every > 0,
+            "selection.patience",
+            "stops on the validation evaluations: needs selection.every > 0",
+        );
         let tc = &self.teacher;
         if tc.is_on() {
             if let Err(e) = uavdc_planners::check_name(&tc.planner) {

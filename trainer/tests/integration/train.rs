@@ -562,6 +562,11 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     bad.teacher.dagger_reset = true;
     let e = bad.validate().unwrap_err();
     assert!(e.contains("teacher.dagger_reset"), "{e}");
+    // A patience without evaluations would mean nothing.
+    let mut bad = tiny(&tmp("patience-bad"), 2);
+    bad.selection.patience = 3;
+    let e = bad.validate().unwrap_err();
+    assert!(e.contains("selection.patience"), "{e}");
     let mut seeds = dagger(&tmp("dagger-seeds"), 2);
     seeds.teacher.demo_seed = 1_999_995;
     let e = seeds.validate().unwrap_err();

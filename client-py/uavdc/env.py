@@ -16,6 +16,16 @@ __all__ = ["UavdcEnv", "observation_space", "action_space", "normalized_action_s
 _SEED_HIGH = np.iinfo(np.int64).max  # seeds drawn from np_random lie in [0, 2^63)
 
 
+def _episode_seed(seed: int | None, np_random: np.random.Generator) -> int:
+    """The episode seed a ``reset(seed=...)`` runs: ``seed`` itself (refused when negative), or
+    one drawn from ``np_random`` when it is ``None``."""
+    if seed is None:
+        return int(np_random.integers(0, _SEED_HIGH))
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    return int(seed)
+
+
 def observation_space(spec: GroupSpec) -> spaces.Box:
     """The Box of one lane's observation: the spec's per-field bounds, float32."""
     return spaces.Box(low=spec.observation_low, high=spec.observation_high, dtype=np.float32)
@@ -223,12 +233,7 @@ class UavdcEnv(_GroupEnv, gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if seed is not None:
-            if seed < 0:
-                raise ValueError(f"seed must be >= 0, got {seed}")
-            episode_seed = int(seed)
-        else:
-            episode_seed = int(self.np_random.integers(0, _SEED_HIGH))
+        episode_seed = _episode_seed(seed, self.np_random)
         obs, infos = self.group.reset([episode_seed], want_info=True)
         self.episode_seed = episode_seed
         info = infos[0]

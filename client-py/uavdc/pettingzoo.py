@@ -21,7 +21,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .client import Client
-from .env import _SEED_HIGH, _GroupEnv, to_env_action
+from .env import _episode_seed, _GroupEnv, normalized_action_space
 
 __all__ = ["UavdcParallelEnv", "parallel_env", "agent_observation_index"]
 
@@ -121,9 +121,7 @@ class UavdcParallelEnv(_GroupEnv, ParallelEnv):
             for a, i in self._index.items()
         }
         if normalize_actions:
-            self._act_spaces = {
-                a: spaces.Box(-1.0, 1.0, shape=(per,), dtype=np.float32) for a in self.possible_agents
-            }
+            self._act_spaces = {a: normalized_action_space(per) for a in self.possible_agents}
         else:
             self._act_spaces = {
                 a: spaces.Box(
@@ -165,13 +163,9 @@ class UavdcParallelEnv(_GroupEnv, ParallelEnv):
         return {a: {**info["uavs"][u], **shared} for u, a in enumerate(self.possible_agents) if a in self.agents}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        episode_seed = _episode_seed(seed, self.np_random)
         if seed is not None:
-            if seed < 0:
-                raise ValueError(f"seed must be >= 0, got {seed}")
             self.np_random, _ = seeding.np_random(seed)
-            episode_seed = int(seed)
-        else:
-            episode_seed = int(self.np_random.integers(0, _SEED_HIGH))
         obs, infos = self.group.reset([episode_seed], want_info=True)
         self.episode_seed = episode_seed
         self.agents = list(self.possible_agents)
@@ -200,10 +194,7 @@ class UavdcParallelEnv(_GroupEnv, ParallelEnv):
             if v.size != per:
                 raise ValueError(f"actions[{a!r}]: expected {per} values, got shape {np.shape(actions[a])}")
             rows.append(v)
-        a = np.concatenate(rows)
-        if self.normalize_actions:
-            a = to_env_action(a, self.v_max, self.altitude_range)
-        r = self.group.step(a.reshape(1, -1), want_info=True)
+        r = self.group.step(self._env_actions(np.concatenate(rows), 1), want_info=True)
         info = r.infos[0]
         obs = r.obs[0]
         self._state = obs
@@ -236,4 +227,3 @@ def parallel_env(address: str = "127.0.0.1:50051", **kwargs: Any) -> UavdcParall
     """A :class:`UavdcParallelEnv` on the server at ``address`` (PettingZoo's ``parallel_env``
     convention): ``uavdc.pettingzoo.parallel_env(address=..., num_uavs=M, **scenario)``."""
     return UavdcParallelEnv(address, **kwargs)
-

@@ -66,9 +66,6 @@ impl Oracle {
         let n = (cfg.area_side / g).floor() as usize + 1;
         let ch = &world.channel;
         let need = ch.threshold * 10f64.powf(b.oracle_margin_db / 10.0);
-        let upload = |snr: f64| {
-            (cfg.file_size_bits / (cfg.bandwidth * (1.0 + snr).log2() + cfg.rate_guard)) as f32
-        };
         let mut covers = vec![Vec::new(); n * n];
         let mut uploads = vec![Vec::new(); n * n];
         let mut regions = vec![Vec::new(); geo.nodes.len()];
@@ -86,7 +83,7 @@ impl Oracle {
                     let snr = ch.snr(d2, los, 1.0);
                     if snr >= need {
                         covers[i * n + j].push(k as u16);
-                        uploads[i * n + j].push(upload(snr));
+                        uploads[i * n + j].push(cfg.upload_time(snr) as f32);
                         regions[k].push(i * n + j);
                         if i % CANDIDATE_STRIDE == 0 && j % CANDIDATE_STRIDE == 0 {
                             candidates[k].push(i * n + j);
@@ -126,12 +123,10 @@ impl Oracle {
     /// so a node covered at the four corners of a 10 m cell is nearly always covered inside it
     /// (a shadow edge could still cut a corner; the margin and the re-planning absorb that).
     fn covered_at(&self, p: P2, out: &mut [bool]) {
-        let lo = |x: f64| ((x / self.spacing).floor().max(0.0) as usize).min(self.n - 1);
-        let hi = |x: f64| ((x / self.spacing).ceil().max(0.0) as usize).min(self.n - 1);
-        let (i0, i1, j0, j1) = (lo(p[0]), hi(p[0]), lo(p[1]), hi(p[1]));
-        'node: for &k in &self.covers[i0 * self.n + j0] {
-            for (i, j) in [(i0, j1), (i1, j0), (i1, j1)] {
-                if !self.covers[i * self.n + j].contains(&k) {
+        let [first, rest @ ..] = self.corners(p);
+        'node: for &k in &self.covers[first] {
+            for &c in &rest {
+                if !self.covers[c].contains(&k) {
                     continue 'node;
                 }
             }
@@ -139,15 +134,20 @@ impl Oracle {
         }
     }
 
-    /// The slowest mean-channel upload of node `k` at the grid points around `p` that cover it
-    /// (0 where none does), s.
-    fn upload_at(&self, p: P2, k: usize) -> f64 {
+    /// The grid points at the corners of the cell holding `p` (row-major indices; one point
+    /// four times when `p` is one).
+    fn corners(&self, p: P2) -> [usize; 4] {
         let lo = |x: f64| ((x / self.spacing).floor().max(0.0) as usize).min(self.n - 1);
         let hi = |x: f64| ((x / self.spacing).ceil().max(0.0) as usize).min(self.n - 1);
         let (i0, i1, j0, j1) = (lo(p[0]), hi(p[0]), lo(p[1]), hi(p[1]));
+        [(i0, j0), (i0, j1), (i1, j0), (i1, j1)].map(|(i, j)| i * self.n + j)
+    }
+
+    /// The slowest mean-channel upload of node `k` at the grid points around `p` that cover it
+    /// (0 where none does), s.
+    fn upload_at(&self, p: P2, k: usize) -> f64 {
         let mut t = 0.0f64;
-        for (i, j) in [(i0, j0), (i0, j1), (i1, j0), (i1, j1)] {
-            let idx = i * self.n + j;
+        for idx in self.corners(p) {
             if let Some(at) = self.covers[idx].iter().position(|&c| c as usize == k) {
                 t = t.max(f64::from(self.uploads[idx][at]));
             }
@@ -409,6 +409,30 @@ impl Oracle {
         self.geo.towards(pos, goal)
     }
 
+    /// The nodes each UAV of a lane is to serve, from the UAVs' starts in `obs`: every node with
+    /// one UAV; with a fleet the 2-opt tour from UAV 1's start, split by [`split_tour`].
+    pub(crate) fn split(&self, obs: &[f32]) -> Vec<Vec<usize>> {
+        let (starts, _) = self.geo.read(obs);
+        let nodes = &self.geo.nodes;
+        if self.geo.uavs == 1 {
+            return vec![(0..nodes.len()).collect()];
+        }
+        let mut tour = nearest_neighbour_tour(starts[0], nodes);
+        two_opt(starts[0], nodes, &mut tour);
+        split_tour(&starts, nodes, &tour)
+    }
+
+    /// Lane `lane` starts an episode with `parts` ([`Oracle::split`]): each UAV's share, no plan.
+    pub(crate) fn assign(&mut self, lane: usize, parts: Vec<Vec<usize>>) {
+        self.geo.cover(&mut self.plans, lane, Vec::new);
+        self.geo.cover(&mut self.parts, lane, Vec::new);
+        for (u, part) in parts.into_iter().enumerate() {
+            let slot = self.geo.slot(lane, u);
+            self.plans[slot].clear();
+            self.parts[slot] = part;
+        }
+    }
+
     /// Plans the tour from `start` over the nodes `todo`.
     pub(crate) fn plan(&self, start: P2, todo: &[usize]) -> Vec<(usize, P2)> {
         let k = todo.len();
@@ -466,23 +490,8 @@ impl Planner for Oracle {
     }
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
-        let (starts, _) = self.geo.read(obs);
-        let m = self.geo.uavs;
-        self.geo.cover(&mut self.plans, lane, Vec::new);
-        self.geo.cover(&mut self.parts, lane, Vec::new);
-        let nodes = &self.geo.nodes;
-        let parts = if m == 1 {
-            vec![(0..nodes.len()).collect()]
-        } else {
-            let mut tour = nearest_neighbour_tour(starts[0], nodes);
-            two_opt(starts[0], nodes, &mut tour);
-            split_tour(&starts, nodes, &tour)
-        };
-        for (u, part) in parts.into_iter().enumerate() {
-            let slot = self.geo.slot(lane, u);
-            self.plans[slot].clear();
-            self.parts[slot] = part;
-        }
+        let parts = self.split(obs);
+        self.assign(lane, parts);
     }
 
     /// Every step each UAV plans again ([`Oracle::fly`]).

@@ -50,26 +50,21 @@ impl AltitudeOracle {
     /// altitude control).
     pub fn candidates(scene: &Scene, b: &BaselineConfig) -> Vec<f64> {
         let (world, cfg) = (&scene.world, &scene.world.cfg);
-        let mut hs = vec![cfg.altitude];
+        let start = cfg.altitude;
+        let mut hs = vec![start];
         if cfg.altitude_control {
             let (lo, hi) = world.altitude_range();
-            let step = b.oracle_altitude_step;
             let mut h = lo;
+            // Ascending below h_max, then h_max; the start altitude is a candidate once.
             while h < hi - 1e-9 {
-                hs.push(h);
-                h += step;
+                if (h - start).abs() > 1e-9 {
+                    hs.push(h);
+                }
+                h += b.oracle_altitude_step;
             }
-            hs.push(hi);
-            // The start altitude is a candidate once.
-            let first = hs[0];
-            let mut rest: Vec<f64> = hs[1..]
-                .iter()
-                .copied()
-                .filter(|h| (h - first).abs() > 1e-9)
-                .collect();
-            rest.dedup_by(|a, b| (*a - *b).abs() <= 1e-9);
-            hs.truncate(1);
-            hs.extend(rest);
+            if (hi - start).abs() > 1e-9 {
+                hs.push(hi);
+            }
         }
         hs
     }
@@ -92,8 +87,10 @@ impl Planner for AltitudeOracle {
     }
 
     fn start_episode(&mut self, lane: usize, obs: &[f32]) {
+        // One split of the nodes for every candidate (it does not depend on the altitude).
+        let parts = self.oracles[0].split(obs);
         for o in &mut self.oracles {
-            o.start_episode(lane, obs);
+            o.assign(lane, parts.clone());
         }
         let geo = &self.geo;
         geo.cover(&mut self.choice, lane, || 0);

@@ -260,6 +260,12 @@ impl ScenarioConfig {
         }
     }
 
+    /// The time a node's file takes to upload over a link of linear SNR `snr`, s (MODEL §3):
+    /// `S / (W·log2(1 + SNR) + guard)`.
+    pub fn upload_time(&self, snr: f64) -> f64 {
+        self.file_size_bits / (self.bandwidth * (1.0 + snr).log2() + self.rate_guard)
+    }
+
     /// h_min: the configured lowest altitude, else the tallest building plus
     /// [`ALTITUDE_MARGIN`] (MODEL §8).
     pub fn altitude_min(&self) -> f64 {

@@ -415,19 +415,16 @@ impl Lane {
         // (5) Pheromone, time, energy, step count.
         let penalty = w.boundary_penalty * f64::from(violations);
         self.zeta += f64::from(newly) * c.kappa_cov - c.kappa_dis - penalty;
-        if self.uavs.len() > 1 {
-            // Each UAV's own ζ_m: its nodes, its cancelled move (the same sum with one UAV).
-            for (u, uav) in self.uavs.iter_mut().enumerate() {
-                let own = self
-                    .served_by
-                    .iter()
-                    .filter(|&&by| by as usize == u)
-                    .count() as u32;
-                let penalty = w.boundary_penalty * f64::from(u32::from(uav.last_violation));
-                uav.zeta += f64::from(own) * c.kappa_cov - c.kappa_dis - penalty;
-            }
-        } else {
-            self.uavs[0].zeta = self.zeta;
+        // Each UAV's own ζ_m: its nodes, its cancelled move (with one UAV the lane's sum, term
+        // for term).
+        for (u, uav) in self.uavs.iter_mut().enumerate() {
+            let own = self
+                .served_by
+                .iter()
+                .filter(|&&by| by as usize == u)
+                .count() as u32;
+            let penalty = w.boundary_penalty * f64::from(u32::from(uav.last_violation));
+            uav.zeta += f64::from(own) * c.kappa_cov - c.kappa_dis - penalty;
         }
         let step_time = c.flight_time + hover;
         let mut step_energy = 0.0;
@@ -535,9 +532,8 @@ impl Lane {
             self.served[node] = true;
             self.load[u] += 1;
             self.los_served += u32::from(self.los[i as usize]);
-            let rate = c.bandwidth * (1.0 + self.snr[i as usize]).log2();
             let uav = &mut self.uavs[u];
-            uav.last_hover = uav.last_hover.max(c.file_size_bits / (rate + c.rate_guard));
+            uav.last_hover = uav.last_hover.max(c.upload_time(self.snr[i as usize]));
             self.served_now.push(node as u32);
             self.served_by.push(u as u32);
         }

@@ -228,18 +228,22 @@ fn fly(
             Some(_) => teacher.plan(&active, &current),
             None => teacher.planner.actions(&active, &current),
         };
-        // The actor's actions in its own space, or the teacher's mapped into it.
-        let norm: Vec<Vec<f32>> = match actor {
-            Some(a) => a
-                .act(&current, active.len())
-                .chunks_exact(map.dim())
-                .map(<[f32]>::to_vec)
-                .collect(),
-            None => taught.iter().map(|a| normalize(&map, a)).collect(),
-        };
-        let acts: Vec<Vec<f32>> = match actor {
-            Some(_) => norm.iter().map(|a| map.apply(a)).collect(),
-            None => taught.clone(),
+        // What flies, in the actor's space (`norm`) and in the environment's (`acts`): the
+        // actor's mean action, or the teacher's own.
+        let (norm, acts): (Vec<Vec<f32>>, Vec<Vec<f32>>) = match actor {
+            Some(a) => {
+                let norm: Vec<Vec<f32>> = a
+                    .act(&current, active.len())
+                    .chunks_exact(map.dim())
+                    .map(<[f32]>::to_vec)
+                    .collect();
+                let acts = norm.iter().map(|a| map.apply(a)).collect();
+                (norm, acts)
+            }
+            None => (
+                taught.iter().map(|a| normalize(&map, a)).collect(),
+                taught.clone(),
+            ),
         };
         let out = envs.rt.block_on(pool.step(&active, &acts))?;
         let mut ended = vec![false; active.len()];

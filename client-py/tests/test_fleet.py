@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import subprocess
 import warnings
 
 import numpy as np
@@ -556,13 +557,17 @@ def test_plot_map_draws_every_uav(address):
 # -- fleet policies -------------------------------------------------------------------------------
 
 
-def _write_policy(path, k: int, m: int, alt: bool, out_dim: int | None = None, in_config: bool = False):
-    """A policy file shaped as the trainer writes them, for a fleet (random weights)."""
+def _write_policy(
+    path, k: int, m: int, alt: bool, out_dim: int | None = None, in_config: bool = False, shared: bool = False
+):
+    """A policy file shaped as the trainer writes them, for a fleet (random weights); ``shared``:
+    one actor for every UAV (``td3.fleet = "shared"``), outputting one UAV's components."""
     from safetensors.numpy import save_file
 
     per = 3 if alt else 2
     rng = np.random.default_rng(0)
     hidden, low = 16, m * per + 1
+    out_dim = out_dim or (per if shared else None)
     shapes = {"spread.w": (low, 2 * k), "spread.b": (2 * k,), "l1.w": (4 * k, hidden), "l1.b": (hidden,),
               "l2.w": (hidden, hidden), "l2.b": (hidden,), "out.w": (hidden, out_dim or m * per),
               "out.b": (out_dim or m * per,)}
@@ -571,6 +576,8 @@ def _write_policy(path, k: int, m: int, alt: bool, out_dim: int | None = None, i
     meta = {"format": "uavdc.policy", "version": 1, "params": list(shapes), "k": k, "information_enhancement": True,
             "dimension_spread": True, "v_max": 20.0, "episodes": 1, "updates": 1,
             "config": {"scenario": scenario, "tricks": {"reward_shaping": True}, "eval": {"episodes": 5, "seed": 0}}}
+    if shared:
+        meta["shared_actor"] = True
     if in_config:
         scenario.update(num_uavs=m, altitude_control=alt)
     else:
@@ -601,3 +608,61 @@ def test_load_policy_reads_a_fleet_shape(tmp_path, client, in_config):
     bad = _write_policy(tmp_path / "bad.safetensors", k=4, m=2, alt=True, out_dim=4)
     with pytest.raises(ValueError, match="outputs 4 values"):
         uavdc.load_policy(bad)
+
+
+def test_a_shared_fleet_actor_acts_on_every_uavs_own_view(tmp_path, client):
+    k, m = 4, 3
+    policy = uavdc.load_policy(_write_policy(tmp_path / "shared.safetensors", k=k, m=m, alt=False, shared=True))
+    assert policy.shared_actor and (policy.action_dim, policy.obs_dim) == (6, 15)
+    assert "shared_actor=True" in repr(policy)
+    obs = np.random.default_rng(4).random((5, 15), dtype=np.float32)
+    joint = policy.normalized(obs)
+    assert joint.shape == (5, 6)
+    for u in range(m):
+        # UAV u's components are the actor's on its own view: the positions from its own on.
+        view = obs[:, uavdc.agent_observation_index(k, m, 2, u)]
+        # (To float32 rounding: 15 rows' products sum in another order than 5 rows'.)
+        np.testing.assert_allclose(joint[:, 2 * u : 2 * u + 2], policy.agent_normalized(view), rtol=0, atol=1e-6)
+        pos = view[:, 2 * k : 2 * k + 6].reshape(5, 3, 2)
+        np.testing.assert_array_equal(pos[:, 0], obs[:, 2 * k + 2 * u : 2 * k + 2 * u + 2])
+        nxt = (u + 1) % m
+        np.testing.assert_array_equal(pos[:, 1], obs[:, 2 * k + 2 * nxt : 2 * k + 2 * nxt + 2])
+    assert policy.agent_normalized(obs[0]).shape == (2,)
+    with client.create_group(num_lanes=2, autoreset=False, **policy.scenario) as g:
+        assert len(uavdc.evaluate(g, policy, episodes=2, seed=0, vectorized=True)) == 2
+    # An actor with the joint action's outputs is not a shared one.
+    with pytest.raises(ValueError, match="a shared actor for each of 3 UAV"):
+        uavdc.load_policy(_write_policy(tmp_path / "bad.safetensors", k=k, m=m, alt=False, out_dim=6, shared=True))
+    joint_policy = uavdc.load_policy(_write_policy(tmp_path / "joint.safetensors", k=k, m=m, alt=False))
+    with pytest.raises(ValueError, match="needs a shared fleet actor"):
+        joint_policy.agent_normalized(obs)
+
+
+def test_the_trainers_shared_fleet_policy_acts_alike_here(tmp_path, client):
+    """A shared fleet actor trained by the real trainer: the numpy policy reproduces its probe
+    (the trainer's joint actions), and acts for each PettingZoo agent from the agent's view."""
+    from conftest import trainer_binary
+
+    run = tmp_path / "run"
+    cfg = tmp_path / "shared.toml"
+    cfg.write_text(
+        f'run_dir = "{run}"\nepisodes = 3\nlanes = 1\nthreads = 1\ncheckpoint_every = 0\n'
+        "[scenario]\nnum_nodes = 4\nnum_uavs = 2\narea_side = 400.0\nmax_steps = 20\n"
+        '[td3]\nhidden = 16\nbatch_size = 16\nlearning_starts = 20\nbackend = "reference"\nfleet = "shared"\n'
+    )
+    out = subprocess.run([str(trainer_binary()), "train", "--config", str(cfg)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    shipped = tmp_path / "model"
+    out = subprocess.run(
+        [str(trainer_binary()), "export", "--run-dir", str(run), "--out", str(shipped)], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    policy = uavdc.load_policy(shipped)
+    assert policy.shared_actor and policy.num_uavs == 2 and policy.params["out.w"].shape[1] == 2
+    obs, want = policy.probe
+    np.testing.assert_allclose(policy.normalized(obs), want, rtol=0, atol=2e-5)
+    for u in range(2):
+        view = obs[:, uavdc.agent_observation_index(4, 2, 2, u)]
+        np.testing.assert_allclose(policy.agent_normalized(view), want[:, 2 * u : 2 * u + 2], rtol=0, atol=2e-5)
+    with client.create_group(num_lanes=2, autoreset=False, **policy.scenario) as g:
+        assert len(uavdc.evaluate(g, policy, episodes=2, seed=0, vectorized=True)) == 2

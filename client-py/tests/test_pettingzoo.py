@@ -70,7 +70,8 @@ def test_agents_spaces_and_views(address):
             assert o[-1] == state[-1]
             own = slice(2 * K + 3 * u, 2 * K + 3 * u + 3)
             np.testing.assert_array_equal(o[2 * K : 2 * K + 3], state[own])
-            others = [m for m in range(3) if m != u]
+            # The others from its own on, in the fleet's cyclic order.
+            others = [(u + r) % 3 for r in (1, 2)]
             rest = [state[2 * K + 3 * m : 2 * K + 3 * m + 3] for m in others] + [state[-1:]]
             np.testing.assert_array_equal(o[2 * K + 3 :], np.concatenate(rest))
             view = [names[i] for i in upz.agent_observation_index(K, 3, 3, u)]

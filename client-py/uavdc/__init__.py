@@ -31,7 +31,7 @@ from .client import (
     StepResult,
     next_episode_seed,
 )
-from .env import UavdcEnv, to_env_action
+from .env import UavdcEnv, agent_observation_index, to_env_action
 from .errors import (
     DeadlineExceededError,
     EnvError,
@@ -51,6 +51,7 @@ from .vector import UavdcVectorEnv
 __version__ = "0.1.0"
 
 __all__ = [
+    "agent_observation_index",
     "ENV_ID",
     "PROPULSION_FIELDS",
     "SCENARIO_FIELDS",

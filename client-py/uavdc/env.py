@@ -11,7 +11,14 @@ from gymnasium import spaces
 
 from .client import Client, Group, GroupSpec
 
-__all__ = ["UavdcEnv", "observation_space", "action_space", "normalized_action_space", "to_env_action"]
+__all__ = [
+    "UavdcEnv",
+    "observation_space",
+    "action_space",
+    "normalized_action_space",
+    "to_env_action",
+    "agent_observation_index",
+]
 
 _SEED_HIGH = np.iinfo(np.int64).max  # seeds drawn from np_random lie in [0, 2^63)
 
@@ -43,6 +50,26 @@ def normalized_action_space(shape: int | tuple[int, ...] = (2,)) -> spaces.Box:
     if isinstance(shape, (int, np.integer)):
         shape = (int(shape),)
     return spaces.Box(low=-1.0, high=1.0, shape=shape, dtype=np.float32)
+
+
+def agent_observation_index(num_nodes: int, num_uavs: int, per_uav: int, agent: int) -> np.ndarray:
+    """Where UAV ``agent``'s own view takes each of its values from the lane's observation.
+
+    The lane's observation is ``[b, c, p_0, …, p_{M-1}, ζ/(K·κ_cov)]`` (``p_m``: UAV m's ``x/D,
+    y/D`` and, with altitude control, ``h/h_max``); UAV m's view is the same values with the
+    positions taken from its own on, in the fleet's cyclic order: ``[b, c, p_m, p_{m+1}, …,
+    p_{M-1}, p_0, …, p_{m-1}, ζ]``. The rotation is what a shared fleet actor (``td3.fleet =
+    "shared"``) reads, and what the PettingZoo agents observe: in UAV m's view, the UAV r places
+    after it sees m's view rotated by r. With one UAV it is the lane's observation, unchanged
+    (the paper's ``2K + 3`` values).
+    """
+    if not 0 <= agent < num_uavs:
+        raise ValueError(f"agent must be in [0, {num_uavs}), got {agent}")
+    k2 = 2 * num_nodes
+    order = [(agent + r) % num_uavs for r in range(num_uavs)]
+    pos = [k2 + m * per_uav + j for m in order for j in range(per_uav)]
+    last = k2 + num_uavs * per_uav
+    return np.array([*range(k2), *pos, last], dtype=np.intp)
 
 
 def to_env_action(a: np.ndarray, v_max: float, altitude: tuple[float, float] | None = None) -> np.ndarray:

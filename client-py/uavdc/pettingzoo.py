@@ -21,29 +21,12 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from .client import Client
-from .env import _episode_seed, _GroupEnv, normalized_action_space
+from .env import _episode_seed, _GroupEnv, agent_observation_index, normalized_action_space
 
 __all__ = ["UavdcParallelEnv", "parallel_env", "agent_observation_index"]
 
 #: The rewards an agent can be given.
 REWARDS = ("credit", "shared")
-
-
-def agent_observation_index(num_nodes: int, num_uavs: int, per_uav: int, agent: int) -> np.ndarray:
-    """Where agent ``agent``'s observation takes each of its values from the lane's observation.
-
-    The lane's observation is ``[b, c, p_0, …, p_{M-1}, ζ/(K·κ_cov)]`` (``p_m``: UAV m's ``x/D,
-    y/D`` and, with altitude control, ``h/h_max``); the agent's is the same values with its own
-    UAV's position first among the positions: ``[b, c, p_agent, the others' p in UAV order, ζ]``.
-    With one UAV it is the lane's observation, unchanged (the paper's ``2K + 3`` values).
-    """
-    if not 0 <= agent < num_uavs:
-        raise ValueError(f"agent must be in [0, {num_uavs}), got {agent}")
-    k2 = 2 * num_nodes
-    order = [agent] + [m for m in range(num_uavs) if m != agent]
-    pos = [k2 + m * per_uav + j for m in order for j in range(per_uav)]
-    last = k2 + num_uavs * per_uav
-    return np.array([*range(k2), *pos, last], dtype=np.intp)
 
 
 class UavdcParallelEnv(_GroupEnv, ParallelEnv):
@@ -62,7 +45,7 @@ class UavdcParallelEnv(_GroupEnv, ParallelEnv):
 
     Agents are ``uav_0 … uav_{M-1}``, UAV ``m + 1`` of the spec's action names being ``uav_m``.
     Each agent observes ``2K + M·d + 1`` values (:func:`agent_observation_index`: the lane's
-    observation with its own position first among the positions) and acts with ``[θ, v]`` (``d =
+    observation with the positions from its own on, in the fleet's cyclic order) and acts with ``[θ, v]`` (``d =
     2``) or ``[θ, v, h]`` (``d = 3``). :meth:`state` is the lane's observation (for a centralised
     critic), in :attr:`state_space`. All agents end together: on the step that serves the last
     node (``terminations``) or at ``max_steps`` (``truncations``); ``agents`` is empty after it.

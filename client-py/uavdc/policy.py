@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from safetensors import safe_open
 
-from .env import to_env_action
+from .env import agent_observation_index, to_env_action
 
 __all__ = ["TD3Policy", "load_policy"]
 
@@ -79,6 +79,12 @@ class TD3Policy:
     or its config's scenario; files without them are the paper's model, one UAV at a fixed
     altitude.
 
+    A shared fleet actor (``td3.fleet = "shared"``, ``shared_actor`` in the metadata) reads one
+    UAV's own view (:func:`uavdc.agent_observation_index`: the positions from the UAV's own on)
+    and outputs that UAV's components; the policy applies it to every UAV's view and returns the
+    joint action in the fleet's order, as the trainer does. :meth:`agent_normalized` acts for
+    one UAV from its own view (a PettingZoo agent's observation).
+
     The actor has as many hidden layers as the file holds (``l1`` … ``lN``; two in the paper's
     model); ``hidden`` lists their widths.
 
@@ -112,7 +118,15 @@ class TD3Policy:
             (float(rng[0]), float(rng[1])) if self.altitude_control and rng is not None else None
         )
         per = 3 if self.altitude_control else 2
+        self.per_uav = per
         self.action_dim = self.num_uavs * per
+        self.shared_actor = bool(meta.get("shared_actor", False)) and self.num_uavs > 1
+        # Each UAV's view of a lane observation: row m takes these columns.
+        self._views = (
+            np.stack([agent_observation_index(self.k, self.num_uavs, per, m) for m in range(self.num_uavs)])
+            if self.shared_actor
+            else None
+        )
         # The paper's model: 2K + 3.
         self.obs_dim = 2 * self.k + self.num_uavs * per + 1
         # The trainer's own actions on 16 observations, when the file carries them:
@@ -136,14 +150,17 @@ class TD3Policy:
         if stray:
             raise ValueError(f"policy has the layer parameter(s) {stray} after a missing layer")
         out_dim = self.params["out.w"].shape[-1]
-        if out_dim != self.action_dim:
+        want = per if self.shared_actor else self.action_dim
+        if out_dim != want:
+            shared = "a shared actor for each of " if self.shared_actor else "a policy for "
             raise ValueError(
-                f"the actor outputs {out_dim} values; a policy for {self.num_uavs} UAV(s)"
-                f"{' with altitude control' if self.altitude_control else ''} outputs {self.action_dim}"
+                f"the actor outputs {out_dim} values; {shared}{self.num_uavs} UAV(s)"
+                f"{' with altitude control' if self.altitude_control else ''} outputs {want}"
             )
 
     def __repr__(self) -> str:
         fleet = f", num_uavs={self.num_uavs}" if self.num_uavs != 1 else ""
+        fleet += ", shared_actor=True" if self.shared_actor else ""
         alt = ", altitude_control=True" if self.altitude_control else ""
         return (
             f"TD3Policy(k={self.k}{fleet}{alt}, hidden={self.hidden}, "
@@ -188,6 +205,32 @@ class TD3Policy:
             raise ValueError(
                 f"observations of {o.shape[1]} values; this policy (K = {self.k}{fleet}{alt}) reads {self.obs_dim}"
             )
+        if self._views is not None:
+            # Every UAV's view, lane by lane (row l·M + m: UAV m's of lane l), through the shared
+            # actor: each lane's M rows of outputs are its joint action in the fleet's order.
+            a = self._actor(o[:, self._views].reshape(-1, self.obs_dim)).reshape(-1, self.action_dim)
+        else:
+            a = self._actor(o)
+        return a[0] if single else a
+
+    def agent_normalized(self, view: np.ndarray) -> np.ndarray:
+        """A shared fleet actor's outputs in ``[-1, 1]`` (one UAV's ``per_uav`` components) for one
+        UAV's own view or a batch of them (:func:`uavdc.agent_observation_index`; what a PettingZoo
+        agent of :mod:`uavdc.pettingzoo` observes)."""
+        if not self.shared_actor:
+            raise ValueError(
+                "this policy's actor outputs the joint action; agent_normalized needs a shared fleet actor"
+            )
+        o = np.asarray(view, dtype=np.float32)
+        single = o.ndim == 1
+        o = o.reshape(-1, o.shape[-1])
+        if o.shape[1] != self.obs_dim:
+            raise ValueError(f"views of {o.shape[1]} values; this policy's UAVs see {self.obs_dim}")
+        a = self._actor(o)
+        return a[0] if single else a
+
+    def _actor(self, o: np.ndarray) -> np.ndarray:
+        """The actor's network on the rows of ``o`` (float32, ``obs_dim`` values each)."""
         p, k2 = self.params, 2 * self.k
         s = o if self.information_enhancement else o[:, :-1]
         with _blas_threads(self.blas_threads):
@@ -198,8 +241,7 @@ class TD3Policy:
             h = x
             for n in self.layers:
                 h = _relu(h @ p[f"{n}.w"] + p[f"{n}.b"])
-            a = np.tanh(h @ p["out.w"] + p["out.b"]).astype(np.float32)
-        return a[0] if single else a
+            return np.tanh(h @ p["out.w"] + p["out.b"]).astype(np.float32)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         if self.altitude_control and self.altitude_range is None:

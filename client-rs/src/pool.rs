@@ -99,6 +99,9 @@ pub struct StepOut {
     pub truncated: Vec<bool>,
     /// Episodes that ended.
     pub finished: Vec<Finished>,
+    /// Per stepped lane, each UAV's credit for the step (MODEL §8; the final step's for a lane
+    /// whose episode ended): only with [`EnvPool::want_credits`], empty otherwise.
+    pub credits: Vec<Vec<f64>>,
 }
 
 #[derive(Debug)]
@@ -178,6 +181,8 @@ pub struct EnvPool {
     discovery: Discovery,
     /// A server joined or came back, and the lanes may not be spread evenly yet.
     rebalance: bool,
+    /// Steps ask for the per-step info, for [`StepOut::credits`].
+    credits: bool,
 }
 
 impl Drop for EnvPool {
@@ -300,6 +305,7 @@ impl EnvPool {
             opts,
             discovery,
             rebalance: false,
+            credits: false,
         };
         let mut obs = vec![Vec::new(); n];
         // Contiguous blocks: server s first gets lanes [s·n/S, (s+1)·n/S).
@@ -820,6 +826,11 @@ impl EnvPool {
             terminated: vec![false; n],
             truncated: vec![false; n],
             finished: Vec::new(),
+            credits: if self.credits {
+                vec![Vec::new(); n]
+            } else {
+                Vec::new()
+            },
         };
         self.poll_discovery().await?;
         if self.rebalance {
@@ -860,7 +871,7 @@ impl EnvPool {
                     let req = pb::StepRequest {
                         group_id: group.map_or(0, |g| g.1),
                         actions: acts,
-                        want_info: false,
+                        want_info: self.credits,
                         lanes: local,
                     };
                     let conn = group.map(|(s, _)| self.servers[s].conn.clone());
@@ -917,6 +928,14 @@ impl EnvPool {
         let group_lanes = self.groups[g].as_ref().context("group")?.lanes.len();
         // Everything is checked before anything is written: a malformed reply changes no lane.
         check_step_reply(&r, obs.len(), ps.len(), dim, group_lanes)?;
+        let credits = if self.credits {
+            self.reply_credits(lanes, ps, &r)?
+        } else {
+            Vec::new()
+        };
+        for (&p, c) in ps.iter().zip(credits) {
+            out.credits[p] = c;
+        }
         for (j, &p) in ps.iter().enumerate() {
             out.obs[p * dim..(p + 1) * dim].copy_from_slice(&obs[j * dim..(j + 1) * dim]);
             out.rewards[p] = r.rewards[j];
@@ -942,6 +961,46 @@ impl EnvPool {
         }
         out.finished.sort_by_key(|f| f.lane);
         Ok(())
+    }
+
+    /// Whether steps ask the servers for the per-step info, to give each UAV's credit
+    /// ([`StepOut::credits`]); off by default (the info is large).
+    pub fn want_credits(&mut self, on: bool) {
+        self.credits = on;
+    }
+
+    /// Each UAV's credit per lane of a step reply for the pool positions `ps`: from the lane's
+    /// info, or, for a lane whose episode ended (its info is the next episode's reset state),
+    /// from its episode's final info.
+    fn reply_credits(
+        &self,
+        lanes: &[usize],
+        ps: &[usize],
+        r: &pb::StepResponse,
+    ) -> anyhow::Result<Vec<Vec<f64>>> {
+        let uavs = |i: &pb::StepInfo| i.uavs.iter().map(|u| u.credit).collect::<Vec<f64>>();
+        if r.infos.len() != ps.len() {
+            bail!(
+                "malformed step reply: infos holds {} entries for {} lanes (asked for)",
+                r.infos.len(),
+                ps.len()
+            );
+        }
+        let mut out: Vec<Vec<f64>> = r.infos.iter().map(uavs).collect();
+        for f in &r.finished {
+            let info = f.final_info.as_ref().with_context(|| {
+                format!(
+                    "malformed step reply: lane {} ended without its final info",
+                    f.lane
+                )
+            })?;
+            let j = ps
+                .iter()
+                .position(|&p| self.places[lanes[p]].is_some_and(|pl| pl.local == f.lane))
+                .with_context(|| format!("finished lane {} was not stepped", f.lane))?;
+            out[j] = uavs(info);
+        }
+        Ok(out)
     }
 
     /// The map and parameters, from any live group (all run the same scenario).

@@ -71,6 +71,31 @@ pub struct Td3Config {
     /// backend only. Left out of a written config while 1.
     #[serde(skip_serializing_if = "is_one")]
     pub n_step: u32,
+    /// How a fleet (M > 1) is learned: `joint` (§5's algorithm on the fleet's joint observation
+    /// and action, the paper's applied to a fleet) or `shared` (one actor shared by every UAV,
+    /// acting on the UAV's own view; per-UAV transitions rewarded with the UAV's credit; critics
+    /// that see the joint state and the joint action: MODEL §8). With one UAV both are the
+    /// paper's. Beyond the paper; `shared` is the reference backend's only. Left out of a written
+    /// config while `joint`.
+    #[serde(skip_serializing_if = "FleetLearner::is_joint")]
+    pub fleet: FleetLearner,
+}
+
+/// How a fleet is learned ([`Td3Config::fleet`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FleetLearner {
+    /// One actor for the joint action, one critic of the joint state and action (§5 as it is).
+    #[default]
+    Joint,
+    /// One actor shared by every UAV on its own view (own position first), centralised critics.
+    Shared,
+}
+
+impl FleetLearner {
+    fn is_joint(&self) -> bool {
+        *self == Self::Joint
+    }
 }
 
 fn is_one(n: &u32) -> bool {
@@ -218,6 +243,7 @@ impl Default for Td3Config {
             bc_weight: 0.0,
             bc_q_filter: false,
             n_step: 1,
+            fleet: FleetLearner::Joint,
         }
     }
 }

@@ -74,6 +74,10 @@ pub struct InputLayout {
     pub information_enhancement: bool,
     /// Trick 3: the low-dimensional part passes a dense ReLU layer of 2K units first.
     pub dimension_spread: bool,
+    /// The actor is shared by the fleet's UAVs (`td3.fleet = "shared"`): it reads one UAV's own
+    /// view ([`own_views`]) and outputs that UAV's action; the critics still see the whole
+    /// (own-first) state and joint action.
+    pub shared_actor: bool,
 }
 
 impl InputLayout {
@@ -85,6 +89,22 @@ impl InputLayout {
             altitude: shape.altitude,
             information_enhancement,
             dimension_spread,
+            shared_actor: false,
+        }
+    }
+
+    /// This layout with the actor shared by the fleet's UAVs, or not.
+    pub fn with_shared_actor(mut self, on: bool) -> Self {
+        self.shared_actor = on;
+        self
+    }
+
+    /// The actor's outputs: the joint action, or one UAV's with a shared actor.
+    pub fn actor_outputs(&self) -> usize {
+        if self.shared_actor {
+            self.shape().per_uav()
+        } else {
+            self.action_dim()
         }
     }
 
@@ -128,6 +148,36 @@ impl InputLayout {
         let low = s.narrow(1, 2 * self.k as i64, self.low_dim() as i64);
         (bc, low)
     }
+}
+
+/// Every UAV's own view of `n` observations (row-major, each [`Shape::obs_dim`] long): for lane
+/// row `l` and UAV `m`, row `l·M + m` of the result is the observation with the UAVs' positions
+/// rotated so that UAV m's comes first, then m + 1's, … (mod M): `[b, c, p_m, p_{m+1}, …,
+/// p_{m−1}, ζ]`. The rotation holds for views too: UAV r of m's view sees m's view rotated by r,
+/// which is what lets a critic's target compute every UAV's next action from one UAV's stored
+/// view. A shared actor acting on these rows gives the joint actions in the fleet's order, row
+/// by row. With one UAV each view is the observation.
+pub fn own_views(shape: Shape, obs: &[f32], n: usize) -> Vec<f32> {
+    let (dim, m, d) = (shape.obs_dim(), shape.uavs, shape.per_uav());
+    let p0 = 2 * shape.k;
+    let mut out = Vec::with_capacity(n * m * dim);
+    for row in obs.chunks_exact(dim).take(n) {
+        for r in 0..m {
+            out.extend_from_slice(&row[..p0]);
+            let pos = &row[p0..p0 + m * d];
+            out.extend_from_slice(&pos[r * d..]);
+            out.extend_from_slice(&pos[..r * d]);
+            out.extend_from_slice(&row[p0 + m * d..]);
+        }
+    }
+    out
+}
+
+/// The joint action `a` (`[θ, v(, h)]` per UAV, the fleet's order) as UAV `m` sees it: its own
+/// first, then m + 1's, … (mod M), as in [`own_views`].
+pub fn own_action(shape: Shape, a: &[f32], m: usize) -> Vec<f32> {
+    let d = shape.per_uav();
+    [&a[m * d..], &a[..m * d]].concat()
 }
 
 /// Named tensors: values (row-major) and shape. What a checkpoint stores of a learner
@@ -445,7 +495,7 @@ impl Actor {
 
     fn specs(layout: &InputLayout, hidden: &[i64]) -> Vec<ParamSpec> {
         let f = layout.feature_dim() as i64;
-        layer_specs(layout, hidden, (f, layout.action_dim() as i64), &[])
+        layer_specs(layout, hidden, (f, layout.actor_outputs() as i64), &[])
     }
 
     /// A copy with its own storage.

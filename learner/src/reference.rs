@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
 use crate::backend::{Backend, Named, Networks, State, Tensors, UpdateStats, entry};
-use crate::config::{Td3Config, Tricks};
+use crate::config::{FleetLearner, Td3Config, Tricks};
 use crate::nets::{InputLayout, Shape, flat_values, initial_weights};
 use crate::replay::Batch;
 
@@ -306,14 +306,16 @@ impl Reference {
         tricks: Tricks,
         rng: &mut ChaCha8Rng,
     ) -> Self {
+        let shape: Shape = shape.into();
         let layout = InputLayout::new(
-            shape.into(),
+            shape,
             tricks.information_enhancement,
             tricks.dimension_spread,
-        );
+        )
+        .with_shared_actor(cfg.fleet == FleetLearner::Shared && shape.uavs > 1);
         let na = layout.action_dim() as i64;
         let norm = cfg.critic_layer_norm;
-        let actor = Mlp::new(&layout, hidden, 0, na, false);
+        let actor = Mlp::new(&layout, hidden, 0, layout.actor_outputs() as i64, false);
         let q1 = Mlp::new(&layout, hidden, na, 1, norm);
         let q2 = Mlp::new(&layout, hidden, na, 1, norm);
         let (a0, c0) = initial_weights(layout, hidden, rng);
@@ -356,6 +358,68 @@ impl Reference {
         net.forward(&self.layout, s, None).tanh()
     }
 
+    /// The joint action of the states `s` (network inputs): π(s), or with a shared actor
+    /// `[π(view_0), …, π(view_{M−1})]`, where view_r is `s` with the UAVs' positions rotated by r
+    /// ([`crate::nets::own_views`]). For a lane's observation that is every UAV's action in the
+    /// fleet's order; for UAV m's own view it is the fleet's action as m sees it (its own
+    /// first).
+    fn joint_pi(&self, net: &Mlp, s: &Tensor) -> Tensor {
+        if !self.layout.shared_actor {
+            return self.pi(net, s);
+        }
+        let parts: Vec<Tensor> = (0..self.layout.uavs)
+            .map(|r| self.pi(net, &self.rotated(s, r)))
+            .collect();
+        Tensor::cat(&parts, 1)
+    }
+
+    /// The states `s` with the UAVs' positions rotated by `r`: UAV r's first.
+    fn rotated(&self, s: &Tensor, r: usize) -> Tensor {
+        if r == 0 {
+            return s.shallow_clone();
+        }
+        let l = &self.layout;
+        let (p0, d, m) = (2 * l.k as i64, l.shape().per_uav() as i64, l.uavs as i64);
+        let r = r as i64;
+        let pos = s.narrow(1, p0, m * d);
+        let tail = p0 + m * d;
+        Tensor::cat(
+            &[
+                s.narrow(1, 0, p0),
+                pos.narrow(1, r * d, (m - r) * d),
+                pos.narrow(1, 0, r * d),
+                s.narrow(1, tail, s.size()[1] - tail),
+            ],
+            1,
+        )
+    }
+
+    /// The actor's action for the first UAV of each row of `s`, and the other UAVs' actions as
+    /// `b` holds them (MADDPG's actor update), when the actor is shared; π(s) otherwise.
+    fn own_pi(&self, b: &Batch, s: &Tensor) -> Tensor {
+        let pi = self.pi(&self.actor, s);
+        if !self.layout.shared_actor {
+            return pi;
+        }
+        let d = self.layout.actor_outputs() as i64;
+        let na = self.layout.action_dim() as i64;
+        Tensor::cat(&[pi, b.act.narrow(1, d, na - d)], 1)
+    }
+
+    /// The layout of the networks' inputs.
+    pub fn layout(&self) -> InputLayout {
+        self.layout
+    }
+
+    /// Overwrites the actor and its target with `given` (names and shapes must match; nothing
+    /// is written otherwise), for acting with a policy file's actor.
+    pub fn load_actor(&mut self, given: &[Named]) -> Result<(), String> {
+        flat_values("actor", &layout_of(&self.actor, false), given)?;
+        load_single(&self.actor, given);
+        load_single(&self.actor_target, given);
+        Ok(())
+    }
+
     fn q(&self, net: &Mlp, s: &Tensor, a: &Tensor) -> Tensor {
         net.forward(&self.layout, s, Some(a))
     }
@@ -366,7 +430,7 @@ impl Reference {
     /// action a_T (those where Q1(s, a_T) > Q1(s, π(s)) with `cfg.bc_q_filter`) of
     /// |π(s) − a_T|².
     fn actor_loss(&self, b: &Batch, s: &Tensor) -> Tensor {
-        let pi = self.pi(&self.actor, s);
+        let pi = self.own_pi(b, s);
         let q = self.q(&self.q1, s, &pi);
         if self.cfg.bc_weight == 0.0 {
             return -q.mean(Kind::Float);
@@ -389,8 +453,9 @@ impl Reference {
         } else {
             labelled.shallow_clone()
         };
+        let own = pi.narrow(1, 0, self.layout.actor_outputs() as i64);
         let sq = self
-            .action_gap(&pi, teacher)
+            .action_gap(&own, teacher)
             .square()
             .sum_dim_intlist(1, true, Kind::Float);
         let bc = (sq * &mask).sum(Kind::Float) / mask.sum(Kind::Float).clamp_min(1.0);
@@ -399,10 +464,12 @@ impl Reference {
 
     /// `a − b` for actions in the actor's space, each UAV's heading component taken the short
     /// way round: `a₀ = −1` and `a₀ = 1` are the same heading (θ = 0 and 2π, §5's map), so its
-    /// difference is brought into `[−1, 1]` (period 2).
+    /// difference is brought into `[−1, 1]` (period 2). `a` may be a shared actor's own action
+    /// (the first UAV's components of `b`).
     fn action_gap(&self, a: &Tensor, b: &Tensor) -> Tensor {
-        let d = a - b;
-        let wrap = (&d / 2.0).round() * 2.0 * &self.heading;
+        let w = a.size()[1];
+        let d = a - b.narrow(1, 0, w);
+        let wrap = (&d / 2.0).round() * 2.0 * self.heading.narrow(1, 0, w);
         d - wrap
     }
 
@@ -602,7 +669,7 @@ fn load_stacked(q1: &Mlp, q2: &Mlp, given: &[Named]) {
 impl Backend for Reference {
     fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
         let o = Tensor::from_slice(obs).view([n as i64, -1]);
-        let a = tch::no_grad(|| self.pi(&self.actor, &self.net_input(&o)));
+        let a = tch::no_grad(|| self.joint_pi(&self.actor, &self.net_input(&o)));
         values(&a)
     }
 
@@ -610,7 +677,7 @@ impl Backend for Reference {
         tch::no_grad(|| {
             let s2 = self.net_input(&b.next_obs);
             let c = self.cfg.target_noise_clip;
-            let a2 = (self.pi(&self.actor_target, &s2) + noise.clamp(-c, c)).clamp(-1.0, 1.0);
+            let a2 = (self.joint_pi(&self.actor_target, &s2) + noise.clamp(-c, c)).clamp(-1.0, 1.0);
             let q = self
                 .q(&self.q1_target, &s2, &a2)
                 .minimum(&self.q(&self.q2_target, &s2, &a2));
@@ -1346,6 +1413,180 @@ mod tests {
         let mut fresh = fresh;
         assert_eq!(r.imitation_step(&b), fresh.imitation_step(&b));
         assert_eq!(r.networks().actor, fresh.networks().actor);
+    }
+
+    fn shared(seed: u64, shape: Shape) -> Reference {
+        let c = Td3Config {
+            fleet: FleetLearner::Shared,
+            policy_delay: 1,
+            ..cfg()
+        };
+        Reference::new(
+            shape,
+            &[16, 8],
+            &c,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(seed),
+        )
+    }
+
+    /// A shared fleet actor is one UAV's (its own view in, its own action out); acting on a
+    /// lane's observation gives every UAV's action on its own view, in the fleet's order, and on
+    /// a UAV's view the fleet's action as that UAV sees it. The critics see the joint action.
+    #[test]
+    fn a_shared_actor_acts_on_each_uavs_own_view() {
+        let shape = Shape {
+            k: 3,
+            uavs: 3,
+            altitude: true,
+        };
+        let (dim, d, na) = (shape.obs_dim(), shape.per_uav(), shape.action_dim());
+        let r = shared(2, shape);
+        let nets = r.networks();
+        let out = nets.actor.iter().find(|p| p.name == "out.w").unwrap();
+        assert_eq!(out.shape[1], d as i64);
+        let l1 = nets.critic.iter().find(|p| p.name == "l1.w").unwrap();
+        assert_eq!(
+            l1.shape[1],
+            (InputLayout::new(shape, true, true).feature_dim() + na) as i64
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let obs: Vec<f32> = (0..4 * dim).map(|_| rng.random::<f32>()).collect();
+        let joint = r.act(&obs, 4);
+        let views = crate::nets::own_views(shape, &obs, 4);
+        for l in 0..4 {
+            let a = &joint[l * na..(l + 1) * na];
+            for m in 0..3 {
+                let row = l * 3 + m;
+                let v = &views[row * dim..(row + 1) * dim];
+                // UAV m's view: its position first, then m + 1's (mod M).
+                let p0 = 2 * shape.k;
+                assert_eq!(
+                    v[p0..p0 + d],
+                    obs[l * dim + p0 + m * d..l * dim + p0 + (m + 1) * d]
+                );
+                let next = (m + 1) % 3;
+                let from = l * dim + p0 + next * d;
+                assert_eq!(v[p0 + d..p0 + 2 * d], obs[from..from + d]);
+                // (To rounding: one row's products sum in another order than four rows'.)
+                let want = crate::nets::own_action(shape, a, m);
+                for (x, w) in r.act(v, 1).iter().zip(&want) {
+                    assert!((x - w).abs() < 1e-6, "UAV {m}: {x} against {w}");
+                }
+            }
+        }
+        // The joint learner's actor outputs the joint action.
+        let joint_learner = Reference::new(
+            shape,
+            &[16, 8],
+            &cfg(),
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(2),
+        );
+        let out = joint_learner.networks().actor;
+        assert_eq!(
+            out.iter().find(|p| p.name == "out.w").unwrap().shape[1],
+            na as i64
+        );
+    }
+
+    /// With one UAV the shared learner is the paper's: the same weights, targets and updates.
+    #[test]
+    fn a_shared_learner_of_one_uav_is_the_papers() {
+        let shape = Shape::from(3);
+        let data = replay(shape);
+        let mut a = shared(4, shape);
+        let mut b = Reference::new(
+            shape,
+            &[16, 8],
+            &Td3Config {
+                policy_delay: 1,
+                ..cfg()
+            },
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(4),
+        );
+        assert_eq!(a.state(), b.state());
+        let mut g = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..3 {
+            let batch = data.sample(16, &mut g);
+            let (mut g1, mut g2) = (g.clone(), g.clone());
+            let (x, y) = (
+                Backend::update(&mut a, &batch, &mut g1),
+                Backend::update(&mut b, &batch, &mut g2),
+            );
+            assert_eq!(x, y);
+            g = g1;
+        }
+        assert_eq!(a.state(), b.state());
+    }
+
+    /// The shared learner's TD target takes every UAV's next action from the target actor on
+    /// its own view (the stored view rotated), and its actor update moves only the first UAV's
+    /// action (the others' as stored, MADDPG's rule); it trains, and its state round-trips.
+    #[test]
+    fn a_shared_learner_trains_from_own_views_and_its_state_round_trips() {
+        let shape = Shape {
+            k: 3,
+            uavs: 2,
+            altitude: false,
+        };
+        let (dim, na) = (shape.obs_dim(), shape.action_dim());
+        let data = replay(shape);
+        let mut r = shared(6, shape);
+        let mut g = ChaCha8Rng::seed_from_u64(7);
+        let b = data.sample(16, &mut g);
+        // The target by hand: both UAVs' target actions on their own next views, noise-free.
+        let zero = Tensor::zeros([16, na as i64], (Kind::Float, tch::Device::Cpu));
+        let y = values(&r.target(&b, &zero));
+        let next = b.next_obs.shallow_clone();
+        let next = values(&next);
+        let mut act = Vec::new();
+        for row in next.chunks_exact(dim) {
+            act.extend(r.act(row, 1));
+        }
+        // Acting on a stored view gives the fleet's action as that UAV sees it: its own first.
+        let a2 = Tensor::from_slice(&act).view([16, na as i64]);
+        let s2 = r.net_input(&b.next_obs);
+        let q = tch::no_grad(|| {
+            r.q(&r.q1_target, &s2, &a2)
+                .minimum(&r.q(&r.q2_target, &s2, &a2))
+        });
+        let done = if r.tricks.done_or_terminated {
+            b.terminated.shallow_clone()
+        } else {
+            (&b.terminated + &b.truncated).clamp_max(1.0)
+        };
+        let want = values(&(&b.rew + (1.0 - done) * r.cfg.gamma * q));
+        for (x, w) in y.iter().zip(&want) {
+            assert!((x - w).abs() < 1e-6, "{x} against {w}");
+        }
+        let first = Backend::update(&mut r, &b, &mut g).critic_loss;
+        for _ in 0..60 {
+            let b = data.sample(16, &mut g);
+            Backend::update(&mut r, &b, &mut g);
+        }
+        let last = Backend::update(&mut r, &b, &mut g).critic_loss;
+        assert!(last < first, "{first} -> {last}");
+        let saved = r.state();
+        let mut other = shared(8, shape);
+        other.load_state(&saved).unwrap();
+        let (mut g1, mut g2) = (g.clone(), g.clone());
+        assert_eq!(
+            Backend::update(&mut r, &b, &mut g1),
+            Backend::update(&mut other, &b, &mut g2)
+        );
+        assert_eq!(r.state(), other.state());
+        // A joint learner's state is not a shared one's (the actor's output layer differs).
+        let joint = Reference::new(
+            shape,
+            &[16, 8],
+            &cfg(),
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(6),
+        );
+        let e = r.load_state(&joint.state()).unwrap_err();
+        assert!(e.contains("actor.out.w"), "{e}");
     }
 
     #[test]

@@ -4,7 +4,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
 use crate::backend::{Backend, Networks, State, UpdateStats};
-use crate::config::{BackendKind, Precision, Td3Config, Tricks};
+use crate::config::{BackendKind, FleetLearner, Precision, Td3Config, Tricks};
 use crate::nets::Shape;
 use crate::reference::Reference;
 use crate::replay::Batch;
@@ -45,6 +45,7 @@ impl Learner {
                 cfg.n_step
             ));
         }
+        let shared = cfg.fleet == FleetLearner::Shared && shape.uavs > 1;
         if cfg.bc_q_filter && cfg.bc_weight == 0.0 {
             return Err("td3.bc_q_filter: filters the behaviour-cloning term, which is off (td3.bc_weight = 0)".into());
         }
@@ -65,6 +66,12 @@ impl Learner {
                 if cfg.bc_weight != 0.0 {
                     return Err(
                         "td3.bc_weight: only the reference backend has the behaviour-cloning term (set backend = \"reference\")"
+                            .into(),
+                    );
+                }
+                if shared {
+                    return Err(
+                        "td3.fleet: only the reference backend has the shared fleet learner (set backend = \"reference\")"
                             .into(),
                     );
                 }
@@ -94,6 +101,37 @@ impl Learner {
         match self {
             Self::Fused(a) => a.set_threads(n),
             Self::Reference(_) => tch::set_num_threads(n.max(1) as i32),
+        }
+    }
+
+    /// The layout of the networks' inputs (and whether the actor is shared by a fleet).
+    pub fn layout(&self) -> crate::nets::InputLayout {
+        match self {
+            Self::Fused(a) => a.layout(),
+            Self::Reference(r) => r.layout(),
+        }
+    }
+
+    /// The actor's parameters (what a policy file holds).
+    pub fn actor_named(&self) -> Vec<crate::nets::Named> {
+        match self {
+            Self::Fused(a) => a.actor_named(),
+            Self::Reference(_) => self.networks().actor,
+        }
+    }
+
+    /// The precision of the fused backend's products when it acts; the reference acts in f32
+    /// only, and refuses another.
+    pub fn set_precision(&mut self, p: Precision) -> Result<(), String> {
+        match self {
+            Self::Fused(a) => {
+                a.set_precision(p);
+                Ok(())
+            }
+            Self::Reference(_) if p == Precision::F32 => Ok(()),
+            Self::Reference(_) => Err(format!(
+                "precision {p}: a shared fleet actor acts on the reference backend, in f32 only"
+            )),
         }
     }
 

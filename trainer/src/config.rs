@@ -83,6 +83,8 @@ impl Default for ConvergenceConfig {
 ///   (a function of the state alone) rather than by the teacher flying along.
 /// - `label_margin`: labels pulled that far inside `[-1, 1]` (the teacher flies at `v_max`, a
 ///   label the actor's `tanh` reaches only by saturating).
+/// - `dagger_select`: each DAgger round's actor flies the validation missions; online training
+///   starts from the best of them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeacherConfig {
@@ -120,6 +122,12 @@ pub struct TeacherConfig {
     /// Each DAgger round draws the actor afresh (its optimiser cleared) before it clones
     /// everything labelled so far, instead of going on from the last round's weights.
     pub dagger_reset: bool,
+    /// Model selection among the DAgger rounds' actors (with `[selection]`): each round's actor
+    /// flies the validation missions after its cloning, the best is kept (as any selected
+    /// policy, `best-policy.safetensors`), and online training starts from it rather than from
+    /// the last round's. Left out of a written config while off.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub dagger_select: bool,
 }
 
 impl Default for TeacherConfig {
@@ -138,6 +146,7 @@ impl Default for TeacherConfig {
             dagger_episodes: 20,
             dagger_steps: 2000,
             dagger_reset: false,
+            dagger_select: false,
         }
     }
 }
@@ -302,6 +311,12 @@ impl TrainConfig {
             uavs: self.scenario.num_uavs as usize,
             altitude: self.scenario.altitude_control,
         }
+    }
+
+    /// Whether one actor is shared by a fleet of more than one UAV (`td3.fleet = "shared"`;
+    /// with one UAV the shared learner is the paper's).
+    pub fn shared_fleet(&self) -> bool {
+        self.td3.fleet == uavdc_learner::FleetLearner::Shared && self.scenario.num_uavs > 1
     }
 
     /// How the actor's outputs become the scenario's actions (MODEL §5, §8).
@@ -488,6 +503,11 @@ impl TrainConfig {
             "must be in [0, 0.5)",
         );
         need(
+            !tc.dagger_select || (tc.dagger_rounds > 0 && self.selection.is_on()),
+            "teacher.dagger_select",
+            "selects among the DAgger rounds' actors on the validation missions: needs teacher.dagger_rounds > 0 and [selection] every > 0",
+        );
+        need(
             !tc.dagger_reset || tc.dagger_rounds > 0,
             "teacher.dagger_reset",
             "resets the actor in DAgger rounds: needs teacher.dagger_rounds > 0",
@@ -527,6 +547,13 @@ impl TrainConfig {
             "td3.n_step",
             "must be in 1..=1000",
         );
+        let shared = t.fleet == uavdc_learner::FleetLearner::Shared;
+        need(
+            !shared || t.backend == uavdc_learner::BackendKind::Reference,
+            "td3.fleet",
+            "only the reference backend has the shared fleet learner (set td3.backend = \"reference\")",
+        );
+
         need(
             t.n_step == 1 || t.backend == BackendKind::Reference,
             "td3.n_step",

@@ -8,7 +8,8 @@ use uavdc_proto::v1 as pb;
 use crate::envs::Envs;
 use crate::missions::Missions;
 use crate::stats::{self, Bootstrap, Estimate};
-use uavdc_learner::td3::{ActionMap, Agent};
+use uavdc_learner::td3::ActionMap;
+use uavdc_learner::{Backend, Learner};
 
 /// A policy that drives lanes: given the stepped lanes and their observations `[n][obs_dim]`,
 /// one lane's action each (`[θ, v]` in the paper's model, every UAV's with a fleet).
@@ -30,8 +31,8 @@ pub trait Policy {
 /// The deterministic TD3 policy: π(s), no noise.
 #[derive(Debug)]
 pub struct Td3Policy {
-    /// The trained agent.
-    pub agent: Agent,
+    /// The trained actor (the fused backend's, or the reference's for a shared fleet actor).
+    pub agent: Learner,
     /// How its outputs become the scenario's actions.
     pub map: ActionMap,
 }

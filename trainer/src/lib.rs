@@ -21,6 +21,7 @@
 //! - [`baseline_cache`]: their evaluations, cached by scenario, missions and revisions.
 //! - [`experiments`]: the paper's experiments E1–E8 as resumable job lists.
 //! - [`nstep`]: n-step returns' per-lane windows (`[td3] n_step`, beyond the paper).
+//! - [`fleet`]: the shared fleet learner's per-UAV transitions (`[td3] fleet`, beyond the paper).
 //! - [`teacher`]: a planner as teacher (`[teacher]`, beyond the paper): demonstrations and
 //!   labels of the learner's states.
 //! - [`plot`]: learning curves and trajectories as PNG.
@@ -34,6 +35,7 @@ pub mod convergence;
 pub mod envs;
 pub mod eval;
 pub mod experiments;
+pub mod fleet;
 pub mod metrics;
 pub mod missions;
 pub mod nstep;

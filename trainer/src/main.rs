@@ -404,7 +404,7 @@ fn eval_policy(a: &EvalArgs) -> anyhow::Result<(Box<dyn Policy>, TrainConfig, Pa
         (Some(c), _) => {
             let ckpt = resolve_checkpoint(c);
             let (mut agent, cfg) = load_actor(&ckpt)?;
-            let p = a.precision.unwrap_or(agent.config().precision);
+            let p = a.precision.unwrap_or(cfg.td3.precision);
             if let Err(e) = p.check_supported() {
                 let flag = if a.precision.is_some() {
                     "--precision"
@@ -413,7 +413,9 @@ fn eval_policy(a: &EvalArgs) -> anyhow::Result<(Box<dyn Policy>, TrainConfig, Pa
                 };
                 return usage(format!("{flag}: {e}"));
             }
-            agent.set_precision(p);
+            if let Err(e) = agent.set_precision(p) {
+                return usage(format!("--precision: {e}"));
+            }
             let map = cfg.action_map();
             Ok((
                 Box::new(Td3Policy { agent, map }),

@@ -22,6 +22,54 @@ pub struct Pending {
     pub label: Option<Vec<f32>>,
 }
 
+/// One step as it happened, borrowed: what [`store`] keeps.
+#[derive(Clone, Copy, Debug)]
+pub struct Step<'a> {
+    /// The state acted from.
+    pub obs: &'a [f32],
+    /// The action, in the actor's space.
+    pub act: &'a [f32],
+    /// The step's reward.
+    pub rew: f32,
+    /// The teacher's label of the state, if it has one.
+    pub label: Option<&'a [f32]>,
+    /// The state reached (the episode's last observation when it ended).
+    pub next: &'a [f32],
+    /// The step served the last node.
+    pub terminated: bool,
+    /// The step hit the step cap.
+    pub truncated: bool,
+}
+
+/// Stores `s` in `into`: through window `window` of `nstep` with n-step returns, else as a
+/// one-step transition.
+pub fn store(nstep: Option<&mut NStep>, window: usize, s: &Step<'_>, into: &mut Replay) {
+    match nstep {
+        Some(ns) => ns.push(
+            window,
+            Pending {
+                obs: s.obs.to_vec(),
+                act: s.act.to_vec(),
+                rew: s.rew,
+                label: s.label.map(<[f32]>::to_vec),
+            },
+            s.next,
+            s.terminated,
+            s.truncated,
+            into,
+        ),
+        None => into.push_labelled(
+            s.obs,
+            s.act,
+            s.rew,
+            s.next,
+            s.terminated,
+            s.truncated,
+            s.label,
+        ),
+    }
+}
+
 /// The windows of every lane.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct NStep {

@@ -212,9 +212,13 @@ fn fly(
     let mut teacher = Teacher::new(cfg, &described)?;
     let map = teacher.map;
     let labelled = into.labels.is_some();
+    // A shared fleet learner stores one transition per UAV, rewarded with its credit.
+    let shared = cfg.shared_fleet();
+    pool.want_credits(shared);
+    let windows = lanes * if shared { cfg.shape().uavs } else { 1 };
     // With n-step returns the stored transitions are n-step ones too.
     let mut nstep = (cfg.td3.n_step > 1)
-        .then(|| crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, lanes));
+        .then(|| crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, windows));
     let mut current = obs;
     let mut active: Vec<usize> = (0..lanes).collect();
     for (i, o) in current.chunks_exact(dim).enumerate() {
@@ -257,25 +261,31 @@ fn fly(
             let label = inside(&normalize(&map, &taught[j]), teacher.margin);
             let o = &current[j * dim..(j + 1) * dim];
             let (rew, term, trunc) = (out.rewards[j] as f32, out.terminated[j], out.truncated[j]);
-            match &mut nstep {
-                Some(ns) => ns.push(
-                    lane,
-                    crate::nstep::Pending {
-                        obs: o.to_vec(),
-                        act: a.clone(),
-                        rew,
-                        label: labelled.then(|| label.clone()),
-                    },
+            let label = labelled.then_some(&label[..]);
+            if shared {
+                let step = crate::fleet::LaneStep {
+                    obs: o,
                     next,
-                    term,
-                    trunc,
-                    into,
-                ),
-                None => {
-                    into.push_labelled(o, a, rew, next, term, trunc, labelled.then_some(&label[..]))
-                }
+                    act: a,
+                    label,
+                    credits: &out.credits[j],
+                    terminated: term,
+                    truncated: trunc,
+                };
+                crate::fleet::push_per_uav(cfg.shape(), lane, &step, nstep.as_mut(), into)?;
+            } else {
+                let step = crate::nstep::Step {
+                    obs: o,
+                    act: a,
+                    rew,
+                    label,
+                    next,
+                    terminated: term,
+                    truncated: trunc,
+                };
+                crate::nstep::store(nstep.as_mut(), lane, &step, into);
             }
-            transitions += 1;
+            transitions += if shared { cfg.shape().uavs } else { 1 };
             if let Some(f) = finished {
                 ended[j] = true;
                 completed += u32::from(f.metrics.completed);

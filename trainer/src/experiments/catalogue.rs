@@ -567,26 +567,36 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                 Preset::Quick => vec![1, 2],
                 Preset::Paper => vec![1, 2, 3],
             };
+            let fleet = |m: u32| {
+                let mut c = with_k(&base, k);
+                c.scenario.num_uavs = m;
+                c
+            };
+            // The paper's joint-action learner at every M, then the shared fleet learner (MODEL
+            // §8; the reference backend's) at every M > 1.
+            let joint = ms.iter().map(|&m| {
+                let name = if m == 1 {
+                    format!("k{k}")
+                } else {
+                    format!("k{k}-m{m}")
+                };
+                Job::new(name, f64::from(m), Arm::Td3, fleet(m))
+            });
+            let shared = ms.iter().filter(|&&m| m > 1).map(|&m| {
+                let mut c = fleet(m);
+                c.td3.backend = uavdc_learner::BackendKind::Reference;
+                c.td3.fleet = uavdc_learner::FleetLearner::Shared;
+                Job::new(
+                    format!("k{k}-m{m}-shared"),
+                    f64::from(m),
+                    Arm::Named("td3-shared".into()),
+                    c,
+                )
+            });
             Plan {
                 title: format!("E9: completion time vs fleet size M at K = {k}"),
                 x_name: "M",
-                jobs: ms
-                    .into_iter()
-                    .map(|m| {
-                        let mut c = with_k(&base, k);
-                        c.scenario.num_uavs = m;
-                        Job::new(
-                            if m == 1 {
-                                format!("k{k}")
-                            } else {
-                                format!("k{k}-m{m}")
-                            },
-                            f64::from(m),
-                            Arm::Td3,
-                            c,
-                        )
-                    })
-                    .collect(),
+                jobs: joint.chain(shared).collect(),
                 // The fleet baselines share the nodes out between the UAVs (MODEL §6).
                 baselines: true,
                 show: Show::Sweep(Metric::Time),

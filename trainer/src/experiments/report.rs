@@ -46,6 +46,7 @@ pub(super) fn tabulate(
 ) -> anyhow::Result<Vec<PathBuf>> {
     let mut rows = Vec::new();
     let mut runs: Vec<(&Job, PathBuf)> = Vec::new();
+    let mut baselines_done: Vec<f64> = Vec::new();
     for job in &plan.jobs {
         let dir = job_dir(root, job);
         if !runs.iter().any(|r| r.0.name == job.name) {
@@ -67,7 +68,9 @@ pub(super) fn tabulate(
             eval,
             run_dir: Some(dir.clone()),
         });
-        if plan.baselines {
+        // The baselines once per sweep point, however many arms it has.
+        if plan.baselines && !baselines_done.contains(&job.x) {
+            baselines_done.push(job.x);
             for b in baselines_at(&job.cfg) {
                 rows.push(Row {
                     x_name: plan.x_name.into(),
@@ -354,6 +357,16 @@ fn test_arms(plan: &Plan, root: &Path, envs: &Envs) -> anyhow::Result<Vec<TestAr
 
 /// The test-missions table of `arms` (markdown) and, per sweep point, its performance profiles.
 fn test_table(plan: &Plan, arms: &[TestArm]) -> (String, Vec<(String, Vec<plot::Profile>)>) {
+    // The sweep point of each row: its value, or where the arms are the sweep (an ablation's,
+    // E10's), the name of the learned arm there (`at`), so that a baseline's row says which.
+    let ablation = plan.show == Show::Ablation;
+    let x_head = if ablation { "at" } else { plan.x_name };
+    let at = |x: f64| -> String {
+        match plan.jobs.iter().find(|j| j.x == x) {
+            Some(j) if ablation => j.arm.label(),
+            _ => x.to_string(),
+        }
+    };
     let mut md = format!(
         "\n## On the test missions ({} missions, episode seeds {}–{}), every trainer seed\n\n\
          Completed: over all runs' missions, with the Wilson 95 % interval; `worst` is the seed that completed fewest. \
@@ -367,7 +380,7 @@ fn test_table(plan: &Plan, arms: &[TestArm]) -> (String, Vec<(String, Vec<plot::
         TEST.first_seed,
         TEST.first_seed + u64::from(TEST.count) - 1,
         crate::eval::MISSED_MISSION_RULE,
-        plan.x_name
+        x_head,
     );
     let taus = profile_taus();
     let profile_b = Bootstrap {
@@ -393,7 +406,7 @@ fn test_table(plan: &Plan, arms: &[TestArm]) -> (String, Vec<(String, Vec<plot::
         };
         md.push_str(&format!(
             "| {} | {} | {} | {}/{} | {:.1}–{:.1} % | {} | {} | {} | {:.3} | {:.3} | {} |\n",
-            a.x,
+            at(a.x),
             a.arm,
             seeds,
             total,

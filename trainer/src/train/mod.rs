@@ -213,7 +213,9 @@ fn connect(
 ) -> anyhow::Result<(EnvPool, Vec<f32>, pb::DescribeResponse)> {
     let dim = cfg.shape().obs_dim();
     let scenario = uavdc_proto::convert::scenario_to_proto(&cfg.env_scenario(), true);
-    let (pool, obs) = envs.connect(scenario, lanes, pb::AutoresetMode::AutoresetSameStep)?;
+    let (mut pool, obs) = envs.connect(scenario, lanes, pb::AutoresetMode::AutoresetSameStep)?;
+    // A shared fleet learner is rewarded per UAV: its steps ask for the credits.
+    pool.want_credits(cfg.shared_fleet());
     if pool.obs_dim() != dim {
         bail!(
             "server reports obs_dim {} but the scenario implies {dim}",

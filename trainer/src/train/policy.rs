@@ -13,8 +13,9 @@ use super::{STREAM_INIT, rng};
 use crate::checkpoint::{self, Tensors};
 use crate::config::TrainConfig;
 use uavdc_learner::backend::Named;
+use uavdc_learner::reference::Reference;
 use uavdc_learner::td3::Agent;
-use uavdc_learner::{Backend, Learner};
+use uavdc_learner::{Backend, FleetLearner, Learner};
 
 /// Observations in a policy file's probe (`probe.obs`, `probe.actions`).
 const PROBE_ROWS: usize = 16;
@@ -39,6 +40,11 @@ struct PolicyState {
     /// single-UAV trainer: 1).
     #[serde(default = "one_uav")]
     num_uavs: usize,
+    /// The actor is shared by the fleet's UAVs (`td3.fleet = "shared"`): it reads each UAV's own
+    /// view (the positions rotated so that the UAV's comes first, then the next UAV's, …) and
+    /// outputs that UAV's `[θ, v(, h)]`; the joint action is theirs in the fleet's order.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    shared_actor: bool,
     /// `[h_min, h_max]` with altitude control: the map of each UAV's third output (MODEL §8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     altitude_range: Option<[f64; 2]>,
@@ -73,7 +79,9 @@ pub(super) fn write_policy_of(
     out: &Path,
 ) -> anyhow::Result<()> {
     let mut agent = acting_agent(cfg, actor)?;
-    agent.set_precision(crate::config::Precision::F32);
+    agent
+        .set_precision(crate::config::Precision::F32)
+        .map_err(anyhow::Error::msg)?;
     let mut t = Tensors::new();
     let actor = agent.actor_named();
     for p in &actor {
@@ -102,6 +110,7 @@ pub(super) fn write_policy_of(
         dimension_spread: l.dimension_spread,
         v_max: cfg.scenario.max_speed,
         num_uavs: l.uavs,
+        shared_actor: l.shared_actor,
         altitude_range: l
             .altitude
             .then(|| [cfg.scenario.altitude_min(), cfg.scenario.altitude_max]),
@@ -114,13 +123,13 @@ pub(super) fn write_policy_of(
 
 /// Loads the actor of a checkpoint (for evaluation), with its config: a full training
 /// checkpoint or a policy-only one ([`write_policy`]; its critics stay as initialised).
-pub fn load_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig)> {
+pub fn load_actor(path: &Path) -> anyhow::Result<(Learner, TrainConfig)> {
     let (agent, cfg, _, _) = read_actor(path)?;
     Ok((agent, cfg))
 }
 
 /// [`load_actor`], and the episodes and critic updates the checkpoint's run had trained.
-fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64, u64)> {
+fn read_actor(path: &Path) -> anyhow::Result<(Learner, TrainConfig, u64, u64)> {
     let (t, state) = checkpoint::read(path)?;
     if let Ok(p) = serde_json::from_str::<PolicyState>(&state)
         && p.format == "uavdc.policy"
@@ -153,17 +162,24 @@ fn read_actor(path: &Path) -> anyhow::Result<(Agent, TrainConfig, u64, u64)> {
     Ok((agent, s.config, s.episodes, s.updates))
 }
 
-/// A fused agent of `cfg`'s networks that acts with the actor parameters `actor`; its critics
-/// are unused.
-pub(super) fn acting_agent(cfg: &TrainConfig, actor: &[Named]) -> anyhow::Result<Agent> {
-    let mut agent = Agent::new(
-        cfg.shape(),
-        &cfg.td3,
-        cfg.tricks,
-        &mut rng(cfg.seed, STREAM_INIT),
-    );
-    agent
-        .load_actor(actor)
-        .map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"))?;
-    Ok(agent)
+/// A learner of `cfg`'s networks that acts with the actor parameters `actor` (its critics
+/// unused): the fused backend's, or, for an actor shared by a fleet, the reference's (the fused
+/// passes have the joint actor only).
+pub(super) fn acting_agent(cfg: &TrainConfig, actor: &[Named]) -> anyhow::Result<Learner> {
+    let (shape, mut init) = (cfg.shape(), rng(cfg.seed, STREAM_INIT));
+    let loaded = if cfg.td3.fleet == FleetLearner::Shared && shape.uavs > 1 {
+        let mut r = Reference::new(
+            shape,
+            &cfg.td3.hidden.layers(),
+            &cfg.td3,
+            cfg.tricks,
+            &mut init,
+        );
+        r.load_actor(actor)
+            .map(|()| Learner::Reference(Box::new(r)))
+    } else {
+        let mut a = Agent::new(shape, &cfg.td3, cfg.tricks, &mut init);
+        a.load_actor(actor).map(|()| Learner::Fused(Box::new(a)))
+    };
+    loaded.map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"))
 }

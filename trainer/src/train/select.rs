@@ -57,6 +57,34 @@ pub(super) fn after_episode(
     if !sel.is_on() || !episode.is_multiple_of(sel.every) {
         return Ok(None);
     }
+    let (missed, time, _) = validate(run, envs, episode, None)?;
+    if sel.patience > 0 && run.selection.since_best >= sel.patience {
+        let (m, t, e) = run.selection.best.unwrap_or((missed, time, episode));
+        let whose = if e == 0 {
+            "the DAgger rounds' best actor's".to_owned()
+        } else {
+            format!("episode {e}'s")
+        };
+        return Ok(Some(format!(
+            "validation: {} evaluations in a row found no better policy than {whose} ({}/{} validation missions completed, mean completion time {t:.2} s)",
+            run.selection.since_best,
+            VALIDATION.count - m,
+            VALIDATION.count
+        )));
+    }
+    Ok(None)
+}
+
+/// Flies `run`'s deterministic policy on the validation missions (after episode `episode`, or,
+/// with `round`, after that DAgger round's cloning, episode 0), keeps it as the run's selected
+/// policy if it is the best so far, and writes its line of `selection.jsonl`: the missed
+/// missions, the mean completion time, and whether it was the best so far.
+pub(super) fn validate(
+    run: &mut Run,
+    envs: &Envs,
+    episode: u64,
+    round: Option<u32>,
+) -> anyhow::Result<(u32, f64, bool)> {
     let cfg = &run.cfg;
     let actor = run.agent.networks().actor;
     let mut policy = Td3Policy {
@@ -100,7 +128,7 @@ pub(super) fn after_episode(
         run.selection.since_best += 1;
     }
     run.selection.evaluations += 1;
-    let line = serde_json::json!({
+    let mut line = serde_json::json!({
         "episode": episode,
         "completed": done,
         "missions": VALIDATION.count,
@@ -111,25 +139,20 @@ pub(super) fn after_episode(
         "best": better,
         "since_best": run.selection.since_best,
     });
+    if let Some(r) = round {
+        line["dagger_round"] = r.into();
+    }
     crate::checkpoint::append_line(&cfg.run_dir.join("selection.jsonl"), &line.to_string())?;
     info!(
         episode,
+        dagger_round = round,
         completed = done,
         mean_completion_time = time,
         ratio_iqm = paired.ratio_iqm.point,
         best = better,
         "validation"
     );
-    if sel.patience > 0 && run.selection.since_best >= sel.patience {
-        let (m, t, e) = run.selection.best.unwrap_or((missed, time, episode));
-        return Ok(Some(format!(
-            "validation: {} evaluations in a row found no better policy than episode {e}'s ({}/{} validation missions completed, mean completion time {t:.2} s)",
-            run.selection.since_best,
-            VALIDATION.count - m,
-            VALIDATION.count
-        )));
-    }
-    Ok(None)
+    Ok((missed, time, better))
 }
 
 /// The Oracle's report on the validation missions of `cfg`'s scenario: the run's

@@ -163,6 +163,9 @@ impl Run {
         // Behaviour cloning needs a teacher's action beside each transition.
         let labels = cfg.td3.bc_weight > 0.0;
         let nstep = cfg.td3.n_step > 1;
+        // A shared fleet actor learns from one transition per UAV (its own view, its credit):
+        // one n-step window each.
+        let windows = cfg.lanes as usize * if cfg.shared_fleet() { shape.uavs } else { 1 };
         // A buffer of `capacity` transitions, keeping what the switches need beside each.
         let buffer = |capacity: usize| {
             let r = Replay::with_action_dim(capacity, dim, na);
@@ -172,16 +175,16 @@ impl Run {
         let replay = buffer(cfg.td3.replay_capacity);
         // Room for every step of every demonstration and every DAgger round.
         let flown = cfg.teacher.seeds_flown() as usize;
-        let demos = (flown > 0).then(|| buffer(flown * cfg.scenario.max_steps as usize));
+        let rows_per_step = if cfg.shared_fleet() { shape.uavs } else { 1 };
+        let demos =
+            (flown > 0).then(|| buffer(flown * cfg.scenario.max_steps as usize * rows_per_step));
         let batch = Batch::zeros_for(cfg.td3.batch_size, dim, na);
         let batch = if labels { batch.with_labels() } else { batch };
         let mut run = Self {
             cfg: cfg.clone(),
             agent,
             batch: if nstep { batch.with_discounts() } else { batch },
-            nstep: nstep.then(|| {
-                crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, cfg.lanes as usize)
-            }),
+            nstep: nstep.then(|| crate::nstep::NStep::new(cfg.td3.n_step, cfg.td3.gamma, windows)),
             replay,
             demos,
             teacher: None,
@@ -286,10 +289,13 @@ impl Run {
     /// steps on minibatches of everything there. Each round is a line of `dagger.jsonl`.
     pub(super) fn dagger(&mut self, envs: &Envs) -> anyhow::Result<()> {
         let t = self.cfg.teacher.clone();
-        let Some(demos) = self.demos.as_mut() else {
+        if self.demos.is_none() {
             return Ok(());
-        };
+        }
+        // With `dagger_select`: the best round's actor on the validation missions.
+        let mut best: Option<(u32, Vec<uavdc_learner::backend::Named>)> = None;
         for round in 0..t.dagger_rounds {
+            let demos = self.demos.as_mut().context("the demonstrations' buffer")?;
             let started = Instant::now();
             let flown = crate::teacher::fly_dagger(envs, &self.cfg, round, &self.agent, demos)?;
             // A fresh actor fits everything labelled so far (from the update generator).
@@ -336,6 +342,26 @@ impl Run {
                 &self.cfg.run_dir.join("dagger.jsonl"),
                 &line.to_string(),
             )?;
+            if t.dagger_select {
+                let (_, _, better) = super::select::validate(self, envs, 0, Some(round + 1))?;
+                if better {
+                    best = Some((round + 1, self.agent.networks().actor));
+                }
+            }
+        }
+        // Online training goes on from the best round's actor (its target the same; the
+        // optimisers' moments as the last round left them).
+        if let Some((round, actor)) = best.filter(|(r, _)| *r != t.dagger_rounds) {
+            let mut n = self.agent.networks();
+            n.actor_target = actor.clone();
+            n.actor = actor;
+            self.agent
+                .load_networks(&n)
+                .map_err(|e| anyhow::anyhow!("teacher.dagger_select: {e}"))?;
+            info!(
+                round,
+                "teacher: online training starts from this DAgger round's actor"
+            );
         }
         Ok(())
     }
@@ -451,6 +477,7 @@ impl Run {
             _ => None,
         };
         let all: Vec<usize> = (0..lanes).collect();
+        let shared = self.cfg.shared_fleet();
         let out = envs.rt.block_on(pool.step(&all, &env_actions))?;
         for i in 0..lanes {
             let next = match out.finished.iter().find(|f| f.lane == i) {
@@ -458,30 +485,30 @@ impl Run {
                 None => &out.obs[i * dim..(i + 1) * dim],
             };
             let label = labels.as_ref().map(|l| &l[i][..]);
-            match &mut self.nstep {
-                Some(ns) => ns.push(
-                    i,
-                    crate::nstep::Pending {
-                        obs: obs[i * dim..(i + 1) * dim].to_vec(),
-                        act: norm[i].clone(),
-                        rew: out.rewards[i] as f32,
-                        label: label.map(<[f32]>::to_vec),
-                    },
+            if shared {
+                let step = crate::fleet::LaneStep {
+                    obs: &obs[i * dim..(i + 1) * dim],
                     next,
-                    out.terminated[i],
-                    out.truncated[i],
-                    &mut self.replay,
-                ),
-                None => self.replay.push_labelled(
-                    &obs[i * dim..(i + 1) * dim],
-                    &norm[i],
-                    out.rewards[i] as f32,
-                    next,
-                    out.terminated[i],
-                    out.truncated[i],
+                    act: &norm[i],
                     label,
-                ),
+                    credits: &out.credits[i],
+                    terminated: out.terminated[i],
+                    truncated: out.truncated[i],
+                };
+                let shape = self.cfg.shape();
+                crate::fleet::push_per_uav(shape, i, &step, self.nstep.as_mut(), &mut self.replay)?;
+                continue;
             }
+            let step = crate::nstep::Step {
+                obs: &obs[i * dim..(i + 1) * dim],
+                act: &norm[i],
+                rew: out.rewards[i] as f32,
+                label,
+                next,
+                terminated: out.terminated[i],
+                truncated: out.truncated[i],
+            };
+            crate::nstep::store(self.nstep.as_mut(), i, &step, &mut self.replay);
         }
         if self.cfg.td3.bc_weight > 0.0 {
             self.agent.set_bc_weight(bc_weight);

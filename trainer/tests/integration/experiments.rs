@@ -41,11 +41,19 @@ fn every_quick_experiment_writes_its_results_and_resumes_without_redoing_work() 
     for p in ["scan", "aco", "rrt", "oracle"] {
         assert!(e2.contains(p), "{e2}");
     }
+    // E9 has the shared fleet learner beside the joint one at M = 2.
+    let e9 = std::fs::read_to_string(root.join("e9/table.md")).unwrap();
+    assert!(e9.contains("td3-shared"), "{e9}");
     // E10 evaluates the baselines at both arms, and the altitude Oracle where altitude control is
     // on (only there).
     let e10 = std::fs::read_to_string(root.join("e10/table.md")).unwrap();
     assert!(
         e10.contains("| greedy |") && e10.matches("| oracle-alt |").count() == 2,
+        "{e10}"
+    );
+    // Its test table names each row's arm point by the learned arm there.
+    assert!(
+        e10.contains("| at | arm |") && e10.contains("| altitude-control | greedy |"),
         "{e10}"
     );
     // Every finished job ships its policy-only checkpoint, evaluation and how it stopped.

@@ -8,6 +8,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use uavdc_client::ServerProcess;
+use uavdc_learner::Backend;
 use uavdc_trainer::TrainConfig;
 use uavdc_trainer::checkpoint;
 use uavdc_trainer::train::{checkpoint_path, train};
@@ -544,6 +545,34 @@ fn dagger_rounds_label_the_actors_own_states_and_the_run_resumes_exactly() {
     // The demonstrations' own actions are as flown (the Oracle flies at v_max: a₁ = 1).
     assert!(t["demos.act"].0[..demo_values].contains(&1.0));
     let _ = std::fs::remove_dir_all(f);
+    // With dagger_select each round's actor flies the validation missions (a line of
+    // selection.jsonl each, before any episode's), the best is the selected policy, and online
+    // training starts from it.
+    let sel = tmp("dagger-select");
+    let mut c = dagger(&sel, 2);
+    c.selection.every = 2;
+    c.teacher.dagger_select = true;
+    train(c.clone(), false, false).unwrap();
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(sel.join("selection.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    assert_eq!(
+        lines
+            .iter()
+            .map(|l| l["dagger_round"].as_u64())
+            .collect::<Vec<_>>(),
+        [Some(1), Some(2), None]
+    );
+    assert!(lines[0]["best"].as_bool().unwrap() && lines[0]["episode"] == 0);
+    assert!(sel.join("best-policy.safetensors").exists());
+    let mut off = c.clone();
+    off.selection.every = 0;
+    let e = off.validate().unwrap_err();
+    assert!(e.contains("teacher.dagger_select"), "{e}");
+    let _ = std::fs::remove_dir_all(sel);
     // The fields are checked by name.
     let mut bad = dagger(&tmp("dagger-bad"), 2);
     bad.td3.bc_weight = 0.0;
@@ -766,6 +795,130 @@ fn a_run_over_two_servers_survives_losing_one_and_matches_a_run_without_failure(
         std::fs::remove_dir_all(dir),
         std::fs::remove_dir_all(reference),
     );
+}
+
+/// The shared fleet learner (`td3.fleet = "shared"`, MODEL §8): one transition per UAV per step,
+/// each its own view (its position first, then the next UAV's, …) with the joint action as it
+/// sees it and its credit as the reward; it resumes bit for bit, evaluates, and ships a policy
+/// file whose actor is one UAV's and acts on every UAV's view. The fused backend refuses it.
+#[test]
+fn a_shared_fleet_actor_learns_from_each_uavs_view_resumes_exactly_and_acts_per_view() {
+    let fleet = |dir: &Path, episodes| {
+        let mut c = tiny(dir, episodes);
+        c.scenario.num_uavs = 3;
+        c.td3.backend = uavdc_learner::BackendKind::Reference;
+        c.td3.fleet = uavdc_learner::FleetLearner::Shared;
+        c
+    };
+    let mut fused = fleet(&tmp("shared-fused"), 1);
+    fused.td3.backend = uavdc_learner::BackendKind::Fused;
+    let e = fused.validate().unwrap_err();
+    assert!(e.contains("td3.fleet: only the reference backend"), "{e}");
+    let (a, b) = (tmp("shared-full"), tmp("shared-split"));
+    train(fleet(&a, 6), false, false).unwrap();
+    train(fleet(&b, 2), false, false).unwrap();
+    train(fleet(&b, 6), true, false).unwrap();
+    assert_resumed_exactly(&a, &b);
+    let (t, state) = checkpoint::read(&checkpoint_path(&a)).unwrap();
+    let s: serde_json::Value = serde_json::from_str(&state).unwrap();
+    // Three rows per lane step (the buffer has not wrapped), each with the joint action.
+    let (len, steps) = (
+        s["replay_len"].as_u64().unwrap(),
+        s["env_steps"].as_u64().unwrap(),
+    );
+    assert_eq!(len, 3 * steps);
+    assert_eq!(t["replay.act"].1[1], 6);
+    let (obs, dim) = (&t["replay.obs"].0, t["replay.obs"].1[1]);
+    let (act, k2) = (&t["replay.act"].0, 8);
+    // A step's rows are its UAVs' views: UAV m's positions are UAV 0's rotated by m.
+    for m in 0..3 {
+        let row = &obs[m * dim..(m + 1) * dim];
+        let first = &obs[..dim];
+        assert_eq!(row[..k2], first[..k2]);
+        for r in 0..3 {
+            let from = k2 + 2 * ((m + r) % 3);
+            assert_eq!(
+                row[k2 + 2 * r..k2 + 2 * r + 2],
+                first[from..from + 2],
+                "UAV {m}"
+            );
+            let a = &act[m * 6..(m + 1) * 6];
+            assert_eq!(
+                a[2 * r..2 * r + 2],
+                act[from - k2..from - k2 + 2],
+                "UAV {m}"
+            );
+        }
+    }
+    let (agent, _) = uavdc_trainer::train::load_actor(&checkpoint_path(&a)).unwrap();
+    assert!(agent.layout().shared_actor);
+    assert_eq!(
+        (agent.layout().actor_outputs(), agent.layout().action_dim()),
+        (2, 6)
+    );
+    let trainer = env!("CARGO_BIN_EXE_trainer");
+    let out = Command::new(trainer)
+        .args([
+            "eval",
+            "--checkpoint",
+            a.to_str().unwrap(),
+            "--episodes",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && text.contains("over 2 episodes"),
+        "{text}"
+    );
+    // The policy file says its actor is shared, and its probe is the checkpoint's actor's joint
+    // action.
+    let policy = a.join("policy.safetensors");
+    uavdc_trainer::train::write_policy(&checkpoint_path(&a), &policy).unwrap();
+    let (pt, meta) = checkpoint::read(&policy).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    assert_eq!(meta["shared_actor"], true);
+    assert_eq!(pt["actor.out.w"].1[1], 2);
+    let (p, _) = uavdc_trainer::train::load_actor(&policy).unwrap();
+    let probe = &pt["probe.obs"].0;
+    assert_eq!(p.act(probe, 16), pt["probe.actions"].0);
+    assert_eq!(agent.act(probe, 16), pt["probe.actions"].0);
+    let _ = std::fs::remove_dir_all(a);
+    let _ = std::fs::remove_dir_all(b);
+    // The fleet Oracle teaches it: its demonstrations and DAgger rounds are stored per UAV too,
+    // each label the teacher's joint action as the UAV sees it; the run resumes exactly.
+    let taught = |dir: &Path, episodes| {
+        let mut c = fleet(dir, episodes);
+        c.td3.bc_weight = 1.0;
+        c.teacher.planner = "oracle".into();
+        c.teacher.demos = 2;
+        c.teacher.label = true;
+        c.teacher.pretrain_steps = 5;
+        c.teacher.dagger_rounds = 1;
+        c.teacher.dagger_episodes = 2;
+        c.teacher.dagger_steps = 5;
+        c
+    };
+    let (a, b) = (tmp("shared-taught-full"), tmp("shared-taught-split"));
+    train(taught(&a, 4), false, false).unwrap();
+    train(taught(&b, 2), false, false).unwrap();
+    train(taught(&b, 4), true, false).unwrap();
+    assert_resumed_exactly(&a, &b);
+    let t = tensors(&a);
+    let (labels, rows) = (&t["demos.teacher"].0, t["demos.teacher"].1[0]);
+    assert!(rows >= 3 && rows % 3 == 0, "{rows} rows");
+    for m in 1..3 {
+        for r in 0..3 {
+            let from = 2 * ((m + r) % 3);
+            assert_eq!(
+                labels[m * 6 + 2 * r..m * 6 + 2 * r + 2],
+                labels[from..from + 2]
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(a);
+    let _ = std::fs::remove_dir_all(b);
 }
 
 /// A fleet of two UAVs with altitude control (MODEL §8): the joint action trains, resumes bit

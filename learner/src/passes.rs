@@ -17,7 +17,10 @@
 //! list; nothing in them assumes a depth.
 //!
 //! Inputs are row-major: states are the first 2K + lo columns of the observations (row stride
-//! [`Dims::obs`]), actions are `[rows, na]` (`na = 2` in the paper's model). Each pass works on a
+//! [`Dims::obs`]), actions are `[rows, na]` (`na = 2` in the paper's model). An actor shared by
+//! a fleet's UAVs ([`Dims::views`]) outputs one UAV's `pa` components from that UAV's own view;
+//! the target policy then acts on every UAV's view of `s'`, and the actor's loss takes the other
+//! UAVs' actions as the minibatch holds them (MADDPG's rule). Each pass works on a
 //! shard of `rows` rows of a minibatch of `batch` rows; losses and gradients are the shard's part
 //! of the minibatch's (so the shards' parts add up to them).
 //!
@@ -28,7 +31,8 @@ use crate::aligned::Aligned;
 use crate::bf16;
 use crate::blas::{Mat, gemm, gemm_bf16};
 use crate::kernels;
-use crate::nets::InputLayout;
+use crate::nets::{InputLayout, Shape, own_views};
+use std::borrow::Cow;
 
 /// The networks' shapes, as the passes need them.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -39,8 +43,13 @@ pub struct Dims {
     pub lo: usize,
     /// Input width of the actor's first layer (the critics' is `f + na`).
     pub f: usize,
-    /// Action components (the actor's outputs): 2 in the paper's model.
+    /// Action components the critics see (the joint action): 2 in the paper's model.
     pub na: usize,
+    /// The actor's outputs: `na`, or one UAV's components when the actor is shared.
+    pub pa: usize,
+    /// With an actor shared by the fleet's UAVs, the shape whose own views it acts on
+    /// ([`crate::nets::own_views`]); `None` for the joint actor.
+    pub views: Option<Shape>,
     /// Units of each hidden layer, first to last (at least one layer).
     pub hidden: Vec<usize>,
     /// Trick 3: the low part passes the spread layer.
@@ -67,9 +76,24 @@ impl Dims {
             lo: layout.low_dim(),
             f: layout.feature_dim(),
             na: layout.action_dim(),
+            pa: layout.actor_outputs(),
+            views: layout.shared_actor.then(|| layout.shape()),
             hidden: hidden.to_vec(),
             spread: layout.dimension_spread,
             obs,
+        }
+    }
+
+    /// The rows the actor acts on for the `rows` observations of `obs`: the observations, or
+    /// with a shared actor every UAV's own view of each (`rows · M` rows, UAV m's view of row l
+    /// at `l·M + m`, so that the actor's outputs are the joint actions row by row).
+    pub fn actor_rows<'a>(&self, obs: &'a [f32], rows: usize) -> Cow<'a, [f32]> {
+        match self.views {
+            None => Cow::Borrowed(obs),
+            Some(shape) => {
+                assert_eq!(self.obs, shape.obs_dim(), "views of whole observations");
+                Cow::Owned(own_views(shape, &obs[..rows * self.obs], rows))
+            }
         }
     }
 
@@ -92,7 +116,7 @@ impl Dims {
         let (input, out) = if critic {
             (self.f + self.na, 1)
         } else {
-            (self.f, self.na)
+            (self.f, self.pa)
         };
         let mut widths = vec![input];
         widths.extend(&self.hidden);
@@ -404,6 +428,9 @@ pub struct Workspace {
     dh: [Aligned; 2],
     dsp: Aligned,
     dout: Aligned,
+    /// With a shared actor, the joint action the actor's loss gives Q1 `[rows, na]`: π(s) for
+    /// the first UAV, the minibatch's actions for the others (empty otherwise).
+    joint: Aligned,
     /// The actor's output weights by column, and their gradient's, `[na, last hidden]`.
     wt: Aligned,
     gwt: Aligned,
@@ -430,6 +457,7 @@ impl Workspace {
             (&mut self.q, rows),
             (&mut self.dsp, rows * d.k2),
             (&mut self.dout, rows * na),
+            (&mut self.joint, if d.pa < na { rows * na } else { 0 }),
             (&mut self.wt, na * d.last()),
             (&mut self.gwt, na * d.last()),
         ];
@@ -744,7 +772,7 @@ fn actor_forward(d: &Dims, p: &Net<'_>, s: &[f32], rows: usize, ws: &mut Workspa
     hidden_forward(rows, (input, f), p.hidden(), (h, h_h), half);
     // The output layer's few columns as one dot product per row and column.
     let (w, b) = p.output();
-    let (last, na) = (d.last(), d.na);
+    let (last, na) = (d.last(), d.pa);
     for i in 0..last {
         for j in 0..na {
             wt[j * last + i] = w.f[na * i + j];
@@ -810,23 +838,24 @@ fn critic_forward(
     }
 }
 
-/// π(s) in `[-1, 1]^na` for the states of `obs` (`rows` rows) into `out` `[rows, na]`, from the
-/// actor's flat parameters.
+/// π(s) in `[-1, 1]^pa` for the states of `obs` (`rows` rows) into `out` `[rows, pa]`, from the
+/// actor's flat parameters (a shared actor's callers pass the views, [`Dims::actor_rows`]).
 pub fn act(d: &Dims, actor: Flat<'_>, obs: &[f32], ws: &mut Workspace, out: &mut [f32]) {
     kernels::simd(
         #[inline(always)]
         move || {
-            let rows = out.len() / d.na;
+            let rows = out.len() / d.pa;
             ws.fit(d, rows, actor.h.is_some());
             actor_forward(d, &actor_net(d, actor), obs, rows, ws);
-            out.copy_from_slice(&ws.a[..d.na * rows]);
+            out.copy_from_slice(&ws.a[..d.pa * rows]);
         },
     )
 }
 
 /// The target policy's smoothed action `clip(π'(s') + clip(ε, ±c), ±1)` for the rows of
 /// `next_obs` into `a2` `[rows, na]`, from the target actor's flat parameters; `noise` is `ε`
-/// `[rows, na]`, already scaled.
+/// `[rows, na]`, already scaled. With a shared actor `next_obs` holds every UAV's view of each
+/// row ([`Dims::actor_rows`]).
 pub fn target_actions(
     d: &Dims,
     rule: TargetRule,
@@ -838,11 +867,11 @@ pub fn target_actions(
     kernels::simd(
         #[inline(always)]
         move || {
-            let rows = a2.len() / d.na;
+            let rows = a2.len() / d.pa;
             ws.fit(d, rows, actor.h.is_some());
             actor_forward(d, &actor_net(d, actor), next_obs, rows, ws);
             let c = rule.noise_clip;
-            for ((out, a), e) in a2.iter_mut().zip(ws.a.iter()).zip(&noise[..d.na * rows]) {
+            for ((out, a), e) in a2.iter_mut().zip(ws.a.iter()).zip(&noise[..d.pa * rows]) {
                 *out = (*a + e.clamp(-c, c)).clamp(-1.0, 1.0);
             }
         },
@@ -910,7 +939,8 @@ pub fn target(
         move || {
             let rows = y.len();
             let mut a2 = vec![0.0f32; d.na * rows];
-            target_actions(d, rule, actor, (next_obs, noise), ws, &mut a2);
+            let views = d.actor_rows(next_obs, rows);
+            target_actions(d, rule, actor, (&views, noise), ws, &mut a2);
             let mut q = [vec![0.0f32; rows], vec![0.0f32; rows]];
             for (p, q) in critic_nets(d, critics).iter().zip(&mut q) {
                 target_q(d, p, (next_obs, &a2), ws, q);
@@ -1109,11 +1139,13 @@ fn halves_of<'a>(
 /// returned and its gradient written into `grad` (the actor's flat gradient), for the states in
 /// `obs` (`rows` rows). Q1's weights are constants here: the backward pass carries through Q1
 /// only the gradient of the action, which enters Q1's first layer through its own rows (one per
-/// action component).
+/// action component). With a shared actor the loss is `−mean Q1(s, [π(s), a₋])`: π of the
+/// stored view (the first UAV's action) and the other UAVs' actions `a₋` as `act` `[rows, na]`
+/// holds them, so only the first `pa` components carry a gradient (`act` is unused otherwise).
 pub fn actor_loss_and_gradient(
     d: &Dims,
     (actor, critics): (Flat<'_>, Flat<'_>),
-    obs: &[f32],
+    (obs, act): (&[f32], &[f32]),
     batch: usize,
     grad: &mut [f32],
     ws: &mut Workspace,
@@ -1121,7 +1153,7 @@ pub fn actor_loss_and_gradient(
     kernels::simd(
         #[inline(always)]
         move || {
-            let (f, na) = (d.f, d.na);
+            let (f, na) = (d.f, d.pa);
             let rows = obs.len() / d.obs;
             let half = actor.h.is_some();
             assert_eq!(
@@ -1133,7 +1165,19 @@ pub fn actor_loss_and_gradient(
             let (p, [q1, _]) = (actor_net(d, actor), critic_nets(d, critics));
             let mut g = actor_layers(d, grad);
             actor_forward(d, &p, obs, rows, ws);
-            critic_forward(d, &q1, obs, None, rows, ws);
+            if na < d.na {
+                // [π(s), a₋]: the other UAVs' actions as stored.
+                let (all, mut joint) = (d.na, std::mem::take(&mut ws.joint));
+                for r in 0..rows {
+                    let row = &mut joint[r * all..(r + 1) * all];
+                    row[..na].copy_from_slice(&ws.a[r * na..(r + 1) * na]);
+                    row[na..].copy_from_slice(&act[r * all + na..(r + 1) * all]);
+                }
+                critic_forward(d, &q1, obs, Some(&joint[..rows * all]), rows, ws);
+                ws.joint = joint;
+            } else {
+                critic_forward(d, &q1, obs, None, rows, ws);
+            }
             let Workspace {
                 actor:
                     Acts {
@@ -1452,7 +1496,7 @@ mod tests {
                             h: hc.as_deref(),
                         },
                     );
-                    actor_loss_and_gradient(&self.dims, nets, r[2], batch, g[0], ws)
+                    actor_loss_and_gradient(&self.dims, nets, (r[2], &[]), batch, g[0], ws)
                 })
             };
             (loss, grad)

@@ -909,7 +909,8 @@ mod tests {
             dimension_spread: false,
             done_or_terminated: false,
         };
-        // The paper's shape, and a fleet of three with altitude control (nine action values).
+        // The paper's shape, and a fleet of three with altitude control (nine action values),
+        // learned jointly and by an actor shared by its UAVs.
         let fleet = Shape {
             k: 4,
             uavs: 3,
@@ -922,17 +923,29 @@ mod tests {
             Hidden::Layers(vec![12]),
         ];
         let mut cases = Vec::new();
-        for shape in [Shape::from(4), fleet] {
-            for tricks in [Tricks::default(), all_off] {
-                for hidden in &layers {
-                    cases.push((shape, tricks, hidden.clone()));
+        let learners = [FleetLearner::Joint, FleetLearner::Shared];
+        for (shape, fleets) in [(Shape::from(4), &learners[..1]), (fleet, &learners[..])] {
+            for &learner in fleets {
+                for tricks in [Tricks::default(), all_off] {
+                    for hidden in &layers {
+                        cases.push((shape, learner, tricks, hidden.clone()));
+                    }
                 }
             }
         }
-        for (shape, tricks, hidden) in cases {
-            let c = Td3Config { hidden, ..cfg() };
+        for (shape, learner, tricks, hidden) in cases {
+            let c = Td3Config {
+                hidden,
+                fleet: learner,
+                ..cfg()
+            };
             let na = shape.action_dim();
             let mut fused = Agent::new(shape, &c, tricks, &mut ChaCha8Rng::seed_from_u64(1));
+            assert_eq!(fused.layout().shared_actor, learner == FleetLearner::Shared);
+            if learner == FleetLearner::Shared {
+                // Each shard acts on its own rows' views.
+                fused.set_threads(2);
+            }
             let mut reference = Reference::new(
                 shape,
                 &c.hidden.layers(),

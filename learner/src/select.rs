@@ -4,7 +4,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::Tensor;
 
 use crate::backend::{Backend, Networks, State, UpdateStats};
-use crate::config::{BackendKind, FleetLearner, Precision, Td3Config, Tricks};
+use crate::config::{BackendKind, Precision, Td3Config, Tricks};
 use crate::nets::Shape;
 use crate::reference::Reference;
 use crate::replay::Batch;
@@ -45,7 +45,6 @@ impl Learner {
                 cfg.n_step
             ));
         }
-        let shared = cfg.fleet == FleetLearner::Shared && shape.uavs > 1;
         if cfg.bc_q_filter && cfg.bc_weight == 0.0 {
             return Err("td3.bc_q_filter: filters the behaviour-cloning term, which is off (td3.bc_weight = 0)".into());
         }
@@ -66,12 +65,6 @@ impl Learner {
                 if cfg.bc_weight != 0.0 {
                     return Err(
                         "td3.bc_weight: only the reference backend has the behaviour-cloning term (set backend = \"reference\")"
-                            .into(),
-                    );
-                }
-                if shared {
-                    return Err(
-                        "td3.fleet: only the reference backend has the shared fleet learner (set backend = \"reference\")"
                             .into(),
                     );
                 }
@@ -130,7 +123,7 @@ impl Learner {
             }
             Self::Reference(_) if p == Precision::F32 => Ok(()),
             Self::Reference(_) => Err(format!(
-                "precision {p}: a shared fleet actor acts on the reference backend, in f32 only"
+                "precision {p}: the reference backend acts in f32 only"
             )),
         }
     }

@@ -20,7 +20,7 @@ use crate::adam::Adam;
 pub use crate::backend::UpdateStats;
 use crate::backend::{Backend, Named, Networks, State, Tensors, entry};
 use crate::config::Precision;
-use crate::config::{Td3Config, Tricks};
+use crate::config::{FleetLearner, Td3Config, Tricks};
 use crate::kernels::Halves;
 use crate::nets::{Actor, InputLayout, Shape, TwinCritic, flat_values, to_vec};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
@@ -139,7 +139,8 @@ impl Agent {
             shape,
             tricks.information_enhancement,
             tricks.dimension_spread,
-        );
+        )
+        .with_shared_actor(cfg.fleet == FleetLearner::Shared && shape.uavs > 1);
         let hidden = cfg.hidden.layers();
         let mut actor = Actor::new(layout, &hidden, rng);
         let mut critic = TwinCritic::new(layout, &hidden, rng);
@@ -242,7 +243,8 @@ impl Agent {
     }
 
     /// π(s) for a row-major batch of observations, in `[-1, 1]^A` (`A` action components per
-    /// row), without gradients.
+    /// row), without gradients. A shared fleet actor acts on every UAV's own view of each row
+    /// ([`crate::nets::own_views`]): the joint action in the fleet's order.
     pub fn act(&self, obs: &[f32], n: usize) -> Vec<f32> {
         assert_eq!(
             obs.len(),
@@ -254,8 +256,9 @@ impl Agent {
         let mut out = vec![0.0f32; self.dims.na * n];
         let mut ws = lock(&self.workspaces[0]);
         let h = self.actor.params.half();
+        let rows = self.dims.actor_rows(obs, n);
         Self::lend(&[self.actor.params.flat()], &[], |r, _| {
-            passes::act(&self.dims, Flat { f: r[0], h }, obs, &mut ws, &mut out);
+            passes::act(&self.dims, Flat { f: r[0], h }, &rows, &mut ws, &mut out);
         });
         out
     }
@@ -370,7 +373,8 @@ impl Agent {
             let actor = Flat { f: r[0], h };
             self.shards.each(&|i| {
                 let (mut ws, mut out) = (lock(ws.get(i)?), lock(out.get(i)?));
-                let input = (shard(r[1], ranges[i], d.obs), shard(r[2], ranges[i], d.na));
+                let views = d.actor_rows(shard(r[1], ranges[i], d.obs), ranges[i].1 as usize);
+                let input = (&views[..], shard(r[2], ranges[i], d.na));
                 passes::target_actions(d, rule, actor, input, &mut ws, &mut out);
                 Some(())
             });
@@ -502,7 +506,12 @@ impl Agent {
     fn step_actor(&mut self, b: &Batch, ranges: &[(i64, i64)]) -> f64 {
         let (d, ws) = (&self.dims, &self.workspaces);
         let batch = b.rows();
-        let reads = [self.actor.params.flat(), self.critic.params.flat(), &b.obs];
+        let reads = [
+            self.actor.params.flat(),
+            self.critic.params.flat(),
+            &b.obs,
+            &b.act,
+        ];
         let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
         let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
         let shards = &self.shards;
@@ -512,11 +521,11 @@ impl Agent {
                 // A minibatch smaller than the thread count leaves some threads no rows.
                 let range = *ranges.get(i)?;
                 let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
-                let obs = shard(r[2], range, d.obs);
+                let input = (shard(r[2], range, d.obs), shard(r[3], range, d.na));
                 let loss = passes::actor_loss_and_gradient(
                     d,
                     (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
-                    obs,
+                    input,
                     batch,
                     &mut g,
                     &mut ws,

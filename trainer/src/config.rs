@@ -547,13 +547,6 @@ impl TrainConfig {
             "td3.n_step",
             "must be in 1..=1000",
         );
-        let shared = t.fleet == uavdc_learner::FleetLearner::Shared;
-        need(
-            !shared || t.backend == uavdc_learner::BackendKind::Reference,
-            "td3.fleet",
-            "only the reference backend has the shared fleet learner (set td3.backend = \"reference\")",
-        );
-
         need(
             t.n_step == 1 || t.backend == BackendKind::Reference,
             "td3.n_step",

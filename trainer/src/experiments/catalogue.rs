@@ -573,7 +573,7 @@ fn plan(id: Experiment, p: Preset) -> Plan {
                 c
             };
             // The paper's joint-action learner at every M, then the shared fleet learner (MODEL
-            // §8; the reference backend's) at every M > 1.
+            // §8) at every M > 1.
             let joint = ms.iter().map(|&m| {
                 let name = if m == 1 {
                     format!("k{k}")
@@ -584,7 +584,6 @@ fn plan(id: Experiment, p: Preset) -> Plan {
             });
             let shared = ms.iter().filter(|&&m| m > 1).map(|&m| {
                 let mut c = fleet(m);
-                c.td3.backend = uavdc_learner::BackendKind::Reference;
                 c.td3.fleet = uavdc_learner::FleetLearner::Shared;
                 Job::new(
                     format!("k{k}-m{m}-shared"),

@@ -13,9 +13,8 @@ use super::{STREAM_INIT, rng};
 use crate::checkpoint::{self, Tensors};
 use crate::config::TrainConfig;
 use uavdc_learner::backend::Named;
-use uavdc_learner::reference::Reference;
 use uavdc_learner::td3::Agent;
-use uavdc_learner::{Backend, FleetLearner, Learner};
+use uavdc_learner::{Backend, Learner};
 
 /// Observations in a policy file's probe (`probe.obs`, `probe.actions`).
 const PROBE_ROWS: usize = 16;
@@ -163,23 +162,16 @@ fn read_actor(path: &Path) -> anyhow::Result<(Learner, TrainConfig, u64, u64)> {
 }
 
 /// A learner of `cfg`'s networks that acts with the actor parameters `actor` (its critics
-/// unused): the fused backend's, or, for an actor shared by a fleet, the reference's (the fused
-/// passes have the joint actor only).
+/// unused): the fused backend's, whichever backend trained it (a fleet's shared actor acts on
+/// every UAV's own view there too).
 pub(super) fn acting_agent(cfg: &TrainConfig, actor: &[Named]) -> anyhow::Result<Learner> {
-    let (shape, mut init) = (cfg.shape(), rng(cfg.seed, STREAM_INIT));
-    let loaded = if cfg.td3.fleet == FleetLearner::Shared && shape.uavs > 1 {
-        let mut r = Reference::new(
-            shape,
-            &cfg.td3.hidden.layers(),
-            &cfg.td3,
-            cfg.tricks,
-            &mut init,
-        );
-        r.load_actor(actor)
-            .map(|()| Learner::Reference(Box::new(r)))
-    } else {
-        let mut a = Agent::new(shape, &cfg.td3, cfg.tricks, &mut init);
-        a.load_actor(actor).map(|()| Learner::Fused(Box::new(a)))
-    };
-    loaded.map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"))
+    let mut a = Agent::new(
+        cfg.shape(),
+        &cfg.td3,
+        cfg.tricks,
+        &mut rng(cfg.seed, STREAM_INIT),
+    );
+    a.load_actor(actor)
+        .map(|()| Learner::Fused(Box::new(a)))
+        .map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"))
 }

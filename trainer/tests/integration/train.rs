@@ -800,7 +800,8 @@ fn a_run_over_two_servers_survives_losing_one_and_matches_a_run_without_failure(
 /// The shared fleet learner (`td3.fleet = "shared"`, MODEL §8): one transition per UAV per step,
 /// each its own view (its position first, then the next UAV's, …) with the joint action as it
 /// sees it and its credit as the reward; it resumes bit for bit, evaluates, and ships a policy
-/// file whose actor is one UAV's and acts on every UAV's view. The fused backend refuses it.
+/// file whose actor is one UAV's and acts on every UAV's view. The fused backend trains it too,
+/// and resumes it bit for bit.
 #[test]
 fn a_shared_fleet_actor_learns_from_each_uavs_view_resumes_exactly_and_acts_per_view() {
     let fleet = |dir: &Path, episodes| {
@@ -810,10 +811,20 @@ fn a_shared_fleet_actor_learns_from_each_uavs_view_resumes_exactly_and_acts_per_
         c.td3.fleet = uavdc_learner::FleetLearner::Shared;
         c
     };
-    let mut fused = fleet(&tmp("shared-fused"), 1);
-    fused.td3.backend = uavdc_learner::BackendKind::Fused;
-    let e = fused.validate().unwrap_err();
-    assert!(e.contains("td3.fleet: only the reference backend"), "{e}");
+    let fused = |dir: &Path, episodes| {
+        let mut c = fleet(dir, episodes);
+        c.td3.backend = uavdc_learner::BackendKind::Fused;
+        c
+    };
+    let (f, g) = (tmp("shared-fused-full"), tmp("shared-fused-split"));
+    train(fused(&f, 6), false, false).unwrap();
+    train(fused(&g, 2), false, false).unwrap();
+    train(fused(&g, 6), true, false).unwrap();
+    assert_resumed_exactly(&f, &g);
+    let (agent, _) = uavdc_trainer::train::load_actor(&checkpoint_path(&f)).unwrap();
+    assert_eq!(agent.layout().actor_outputs(), 2);
+    let _ = std::fs::remove_dir_all(f);
+    let _ = std::fs::remove_dir_all(g);
     let (a, b) = (tmp("shared-full"), tmp("shared-split"));
     train(fleet(&a, 6), false, false).unwrap();
     train(fleet(&b, 2), false, false).unwrap();

@@ -158,19 +158,25 @@ impl InputLayout {
 /// view. A shared actor acting on these rows gives the joint actions in the fleet's order, row
 /// by row. With one UAV each view is the observation.
 pub fn own_views(shape: Shape, obs: &[f32], n: usize) -> Vec<f32> {
-    let (dim, m, d) = (shape.obs_dim(), shape.uavs, shape.per_uav());
-    let p0 = 2 * shape.k;
+    let (dim, m) = (shape.obs_dim(), shape.uavs);
+    let columns: Vec<Vec<usize>> = (0..m).map(|r| view_columns(shape, dim, r)).collect();
     let mut out = Vec::with_capacity(n * m * dim);
     for row in obs.chunks_exact(dim).take(n) {
-        for r in 0..m {
-            out.extend_from_slice(&row[..p0]);
-            let pos = &row[p0..p0 + m * d];
-            out.extend_from_slice(&pos[r * d..]);
-            out.extend_from_slice(&pos[..r * d]);
-            out.extend_from_slice(&row[p0 + m * d..]);
+        for cols in &columns {
+            out.extend(cols.iter().map(|&c| row[c]));
         }
     }
     out
+}
+
+/// The rotation of [`own_views`] as columns: entry j is the column of a row `width` long
+/// (an observation, or a network state without ζ) that column j of the view by `r` takes:
+/// `[b, c]` and whatever follows the positions stay, the positions start at UAV r's.
+pub fn view_columns(shape: Shape, width: usize, r: usize) -> Vec<usize> {
+    let (m, d) = (shape.uavs, shape.per_uav());
+    let p0 = 2 * shape.k;
+    let positions = (0..m * d).map(|j| p0 + (j + r * d) % (m * d));
+    (0..p0).chain(positions).chain(p0 + m * d..width).collect()
 }
 
 /// The joint action `a` (`[θ, v(, h)]` per UAV, the fleet's order) as UAV `m` sees it: its own
@@ -572,6 +578,24 @@ pub fn forward_macs(layout: &InputLayout, hidden: &[i64], b: i64) -> (i64, i64) 
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn a_view_rotates_the_positions_alone_with_or_without_zeta() {
+        let shape = Shape {
+            k: 1,
+            uavs: 3,
+            altitude: false,
+        };
+        // [b, c | p0 p0 p1 p1 p2 p2 | ζ]
+        assert_eq!(view_columns(shape, 9, 0), (0..9).collect::<Vec<_>>());
+        assert_eq!(view_columns(shape, 9, 1), [0, 1, 4, 5, 6, 7, 2, 3, 8]);
+        assert_eq!(view_columns(shape, 8, 2), [0, 1, 6, 7, 2, 3, 4, 5]);
+        let obs: Vec<f32> = (0..18).map(|x| x as f32).collect();
+        let views = own_views(shape, &obs, 2);
+        assert_eq!(views.len(), 2 * 3 * 9);
+        assert_eq!(views[9..18], [0., 1., 4., 5., 6., 7., 2., 3., 8.]);
+        assert_eq!(views[45..54], [9., 10., 15., 16., 11., 12., 13., 14., 17.]);
+    }
 
     fn layout() -> InputLayout {
         InputLayout::new(4.into(), true, true)

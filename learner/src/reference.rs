@@ -373,25 +373,18 @@ impl Reference {
         Tensor::cat(&parts, 1)
     }
 
-    /// The states `s` with the UAVs' positions rotated by `r`: UAV r's first.
+    /// The states `s` with the UAVs' positions rotated by `r`: UAV r's first
+    /// ([`crate::nets::view_columns`]).
     fn rotated(&self, s: &Tensor, r: usize) -> Tensor {
         if r == 0 {
             return s.shallow_clone();
         }
-        let l = &self.layout;
-        let (p0, d, m) = (2 * l.k as i64, l.shape().per_uav() as i64, l.uavs as i64);
-        let r = r as i64;
-        let pos = s.narrow(1, p0, m * d);
-        let tail = p0 + m * d;
-        Tensor::cat(
-            &[
-                s.narrow(1, 0, p0),
-                pos.narrow(1, r * d, (m - r) * d),
-                pos.narrow(1, 0, r * d),
-                s.narrow(1, tail, s.size()[1] - tail),
-            ],
-            1,
-        )
+        let width = s.size()[1] as usize;
+        let columns: Vec<i64> = crate::nets::view_columns(self.layout.shape(), width, r)
+            .into_iter()
+            .map(|c| c as i64)
+            .collect();
+        s.index_select(1, &Tensor::from_slice(&columns).to_device(s.device()))
     }
 
     /// The actor's action for the first UAV of each row of `s`, and the other UAVs' actions as

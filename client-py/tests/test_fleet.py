@@ -297,6 +297,33 @@ def test_vector_env_batches_uav_infos(address):
         v.close()
 
 
+def test_evaluate_counts_the_nodes_each_uav_served(address):
+    """per_uav=True adds served_by_uav (summing to served) and changes nothing else; a group
+    (autoreset, so a finished lane's count comes from its final info) and an env agree per seed;
+    the fleet's Greedy shares the nodes out; one UAV serves them all."""
+    fleet = {"num_nodes": K, "num_uavs": 2, "max_steps": 60}
+    with uavdc.Client(address) as c, c.create_group(num_lanes=3, **fleet) as g:
+        greedy = uavdc.GreedyNearestPolicy(g.describe())
+        plain = uavdc.evaluate(g, greedy, episodes=5, seed=11, vectorized=True)
+        counted = uavdc.evaluate(g, greedy, episodes=5, seed=11, vectorized=True, per_uav=True)
+    assert all(sum(m["served_by_uav"]) == m["served"] and len(m["served_by_uav"]) == 2 for m in counted)
+    assert [{k: v for k, v in m.items() if k != "served_by_uav"} for m in counted] == plain
+    assert all(min(m["served_by_uav"]) > 0 for m in counted), "the fleet's Greedy shares the nodes out"
+    env = uavdc.UavdcEnv(address=address, **fleet)
+    try:
+        alone = uavdc.evaluate(env, uavdc.GreedyNearestPolicy(env.describe()), episodes=3, seed=11, per_uav=True)
+    finally:
+        env.close()
+    by_seed = {m["seed"]: m["served_by_uav"] for m in counted}
+    assert [m["served_by_uav"] for m in alone] == [by_seed[s] for s in (11, 12, 13)]
+    one = uavdc.UavdcEnv(address=address, num_nodes=K, max_steps=60)
+    try:
+        ms = uavdc.evaluate(one, uavdc.GreedyNearestPolicy(one.describe()), episodes=2, seed=11, per_uav=True)
+    finally:
+        one.close()
+    assert all(m["served_by_uav"] == [m["served"]] for m in ms)
+
+
 # -- the normalised action map --------------------------------------------------------------------
 
 

@@ -202,6 +202,7 @@ def evaluate(
     vectorized: bool = False,
     *,
     mission_set: str | None = None,
+    per_uav: bool = False,
 ) -> list[dict[str, Any]]:
     """Runs ``episodes`` episodes (default 10) and returns one metrics dict per episode (the
     server's ``EpisodeMetrics`` fields plus ``seed``, and ``lane`` for a group).
@@ -218,6 +219,10 @@ def evaluate(
     :func:`uavdc.next_episode_seed` of the previous; results are ordered by lane, then episode.
     ``policy`` maps one observation to one action, or with ``vectorized=True`` a batch ``(n,
     obs_dim)`` to ``(n, action_dim)`` actions (groups only).
+
+    ``per_uav=True`` adds ``served_by_uav`` to every episode: the nodes each UAV served, a list of
+    M ints in the fleet's order whose sum is ``served`` (counted from every step's info, which
+    each step then asks for: slower). It says how a fleet shared a mission's nodes out.
 
     A :class:`uavdc.TD3Policy` evaluated on a scenario other than its own (another
     ``scenario_seed``, i.e. another map, or another ``num_nodes``) draws a :class:`UserWarning`:
@@ -239,16 +244,16 @@ def evaluate(
             )
         seeds = _mission_set(mission_set).seeds
         if group is None:
-            return [_rollout_metrics(env_or_group, policy, s) for s in seeds]
+            return [_rollout_metrics(env_or_group, policy, s, per_uav) for s in seeds]
         n = group.num_lanes
-        out = _evaluate_group(group, policy, [seeds[i::n] for i in range(n)], vectorized)
+        out = _evaluate_group(group, policy, [seeds[i::n] for i in range(n)], vectorized, per_uav)
         return sorted(out, key=lambda m: m["seed"])
     episodes = 10 if episodes is None else episodes
     seed = 0 if seed is None else seed
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if group is None:
-        return [_rollout_metrics(env_or_group, policy, seed + e) for e in range(episodes)]
+        return [_rollout_metrics(env_or_group, policy, seed + e, per_uav) for e in range(episodes)]
     n = group.num_lanes
     plan = []
     for i in range(n):
@@ -258,7 +263,7 @@ def evaluate(
             chain.append(s)
             s = next_episode_seed(s)
         plan.append(chain)
-    return _evaluate_group(group, policy, plan, vectorized)
+    return _evaluate_group(group, policy, plan, vectorized, per_uav)
 
 
 def _warn_if_not_its_scenario(policy: TD3Policy, group: Group | None) -> None:
@@ -285,23 +290,44 @@ def _warn_if_not_its_scenario(policy: TD3Policy, group: Group | None) -> None:
         )
 
 
-def _rollout_metrics(env, policy: Policy, seed: int) -> dict[str, Any]:
-    m = dict(rollout(env, policy, seed=seed)["metrics"])
+def _served_now(info: dict[str, Any]) -> list[int]:
+    """How many nodes each UAV served in the step of ``info``."""
+    return [len(u["served_now"]) for u in info["uavs"]]
+
+
+def _rollout_metrics(env, policy: Policy, seed: int, per_uav: bool = False) -> dict[str, Any]:
+    run = rollout(env, policy, seed=seed)
+    m = dict(run["metrics"])
     m["seed"] = seed
+    if per_uav:
+        m["served_by_uav"] = np.sum([_served_now(i) for i in run["infos"]], axis=0, dtype=np.int64).tolist()
     return m
 
 
-def _evaluate_group(group: Group, policy: Policy, plan: list[list[int]], vectorized: bool) -> list[dict[str, Any]]:
+def _evaluate_group(
+    group: Group, policy: Policy, plan: list[list[int]], vectorized: bool, per_uav: bool = False
+) -> list[dict[str, Any]]:
     """Flies lane ``i`` through the episode seeds ``plan[i]`` (a lane with none flies an episode
-    that is not recorded, as the group steps every lane); results ordered by lane, then episode."""
+    that is not recorded, as the group steps every lane); results ordered by lane, then episode.
+    With ``per_uav``, counts every UAV's served nodes from the step infos (a finished lane's from
+    its episode's final info: its info is then the next episode's start)."""
     n = group.num_lanes
     results: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     first = next(p[0] for p in plan if p)
     obs = group.reset([p[0] if p else first for p in plan])
+    served = np.zeros((n, group.spec.num_uavs), dtype=np.int64)
     while any(len(results[i]) < len(plan[i]) for i in range(n)):
         actions = policy(obs) if vectorized else np.stack([np.asarray(policy(o), dtype=np.float32) for o in obs])
-        r = group.step(actions)
+        r = group.step(actions, want_info=per_uav)
         obs = r.obs
+        if per_uav:
+            assert r.infos is not None
+            ended = {end.lane: end.final_info for end in r.finished}
+            for lane in range(n):
+                info = ended[lane] if lane in ended else r.infos[lane]
+                if info is None:
+                    raise RuntimeError(f"lane {lane}'s episode ended without its final info: per_uav cannot count it")
+                served[lane] += _served_now(info)
         again_lanes, again_seeds = [], []
         for end in r.finished:
             lane = end.lane
@@ -309,7 +335,10 @@ def _evaluate_group(group: Group, policy: Policy, plan: list[list[int]], vectori
                 m = dict(end.metrics)
                 m["seed"] = end.seed
                 m["lane"] = lane
+                if per_uav:
+                    m["served_by_uav"] = served[lane].tolist()
                 results[lane].append(m)
+            served[lane] = 0
             done = len(results[lane])
             want = plan[lane][done] if done < len(plan[lane]) else None
             # Autoreset restarts a lane with next_episode_seed; a plan that wants another seed

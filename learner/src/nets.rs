@@ -18,6 +18,7 @@
 use rand::RngExt;
 
 use crate::aligned::Aligned;
+use crate::config::{FleetLearner, Tricks};
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
@@ -93,10 +94,18 @@ impl InputLayout {
         }
     }
 
-    /// This layout with the actor shared by the fleet's UAVs, or not.
-    pub fn with_shared_actor(mut self, on: bool) -> Self {
-        self.shared_actor = on;
-        self
+    /// The layout a learner gives its networks for `shape`: the tricks' input switches, and the
+    /// actor shared by the fleet's UAVs when `fleet` asks for it and there is a fleet (with one
+    /// UAV every learner is the paper's).
+    pub fn of_learner(shape: Shape, tricks: Tricks, fleet: FleetLearner) -> Self {
+        Self {
+            shared_actor: fleet == FleetLearner::Shared && shape.uavs > 1,
+            ..Self::new(
+                shape,
+                tricks.information_enhancement,
+                tricks.dimension_spread,
+            )
+        }
     }
 
     /// The actor's outputs: the joint action, or one UAV's with a shared actor.

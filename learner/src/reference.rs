@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
 use crate::backend::{Backend, Named, Networks, State, Tensors, UpdateStats, entry};
-use crate::config::{FleetLearner, Td3Config, Tricks};
+use crate::config::{Td3Config, Tricks};
 use crate::nets::{InputLayout, Shape, flat_values, initial_weights};
 use crate::replay::Batch;
 
@@ -307,12 +307,7 @@ impl Reference {
         rng: &mut ChaCha8Rng,
     ) -> Self {
         let shape: Shape = shape.into();
-        let layout = InputLayout::new(
-            shape,
-            tricks.information_enhancement,
-            tricks.dimension_spread,
-        )
-        .with_shared_actor(cfg.fleet == FleetLearner::Shared && shape.uavs > 1);
+        let layout = InputLayout::of_learner(shape, tricks, cfg.fleet);
         let na = layout.action_dim() as i64;
         let norm = cfg.critic_layer_norm;
         let actor = Mlp::new(&layout, hidden, 0, layout.actor_outputs() as i64, false);
@@ -830,6 +825,7 @@ impl Backend for Reference {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::FleetLearner;
     use crate::config::Hidden;
     use crate::replay::Replay;
     use crate::td3::Agent;

@@ -20,7 +20,7 @@ use crate::adam::Adam;
 pub use crate::backend::UpdateStats;
 use crate::backend::{Backend, Named, Networks, State, Tensors, entry};
 use crate::config::Precision;
-use crate::config::{FleetLearner, Td3Config, Tricks};
+use crate::config::{Td3Config, Tricks};
 use crate::kernels::Halves;
 use crate::nets::{Actor, InputLayout, Shape, TwinCritic, flat_values, to_vec};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
@@ -134,13 +134,8 @@ impl Agent {
         tricks: Tricks,
         rng: &mut ChaCha8Rng,
     ) -> Self {
-        let shape = shape.into();
-        let layout = InputLayout::new(
-            shape,
-            tricks.information_enhancement,
-            tricks.dimension_spread,
-        )
-        .with_shared_actor(cfg.fleet == FleetLearner::Shared && shape.uavs > 1);
+        let shape: Shape = shape.into();
+        let layout = InputLayout::of_learner(shape, tricks, cfg.fleet);
         let hidden = cfg.hidden.layers();
         let mut actor = Actor::new(layout, &hidden, rng);
         let mut critic = TwinCritic::new(layout, &hidden, rng);

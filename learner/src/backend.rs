@@ -119,21 +119,15 @@ pub trait Backend {
     fn load_state(&mut self, s: &State) -> Result<(), String>;
 
     /// The behaviour-cloning term's weight from the next update on (`td3.bc_weight` until
-    /// set; the trainer's schedule lowers it). Nothing on a backend without the term (its
-    /// config refuses a weight).
-    fn set_bc_weight(&mut self, _w: f64) {}
+    /// set; the trainer's schedule lowers it).
+    fn set_bc_weight(&mut self, w: f64);
 
     /// One step of the actor alone towards the teacher's actions on `b`'s labelled rows (the
     /// behaviour-cloning term without the Q term; the critics untouched), its target set to it:
-    /// the cloning loss, or `None` on a backend without the term.
-    fn imitation_step(&mut self, _b: &Batch) -> Option<f64> {
-        None
-    }
+    /// the cloning loss, or `None` (nothing changed) when `b` carries no labels.
+    fn imitation_step(&mut self, b: &Batch) -> Option<f64>;
 
     /// Draws the actor's weights afresh from `rng`, as a new learner draws them, sets its target
-    /// to them and clears the actor's optimiser (the critics untouched): `false` on a backend
-    /// without it.
-    fn reset_actor(&mut self, _rng: &mut ChaCha8Rng) -> bool {
-        false
-    }
+    /// to them and clears the actor's optimiser (the critics untouched).
+    fn reset_actor(&mut self, rng: &mut ChaCha8Rng);
 }

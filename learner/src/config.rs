@@ -57,8 +57,8 @@ pub struct Td3Config {
     /// or its label of a state the learner visited). With it the actor's Q term is divided by
     /// the minibatch's mean |Q| (TD3+BC's normalisation, Fujimoto & Gu 2021), for the whole
     /// run, so that the weight means the same at every scale of return; the trainer may lower
-    /// it as training goes (`[teacher] bc_decay_episodes`). Beyond the paper; reference backend
-    /// only. Left out of a written config while 0.
+    /// it as training goes (`[teacher] bc_decay_episodes`). Beyond the paper; both backends
+    /// have it. Left out of a written config while 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub bc_weight: f64,
     /// With `bc_weight`: imitate only where the critic rates the teacher's action above the

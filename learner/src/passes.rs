@@ -1135,18 +1135,119 @@ fn halves_of<'a>(
     }
 }
 
-/// The actor loss `−mean Q1(s, π(s))` over a minibatch of `batch` rows, this shard's part of it
-/// returned and its gradient written into `grad` (the actor's flat gradient), for the states in
-/// `obs` (`rows` rows). Q1's weights are constants here: the backward pass carries through Q1
-/// only the gradient of the action, which enters Q1's first layer through its own rows (one per
-/// action component). With a shared actor the loss is `−mean Q1(s, [π(s), a₋])`: π of the
-/// stored view (the first UAV's action) and the other UAVs' actions `a₋` as `act` `[rows, na]`
-/// holds them, so only the first `pa` components carry a gradient (`act` is unused otherwise).
+/// The terms of the actor's loss on a shard ([`actor_loss_and_gradient`]).
+#[derive(Clone, Copy, Debug)]
+pub struct ActorLoss<'a> {
+    /// The Q term's factor on `Σ Q1(s, π(s))` over the shard's rows: `−1/B` for TD3's
+    /// `−mean Q1` over a minibatch of `B` rows, `−1/(B·mean|Q1|)` for TD3+BC's normalised term;
+    /// `None`: no Q term (the actor alone towards the teacher, Q1 not evaluated).
+    pub q_scale: Option<f64>,
+    /// The behaviour-cloning term, if any.
+    pub cloning: Option<Cloning<'a>>,
+}
+
+impl ActorLoss<'_> {
+    /// TD3's actor loss `−mean Q1(s, π(s))` over a minibatch of `batch` rows.
+    pub fn td3(batch: usize) -> Self {
+        Self {
+            q_scale: Some(-1.0 / batch as f64),
+            cloning: None,
+        }
+    }
+}
+
+/// The behaviour-cloning term on a shard's rows: `Σ_r w_r |π(s_r) − a_T,r|²`, each heading's
+/// gap taken the short way round (`a₀ = −1` and `1` are one heading: the gap is brought into
+/// `[−1, 1]`, period 2).
+#[derive(Clone, Copy, Debug)]
+pub struct Cloning<'a> {
+    /// The teacher's (joint) actions of the rows, `[rows, na]`; the first `pa` components of
+    /// each are the actor's own.
+    pub teacher: &'a [f32],
+    /// Each row's weight `w_r` (0 on a row without a label).
+    pub weights: &'a [f32],
+    /// For each of the actor's `pa` outputs, whether it is a heading.
+    pub heading: &'a [bool],
+}
+
+/// `a − t` for one action component, a heading's the short way round (into `[−1, 1]`), as the
+/// reference backend computes it (`round` to even, as `torch.round`).
+fn action_gap(a: f32, t: f32, heading: bool) -> f32 {
+    let d = a - t;
+    if heading {
+        d - (d / 2.0).round_ties_even() * 2.0
+    } else {
+        d
+    }
+}
+
+/// Q1(s, [π(s), a₋]) into `ws.q`: with a shared actor the other UAVs' actions as `act`
+/// `[rows, na]` holds them, else π(s) alone (the actor's forward pass must have run).
+fn q1_at_policy(
+    d: &Dims,
+    q1: &Net<'_>,
+    (obs, act): (&[f32], &[f32]),
+    rows: usize,
+    ws: &mut Workspace,
+) {
+    let na = d.pa;
+    if na < d.na {
+        // [π(s), a₋]: the other UAVs' actions as stored.
+        let (all, mut joint) = (d.na, std::mem::take(&mut ws.joint));
+        for r in 0..rows {
+            let row = &mut joint[r * all..(r + 1) * all];
+            row[..na].copy_from_slice(&ws.a[r * na..(r + 1) * na]);
+            row[na..].copy_from_slice(&act[r * all + na..(r + 1) * all]);
+        }
+        critic_forward(d, q1, obs, Some(&joint[..rows * all]), rows, ws);
+        ws.joint = joint;
+    } else {
+        critic_forward(d, q1, obs, None, rows, ws);
+    }
+}
+
+/// Q1(s, [π(s), a₋]) of the shard's rows (as the actor's loss evaluates it) and, with
+/// `teacher` (`[rows, na]`), Q1(s, a_T): what TD3+BC's normalisation (mean |Q1|) and the Q
+/// filter (imitate where Q1(s, a_T) > Q1(s, π(s))) read before the loss's gradient.
+pub fn actor_q(
+    d: &Dims,
+    (actor, critics): (Flat<'_>, Flat<'_>),
+    (obs, act): (&[f32], &[f32]),
+    teacher: Option<&[f32]>,
+    ws: &mut Workspace,
+) -> (Vec<f32>, Option<Vec<f32>>) {
+    kernels::simd(
+        #[inline(always)]
+        move || {
+            let rows = obs.len() / d.obs;
+            let half = actor.h.is_some();
+            ws.fit(d, rows, half);
+            let (p, [q1, _]) = (actor_net(d, actor), critic_nets(d, critics));
+            let q_teacher = teacher.map(|t| {
+                critic_forward(d, &q1, obs, Some(t), rows, ws);
+                ws.q[..rows].to_vec()
+            });
+            actor_forward(d, &p, obs, rows, ws);
+            q1_at_policy(d, &q1, (obs, act), rows, ws);
+            (ws.q[..rows].to_vec(), q_teacher)
+        },
+    )
+}
+
+/// The actor's loss over a shard of a minibatch, its terms as `loss` says: TD3's `−mean Q1(s,
+/// π(s))` ([`ActorLoss::td3`]), or with it a behaviour-cloning term. The shard's part of the
+/// loss is returned and its gradient written into `grad` (the actor's flat gradient), for the
+/// states in `obs` (`rows` rows). Q1's weights are constants here: the backward pass carries
+/// through Q1 only the gradient of the action, which enters Q1's first layer through its own
+/// rows (one per action component). With a shared actor the Q term is `−mean Q1(s, [π(s),
+/// a₋])`: π of the stored view (the first UAV's action) and the other UAVs' actions `a₋` as
+/// `act` `[rows, na]` holds them, so only the first `pa` components carry a gradient (`act` is
+/// unused otherwise).
 pub fn actor_loss_and_gradient(
     d: &Dims,
     (actor, critics): (Flat<'_>, Flat<'_>),
     (obs, act): (&[f32], &[f32]),
-    batch: usize,
+    loss: &ActorLoss<'_>,
     grad: &mut [f32],
     ws: &mut Workspace,
 ) -> f64 {
@@ -1165,18 +1266,8 @@ pub fn actor_loss_and_gradient(
             let (p, [q1, _]) = (actor_net(d, actor), critic_nets(d, critics));
             let mut g = actor_layers(d, grad);
             actor_forward(d, &p, obs, rows, ws);
-            if na < d.na {
-                // [π(s), a₋]: the other UAVs' actions as stored.
-                let (all, mut joint) = (d.na, std::mem::take(&mut ws.joint));
-                for r in 0..rows {
-                    let row = &mut joint[r * all..(r + 1) * all];
-                    row[..na].copy_from_slice(&ws.a[r * na..(r + 1) * na]);
-                    row[na..].copy_from_slice(&act[r * all + na..(r + 1) * all]);
-                }
-                critic_forward(d, &q1, obs, Some(&joint[..rows * all]), rows, ws);
-                ws.joint = joint;
-            } else {
-                critic_forward(d, &q1, obs, None, rows, ws);
+            if loss.q_scale.is_some() {
+                q1_at_policy(d, &q1, (obs, act), rows, ws);
             }
             let Workspace {
                 actor:
@@ -1199,44 +1290,65 @@ pub fn actor_loss_and_gradient(
                 dsp_h,
                 ..
             } = ws;
-            let scale = -1.0 / batch as f64;
-            let loss = q[..rows].iter().map(|&v| f64::from(v)).sum::<f64>() * scale;
             let (n, last) = (d.hidden.len(), d.last());
-            // Back through Q1 to the action: d loss / d Q1 is the same on every row.
-            let scale = scale as f32;
-            {
-                let ((dtop, _), _) = grad_pair((&mut *dh, &mut *dh_h), n - 1);
-                for r in 0..rows {
-                    let out = &mut dtop[r * last..(r + 1) * last];
-                    for (o, w) in out.iter_mut().zip(q1.output().0.f.iter()) {
-                        *o = w * scale;
+            let mut total = 0.0;
+            if let Some(scale) = loss.q_scale {
+                total = q[..rows].iter().map(|&v| f64::from(v)).sum::<f64>() * scale;
+                // Back through Q1 to the action: d loss / d Q1 is the same on every row.
+                let scale = scale as f32;
+                {
+                    let ((dtop, _), _) = grad_pair((&mut *dh, &mut *dh_h), n - 1);
+                    for r in 0..rows {
+                        let out = &mut dtop[r * last..(r + 1) * last];
+                        for (o, w) in out.iter_mut().zip(q1.output().0.f.iter()) {
+                            *o = w * scale;
+                        }
                     }
                 }
-            }
-            for i in (1..n).rev() {
-                let (wi, k) = (d.hidden[i], d.hidden[i - 1]);
-                let ((di, di_h), (below, _)) = grad_pair((&mut *dh, &mut *dh_h), i);
-                relu_back(
-                    (di, wi),
-                    (&ch[i][..], wi),
-                    (rows, wi),
-                    None,
-                    half.then_some(&mut *di_h),
-                );
-                let di = Op::of(di, half_of(half, di_h), wi);
-                input_grad(rows, (di, wi), (q1.dense[i].0, k), below);
-            }
-            let h0 = d.hidden[0];
-            {
-                let ((d0, _), _) = grad_pair((&mut *dh, &mut *dh_h), 0);
-                relu_back((d0, h0), (&ch[0][..], h0), (rows, h0), None, None);
-                let w1 = q1.dense[0].0.f;
-                for r in 0..rows {
-                    for j in 0..na {
-                        let w = &w1[(f + j) * h0..(f + j + 1) * h0];
-                        let out = a[na * r + j];
-                        da[na * r + j] = dot(&d0[r * h0..(r + 1) * h0], w) * (1.0 - out * out);
+                for i in (1..n).rev() {
+                    let (wi, k) = (d.hidden[i], d.hidden[i - 1]);
+                    let ((di, di_h), (below, _)) = grad_pair((&mut *dh, &mut *dh_h), i);
+                    relu_back(
+                        (di, wi),
+                        (&ch[i][..], wi),
+                        (rows, wi),
+                        None,
+                        half.then_some(&mut *di_h),
+                    );
+                    let di = Op::of(di, half_of(half, di_h), wi);
+                    input_grad(rows, (di, wi), (q1.dense[i].0, k), below);
+                }
+                let h0 = d.hidden[0];
+                {
+                    let ((d0, _), _) = grad_pair((&mut *dh, &mut *dh_h), 0);
+                    relu_back((d0, h0), (&ch[0][..], h0), (rows, h0), None, None);
+                    let w1 = q1.dense[0].0.f;
+                    for r in 0..rows {
+                        for j in 0..na {
+                            let w = &w1[(f + j) * h0..(f + j + 1) * h0];
+                            let out = a[na * r + j];
+                            da[na * r + j] = dot(&d0[r * h0..(r + 1) * h0], w) * (1.0 - out * out);
+                        }
                     }
+                }
+            } else {
+                da[..rows * na].fill(0.0);
+            }
+            if let Some(c) = &loss.cloning {
+                // + Σ_r w_r |π(s_r) − a_T,r|²: d/d out = 2 w_r gap, through tanh.
+                for r in 0..rows {
+                    let w = c.weights[r];
+                    if w == 0.0 {
+                        continue;
+                    }
+                    let mut sq = 0.0f32;
+                    for j in 0..na {
+                        let out = a[na * r + j];
+                        let gap = action_gap(out, c.teacher[d.na * r + j], c.heading[j]);
+                        sq += gap * gap;
+                        da[na * r + j] += 2.0 * w * gap * (1.0 - out * out);
+                    }
+                    total += f64::from(w * sq);
                 }
             }
             // π's output layer: d w by column, then interleaved as stored (`[last, na]`).
@@ -1297,7 +1409,7 @@ pub fn actor_loss_and_gradient(
                     spread_backward(d, w1, (&x[..], f), obs, rows, di, bufs, grads);
                 }
             }
-            loss
+            total
         },
     )
 }
@@ -1496,7 +1608,14 @@ mod tests {
                             h: hc.as_deref(),
                         },
                     );
-                    actor_loss_and_gradient(&self.dims, nets, (r[2], &[]), batch, g[0], ws)
+                    actor_loss_and_gradient(
+                        &self.dims,
+                        nets,
+                        (r[2], &[]),
+                        &ActorLoss::td3(batch),
+                        g[0],
+                        ws,
+                    )
                 })
             };
             (loss, grad)

@@ -735,7 +735,7 @@ impl Backend for Reference {
         Some(loss.double_value(&[]))
     }
 
-    fn reset_actor(&mut self, rng: &mut ChaCha8Rng) -> bool {
+    fn reset_actor(&mut self, rng: &mut ChaCha8Rng) {
         let layers = &self.actor.layers;
         let hidden: Vec<i64> = layers[..layers.len() - 1]
             .iter()
@@ -747,7 +747,6 @@ impl Backend for Reference {
         }
         polyak(&self.actor, &self.actor_target, 1.0);
         self.actor_opt = Adam::new(&self.actor.parameters(), self.cfg.actor_lr);
-        true
     }
 
     fn updates(&self) -> u64 {
@@ -1000,37 +999,178 @@ mod tests {
             }
             assert_eq!(Backend::updates(&fused), Backend::updates(&reference));
             // Every network moved the same way: the moves agree in direction and size.
-            let (f, r) = (fused.networks(), reference.networks());
-            for (name, b0, f1, r1) in [
-                ("actor", &before.actor, &f.actor, &r.actor),
-                (
-                    "actor_target",
-                    &before.actor_target,
-                    &f.actor_target,
-                    &r.actor_target,
-                ),
-                ("critic", &before.critic, &f.critic, &r.critic),
-                (
-                    "critic_target",
-                    &before.critic_target,
-                    &f.critic_target,
-                    &r.critic_target,
-                ),
-            ] {
-                let b0 = flat(b0);
-                let df: Vec<f64> = flat(f1).iter().zip(&b0).map(|(x, y)| x - y).collect();
-                let dr: Vec<f64> = flat(r1).iter().zip(&b0).map(|(x, y)| x - y).collect();
-                let (nf, nr) = (
-                    df.iter().map(|x| x * x).sum::<f64>().sqrt(),
-                    dr.iter().map(|x| x * x).sum::<f64>().sqrt(),
+            moved_alike(&before, &fused.networks(), &reference.networks(), &tricks);
+        }
+    }
+
+    /// Asserts that every network moved from `before` to `f` (the fused backend's) and to `r`
+    /// (the reference's) alike: in direction (cosine > 0.999) and size (within 1 %).
+    fn moved_alike(before: &Networks, f: &Networks, r: &Networks, case: &dyn std::fmt::Debug) {
+        for (name, b0, f1, r1) in [
+            ("actor", &before.actor, &f.actor, &r.actor),
+            (
+                "actor_target",
+                &before.actor_target,
+                &f.actor_target,
+                &r.actor_target,
+            ),
+            ("critic", &before.critic, &f.critic, &r.critic),
+            (
+                "critic_target",
+                &before.critic_target,
+                &f.critic_target,
+                &r.critic_target,
+            ),
+        ] {
+            let b0 = flat(b0);
+            let df: Vec<f64> = flat(f1).iter().zip(&b0).map(|(x, y)| x - y).collect();
+            let dr: Vec<f64> = flat(r1).iter().zip(&b0).map(|(x, y)| x - y).collect();
+            let (nf, nr) = (
+                df.iter().map(|x| x * x).sum::<f64>().sqrt(),
+                dr.iter().map(|x| x * x).sum::<f64>().sqrt(),
+            );
+            assert!(nf > 0.0, "{case:?}: {name} did not move");
+            let cos = cosine(&df, &dr);
+            assert!(cos > 0.999, "{case:?}: {name} moves differ, cosine {cos}");
+            assert!(
+                (nf - nr).abs() < 1e-2 * nf,
+                "{case:?}: {name} moved {nf} against {nr}"
+            );
+        }
+    }
+
+    /// The behaviour-cloning term on the fused backend computes the reference's: TD3+BC's
+    /// update with and without the Q filter (a weight lowered part-way), the actor's imitation
+    /// steps, and the actor drawn afresh, on the paper's shape and on a fleet of three with
+    /// altitude control learned by a shared actor on two threads.
+    #[test]
+    fn the_fused_backend_clones_as_the_reference_does() {
+        let fleet = Shape {
+            k: 4,
+            uavs: 3,
+            altitude: true,
+        };
+        for (shape, learner) in [
+            (Shape::from(4), FleetLearner::Joint),
+            (fleet, FleetLearner::Joint),
+            (fleet, FleetLearner::Shared),
+        ] {
+            for q_filter in [false, true] {
+                let case = (shape, learner, q_filter);
+                let c = Td3Config {
+                    hidden: Hidden::Layers(vec![16, 24]),
+                    fleet: learner,
+                    bc_weight: if q_filter { 2.0 } else { 50.0 },
+                    bc_q_filter: q_filter,
+                    ..cfg()
+                };
+                let (dim, na) = (shape.obs_dim(), shape.action_dim());
+                // Half the transitions labelled, with teachers' headings anywhere in [-1, 1]
+                // (so that some gaps wrap).
+                let mut rng = ChaCha8Rng::seed_from_u64(21);
+                let mut data = Replay::with_action_dim(64, dim, na).with_labels();
+                let mut draw = |n: usize, lo: f32| -> Vec<f32> {
+                    (0..n)
+                        .map(|_| lo + rng.random::<f32>() * (1.0 - lo))
+                        .collect()
+                };
+                for i in 0..64 {
+                    let (o, o2, a, t) = (
+                        draw(dim, 0.0),
+                        draw(dim, 0.0),
+                        draw(na, -1.0),
+                        draw(na, -1.0),
+                    );
+                    let r = draw(1, -1.0)[0];
+                    data.push_labelled(
+                        &o,
+                        &a,
+                        r,
+                        &o2,
+                        i % 7 == 0,
+                        false,
+                        (i % 2 == 0).then_some(&t[..]),
+                    );
+                }
+                let mut fused = Agent::new(
+                    shape,
+                    &c,
+                    Tricks::default(),
+                    &mut ChaCha8Rng::seed_from_u64(1),
                 );
-                assert!(nf > 0.0, "{tricks:?}: {name} did not move");
-                let cos = cosine(&df, &dr);
-                assert!(cos > 0.999, "{tricks:?}: {name} moves differ, cosine {cos}");
-                assert!(
-                    (nf - nr).abs() < 1e-2 * nf,
-                    "{tricks:?}: {name} moved {nf} against {nr}"
+                if learner == FleetLearner::Shared {
+                    fused.set_threads(2);
+                }
+                let mut reference = Reference::new(
+                    shape,
+                    &c.hidden.layers(),
+                    &c,
+                    Tricks::default(),
+                    &mut ChaCha8Rng::seed_from_u64(2),
                 );
+                reference.load_networks(&fused.networks()).unwrap();
+                let before = fused.networks();
+                let (mut brng, mut nrng) =
+                    (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(4));
+                let close = |x: f64, y: f64| (x - y).abs() <= 1e-4 * x.abs().max(1e-3);
+                for u in 0..6 {
+                    if u == 4 {
+                        fused.set_bc_weight(c.bc_weight / 4.0);
+                        reference.set_bc_weight(c.bc_weight / 4.0);
+                    }
+                    let b = data.sample(c.batch_size, &mut brng);
+                    let n = noise(&mut nrng, c.batch_size as i64, na);
+                    let (fs, rs) = (
+                        fused.update(&b, &n),
+                        Backend::update_with_noise(&mut reference, &b, &n),
+                    );
+                    assert!(
+                        close(fs.critic_loss, rs.critic_loss),
+                        "{case:?} update {u}: {fs:?} {rs:?}"
+                    );
+                    let (x, y) = (fs.actor_loss, rs.actor_loss);
+                    assert_eq!(x.is_some(), y.is_some(), "{case:?} update {u}");
+                    if let (Some(x), Some(y)) = (x, y) {
+                        assert!(close(x, y), "{case:?} update {u}: {fs:?} {rs:?}");
+                    }
+                }
+                moved_alike(&before, &fused.networks(), &reference.networks(), &case);
+
+                // The actor alone towards the labels; its target set to it.
+                for _ in 0..3 {
+                    let b = data.sample(c.batch_size, &mut brng);
+                    let (x, y) = (
+                        fused.imitation_step(&b).unwrap(),
+                        reference.imitation_step(&b).unwrap(),
+                    );
+                    assert!(close(x, y), "{case:?} imitation: {x} against {y}");
+                }
+                let (f, r) = (fused.networks(), reference.networks());
+                assert_eq!(f.actor_target, f.actor, "{case:?}");
+                let (fa, ra) = (flat(&f.actor), flat(&r.actor));
+                let gap = fa
+                    .iter()
+                    .zip(&ra)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max);
+                assert!(gap < 1e-5, "{case:?}: the imitating actors differ by {gap}");
+                // A minibatch without labels has nothing to clone.
+                let plain = replay(shape).sample(c.batch_size, &mut brng);
+                assert_eq!(fused.imitation_step(&plain), None, "{case:?}");
+
+                // Drawn afresh from the same generator: the same actor, a fresh optimiser.
+                fused.reset_actor(&mut ChaCha8Rng::seed_from_u64(8));
+                reference.reset_actor(&mut ChaCha8Rng::seed_from_u64(8));
+                let (f2, r2) = (fused.networks(), reference.networks());
+                assert_eq!(f2.actor, r2.actor, "{case:?}");
+                assert_eq!(f2.actor_target, f2.actor, "{case:?}");
+                assert_eq!(f2.critic, f.critic, "{case:?}: the critics untouched");
+                let b = data.sample(c.batch_size, &mut brng);
+                let (x, y) = (
+                    fused.imitation_step(&b).unwrap(),
+                    reference.imitation_step(&b).unwrap(),
+                );
+                assert!(close(x, y), "{case:?} after the reset: {x} against {y}");
             }
         }
     }
@@ -1396,7 +1536,7 @@ mod tests {
             r.imitation_step(&data.sample(8, &mut rng)).unwrap();
         }
         let before = r.networks();
-        assert!(r.reset_actor(&mut ChaCha8Rng::seed_from_u64(4)));
+        r.reset_actor(&mut ChaCha8Rng::seed_from_u64(4));
         let after = r.networks();
         let fresh = Reference::new(
             shape,

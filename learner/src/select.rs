@@ -62,12 +62,6 @@ impl Learner {
                             .into(),
                     );
                 }
-                if cfg.bc_weight != 0.0 {
-                    return Err(
-                        "td3.bc_weight: only the reference backend has the behaviour-cloning term (set backend = \"reference\")"
-                            .into(),
-                    );
-                }
                 Ok(Self::Fused(Box::new(Agent::new(shape, cfg, tricks, rng))))
             }
             BackendKind::Reference => {
@@ -200,7 +194,7 @@ impl Backend for Learner {
         self.backend_mut().imitation_step(b)
     }
 
-    fn reset_actor(&mut self, rng: &mut ChaCha8Rng) -> bool {
+    fn reset_actor(&mut self, rng: &mut ChaCha8Rng) {
         self.backend_mut().reset_actor(rng)
     }
 }

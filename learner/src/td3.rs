@@ -22,7 +22,7 @@ use crate::backend::{Backend, Named, Networks, State, Tensors, entry};
 use crate::config::Precision;
 use crate::config::{Td3Config, Tricks};
 use crate::kernels::Halves;
-use crate::nets::{Actor, InputLayout, Shape, TwinCritic, flat_values, to_vec};
+use crate::nets::{Actor, InputLayout, Shape, TwinCritic, flat_values, initial_weights, to_vec};
 use crate::passes::{self, CriticSlices, Dims, Flat, Layers, TargetRule, Workspace};
 use crate::replay::Batch;
 use crate::shards::{Shards, lock, row_ranges};
@@ -111,6 +111,11 @@ pub struct Agent {
     critic_opt: Adam,
     /// Critic updates so far (the policy delay counts these).
     updates: u64,
+    /// The behaviour-cloning term's weight now (`cfg.bc_weight` until the trainer sets it).
+    bc_weight: f64,
+    /// For each of the actor's outputs, whether it is a heading (the cloning term's gap takes
+    /// it the short way round).
+    heading: Vec<bool>,
     /// The networks' shapes for the update's passes.
     dims: Dims,
     /// The update's threads.
@@ -168,6 +173,10 @@ impl Agent {
             critic,
             critic_target,
             updates: 0,
+            bc_weight: cfg.bc_weight,
+            heading: (0..layout.actor_outputs())
+                .map(|j| j % shape.per_uav() == 0)
+                .collect(),
             dims,
             shards: Shards::new(1),
             workspaces: Vec::new(),
@@ -495,12 +504,96 @@ impl Agent {
         })
     }
 
-    /// The actor's loss `−mean Q1(s, π(s))` and gradient on row shards, then its Adam step with
-    /// the Polyak step of its target (and both bf16 copies) in the same pass. Returns the loss.
-    #[allow(unsafe_code)]
+    /// The actor's loss and gradient on row shards, then its Adam step with the Polyak step of
+    /// its target (and both bf16 copies) in the same pass. Returns the loss. TD3's `−mean Q1(s,
+    /// π(s))`; with the cloning term (`cfg.bc_weight` > 0), TD3+BC's `−mean Q1 / mean |Q1|`
+    /// (the divisor a constant) plus the weight times the mean over the labelled rows (those
+    /// where Q1(s, a_T) > Q1(s, π(s)) with `cfg.bc_q_filter`) of `|π(s) − a_T|²`, as the
+    /// reference backend computes it. Q1 is then evaluated on every shard first (the divisor
+    /// and the filter need the whole minibatch's), and again with the gradient.
     fn step_actor(&mut self, b: &Batch, ranges: &[(i64, i64)]) -> f64 {
-        let (d, ws) = (&self.dims, &self.workspaces);
         let batch = b.rows();
+        if self.cfg.bc_weight == 0.0 {
+            return self.step_actor_with(b, ranges, Some(-1.0 / batch as f64), None, self.cfg.tau);
+        }
+        let labels = b
+            .teacher
+            .as_ref()
+            .zip(b.labelled.as_ref())
+            .filter(|_| self.bc_weight != 0.0)
+            .map(|(t, m)| (to_vec(t), to_vec(m)));
+        let filter = labels.is_some() && self.cfg.bc_q_filter;
+        let q = self.actor_q(
+            b,
+            ranges,
+            labels.as_ref().filter(|_| filter).map(|l| &l.0[..]),
+        );
+        let (q_pi, q_teacher): (Vec<f32>, Vec<f32>) = (
+            q.iter().flat_map(|(p, _)| p.iter().copied()).collect(),
+            q.iter()
+                .flat_map(|(_, t)| t.iter().flatten().copied())
+                .collect(),
+        );
+        let mean_abs = q_pi.iter().map(|v| f64::from(v.abs())).sum::<f64>() / batch as f64;
+        let scale = f64::from((mean_abs as f32).max(1e-6));
+        let q_scale = Some(-1.0 / (batch as f64 * scale));
+        let Some((teacher, labelled)) = labels else {
+            return self.step_actor_with(b, ranges, q_scale, None, self.cfg.tau);
+        };
+        let mask: Vec<f32> = (0..batch)
+            .map(|r| {
+                let better = !filter || q_teacher[r] > q_pi[r];
+                if better { labelled[r] } else { 0.0 }
+            })
+            .collect();
+        let count = mask.iter().sum::<f32>().max(1.0);
+        let w = self.bc_weight as f32;
+        let weights: Vec<f32> = mask.iter().map(|m| w * (m / count)).collect();
+        self.step_actor_with(b, ranges, q_scale, Some((&teacher, &weights)), self.cfg.tau)
+    }
+
+    /// Q1(s, π(s)) of every row (and Q1(s, a_T) with `teacher` `[B, na]`), shard by shard.
+    fn actor_q(
+        &self,
+        b: &Batch,
+        ranges: &[(i64, i64)],
+        teacher: Option<&[f32]>,
+    ) -> Vec<(Vec<f32>, Option<Vec<f32>>)> {
+        let (d, ws) = (&self.dims, &self.workspaces);
+        let reads = [
+            self.actor.params.flat(),
+            self.critic.params.flat(),
+            &b.obs,
+            &b.act,
+        ];
+        let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
+        let shards = &self.shards;
+        Self::lend(&reads, &[], |r, _| {
+            let out = shards.each(&|i| {
+                let range = *ranges.get(i)?;
+                let mut ws = lock(ws.get(i)?);
+                let input = (shard(r[2], range, d.obs), shard(r[3], range, d.na));
+                let teacher = teacher.map(|t| shard(t, range, d.na));
+                let nets = (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc });
+                Some(passes::actor_q(d, nets, input, teacher, &mut ws))
+            });
+            out.into_iter().flatten().collect()
+        })
+    }
+
+    /// One Adam step of the actor on the loss of `q_scale` (the Q term's factor, or none) and
+    /// `cloning` (the teacher's actions `[B, na]` and each row's weight `[B]`), its target moved
+    /// by Polyak's `tau` in the same pass. Returns the loss.
+    #[allow(unsafe_code)]
+    fn step_actor_with(
+        &mut self,
+        b: &Batch,
+        ranges: &[(i64, i64)],
+        q_scale: Option<f64>,
+        cloning: Option<(&[f32], &[f32])>,
+        tau: f64,
+    ) -> f64 {
+        let (d, ws) = (&self.dims, &self.workspaces);
         let reads = [
             self.actor.params.flat(),
             self.critic.params.flat(),
@@ -509,7 +602,7 @@ impl Agent {
         ];
         let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
         let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
-        let shards = &self.shards;
+        let (shards, heading) = (&self.shards, &self.heading[..]);
         let actor_loss = Self::lend(&reads, &grads, |r, grads| {
             let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
             let out = shards.each(&|i| {
@@ -517,11 +610,19 @@ impl Agent {
                 let range = *ranges.get(i)?;
                 let (mut ws, mut g) = (lock(ws.get(i)?), lock(grads.get(i)?));
                 let input = (shard(r[2], range, d.obs), shard(r[3], range, d.na));
+                let loss = passes::ActorLoss {
+                    q_scale,
+                    cloning: cloning.map(|(t, w)| passes::Cloning {
+                        teacher: shard(t, range, d.na),
+                        weights: shard(w, range, 1),
+                        heading,
+                    }),
+                };
                 let loss = passes::actor_loss_and_gradient(
                     d,
                     (Flat { f: r[0], h: ha }, Flat { f: r[1], h: hc }),
                     input,
-                    batch,
+                    &loss,
                     &mut g,
                     &mut ws,
                 );
@@ -539,7 +640,7 @@ impl Agent {
                 &self.shards,
                 actor,
                 &self.actor_grads[..ranges.len()],
-                Some((target, self.cfg.tau)),
+                Some((target, tau)),
                 Halves {
                     params,
                     target: target_h,
@@ -616,6 +717,31 @@ impl Backend for Agent {
 
     fn noise_shape(&self) -> (f64, usize) {
         (self.cfg.target_noise, self.layout.action_dim())
+    }
+
+    fn set_bc_weight(&mut self, w: f64) {
+        self.bc_weight = w;
+    }
+
+    fn imitation_step(&mut self, b: &Batch) -> Option<f64> {
+        let (teacher, labelled) = (to_vec(b.teacher.as_ref()?), to_vec(b.labelled.as_ref()?));
+        let _mode = fpenv::Flush::set(self.cfg.flush_denormals);
+        let count = labelled.iter().sum::<f32>().max(1.0);
+        let weights: Vec<f32> = labelled.iter().map(|m| m / count).collect();
+        let ranges = row_ranges(b.rows() as i64, self.shards.len());
+        // The target set to the actor: Polyak's step with τ = 1 copies exactly.
+        Some(self.step_actor_with(b, &ranges, None, Some((&teacher, &weights)), 1.0))
+    }
+
+    fn reset_actor(&mut self, rng: &mut ChaCha8Rng) {
+        let (actor, _) = initial_weights(self.layout, &self.cfg.hidden.layers(), rng);
+        let loaded = self.actor.params.load_named("actor", &actor);
+        let copied = self.actor_target.params.load_named("actor_target", &actor);
+        assert!(
+            loaded.is_ok() && copied.is_ok(),
+            "the initial weights have the actor's layout"
+        );
+        self.actor_opt = Adam::new(self.actor.params.flat(), self.cfg.actor_lr);
     }
 
     fn updates(&self) -> u64 {

@@ -71,7 +71,7 @@ impl Default for ConvergenceConfig {
 /// - `label`: the teacher labels every state the learner visits with its own action from there
 ///   (DAgger: Ross et al., AISTATS 2011), flying along each of the learner's episodes; with
 ///   `td3.bc_weight` > 0 the actor is pulled towards the labels (and towards the demonstrations'
-///   actions) by a behaviour-cloning term (reference backend), whose weight falls linearly to 0
+///   actions) by a behaviour-cloning term, whose weight falls linearly to 0
 ///   over `bc_decay_episodes` episodes (0: it stays).
 /// - `pretrain_steps`: before the first environment step, that many steps of the actor alone
 ///   towards the demonstrations' actions (a clone to start from; the critics learn online).
@@ -109,8 +109,8 @@ pub struct TeacherConfig {
     /// Episodes over which the behaviour-cloning weight falls linearly to 0 (0: constant).
     pub bc_decay_episodes: u64,
     /// Steps of the actor alone towards the demonstrations' actions before the first
-    /// environment step (behaviour cloning without the critic; reference backend, with
-    /// `td3.bc_weight` > 0): a clone of the teacher to start from.
+    /// environment step (behaviour cloning without the critic, with `td3.bc_weight` > 0): a
+    /// clone of the teacher to start from.
     pub pretrain_steps: u64,
     /// Rounds of DAgger before the first environment step (after `pretrain_steps`): the actor
     /// flies, the teacher labels, the actor clones everything labelled so far.
@@ -551,11 +551,6 @@ impl TrainConfig {
             t.n_step == 1 || t.backend == BackendKind::Reference,
             "td3.n_step",
             "only the reference backend (td3.backend = \"reference\") has n-step returns",
-        );
-        need(
-            t.bc_weight == 0.0 || t.backend == BackendKind::Reference,
-            "td3.bc_weight",
-            "only the reference backend (td3.backend = \"reference\") has the behaviour-cloning term",
         );
         let cv = &self.convergence;
         need(cv.window >= 1, "convergence.window", "must be >= 1");

@@ -647,7 +647,6 @@ const ADDITIONS: [(&str, Addition); 5] = [
     ("dagger", |c, p| {
         // The Oracle labels the learner's states; the actor clones them (weight 100: the
         // cloning term leads), after a clone of the demonstrations when there are some.
-        c.td3.backend = crate::config::BackendKind::Reference;
         c.teacher.planner = "oracle".into();
         c.teacher.label = true;
         c.td3.bc_weight = 100.0;
@@ -842,6 +841,15 @@ mod tests {
             crate::config::BackendKind::Fused
         );
         assert_eq!(alone("k25-dagger").teacher.pretrain_steps, 0);
+        // The cloning term runs on the fused backend; n-step returns need the reference.
+        assert_eq!(
+            alone("k25-dagger").td3.backend,
+            crate::config::BackendKind::Fused
+        );
+        assert_eq!(
+            alone("k25-all").td3.backend,
+            crate::config::BackendKind::Reference
+        );
         assert!(!alone("k25-all-but-layer-norm").td3.critic_layer_norm);
     }
 }

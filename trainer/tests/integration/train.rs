@@ -299,13 +299,14 @@ fn layer_norm_in_the_critics_trains_on_the_reference_backend_resumes_exactly_and
 /// A planner as teacher and model selection on the validation missions (beyond the paper):
 /// the Oracle's demonstrations fill a buffer of their own and half of each minibatch (and the
 /// actor alone clones them for 20 steps before the first environment step), its labels
-/// of the learner's states feed the behaviour-cloning term (reference backend), and every few
-/// episodes the policy flies the validation set, the best one kept and shipped; the targets are
-/// 3-step returns. Such a run resumes bit for bit (the demonstrations, the labels, the n-step
-/// windows and the selection's state with it), the
-/// demonstrations sit in the checkpoint, the shipped policy is the selected one, and with every
-/// switch off the config and the bits are the paper's. The fused backend refuses the cloning
-/// term, naming the field; the teacher's fields are checked.
+/// of the learner's states feed the behaviour-cloning term, and every few episodes the policy
+/// flies the validation set, the best one kept and shipped; the targets are 3-step returns
+/// (reference backend). Such a run resumes bit for bit (the demonstrations, the labels, the
+/// n-step windows and the selection's state with it), the demonstrations sit in the
+/// checkpoint, the shipped policy is the selected one, and with every switch off the config and
+/// the bits are the paper's. On the fused backend the cloning term (with a DAgger round drawing
+/// its actor afresh) trains and resumes exactly too; it refuses n-step returns, naming the
+/// field; the teacher's fields are checked.
 #[test]
 fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected_policy() {
     use uavdc_trainer::config::BackendKind;
@@ -414,14 +415,36 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     assert_resumed_exactly(&c, &d);
     assert!(!tensors(&c).contains_key("demos.labelled"));
     let _ = (std::fs::remove_dir_all(c), std::fs::remove_dir_all(d));
-    // The fused backend has no cloning term; the teacher's fields are checked.
-    let mut fused = taught(&tmp("teacher-fused"), 2);
-    fused.td3.backend = BackendKind::Fused;
-    let e = train(fused, false, false).unwrap_err().to_string();
+    // The cloning term trains on the fused backend too (the labels, the Q filter, the clone of
+    // the demonstrations and a DAgger round whose actor is drawn afresh) and resumes exactly;
+    // only the n-step returns need the reference, and the fused backend refuses them by name.
+    let fused = |dir: &Path, episodes| {
+        let mut c = taught(dir, episodes);
+        c.td3.backend = BackendKind::Fused;
+        c.td3.n_step = 1;
+        c.teacher.dagger_rounds = 1;
+        c.teacher.dagger_episodes = 2;
+        c.teacher.dagger_steps = 10;
+        c.teacher.dagger_reset = true;
+        c
+    };
+    let (c, d) = (tmp("teacher-fused-full"), tmp("teacher-fused-split"));
+    train(fused(&c, 8), false, false).unwrap();
+    train(fused(&d, 3), false, false).unwrap();
+    assert!(train(fused(&d, 8), true, false).unwrap().updates > 0);
+    assert_resumed_exactly(&c, &d);
+    let own = &tensors(&c)["replay.labelled"].0;
+    assert!(own.contains(&1.0) && own.contains(&0.0));
+    assert!(tensors(&c).contains_key("actor"), "a fused checkpoint");
+    let _ = (std::fs::remove_dir_all(c), std::fs::remove_dir_all(d));
+    let mut n_step = taught(&tmp("teacher-fused"), 2);
+    n_step.td3.backend = BackendKind::Fused;
+    let e = train(n_step, false, false).unwrap_err().to_string();
     assert!(
-        e.contains("td3.bc_weight") && e.contains("reference") && e.contains("td3.n_step"),
+        e.contains("td3.n_step") && e.contains("reference") && !e.contains("td3.bc_weight"),
         "{e}"
     );
+    // The teacher's fields are checked.
     // n-step transitions: γᵏ beside each, k ≤ 3.
     let g = &t["replay.discount"].0;
     let gamma = 0.99_f32;

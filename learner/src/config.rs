@@ -75,8 +75,8 @@ pub struct Td3Config {
     /// and action, the paper's applied to a fleet) or `shared` (one actor shared by every UAV,
     /// acting on the UAV's own view; per-UAV transitions rewarded with the UAV's credit; critics
     /// that see the joint state and the joint action: MODEL §8). With one UAV both are the
-    /// paper's. Beyond the paper; `shared` is the reference backend's only. Left out of a written
-    /// config while `joint`.
+    /// paper's. Beyond the paper; both backends have `shared`. Left out of a written config while
+    /// `joint`.
     #[serde(skip_serializing_if = "FleetLearner::is_joint")]
     pub fleet: FleetLearner,
 }

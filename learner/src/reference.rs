@@ -9,8 +9,10 @@
 //! It stands on its own: it draws its initial weights itself (the fused backend's, from the same
 //! generator: [`crate::nets::initial_weights`]), owns its state ([`Backend::state`], in its own
 //! names) and can have what the fused backend has not: LayerNorm after each hidden layer of the
-//! critics (`td3.critic_layer_norm`), and a behaviour-cloning term on the actor towards a
-//! teacher's actions (`td3.bc_weight`, `td3.bc_q_filter`).
+//! critics (`td3.critic_layer_norm`) and n-step returns (`td3.n_step`, the TD target's
+//! discount per transition). The behaviour-cloning term on the actor towards a teacher's
+//! actions (`td3.bc_weight`, `td3.bc_q_filter`) was written here first; the fused backend now
+//! computes it too, held equal by the tests.
 //!
 //! Where the algorithm lives, for a reader who wants to change it:
 //! - the networks: `Mlp::new` and `Mlp::forward`;
@@ -1041,8 +1043,8 @@ mod tests {
 
     /// The behaviour-cloning term on the fused backend computes the reference's: TD3+BC's
     /// update with and without the Q filter (a weight lowered part-way), the actor's imitation
-    /// steps, and the actor drawn afresh, on the paper's shape and on a fleet of three with
-    /// altitude control learned by a shared actor on two threads.
+    /// steps, and the actor drawn afresh, on the paper's shape (one thread) and on a fleet of
+    /// three with altitude control, joint and shared (two threads).
     #[test]
     fn the_fused_backend_clones_as_the_reference_does() {
         let fleet = Shape {
@@ -1098,7 +1100,8 @@ mod tests {
                     Tricks::default(),
                     &mut ChaCha8Rng::seed_from_u64(1),
                 );
-                if learner == FleetLearner::Shared {
+                // The fleet on two row shards (a shard's rows offset into the minibatch).
+                if shape.uavs > 1 {
                     fused.set_threads(2);
                 }
                 let mut reference = Reference::new(
@@ -1165,12 +1168,27 @@ mod tests {
                 assert_eq!(f2.actor, r2.actor, "{case:?}");
                 assert_eq!(f2.actor_target, f2.actor, "{case:?}");
                 assert_eq!(f2.critic, f.critic, "{case:?}: the critics untouched");
+                // A step after it moves both alike (Adam's first step after a reset is not the
+                // one a kept optimiser would take).
                 let b = data.sample(c.batch_size, &mut brng);
                 let (x, y) = (
                     fused.imitation_step(&b).unwrap(),
                     reference.imitation_step(&b).unwrap(),
                 );
                 assert!(close(x, y), "{case:?} after the reset: {x} against {y}");
+                let (fa, ra) = (
+                    flat(&fused.networks().actor),
+                    flat(&reference.networks().actor),
+                );
+                let gap = fa
+                    .iter()
+                    .zip(&ra)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    gap < 1e-5,
+                    "{case:?}: after the reset the actors differ by {gap}"
+                );
             }
         }
     }

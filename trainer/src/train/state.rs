@@ -592,7 +592,8 @@ impl Run {
 
 /// `steps` steps of the actor alone towards the labels of `from` (behaviour cloning, no critic),
 /// each on a minibatch drawn with `rng`: the first and the last step's loss. `field` names the
-/// switch in the error of a backend without the cloning term.
+/// switch in the error when `from` holds no teacher's labels (which the trainer's buffers of
+/// demonstrations always do).
 fn clone_steps(
     agent: &mut Learner,
     from: &Replay,
@@ -606,7 +607,7 @@ fn clone_steps(
         from.sample_into(batch, rng);
         last = agent
             .imitation_step(batch)
-            .with_context(|| format!("{field}: the backend has no cloning term"))?;
+            .with_context(|| format!("{field}: the minibatch has no teacher's labels to clone"))?;
         first.get_or_insert(last);
     }
     Ok((first.unwrap_or(last), last))

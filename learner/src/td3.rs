@@ -552,6 +552,17 @@ impl Agent {
         self.step_actor_with(b, ranges, q_scale, Some((&teacher, &weights)), self.cfg.tau)
     }
 
+    /// What the actor's passes read ([`Self::actor_q`], [`Self::step_actor_with`]): the actor's
+    /// and the critics' flat parameters, the minibatch's states and actions.
+    fn actor_pass_reads<'a>(&'a self, b: &'a Batch) -> [&'a Tensor; 4] {
+        [
+            self.actor.params.flat(),
+            self.critic.params.flat(),
+            &b.obs,
+            &b.act,
+        ]
+    }
+
     /// Q1(s, π(s)) of every row (and Q1(s, a_T) with `teacher` `[B, na]`), shard by shard.
     fn actor_q(
         &self,
@@ -560,12 +571,7 @@ impl Agent {
         teacher: Option<&[f32]>,
     ) -> Vec<(Vec<f32>, Option<Vec<f32>>)> {
         let (d, ws) = (&self.dims, &self.workspaces);
-        let reads = [
-            self.actor.params.flat(),
-            self.critic.params.flat(),
-            &b.obs,
-            &b.act,
-        ];
+        let reads = self.actor_pass_reads(b);
         let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
         let shards = &self.shards;
         Self::lend(&reads, &[], |r, _| {
@@ -594,12 +600,7 @@ impl Agent {
         tau: f64,
     ) -> f64 {
         let (d, ws) = (&self.dims, &self.workspaces);
-        let reads = [
-            self.actor.params.flat(),
-            self.critic.params.flat(),
-            &b.obs,
-            &b.act,
-        ];
+        let reads = self.actor_pass_reads(b);
         let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
         let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
         let (shards, heading) = (&self.shards, &self.heading[..]);

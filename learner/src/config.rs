@@ -65,6 +65,13 @@ pub struct Td3Config {
     /// actor's, Q1(s, a_teacher) > Q1(s, π(s)) (the Q-filter of Nair et al., ICRA 2018).
     #[serde(skip_serializing_if = "is_false")]
     pub bc_q_filter: bool,
+    /// How the behaviour-cloning term measures the gap between π(s) and a teacher's action:
+    /// `action` (the actor's outputs, each heading the short way round) or `move` (the moves the
+    /// two actions make, per UAV `(v/v_max)(cos θ, sin θ)`; an altitude component as in
+    /// `action`). Beyond the paper; both backends have it. Left out of a written config while
+    /// `action`.
+    #[serde(skip_serializing_if = "BcDistance::is_action")]
+    pub bc_distance: BcDistance,
     /// n of n-step returns: the TD target of a transition sums the next n rewards, discounted,
     /// and bootstraps from the state n steps on with γⁿ (fewer where the episode ends first:
     /// γᵏ for the k steps there were). 1 is §5's one-step target. Beyond the paper; reference
@@ -95,6 +102,25 @@ pub enum FleetLearner {
 impl FleetLearner {
     fn is_joint(&self) -> bool {
         *self == Self::Joint
+    }
+}
+
+/// The behaviour-cloning term's distance ([`Td3Config::bc_distance`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BcDistance {
+    /// `|π(s) − a_T|²` over the actor's outputs, each heading's gap the short way round.
+    #[default]
+    Action,
+    /// `|m(π(s)) − m(a_T)|²` with `m` a UAV's move `(v/v_max)(cos θ, sin θ)` in place of its
+    /// heading and speed (altitude components as with `Action`): no wrap, and a heading counts
+    /// in proportion to the speed flown along it, so a hover's heading counts for nothing.
+    Move,
+}
+
+impl BcDistance {
+    fn is_action(&self) -> bool {
+        *self == Self::Action
     }
 }
 
@@ -242,6 +268,7 @@ impl Default for Td3Config {
             critic_layer_norm: false,
             bc_weight: 0.0,
             bc_q_filter: false,
+            bc_distance: BcDistance::Action,
             n_step: 1,
             fleet: FleetLearner::Joint,
         }

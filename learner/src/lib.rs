@@ -44,5 +44,5 @@ pub mod shards;
 pub mod td3;
 
 pub use backend::Backend;
-pub use config::{BackendKind, FleetLearner, Hidden, Precision, Td3Config, Tricks};
+pub use config::{BackendKind, BcDistance, FleetLearner, Hidden, Precision, Td3Config, Tricks};
 pub use select::Learner;

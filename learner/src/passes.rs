@@ -1166,8 +1166,11 @@ pub struct Cloning<'a> {
     pub teacher: &'a [f32],
     /// Each row's weight `w_r` (0 on a row without a label).
     pub weights: &'a [f32],
-    /// For each of the actor's `pa` outputs, whether it is a heading.
+    /// For each of the actor's `pa` outputs, whether it is a heading (a UAV's speed follows it).
     pub heading: &'a [bool],
+    /// The gap is between the moves the actions make (`td3.bc_distance = "move"`): per UAV
+    /// `(v/v_max)(cos θ, sin θ)` in place of its heading and speed.
+    pub moves: bool,
 }
 
 /// `a − t` for one action component, a heading's the short way round (into `[−1, 1]`), as the
@@ -1179,6 +1182,20 @@ fn action_gap(a: f32, t: f32, heading: bool) -> f32 {
     } else {
         d
     }
+}
+
+/// One UAV's move gap for the cloning term with `bc_distance = "move"`: for the actor's
+/// `(a₀, a₁)` and the teacher's `(t₀, t₁)`, the squared distance `|m(a) − m(t)|²` between the moves
+/// `m = (s cos θ, s sin θ)`, `θ = π(x₀ + 1)`, `s = (x₁ + 1)/2`, and its gradient in `(a₀, a₁)`.
+fn move_gap(a: (f32, f32), t: (f32, f32)) -> ((f32, f32), f32) {
+    let pi = std::f32::consts::PI;
+    let (theta, s) = (pi * (a.0 + 1.0), 0.5 * (a.1 + 1.0));
+    let (tt, ts) = (pi * (t.0 + 1.0), 0.5 * (t.1 + 1.0));
+    let (sin, cos) = theta.sin_cos();
+    let (dx, dy) = (s * cos - ts * tt.cos(), s * sin - ts * tt.sin());
+    let g0 = 2.0 * (dx * (-s * sin) + dy * (s * cos)) * pi;
+    let g1 = 2.0 * (dx * cos + dy * sin) * 0.5;
+    ((g0, g1), dx * dx + dy * dy)
 }
 
 /// Q1(s, [π(s), a₋]) into `ws.q`: with a shared actor the other UAVs' actions as `act`
@@ -1342,11 +1359,27 @@ pub fn actor_loss_and_gradient(
                         continue;
                     }
                     let mut sq = 0.0f32;
-                    for j in 0..na {
-                        let out = a[na * r + j];
-                        let gap = action_gap(out, c.teacher[d.na * r + j], c.heading[j]);
-                        sq += gap * gap;
-                        da[na * r + j] += 2.0 * w * gap * (1.0 - out * out);
+                    let (out, teacher) = (
+                        &a[na * r..na * (r + 1)],
+                        &c.teacher[d.na * r..d.na * r + na],
+                    );
+                    let grad = &mut da[na * r..na * (r + 1)];
+                    let mut j = 0;
+                    while j < na {
+                        if c.moves && c.heading[j] {
+                            // The moves (s cos θ, s sin θ), θ = π(a₀ + 1), s = (a₁ + 1)/2.
+                            let (g, s) =
+                                move_gap((out[j], out[j + 1]), (teacher[j], teacher[j + 1]));
+                            sq += s;
+                            grad[j] += w * g.0 * (1.0 - out[j] * out[j]);
+                            grad[j + 1] += w * g.1 * (1.0 - out[j + 1] * out[j + 1]);
+                            j += 2;
+                        } else {
+                            let gap = action_gap(out[j], teacher[j], c.heading[j]);
+                            sq += gap * gap;
+                            grad[j] += 2.0 * w * gap * (1.0 - out[j] * out[j]);
+                            j += 1;
+                        }
                     }
                     total += f64::from(w * sq);
                 }

@@ -25,7 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
 use crate::backend::{Backend, Named, Networks, State, Tensors, UpdateStats, entry};
-use crate::config::{Td3Config, Tricks};
+use crate::config::{BcDistance, Td3Config, Tricks};
 use crate::nets::{InputLayout, Shape, flat_values, initial_weights};
 use crate::replay::Batch;
 
@@ -444,12 +444,49 @@ impl Reference {
             labelled.shallow_clone()
         };
         let own = pi.narrow(1, 0, self.layout.actor_outputs() as i64);
-        let sq = self
-            .action_gap(&own, teacher)
-            .square()
-            .sum_dim_intlist(1, true, Kind::Float);
+        let sq = self.cloning_gap(&own, teacher);
         let bc = (sq * &mask).sum(Kind::Float) / mask.sum(Kind::Float).clamp_min(1.0);
         rl + self.bc_weight * bc
+    }
+
+    /// The cloning term's squared distance `[B, 1]` between the actor's outputs `a` and the
+    /// teacher's actions `b` (their first components, as many as `a` has), as
+    /// `cfg.bc_distance` measures it.
+    fn cloning_gap(&self, a: &Tensor, b: &Tensor) -> Tensor {
+        match self.cfg.bc_distance {
+            BcDistance::Action => {
+                self.action_gap(a, b)
+                    .square()
+                    .sum_dim_intlist(1, true, Kind::Float)
+            }
+            BcDistance::Move => {
+                let w = a.size()[1];
+                let per = self.layout.shape().per_uav() as i64;
+                let pick = |keep: &dyn Fn(i64) -> bool| {
+                    let idx: Vec<i64> = (0..w).filter(|&j| keep(j % per)).collect();
+                    Tensor::from_slice(&idx)
+                };
+                let (heads, speeds, rest) =
+                    (pick(&|j| j == 0), pick(&|j| j == 1), pick(&|j| j > 1));
+                let b = b.narrow(1, 0, w);
+                // A UAV's move over v_max·δ: (v/v_max)(cos θ, sin θ), θ = π(a₀ + 1), v/v_max = (a₁ + 1)/2.
+                let moves = |x: &Tensor| {
+                    let theta = (x.index_select(1, &heads) + 1.0) * std::f64::consts::PI;
+                    let v = (x.index_select(1, &speeds) + 1.0) * 0.5;
+                    (&v * theta.cos(), v * theta.sin())
+                };
+                let ((ax, ay), (bx, by)) = (moves(a), moves(&b));
+                let d = Tensor::cat(
+                    &[
+                        ax - bx,
+                        ay - by,
+                        a.index_select(1, &rest) - b.index_select(1, &rest),
+                    ],
+                    1,
+                );
+                d.square().sum_dim_intlist(1, true, Kind::Float)
+            }
+        }
     }
 
     /// `a − b` for actions in the actor's space, each UAV's heading component taken the short
@@ -727,10 +764,7 @@ impl Backend for Reference {
         let (teacher, labelled) = (b.teacher.as_ref()?, b.labelled.as_ref()?);
         let s = self.net_input(&b.obs);
         let pi = self.pi(&self.actor, &s);
-        let sq = self
-            .action_gap(&pi, teacher)
-            .square()
-            .sum_dim_intlist(1, true, Kind::Float);
+        let sq = self.cloning_gap(&pi, teacher);
         let loss = (sq * labelled).sum(Kind::Float) / labelled.sum(Kind::Float).clamp_min(1.0);
         self.step_actor(&loss);
         polyak(&self.actor, &self.actor_target, 1.0);
@@ -1042,8 +1076,8 @@ mod tests {
     }
 
     /// The behaviour-cloning term on the fused backend computes the reference's: TD3+BC's
-    /// update with and without the Q filter (a weight lowered part-way), the actor's imitation
-    /// steps, and the actor drawn afresh, on the paper's shape (one thread) and on a fleet of
+    /// update with and without the Q filter (a weight lowered part-way), with the gap of the
+    /// actions and of their moves, the actor's imitation steps, and the actor drawn afresh, on the paper's shape (one thread) and on a fleet of
     /// three with altitude control, joint and shared (two threads).
     #[test]
     fn the_fused_backend_clones_as_the_reference_does() {
@@ -1057,13 +1091,18 @@ mod tests {
             (fleet, FleetLearner::Joint),
             (fleet, FleetLearner::Shared),
         ] {
-            for q_filter in [false, true] {
-                let case = (shape, learner, q_filter);
+            for (q_filter, distance) in [
+                (false, BcDistance::Action),
+                (true, BcDistance::Action),
+                (false, BcDistance::Move),
+            ] {
+                let case = (shape, learner, q_filter, distance);
                 let c = Td3Config {
                     hidden: Hidden::Layers(vec![16, 24]),
                     fleet: learner,
                     bc_weight: if q_filter { 2.0 } else { 50.0 },
                     bc_q_filter: q_filter,
+                    bc_distance: distance,
                     ..cfg()
                 };
                 let (dim, na) = (shape.obs_dim(), shape.action_dim());
@@ -1382,6 +1421,50 @@ mod tests {
         for (g, w) in gap.iter().zip(want) {
             assert!((g - w).abs() < 1e-6, "{gap:?}");
         }
+    }
+
+    /// The move distance compares where the two actions go: headings −1 and 1 are one move, a
+    /// hover's heading counts for nothing, full speed at right angles is √2 apart, and an
+    /// altitude component counts as its plain gap.
+    #[test]
+    fn the_move_distance_compares_where_the_actions_go() {
+        let c = Td3Config {
+            bc_distance: BcDistance::Move,
+            ..cfg()
+        };
+        let r = Reference::new(
+            Shape::from(3),
+            &[8],
+            &c,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(1),
+        );
+        // Rows: the same move written with a₀ = −1 and 1; two hovers (a₁ = −1) with opposite
+        // headings; full speed east against full speed north; half speed against full, east.
+        let a = Tensor::from_slice(&[-1.0_f32, 1.0, 0.3, -1.0, -1.0, 1.0, -1.0, 0.0]).view([4, 2]);
+        let b = Tensor::from_slice(&[1.0_f32, 1.0, -0.7, -1.0, -0.5, 1.0, -1.0, 1.0]).view([4, 2]);
+        let sq = crate::nets::to_vec(&r.cloning_gap(&a, &b));
+        let want = [0.0_f32, 0.0, 2.0, 0.25];
+        for (g, w) in sq.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "{sq:?}");
+        }
+        // With altitude control the third component adds its squared gap.
+        let alt = Shape {
+            k: 3,
+            uavs: 1,
+            altitude: true,
+        };
+        let r = Reference::new(
+            alt,
+            &[8],
+            &c,
+            Tricks::default(),
+            &mut ChaCha8Rng::seed_from_u64(1),
+        );
+        let a = Tensor::from_slice(&[0.2_f32, -1.0, 0.5]).view([1, 3]);
+        let b = Tensor::from_slice(&[-0.6_f32, -1.0, -0.1]).view([1, 3]);
+        let sq = crate::nets::to_vec(&r.cloning_gap(&a, &b));
+        assert!((sq[0] - 0.36).abs() < 1e-6, "{sq:?}");
     }
 
     /// Behaviour cloning pulls the actor to the teacher's actions on the labelled rows, and

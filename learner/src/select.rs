@@ -48,6 +48,9 @@ impl Learner {
         if cfg.bc_q_filter && cfg.bc_weight == 0.0 {
             return Err("td3.bc_q_filter: filters the behaviour-cloning term, which is off (td3.bc_weight = 0)".into());
         }
+        if cfg.bc_distance != crate::config::BcDistance::Action && cfg.bc_weight == 0.0 {
+            return Err("td3.bc_distance: measures the behaviour-cloning term, which is off (td3.bc_weight = 0)".into());
+        }
         match cfg.backend {
             BackendKind::Fused => {
                 if cfg.critic_layer_norm {

@@ -604,6 +604,7 @@ impl Agent {
         let (ha, hc) = (self.actor.params.half(), self.critic.params.half());
         let grads: Vec<&Tensor> = self.actor_grads.iter().collect();
         let (shards, heading) = (&self.shards, &self.heading[..]);
+        let moves = self.cfg.bc_distance == crate::config::BcDistance::Move;
         let actor_loss = Self::lend(&reads, &grads, |r, grads| {
             let grads: Vec<Mutex<&mut [f32]>> = grads.into_iter().map(Mutex::new).collect();
             let out = shards.each(&|i| {
@@ -617,6 +618,7 @@ impl Agent {
                         teacher: shard(t, range, d.na),
                         weights: shard(w, range, 1),
                         heading,
+                        moves,
                     }),
                 };
                 let loss = passes::actor_loss_and_gradient(

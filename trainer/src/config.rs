@@ -85,6 +85,10 @@ impl Default for ConvergenceConfig {
 ///   label the actor's `tanh` reaches only by saturating).
 /// - `dagger_select`: each DAgger round's actor flies the validation missions; online training
 ///   starts from the best of them.
+/// - `demo_noise`: the teacher flies its demonstrations with that much Gaussian noise on its
+///   actions (in the actor's `[-1, 1]^A`, as exploration adds it), and each state is labelled
+///   with the teacher's clean action from there, so the demonstrations show how to recover from
+///   the drift a clone makes (DART: Laskey et al., CoRL 2017).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeacherConfig {
@@ -128,6 +132,16 @@ pub struct TeacherConfig {
     /// the last round's. Left out of a written config while off.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub dagger_select: bool,
+    /// The standard deviation of the Gaussian noise on the teacher's actions while it flies its
+    /// demonstrations (in the actor's space, clipped to `[-1, 1]`); each transition keeps the
+    /// action flown and, as its label, the teacher's clean action. 0: the teacher flies as it
+    /// plans. Left out of a written config while 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub demo_noise: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl Default for TeacherConfig {
@@ -147,6 +161,7 @@ impl Default for TeacherConfig {
             dagger_steps: 2000,
             dagger_reset: false,
             dagger_select: false,
+            demo_noise: 0.0,
         }
     }
 }
@@ -508,6 +523,16 @@ impl TrainConfig {
             "selects among the DAgger rounds' actors on the validation missions: needs teacher.dagger_rounds > 0 and [selection] every > 0",
         );
         need(
+            (0.0..=2.0).contains(&tc.demo_noise),
+            "teacher.demo_noise",
+            "must be in [0, 2] (a standard deviation in the actor's [-1, 1] space)",
+        );
+        need(
+            tc.demo_noise == 0.0 || tc.demos > 0,
+            "teacher.demo_noise",
+            "perturbs the demonstrations' flights: needs teacher.demos > 0",
+        );
+        need(
             !tc.dagger_reset || tc.dagger_rounds > 0,
             "teacher.dagger_reset",
             "resets the actor in DAgger rounds: needs teacher.dagger_rounds > 0",
@@ -541,6 +566,11 @@ impl TrainConfig {
             !t.bc_q_filter || t.bc_weight > 0.0,
             "td3.bc_q_filter",
             "filters the behaviour-cloning term, which is off (td3.bc_weight = 0)",
+        );
+        need(
+            t.bc_distance == uavdc_learner::BcDistance::Action || t.bc_weight > 0.0,
+            "td3.bc_distance",
+            "measures the behaviour-cloning term, which is off (td3.bc_weight = 0)",
         );
         need(
             (1..=1000).contains(&t.n_step),
@@ -651,6 +681,23 @@ mod tests {
             "{e}"
         );
         TrainConfig::default().validate().unwrap();
+    }
+
+    /// Every config the repository ships (`configs/*.toml`) reads and validates.
+    #[test]
+    fn every_shipped_config_reads_and_validates() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let c = TrainConfig::from_path(&path).unwrap_or_else(|e| panic!("{e}"));
+                c.validate()
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 5, "{n} configs in {}", dir.display());
     }
 
     #[test]

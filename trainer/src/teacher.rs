@@ -16,6 +16,8 @@
 //!   so far in-process ([`Teacher::replay`]), so it labels as the uninterrupted run.
 
 use anyhow::Context;
+use rand::RngExt;
+use rand_distr::StandardNormal;
 use tracing::info;
 use uavdc_learner::replay::Replay;
 use uavdc_learner::td3::ActionMap;
@@ -154,9 +156,16 @@ pub struct Demos {
 /// `into`, with the teacher's own action as its label when the buffer keeps labels.
 pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::Result<Demos> {
     let t = &cfg.teacher;
-    let d = fly(envs, cfg, t.demo_seed, t.demos, None, into)?;
+    let noise = (t.demo_noise > 0.0).then(|| {
+        (
+            t.demo_noise,
+            crate::train::rng(cfg.seed, crate::train::STREAM_DEMO_NOISE),
+        )
+    });
+    let d = fly(envs, cfg, t.demo_seed, t.demos, None, noise, into)?;
     info!(
         planner = %t.planner,
+        noise = t.demo_noise,
         missions = d.missions,
         completed = d.completed,
         mean_time = d.mean_time,
@@ -185,19 +194,22 @@ pub fn fly_dagger(
         t.dagger_seed(round),
         t.dagger_episodes,
         Some(actor),
+        None,
         into,
     )
 }
 
-/// `n` missions from `first_seed`, flown by `actor` (or by the teacher when `None`), the teacher
-/// planning along every one of them; every step is stored in `into` (as n-step transitions with
-/// `td3.n_step` > 1) with the teacher's action as its label.
+/// `n` missions from `first_seed`, flown by `actor` (or by the teacher when `None`, with
+/// `noise`'s standard deviation and generator on its actions when given), the teacher planning
+/// along every one of them; every step is stored in `into` (as n-step transitions with
+/// `td3.n_step` > 1) with the action flown and the teacher's clean action as its label.
 fn fly(
     envs: &Envs,
     cfg: &TrainConfig,
     first_seed: u64,
     n: u32,
     actor: Option<&Learner>,
+    mut noise: Option<(f64, rand_chacha::ChaCha8Rng)>,
     into: &mut Replay,
 ) -> anyhow::Result<Demos> {
     let lanes = n as usize;
@@ -228,9 +240,9 @@ fn fly(
     while !active.is_empty() {
         // The teacher's own flight keeps its plans; labels of the actor's states are planned
         // as `fresh_labels` says.
-        let taught = match actor {
-            Some(_) => teacher.plan(&active, &current),
-            None => teacher.planner.actions(&active, &current),
+        let taught = match (actor, &noise) {
+            (None, None) => teacher.planner.actions(&active, &current),
+            _ => teacher.plan(&active, &current),
         };
         // What flies, in the actor's space (`norm`) and in the environment's (`acts`): the
         // actor's mean action, or the teacher's own.
@@ -244,10 +256,30 @@ fn fly(
                 let acts = norm.iter().map(|a| map.apply(a)).collect();
                 (norm, acts)
             }
-            None => (
-                taught.iter().map(|a| normalize(&map, a)).collect(),
-                taught.clone(),
-            ),
+            None => match &mut noise {
+                None => (
+                    taught.iter().map(|a| normalize(&map, a)).collect(),
+                    taught.clone(),
+                ),
+                // DART: the teacher's action with exploration's noise, clipped as exploration
+                // clips it; the label below stays the clean action.
+                Some((sigma, rng)) => {
+                    let norm: Vec<Vec<f32>> = taught
+                        .iter()
+                        .map(|a| {
+                            normalize(&map, a)
+                                .iter()
+                                .map(|&x| {
+                                    let e: f64 = rng.sample(StandardNormal);
+                                    (f64::from(x) + *sigma * e).clamp(-1.0, 1.0) as f32
+                                })
+                                .collect()
+                        })
+                        .collect();
+                    let acts = norm.iter().map(|a| map.apply(a)).collect();
+                    (norm, acts)
+                }
+            },
         };
         let out = envs.rt.block_on(pool.step(&active, &acts))?;
         let mut ended = vec![false; active.len()];

@@ -395,6 +395,8 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
         "[selection]",
         "bc_weight",
         "bc_q_filter",
+        "bc_distance",
+        "demo_noise",
         "n_step",
     ] {
         assert!(!plain.contains(f), "{f}: {plain}");
@@ -426,6 +428,9 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
         c.teacher.dagger_episodes = 2;
         c.teacher.dagger_steps = 10;
         c.teacher.dagger_reset = true;
+        // Noisy demonstrations (DART) and the gap of the moves.
+        c.teacher.demo_noise = 0.3;
+        c.td3.bc_distance = uavdc_learner::BcDistance::Move;
         c
     };
     let (c, d) = (tmp("teacher-fused-full"), tmp("teacher-fused-split"));
@@ -435,6 +440,25 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     assert_resumed_exactly(&c, &d);
     let own = &tensors(&c)["replay.labelled"].0;
     assert!(own.contains(&1.0) && own.contains(&0.0));
+    // The demonstrations flew noisy actions and are labelled with the teacher's clean ones: the
+    // first demonstrations' rows (before the DAgger round's, whose actions are the actor's)
+    // differ from their labels, and by about the noise's size.
+    let (flown, labels) = (&tensors(&c)["demos.act"].0, &tensors(&c)["demos.teacher"].0);
+    let rows = flown.len().min(20);
+    let gaps: Vec<f32> = flown[..rows]
+        .iter()
+        .zip(&labels[..rows])
+        .map(|(x, y)| (x - y).abs())
+        .collect();
+    assert!(
+        gaps.iter().filter(|&&g| g > 1e-3).count() >= rows / 2,
+        "{gaps:?}"
+    );
+    assert!(gaps.iter().all(|&g| g < 2.0), "{gaps:?}");
+    let recorded = std::fs::read_to_string(c.join("config.toml")).unwrap();
+    for f in ["demo_noise = 0.3", "bc_distance = \"move\""] {
+        assert!(recorded.contains(f), "{f}: {recorded}");
+    }
     assert!(tensors(&c).contains_key("actor"), "a fused checkpoint");
     let _ = (std::fs::remove_dir_all(c), std::fs::remove_dir_all(d));
     let mut n_step = taught(&tmp("teacher-fused"), 2);
@@ -455,12 +479,14 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     bad.teacher.planner = "sage".into();
     bad.teacher.demo_seed = 2_000_010;
     bad.teacher.demo_fraction = 1.0;
+    bad.teacher.demo_noise = f64::NAN;
     let e = bad.validate().unwrap_err();
     for f in [
         "teacher.planner",
         "teacher.demo_seed",
         "validation",
         "teacher.demo_fraction",
+        "teacher.demo_noise",
     ] {
         assert!(e.contains(f), "{f}: {e}");
     }
@@ -468,6 +494,13 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     no_teacher.teacher.demos = 5;
     let e = no_teacher.validate().unwrap_err();
     assert!(e.contains("teacher.planner"), "{e}");
+    let mut no_cloning = tiny(&tmp("teacher-no-cloning"), 2);
+    no_cloning.td3.bc_distance = uavdc_learner::BcDistance::Move;
+    let e = no_cloning.validate().unwrap_err();
+    assert!(
+        e.contains("td3.bc_distance") && e.contains("td3.bc_weight"),
+        "{e}"
+    );
     let _ = (std::fs::remove_dir_all(a), std::fs::remove_dir_all(b));
 }
 

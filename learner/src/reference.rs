@@ -464,7 +464,7 @@ impl Reference {
                 let per = self.layout.shape().per_uav() as i64;
                 let pick = |keep: &dyn Fn(i64) -> bool| {
                     let idx: Vec<i64> = (0..w).filter(|&j| keep(j % per)).collect();
-                    Tensor::from_slice(&idx)
+                    Tensor::from_slice(&idx).to_device(a.device())
                 };
                 let (heads, speeds, rest) =
                     (pick(&|j| j == 0), pick(&|j| j == 1), pick(&|j| j > 1));

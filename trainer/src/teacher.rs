@@ -16,7 +16,8 @@
 //!   so far in-process ([`Teacher::replay`]), so it labels as the uninterrupted run.
 
 use anyhow::Context;
-use rand::RngExt;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use tracing::info;
 use uavdc_learner::replay::Replay;
@@ -151,16 +152,22 @@ pub struct Demos {
     pub transitions: usize,
 }
 
+/// The generator stream of the demonstrations' noise (`[teacher] demo_noise`), from the trainer
+/// seed beside the training's own streams 0–2 (`crate::train`).
+const STREAM_DEMO_NOISE: u64 = 3;
+
 /// The teacher of `cfg` flies `teacher.demos` missions from `teacher.demo_seed` on `envs`, as an
 /// evaluation flies them (the planner keeps its plan from step to step), and stores every step in
-/// `into`, with the teacher's own action as its label when the buffer keeps labels.
+/// `into`, with the teacher's own action as its label when the buffer keeps labels. With
+/// `teacher.demo_noise` > 0 the actions flown carry that noise (its own generator stream of the
+/// trainer seed), and the labels are the teacher's clean actions from the states it reached,
+/// planned as `teacher.fresh_labels` says.
 pub fn fly_demos(envs: &Envs, cfg: &TrainConfig, into: &mut Replay) -> anyhow::Result<Demos> {
     let t = &cfg.teacher;
     let noise = (t.demo_noise > 0.0).then(|| {
-        (
-            t.demo_noise,
-            crate::train::rng(cfg.seed, crate::train::STREAM_DEMO_NOISE),
-        )
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        rng.set_stream(STREAM_DEMO_NOISE);
+        (t.demo_noise, rng)
     });
     let d = fly(envs, cfg, t.demo_seed, t.demos, None, noise, into)?;
     info!(
@@ -209,7 +216,7 @@ fn fly(
     first_seed: u64,
     n: u32,
     actor: Option<&Learner>,
-    mut noise: Option<(f64, rand_chacha::ChaCha8Rng)>,
+    mut noise: Option<(f64, ChaCha8Rng)>,
     into: &mut Replay,
 ) -> anyhow::Result<Demos> {
     let lanes = n as usize;
@@ -238,8 +245,9 @@ fn fly(
     }
     let (mut completed, mut time_sum, mut transitions) = (0u32, 0.0, 0usize);
     while !active.is_empty() {
-        // The teacher's own flight keeps its plans; labels of the actor's states are planned
-        // as `fresh_labels` says.
+        // The teacher's own flight keeps its plans. The states it is taken to by the actor, or
+        // by the noise on its own actions (`demo_noise`), are labelled as `fresh_labels` says:
+        // by the plan it keeps while that still holds, or by a plan made afresh there.
         let taught = match (actor, &noise) {
             (None, None) => teacher.planner.actions(&active, &current),
             _ => teacher.plan(&active, &current),

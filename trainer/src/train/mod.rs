@@ -42,10 +42,9 @@ pub fn checkpoint_path(run_dir: &Path) -> PathBuf {
 const STREAM_INIT: u64 = 0;
 const STREAM_EXPLORE: u64 = 1;
 const STREAM_UPDATE: u64 = 2;
-/// The noise of the teacher's demonstration flights (`[teacher] demo_noise`).
-pub(crate) const STREAM_DEMO_NOISE: u64 = 3;
+// Stream 3 is the noise of the teacher's demonstration flights (`crate::teacher`).
 
-pub(crate) fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
+fn rng(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
     r.set_stream(stream);
     r

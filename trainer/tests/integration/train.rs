@@ -444,17 +444,20 @@ fn a_teacher_and_validation_selection_train_resume_exactly_and_ship_the_selected
     // first demonstrations' rows (before the DAgger round's, whose actions are the actor's)
     // differ from their labels, and by about the noise's size.
     let (flown, labels) = (&tensors(&c)["demos.act"].0, &tensors(&c)["demos.teacher"].0);
-    let rows = flown.len().min(20);
-    let gaps: Vec<f32> = flown[..rows]
+    // (N(0, 0.3) has a mean |x| of 0.24; the clip at v_max, where the teacher mostly flies,
+    // zeroes about half the speeds' gaps.)
+    let n = flown.len().min(40);
+    let gaps: Vec<f32> = flown[..n]
         .iter()
-        .zip(&labels[..rows])
+        .zip(&labels[..n])
         .map(|(x, y)| (x - y).abs())
         .collect();
     assert!(
-        gaps.iter().filter(|&&g| g > 1e-3).count() >= rows / 2,
+        gaps.iter().filter(|&&g| g > 1e-3).count() >= n / 2,
         "{gaps:?}"
     );
-    assert!(gaps.iter().all(|&g| g < 2.0), "{gaps:?}");
+    let mean = gaps.iter().sum::<f32>() / n as f32;
+    assert!((0.05..0.45).contains(&mean), "mean gap {mean}: {gaps:?}");
     let recorded = std::fs::read_to_string(c.join("config.toml")).unwrap();
     for f in ["demo_noise = 0.3", "bc_distance = \"move\""] {
         assert!(recorded.contains(f), "{f}: {recorded}");

@@ -14,6 +14,7 @@
 use std::sync::Mutex;
 
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use tch::Tensor;
 
 use crate::adam::Adam;
@@ -82,6 +83,19 @@ impl ActionMap {
         self.extend(a, &mut out);
         out
     }
+}
+
+/// The actor-space action `a` with exploration's noise (§5): `σ·N(0, 1)` added to each
+/// component, drawn from `rng` in the components' order, and the sum clipped to `[-1, 1]`. The
+/// trainer explores with it, and a teacher's noisy demonstrations (`[teacher] demo_noise`) are
+/// flown with it.
+pub fn explore(a: &[f32], sigma: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    a.iter()
+        .map(|&x| {
+            let e: f64 = StandardNormal.sample(rng);
+            (f64::from(x) + sigma * e).clamp(-1.0, 1.0) as f32
+        })
+        .collect()
 }
 
 /// Actor, critics, targets and optimisers: the fused backend.

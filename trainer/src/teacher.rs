@@ -16,12 +16,11 @@
 //!   so far in-process ([`Teacher::replay`]), so it labels as the uninterrupted run.
 
 use anyhow::Context;
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use tracing::info;
 use uavdc_learner::replay::Replay;
-use uavdc_learner::td3::ActionMap;
+use uavdc_learner::td3::{ActionMap, explore};
 use uavdc_learner::{Backend, Learner};
 use uavdc_planners::{Planner, Scene};
 use uavdc_proto::v1 as pb;
@@ -274,15 +273,7 @@ fn fly(
                 Some((sigma, rng)) => {
                     let norm: Vec<Vec<f32>> = taught
                         .iter()
-                        .map(|a| {
-                            normalize(&map, a)
-                                .iter()
-                                .map(|&x| {
-                                    let e: f64 = rng.sample(StandardNormal);
-                                    (f64::from(x) + *sigma * e).clamp(-1.0, 1.0) as f32
-                                })
-                                .collect()
-                        })
+                        .map(|a| explore(&normalize(&map, a), *sigma, rng))
                         .collect();
                     let acts = norm.iter().map(|a| map.apply(a)).collect();
                     (norm, acts)

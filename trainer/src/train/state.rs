@@ -5,9 +5,7 @@
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use tracing::info;
 
@@ -17,6 +15,7 @@ use crate::config::TrainConfig;
 use crate::envs::{EnvPool, Envs, LaneState};
 use crate::metrics::EpisodeRecord;
 use uavdc_learner::replay::{Batch, Replay};
+use uavdc_learner::td3::explore;
 use uavdc_learner::{Backend, Learner};
 
 /// Losses accumulated since the last episode ended.
@@ -454,17 +453,10 @@ impl Run {
         let map = self.cfg.action_map();
         let na = map.dim();
         let mean = self.agent.act(obs, lanes);
-        let mut norm = Vec::with_capacity(lanes);
-        for m in mean.chunks_exact(na) {
-            let a: Vec<f32> = m
-                .iter()
-                .map(|&x| {
-                    let e: f64 = self.explore.sample(StandardNormal);
-                    (f64::from(x) + self.sigma * e).clamp(-1.0, 1.0) as f32
-                })
-                .collect();
-            norm.push(a);
-        }
+        let norm: Vec<Vec<f32>> = mean
+            .chunks_exact(na)
+            .map(|m| explore(m, self.sigma, &mut self.explore))
+            .collect();
         let env_actions: Vec<Vec<f32>> = norm.iter().map(|a| map.apply(a)).collect();
         // The teacher's labels of the states acted from, while the cloning term has a weight.
         let bc_weight = self
@@ -617,6 +609,7 @@ fn clone_steps(
 mod tests {
     use super::*;
     use crate::config::{Td3Config, Tricks};
+    use rand::RngExt;
     use tch::Tensor;
     use uavdc_learner::BackendKind;
 
@@ -693,6 +686,8 @@ mod tests {
 #[cfg(test)]
 mod rng_tests {
     use super::*;
+    use rand::RngExt;
+    use rand_distr::StandardNormal;
 
     #[test]
     fn generator_positions_round_trip() {

@@ -10,10 +10,12 @@ fitted actor (and its target) into OUT, beside the run's config and map, so that
     target/release/trainer eval --checkpoint OUT --set validation
 
 flies the clone. The network is the paper's actor (dimension spread on, two hidden layers, as
-`uavdc.load_policy` reads it); the loss is the trainer's cloning term, `--distance action` (the
-gap of the actor's outputs, each heading the short way round) or `move` (the gap of the moves
-`(v/v_max)(cos θ, sin θ)`: `[td3] bc_distance`). Every 1000 steps it prints the minibatch loss
-and the share of all labelled rows whose heading is more than 45° off the label.
+`uavdc.load_policy` reads it), with the run's Fourier features where it has them (`[td3]
+fourier`: the checkpoint's fixed `actor.fourier.w`, never stepped here either); the loss is the
+trainer's cloning term, `--distance action` (the gap of the actor's outputs, each heading the
+short way round) or `move` (the gap of the moves `(v/v_max)(cos θ, sin θ)`: `[td3]
+bc_distance`). Every 1000 steps it prints the minibatch loss and the share of all labelled rows
+whose heading is more than 45° off the label.
 
 usage: scripts/clone_offline.py RUN_DIR OUT_DIR [--distance action|move] [--steps N]
        [--lr LR] [--batch B] [--seed S]
@@ -64,12 +66,22 @@ def main() -> int:
     if lab.shape[1] != 2:
         p.error(f"{ck}: actions of {lab.shape[1]} components; this probe fits one UAV at a fixed altitude")
     k = (obs.shape[1] - 3) // 2
-    print(f"{len(obs)} labelled rows, K = {k}", flush=True)
-    params = {n[len("actor.") :]: torch.tensor(v, requires_grad=True) for n, v in t.items() if n.startswith("actor.")}
+    fourier = f", Fourier features {t['actor.fourier.w'].shape[1]}" if "actor.fourier.w" in t else ""
+    print(f"{len(obs)} labelled rows, K = {k}{fourier}", flush=True)
+    # The Fourier matrix (td3.fourier) is a fixed input, not a parameter.
+    fw = torch.tensor(t["actor.fourier.w"]) if "actor.fourier.w" in t else None
+    params = {
+        n[len("actor.") :]: torch.tensor(v, requires_grad=True)
+        for n, v in t.items()
+        if n.startswith("actor.") and n != "actor.fourier.w"
+    }
     opt = torch.optim.Adam(params.values(), lr=a.lr)
 
     def actor(o: torch.Tensor) -> torch.Tensor:
         x = torch.cat([o[:, : 2 * k], torch.relu(o[:, 2 * k :] @ params["spread.w"] + params["spread.b"])], 1)
+        if fw is not None:
+            z = o[:, 2 * k : 2 * k + fw.shape[0]] @ fw
+            x = torch.cat([x, torch.sin(z), torch.cos(z)], 1)
         h = torch.relu(x @ params["l1.w"] + params["l1.b"])
         h = torch.relu(h @ params["l2.w"] + params["l2.b"])
         return torch.tanh(h @ params["out.w"] + params["out.b"])

@@ -86,7 +86,9 @@ class TD3Policy:
     one UAV from its own view (a PettingZoo agent's observation).
 
     The actor has as many hidden layers as the file holds (``l1`` … ``lN``; two in the paper's
-    model); ``hidden`` lists their widths.
+    model); ``hidden`` lists their widths. An actor trained with Fourier features
+    (``td3.fourier``) holds their matrix ``fourier.w`` and reads ``sin`` and ``cos`` of the
+    positions times it after its other inputs.
 
     Attributes: ``k`` (nodes), ``num_uavs``, ``altitude_control``, ``altitude_range``, ``v_max``,
     ``information_enhancement`` and ``dimension_spread`` (the tricks that shape the actor's
@@ -238,6 +240,11 @@ class TD3Policy:
                 x = np.concatenate([s[:, :k2], _relu(s[:, k2:] @ p["spread.w"] + p["spread.b"])], axis=1)
             else:
                 x = s
+            w = p.get("fourier.w")
+            if w is not None:
+                # The actor's Fourier features (td3.fourier): sin and cos of the positions times W.
+                z = s[:, k2 : k2 + w.shape[0]] @ w
+                x = np.concatenate([x, np.sin(z), np.cos(z)], axis=1)
             h = x
             for n in self.layers:
                 h = _relu(h @ p[f"{n}.w"] + p[f"{n}.b"])

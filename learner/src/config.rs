@@ -86,6 +86,46 @@ pub struct Td3Config {
     /// `joint`.
     #[serde(skip_serializing_if = "FleetLearner::is_joint")]
     pub fleet: FleetLearner,
+    /// Random Fourier features of the UAVs' positions as further inputs of the actor:
+    /// `sin(p·W)` and `cos(p·W)` of each row's position values `p` (every UAV's `x/D, y/D`, and
+    /// `h/h_max` with altitude control) for a fixed matrix `W` of `features` columns drawn once,
+    /// `2π·scale·N(0, 1)` (Tancik et al., NeurIPS 2020). A network of ReLUs fed two coordinates
+    /// smooths the sharp turns of a planner's route over the map; these inputs let it draw them.
+    /// The critics stay as they are. Beyond the paper; reference backend only. Left out of a
+    /// written config while off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fourier: Option<Fourier>,
+}
+
+/// The actor's random Fourier features ([`Td3Config::fourier`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fourier {
+    /// The columns of `W`: the actor gains `2·features` inputs.
+    pub features: usize,
+    /// The standard deviation of `W`'s frequencies, in cycles per area side.
+    pub scale: f64,
+}
+
+impl Fourier {
+    /// The most columns `W` may have.
+    pub const MAX_FEATURES: usize = 4096;
+
+    /// What is wrong with these features (none: 1 ..= [`Self::MAX_FEATURES`] columns, a
+    /// finite positive scale).
+    pub fn problem(&self) -> Option<String> {
+        if !(1..=Self::MAX_FEATURES).contains(&self.features) {
+            return Some(format!(
+                "features must be 1 to {}, not {}",
+                Self::MAX_FEATURES,
+                self.features
+            ));
+        }
+        if !(self.scale.is_finite() && self.scale > 0.0) {
+            return Some(format!("scale must be finite and > 0, not {}", self.scale));
+        }
+        None
+    }
 }
 
 /// How a fleet is learned ([`Td3Config::fleet`]).
@@ -271,6 +311,7 @@ impl Default for Td3Config {
             bc_distance: BcDistance::Action,
             n_step: 1,
             fleet: FleetLearner::Joint,
+            fourier: None,
         }
     }
 }

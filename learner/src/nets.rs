@@ -16,6 +16,7 @@
 //! `[-1/sqrt(fan_in), 1/sqrt(fan_in)]`, drawn from the trainer's seeded generator.
 
 use rand::RngExt;
+use rand_distr::Distribution;
 
 use crate::aligned::Aligned;
 use crate::config::{FleetLearner, Tricks};
@@ -79,6 +80,9 @@ pub struct InputLayout {
     /// view ([`own_views`]) and outputs that UAV's action; the critics still see the whole
     /// (own-first) state and joint action.
     pub shared_actor: bool,
+    /// Columns of the actor's Fourier-feature matrix (`td3.fourier`; 0: none): the actor's
+    /// first layer reads `2·fourier` more inputs. The critics' inputs are as without it.
+    pub fourier: usize,
 }
 
 impl InputLayout {
@@ -91,6 +95,7 @@ impl InputLayout {
             information_enhancement,
             dimension_spread,
             shared_actor: false,
+            fourier: 0,
         }
     }
 
@@ -149,6 +154,18 @@ impl InputLayout {
         } else {
             self.state_dim()
         }
+    }
+
+    /// Width of the actor's first hidden layer's input: [`Self::feature_dim`], then the Fourier
+    /// features' sines and cosines.
+    pub fn actor_feature_dim(&self) -> usize {
+        self.feature_dim() + 2 * self.fourier
+    }
+
+    /// The position values the Fourier features read: every UAV's `[x/D, y/D(, h/h_max)]`, the
+    /// low part's first values.
+    pub fn position_dim(&self) -> usize {
+        self.uavs * self.shape().per_uav()
     }
 
     /// Splits a batch of states `[B, state_dim]` into `[b, c]` and the low part.
@@ -272,6 +289,23 @@ pub fn initial_weights(
     let actor = named(Actor::specs(&layout, hidden), rng);
     let critic = named(TwinCritic::specs(&layout, hidden), rng);
     (actor, critic)
+}
+
+/// The actor's Fourier-feature matrix `W` (`fourier.w`, `[position_dim, features]`) for
+/// `layout`: each entry `2π·scale·z`, `z ~ N(0, 1)` drawn from `rng` as `f64` and rounded.
+pub fn fourier_matrix(layout: &InputLayout, scale: f64, rng: &mut ChaCha8Rng) -> Named {
+    let (u, f) = (layout.position_dim(), layout.fourier);
+    let values = (0..u * f)
+        .map(|_| {
+            let z: f64 = rand_distr::StandardNormal.sample(rng);
+            (std::f64::consts::TAU * scale * z) as f32
+        })
+        .collect();
+    Named {
+        name: "fourier.w".into(),
+        shape: vec![u as i64, f as i64],
+        values,
+    }
 }
 
 impl ParamSet {
@@ -509,7 +543,7 @@ impl Actor {
     }
 
     fn specs(layout: &InputLayout, hidden: &[i64]) -> Vec<ParamSpec> {
-        let f = layout.feature_dim() as i64;
+        let f = layout.actor_feature_dim() as i64;
         layer_specs(layout, hidden, (f, layout.actor_outputs() as i64), &[])
     }
 

@@ -26,7 +26,7 @@ use tch::{Kind, Tensor};
 
 use crate::backend::{Backend, Named, Networks, State, Tensors, UpdateStats, entry};
 use crate::config::{BcDistance, Td3Config, Tricks};
-use crate::nets::{InputLayout, Shape, flat_values, initial_weights};
+use crate::nets::{InputLayout, Shape, flat_values, fourier_matrix, initial_weights};
 use crate::replay::Batch;
 
 /// LayerNorm's ε (PyTorch's default).
@@ -84,16 +84,34 @@ struct Mlp {
     layers: Vec<Dense>,
     /// One per hidden layer, or none.
     norms: Vec<Norm>,
+    /// The actor's fixed Fourier-feature matrix `[position_dim, features]` (`td3.fourier`),
+    /// no gradient: stored and loaded with the parameters, never stepped.
+    fourier: Option<Tensor>,
 }
 
 impl Mlp {
-    /// `extra` inputs (the critic's action) join the features before the first hidden layer.
-    /// The dense layers are zero until loaded ([`Reference::new`] loads the initial weights).
-    fn new(layout: &InputLayout, hidden: &[i64], extra: i64, outputs: i64, norm: bool) -> Self {
+    /// `extra` inputs (the critic's action) join the features before the first hidden layer;
+    /// `fourier` columns of Fourier features (0: none) follow them. The dense layers (and the
+    /// Fourier matrix) are zero until loaded ([`Reference::new`] loads the initial weights).
+    fn new(
+        layout: &InputLayout,
+        hidden: &[i64],
+        extra: i64,
+        outputs: i64,
+        norm: bool,
+        fourier: usize,
+    ) -> Self {
         let spread = layout
             .dimension_spread
             .then(|| Dense::new(layout.low_dim() as i64, 2 * layout.k as i64));
-        let mut widths = vec![layout.feature_dim() as i64 + extra];
+        let fourier = (fourier > 0).then(|| {
+            Tensor::zeros(
+                [layout.position_dim() as i64, fourier as i64],
+                (Kind::Float, tch::Device::Cpu),
+            )
+        });
+        let width = fourier.as_ref().map_or(0, |w| 2 * w.size()[1]);
+        let mut widths = vec![layout.feature_dim() as i64 + extra + width];
         widths.extend_from_slice(hidden);
         widths.push(outputs);
         let layers = widths.windows(2).map(|w| Dense::new(w[0], w[1])).collect();
@@ -106,10 +124,12 @@ impl Mlp {
             spread,
             layers,
             norms,
+            fourier,
         }
     }
 
-    /// `[b, c, relu(spread(low))]` (trick 3) or the state itself, then `extra`.
+    /// `[b, c, relu(spread(low))]` (trick 3) or the state itself, then `sin(p·W)` and
+    /// `cos(p·W)` with the Fourier features (`p` the state's position values), then `extra`.
     fn features(&self, layout: &InputLayout, s: &Tensor, extra: Option<&Tensor>) -> Tensor {
         let mut parts = match &self.spread {
             Some(sp) => {
@@ -118,6 +138,11 @@ impl Mlp {
             }
             None => vec![s.shallow_clone()],
         };
+        if let Some(w) = &self.fourier {
+            let p = s.narrow(1, 2 * layout.k as i64, layout.position_dim() as i64);
+            let z = p.matmul(w);
+            parts.extend([z.sin(), z.cos()]);
+        }
         parts.extend(extra.map(Tensor::shallow_clone));
         Tensor::cat(&parts, 1)
     }
@@ -172,6 +197,15 @@ impl Mlp {
         v
     }
 
+    /// What a network's state holds: its parameters ([`Self::named`]), then the fixed Fourier
+    /// matrix (`fourier.w`) when it has one.
+    fn stored(&self) -> Vec<(String, &Tensor)> {
+        let mut v = self.named();
+        v.extend(self.fourier.iter().map(|w| ("fourier.w".to_owned(), w)));
+        v
+    }
+
+    /// The parameters the optimiser steps and Polyak averages (not the Fourier matrix).
     fn parameters(&self) -> Vec<&Tensor> {
         self.named().into_iter().map(|(_, p)| p).collect()
     }
@@ -198,6 +232,7 @@ impl Mlp {
                     b: copy(&n.b),
                 })
                 .collect(),
+            fourier: self.fourier.as_ref().map(|w| w.detach().copy()),
         }
     }
 }
@@ -309,15 +344,24 @@ impl Reference {
         rng: &mut ChaCha8Rng,
     ) -> Self {
         let shape: Shape = shape.into();
-        let layout = InputLayout::of_learner(shape, tricks, cfg.fleet);
+        let layout = InputLayout {
+            fourier: cfg.fourier.map_or(0, |f| f.features),
+            ..InputLayout::of_learner(shape, tricks, cfg.fleet)
+        };
         let na = layout.action_dim() as i64;
         let norm = cfg.critic_layer_norm;
-        let actor = Mlp::new(&layout, hidden, 0, layout.actor_outputs() as i64, false);
-        let q1 = Mlp::new(&layout, hidden, na, 1, norm);
-        let q2 = Mlp::new(&layout, hidden, na, 1, norm);
+        let outputs = layout.actor_outputs() as i64;
+        let actor = Mlp::new(&layout, hidden, 0, outputs, false, layout.fourier);
+        let q1 = Mlp::new(&layout, hidden, na, 1, norm, 0);
+        let q2 = Mlp::new(&layout, hidden, na, 1, norm, 0);
         let (a0, c0) = initial_weights(layout, hidden, rng);
         for ((_, p), w) in actor.dense().into_iter().zip(&a0) {
             write(p, &w.values);
+        }
+        // The Fourier matrix is drawn after every network's weights (the actor's first layer
+        // is wider with it; without it nothing more is drawn).
+        if let (Some(w), Some(f)) = (&actor.fourier, cfg.fourier) {
+            write(w, &fourier_matrix(&layout, f.scale, rng).values);
         }
         for (((_, p1), (_, p2)), w) in q1.dense().into_iter().zip(q2.dense()).zip(&c0) {
             let half = w.values.len() / 2;
@@ -534,7 +578,7 @@ impl Reference {
             ("q2_target", &self.q2_target),
         ] {
             v.extend(
-                m.named()
+                m.stored()
                     .into_iter()
                     .map(|(n, p)| (format!("{net}.{n}"), p)),
             );
@@ -647,7 +691,7 @@ fn stack(q1: &Mlp, q2: &Mlp) -> Vec<Named> {
 }
 
 fn single(net: &Mlp) -> Vec<Named> {
-    net.named()
+    net.stored()
         .into_iter()
         .map(|(name, p)| Named {
             name,
@@ -660,7 +704,7 @@ fn single(net: &Mlp) -> Vec<Named> {
 /// The names and shapes `net`'s parameters have in [`Networks`]: their own, or stacked for a
 /// pair of critics (`[2, …]`, a vector `[2, 1, n]`).
 fn layout_of(net: &Mlp, stacked: bool) -> Vec<(String, Vec<i64>)> {
-    net.named()
+    net.stored()
         .into_iter()
         .map(|(n, p)| {
             if !stacked {
@@ -677,7 +721,7 @@ fn layout_of(net: &Mlp, stacked: bool) -> Vec<(String, Vec<i64>)> {
 }
 
 fn load_single(net: &Mlp, given: &[Named]) {
-    for ((_, p), g) in net.named().into_iter().zip(given) {
+    for ((_, p), g) in net.stored().into_iter().zip(given) {
         write(p, &g.values);
     }
 }
@@ -1830,6 +1874,174 @@ mod tests {
         );
         let e = r.load_state(&joint.state()).unwrap_err();
         assert!(e.contains("actor.out.w"), "{e}");
+    }
+
+    /// The actor's Fourier features (`td3.fourier`): `fourier.w` is drawn at `2π·scale·N(0, 1)`,
+    /// the actor reads `[b, c, spread, sin(p·W), cos(p·W)]` (p the positions), nothing steps W
+    /// (updates, imitation, a reset), the critics read as without it, and a state round trip is
+    /// exact. The fused backend refuses it, and a bad one names the field.
+    #[test]
+    fn fourier_features_are_fixed_inputs_of_the_actor() {
+        use crate::config::{BackendKind, Fourier};
+        let f = Fourier {
+            features: 6,
+            scale: 2.0,
+        };
+        let c = Td3Config {
+            fourier: Some(f),
+            policy_delay: 1,
+            backend: BackendKind::Reference,
+            ..cfg()
+        };
+        let shape = Shape::from(3);
+        let new = |c: &Td3Config, seed| {
+            Reference::new(
+                shape,
+                &[8, 12],
+                c,
+                Tricks::default(),
+                &mut ChaCha8Rng::seed_from_u64(seed),
+            )
+        };
+        let mut r = new(&c, 5);
+        let get = |n: &[Named], name: &str| {
+            let p = n.iter().find(|p| p.name == name).unwrap();
+            Tensor::from_slice(&p.values).view(p.shape.as_slice())
+        };
+        let n = r.networks();
+        let names: Vec<&str> = n.actor.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "spread.w",
+                "spread.b",
+                "l1.w",
+                "l1.b",
+                "l2.w",
+                "l2.b",
+                "out.w",
+                "out.b",
+                "fourier.w"
+            ]
+        );
+        let w0 = n.actor.last().unwrap().clone();
+        assert_eq!(w0.shape, [2, 6]);
+        // l1 reads 4K + 2·features; the critics' first layer 4K + A, as without the features.
+        assert_eq!(n.actor[2].shape, [12 + 12, 8]);
+        assert_eq!(n.critic[2].shape, new(&cfg(), 5).networks().critic[2].shape);
+        assert!(!n.critic.iter().any(|p| p.name.starts_with("fourier")));
+        // The actor by hand.
+        let mut g = ChaCha8Rng::seed_from_u64(3);
+        let obs: Vec<f32> = (0..5 * shape.obs_dim())
+            .map(|_| g.random::<f32>())
+            .collect();
+        let o = Tensor::from_slice(&obs).view([5, -1]);
+        let lin = |x: &Tensor, l: &str| {
+            x.matmul(&get(&n.actor, &format!("{l}.w"))) + get(&n.actor, &format!("{l}.b"))
+        };
+        let z = o.narrow(1, 6, 2).matmul(&get(&n.actor, "fourier.w"));
+        let x = Tensor::cat(
+            &[
+                o.narrow(1, 0, 6),
+                lin(&o.narrow(1, 6, 3), "spread").relu(),
+                z.sin(),
+                z.cos(),
+            ],
+            1,
+        );
+        let want = values(&lin(&lin(&lin(&x, "l1").relu(), "l2").relu(), "out").tanh());
+        let got = r.act(&obs, 5);
+        assert!(max_diff(&got, &want) < 1e-6, "{got:?} {want:?}");
+        // W's entries: 2π·scale·N(0, 1).
+        let many = InputLayout {
+            fourier: 500,
+            ..r.layout()
+        };
+        let m = fourier_matrix(&many, 2.0, &mut ChaCha8Rng::seed_from_u64(1));
+        let sd = (m.values.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / 1000.0).sqrt();
+        let want_sd = std::f64::consts::TAU * 2.0;
+        assert!((sd / want_sd - 1.0).abs() < 0.1, "{sd} against {want_sd}");
+        // Updates, imitation steps and a reset move the actor, never W.
+        let data = replay(shape);
+        let mut brng = ChaCha8Rng::seed_from_u64(6);
+        for _ in 0..10 {
+            let b = data.sample(c.batch_size, &mut brng);
+            Backend::update(&mut r, &b, &mut brng);
+        }
+        let after = r.networks();
+        assert_ne!(after.actor[2], n.actor[2]);
+        assert_eq!(after.actor.last(), Some(&w0));
+        assert_eq!(after.actor_target.last(), Some(&w0));
+        r.reset_actor(&mut brng);
+        assert_eq!(r.networks().actor.last(), Some(&w0));
+        for _ in 0..3 {
+            let b = data.sample(c.batch_size, &mut brng);
+            Backend::update(&mut r, &b, &mut brng);
+        }
+        // W is in the state, without Adam moments; a round trip is exact.
+        let saved = r.state();
+        assert!(saved.tensors.contains_key("actor.fourier.w"));
+        assert!(saved.tensors.contains_key("actor_target.fourier.w"));
+        assert!(
+            !saved
+                .tensors
+                .keys()
+                .any(|k| k.starts_with("adam.") && k.contains("fourier"))
+        );
+        let mut other = new(&c, 7);
+        assert_ne!(other.networks().actor.last(), Some(&w0));
+        other.load_state(&saved).unwrap();
+        assert_eq!(other.act(&obs, 5), r.act(&obs, 5));
+        let b = data.sample(c.batch_size, &mut brng);
+        let (mut g1, mut g2) = (brng.clone(), brng.clone());
+        assert_eq!(
+            Backend::update(&mut r, &b, &mut g1),
+            Backend::update(&mut other, &b, &mut g2)
+        );
+        assert_eq!(r.state(), other.state());
+        // A learner without the features refuses this state, naming the tensor.
+        let e = new(&cfg(), 5).load_state(&saved).unwrap_err();
+        assert!(e.contains("actor.l1.w"), "{e}");
+        // The fused backend has none; a bad one is named.
+        let refuse = |c: Td3Config| {
+            crate::select::Learner::new(shape, &c, Tricks::default(), &mut brng.clone())
+                .map(|_| ())
+                .unwrap_err()
+        };
+        let e = refuse(Td3Config {
+            backend: BackendKind::Fused,
+            ..c.clone()
+        });
+        assert!(e.contains("td3.fourier: only the reference backend"), "{e}");
+        for (bad, says) in [
+            (
+                Fourier {
+                    features: 0,
+                    scale: 2.0,
+                },
+                "features must be 1 to 4096, not 0",
+            ),
+            (
+                Fourier {
+                    features: 4,
+                    scale: 0.0,
+                },
+                "scale must be finite and > 0, not 0",
+            ),
+            (
+                Fourier {
+                    features: 4,
+                    scale: f64::NAN,
+                },
+                "scale must be finite and > 0, not NaN",
+            ),
+        ] {
+            let e = refuse(Td3Config {
+                fourier: Some(bad),
+                ..c.clone()
+            });
+            assert_eq!(e, format!("td3.fourier: {says}"));
+        }
     }
 
     #[test]

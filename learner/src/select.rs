@@ -51,8 +51,17 @@ impl Learner {
         if cfg.bc_distance != crate::config::BcDistance::Action && cfg.bc_weight == 0.0 {
             return Err("td3.bc_distance: measures the behaviour-cloning term, which is off (td3.bc_weight = 0)".into());
         }
+        if let Some(problem) = cfg.fourier.and_then(|f| f.problem()) {
+            return Err(format!("td3.fourier: {problem}"));
+        }
         match cfg.backend {
             BackendKind::Fused => {
+                if cfg.fourier.is_some() {
+                    return Err(
+                        "td3.fourier: only the reference backend has the actor's Fourier features (set backend = \"reference\")"
+                            .into(),
+                    );
+                }
                 if cfg.critic_layer_norm {
                     return Err(
                         "td3.critic_layer_norm: only the reference backend has LayerNorm in the critics (set backend = \"reference\")"

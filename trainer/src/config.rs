@@ -582,6 +582,17 @@ impl TrainConfig {
             "td3.n_step",
             "only the reference backend (td3.backend = \"reference\") has n-step returns",
         );
+        let fourier = t.fourier.and_then(|f| f.problem());
+        need(
+            fourier.is_none(),
+            "td3.fourier",
+            fourier.as_deref().unwrap_or_default(),
+        );
+        need(
+            t.fourier.is_none() || t.backend == BackendKind::Reference,
+            "td3.fourier",
+            "only the reference backend (td3.backend = \"reference\") has the actor's Fourier features",
+        );
         let cv = &self.convergence;
         need(cv.window >= 1, "convergence.window", "must be >= 1");
         need(
@@ -755,6 +766,45 @@ mod tests {
             ("[]", "td3.hidden: must list 1 to 16 layers, not 0"),
             ("[64, 0]", "td3.hidden: layer 2 has 0 units"),
             ("70000", "td3.hidden: layer 1 has 70000 units"),
+        ] {
+            let e = parse(text).unwrap().validate().unwrap_err();
+            assert!(e.contains(want), "{text}: {e}");
+        }
+    }
+
+    /// `[td3] fourier`: read as a table, left out of a written config while off, and checked
+    /// (the reference backend only, a count and a scale in range), each error naming the field.
+    #[test]
+    fn fourier_features_read_write_and_are_checked() {
+        let parse = |t: &str| toml::from_str::<TrainConfig>(&format!("[td3]\n{t}"));
+        let written = toml::to_string(&TrainConfig::default()).unwrap();
+        assert!(!written.contains("fourier"), "{written}");
+        let c = parse("backend = \"reference\"\nfourier = { features = 64, scale = 5.0 }").unwrap();
+        c.validate().unwrap();
+        assert_eq!(
+            c.td3.fourier,
+            Some(uavdc_learner::config::Fourier {
+                features: 64,
+                scale: 5.0
+            })
+        );
+        let written = toml::to_string(&c).unwrap();
+        assert_eq!(toml::from_str::<TrainConfig>(&written).unwrap(), c);
+        assert!(parse("fourier = { features = 64 }").is_err());
+        assert!(parse("fourier = { features = 64, scale = 5.0, seed = 1 }").is_err());
+        for (text, want) in [
+            (
+                "fourier = { features = 64, scale = 5.0 }",
+                "td3.fourier: only the reference backend",
+            ),
+            (
+                "backend = \"reference\"\nfourier = { features = 0, scale = 5.0 }",
+                "td3.fourier: features must be 1 to 4096, not 0",
+            ),
+            (
+                "backend = \"reference\"\nfourier = { features = 8, scale = -1.0 }",
+                "td3.fourier: scale must be finite and > 0, not -1",
+            ),
         ] {
             let e = parse(text).unwrap().validate().unwrap_err();
             assert!(e.contains(want), "{text}: {e}");

@@ -243,13 +243,18 @@ fn the_reference_backend_trains_resumes_exactly_and_tracks_the_fused_one() {
 /// bit and ships its policy, which acts as the run's own actor; the fused backend refuses it,
 /// naming the field.
 #[test]
-fn layer_norm_in_the_critics_trains_on_the_reference_backend_resumes_exactly_and_ships() {
+fn layer_norm_critics_and_fourier_features_train_on_the_reference_backend_resume_exactly_and_ship()
+{
     use uavdc_trainer::config::BackendKind;
     use uavdc_trainer::train::{load_actor, write_policy};
     let normed = |dir: &Path, episodes| {
         let mut c = tiny(dir, episodes);
         c.td3.backend = BackendKind::Reference;
         c.td3.critic_layer_norm = true;
+        c.td3.fourier = Some(uavdc_learner::config::Fourier {
+            features: 8,
+            scale: 3.0,
+        });
         c
     };
     let (a, b) = (tmp("ln-full"), tmp("ln-split"));
@@ -270,25 +275,48 @@ fn layer_norm_in_the_critics_trains_on_the_reference_backend_resumes_exactly_and
         "the gain never moved from 1"
     );
     assert!(!t.contains_key("actor.ln1.g"), "the actor has no LayerNorm");
-    // The config records the switch; the paper's config does not mention it.
+    // The actor's Fourier matrix is in the checkpoint, its target's the same, without Adam
+    // moments; the actor's first layer reads 2 × 8 more inputs, the critics' none.
+    let w = &t["actor.fourier.w"];
+    assert_eq!(w.1, [2, 8]);
+    assert_eq!(&t["actor_target.fourier.w"], w);
+    assert!(w.0.iter().all(|v| v.is_finite()) && w.0.iter().any(|v| v.abs() > 1.0));
+    assert!(
+        !t.keys()
+            .any(|k| k.starts_with("adam.") && k.contains("fourier"))
+    );
+    assert_eq!(t["actor.l1.w"].1[0], t["q1.l1.w"].1[0] - 2 + 16);
+    // The config records the switches; the paper's config does not mention them.
     let recorded = std::fs::read_to_string(a.join("config.toml")).unwrap();
     assert!(recorded.contains("critic_layer_norm = true"), "{recorded}");
+    assert!(
+        recorded.contains("[td3.fourier]") || recorded.contains("fourier = {"),
+        "{recorded}"
+    );
     let plain = toml::to_string(&tiny(&a, 8)).unwrap();
-    assert!(!plain.contains("critic_layer_norm"), "{plain}");
+    assert!(
+        !plain.contains("critic_layer_norm") && !plain.contains("fourier"),
+        "{plain}"
+    );
     // The policy flies alone, as the run's actor does.
     let policy = a.join("policy-only.safetensors");
     write_policy(&checkpoint_path(&a), &policy).unwrap();
     let (shipped, cfg) = load_actor(&policy).unwrap();
     let (full, _) = load_actor(&checkpoint_path(&a)).unwrap();
+    let names: Vec<String> = shipped.actor_named().into_iter().map(|p| p.name).collect();
+    assert!(names.contains(&"fourier.w".to_owned()), "{names:?}");
     let dim = cfg.shape().obs_dim();
     let obs: Vec<f32> = (0..3 * dim)
         .map(|i| (i as f32 * 0.37).sin().abs())
         .collect();
     assert_eq!(shipped.act(&obs, 3), full.act(&obs, 3));
-    // The fused backend has no LayerNorm: refused before anything runs.
+    // The fused backend has neither: refused before anything runs, each named.
     let mut bad = normed(&tmp("ln-fused"), 2);
     bad.td3.backend = BackendKind::Fused;
-    let e = train(bad, false, false).unwrap_err().to_string();
+    let e = format!("{:#}", train(bad.clone(), false, false).unwrap_err());
+    assert!(e.contains("td3.fourier: only the reference backend"), "{e}");
+    bad.td3.fourier = None;
+    let e = format!("{:#}", train(bad, false, false).unwrap_err());
     assert!(
         e.contains("td3.critic_layer_norm") && e.contains("reference"),
         "{e}"

@@ -409,17 +409,25 @@ impl Oracle {
         self.geo.towards(pos, goal)
     }
 
-    /// The nodes each UAV of a lane is to serve, from the UAVs' starts in `obs`: every node with
-    /// one UAV; with a fleet the 2-opt tour from UAV 1's start, split by [`split_tour`].
+    /// The nodes each UAV of a lane is to serve, from the UAVs' positions in `obs`: every node
+    /// with one UAV; with a fleet the 2-opt tour of the nodes not yet served from UAV 1's
+    /// position, split by [`split_tour`]. At an episode's start no node is served, so this is
+    /// the split of every node; from a later state (a teacher's fresh labels) it shares out what
+    /// is left.
     pub(crate) fn split(&self, obs: &[f32]) -> Vec<Vec<usize>> {
-        let (starts, _) = self.geo.read(obs);
+        let (starts, served) = self.geo.read(obs);
         let nodes = &self.geo.nodes;
         if self.geo.uavs == 1 {
             return vec![(0..nodes.len()).collect()];
         }
-        let mut tour = nearest_neighbour_tour(starts[0], nodes);
-        two_opt(starts[0], nodes, &mut tour);
-        split_tour(&starts, nodes, &tour)
+        let todo: Vec<usize> = (0..nodes.len()).filter(|&k| !served[k]).collect();
+        let pts: Vec<P2> = todo.iter().map(|&k| nodes[k]).collect();
+        let mut tour = nearest_neighbour_tour(starts[0], &pts);
+        two_opt(starts[0], &pts, &mut tour);
+        split_tour(&starts, &pts, &tour)
+            .into_iter()
+            .map(|part| part.into_iter().map(|i| todo[i]).collect())
+            .collect()
     }
 
     /// Lane `lane` starts an episode with `parts` ([`Oracle::split`]): each UAV's share, no plan.
@@ -557,6 +565,50 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A fleet's split shares out only the nodes not yet served: at an episode's start every
+    /// node once (the tour of them all, split), and from a later state each unserved node once
+    /// and no served one, so a teacher planning afresh from any state shares out what is left.
+    #[test]
+    fn a_fleets_split_shares_out_the_nodes_left() {
+        let cfg = ScenarioConfig {
+            num_uavs: 2,
+            ..config(95.0)
+        };
+        let scene = Scene::from_config(cfg.clone()).unwrap();
+        let mut oracle = Oracle::new(&scene, &BaselineConfig::default());
+        let mut env = Env::new(cfg).unwrap();
+        let mut obs = env.reset(1_000_003);
+        let k = scene.world.num_nodes();
+        let sorted = |parts: &[Vec<usize>]| {
+            let mut all: Vec<usize> = parts.iter().flatten().copied().collect();
+            all.sort_unstable();
+            all
+        };
+        let parts = oracle.split(&obs);
+        assert_eq!(sorted(&parts), (0..k).collect::<Vec<_>>());
+        let (starts, _) = oracle.geo.read(&obs);
+        let mut tour = nearest_neighbour_tour(starts[0], &oracle.geo.nodes);
+        two_opt(starts[0], &oracle.geo.nodes, &mut tour);
+        assert_eq!(parts, split_tour(&starts, &oracle.geo.nodes, &tour));
+        oracle.start_episode(0, &obs);
+        let mut checked = 0;
+        for _ in 0..40 {
+            let action = oracle.actions(&[0], &obs).remove(0);
+            let out = env.step(&action).unwrap();
+            obs = env.obs();
+            if out.terminated || out.truncated {
+                break;
+            }
+            let (_, served) = oracle.geo.read(&obs);
+            let left: Vec<usize> = (0..k).filter(|&n| !served[n]).collect();
+            if left.len() < k {
+                assert_eq!(sorted(&oracle.split(&obs)), left);
+                checked += 1;
+            }
+        }
+        assert!(checked > 5, "only {checked} states with nodes served");
     }
 
     /// The two evaluation missions at 50 m in which the Oracle once served no node, flying back

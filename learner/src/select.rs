@@ -119,6 +119,15 @@ impl Learner {
         }
     }
 
+    /// Loads the actor's parameters `given` (a policy file's) into the actor and its target,
+    /// checking their names and shapes against this learner's.
+    pub fn load_actor(&mut self, given: &[crate::nets::Named]) -> Result<(), String> {
+        match self {
+            Self::Fused(a) => a.load_actor(given),
+            Self::Reference(r) => r.load_actor(given),
+        }
+    }
+
     /// The precision of the fused backend's products when it acts; the reference acts in f32
     /// only, and refuses another.
     pub fn set_precision(&mut self, p: Precision) -> Result<(), String> {

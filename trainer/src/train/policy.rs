@@ -166,26 +166,25 @@ fn read_actor(path: &Path) -> anyhow::Result<(Learner, TrainConfig, u64, u64)> {
 /// every UAV's own view there too), or the reference's for an actor with Fourier features
 /// (`td3.fourier`), which only it has.
 pub(super) fn acting_agent(cfg: &TrainConfig, actor: &[Named]) -> anyhow::Result<Learner> {
-    if cfg.td3.fourier.is_some() {
-        let mut r = uavdc_learner::reference::Reference::new(
+    let init = &mut rng(cfg.seed, STREAM_INIT);
+    let mut agent = if cfg.td3.fourier.is_some() {
+        Learner::Reference(Box::new(uavdc_learner::reference::Reference::new(
             cfg.shape(),
             &cfg.td3.hidden.layers(),
             &cfg.td3,
             cfg.tricks,
-            &mut rng(cfg.seed, STREAM_INIT),
-        );
-        return r
-            .load_actor(actor)
-            .map(|()| Learner::Reference(Box::new(r)))
-            .map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"));
-    }
-    let mut a = Agent::new(
-        cfg.shape(),
-        &cfg.td3,
-        cfg.tricks,
-        &mut rng(cfg.seed, STREAM_INIT),
-    );
-    a.load_actor(actor)
-        .map(|()| Learner::Fused(Box::new(a)))
-        .map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"))
+            init,
+        )))
+    } else {
+        Learner::Fused(Box::new(Agent::new(
+            cfg.shape(),
+            &cfg.td3,
+            cfg.tricks,
+            init,
+        )))
+    };
+    agent
+        .load_actor(actor)
+        .map_err(|e| anyhow::anyhow!("the policy's parameters are not this trainer's: {e}"))?;
+    Ok(agent)
 }
